@@ -1,0 +1,65 @@
+"""Rotor friction laws (shared/PHYSICS.md, "Rotor friction"), pluggable by ``friction.law``.
+
+A law gives the magnitude of the velocity-dependent dry friction ``F(|v|)`` [N] while the
+rotor slides and the breakaway level ``static`` [N] while it sticks. The viscous part
+``damping * v`` lives with the actuator (``actuator.damping``) and is added by the models.
+
+* ``coulomb``: ``F(v) = coulomb`` while sliding; sticking up to ``static``.
+* ``stribeck``: ``F(v) = coulomb + (static - coulomb) exp(-(v / stribeck_velocity)^2)``;
+  sticking up to ``static``.
+
+``kinetic`` is an even, smooth function of ``v``, so that it may be evaluated at the
+smooth extension of a sliding mode past ``v = 0`` (the stop is an event).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["AbstractFriction", "CoulombFriction", "StribeckFriction", "friction_law"]
+
+
+class AbstractFriction(ABC):
+    """Interface of a rotor friction law."""
+
+    name: str
+
+    @abstractmethod
+    def kinetic(self, v: Any, p) -> Any:
+        """Dry friction magnitude ``F(v)`` [N] while sliding at velocity ``v`` [m/s] (even in ``v``)."""
+
+    def static(self, p) -> Any:
+        """Breakaway force [N]: the rotor sticks while the applied force stays within it."""
+        return p.friction.static
+
+
+class CoulombFriction(AbstractFriction):
+    """Coulomb friction with a static (breakaway) level above the kinetic one."""
+
+    name = "coulomb"
+
+    def kinetic(self, v: Any, p) -> Any:
+        return p.friction.coulomb + v * 0.0
+
+
+class StribeckFriction(AbstractFriction):
+    """Stribeck curve: static level at rest decaying to Coulomb over ``stribeck_velocity``."""
+
+    name = "stribeck"
+
+    def kinetic(self, v: Any, p) -> Any:
+        fr = p.friction
+        xp = torch if isinstance(v, torch.Tensor) else np
+        return fr.coulomb + (fr.static - fr.coulomb) * xp.exp(-((v / fr.stribeck_velocity) ** 2))
+
+
+_LAWS = {"coulomb": CoulombFriction(), "stribeck": StribeckFriction()}
+
+
+def friction_law(p) -> AbstractFriction:
+    """The friction law named by ``p.friction.law``."""
+    return _LAWS[p.friction.law]

@@ -1,0 +1,169 @@
+"""The rotordynamics hybrid model, eqs. 5-6 of the paper derived consistently.
+
+The voice-coil rotor (mass ``m``, damping ``c``, dry friction ``F``) is coupled to the leg
+by the flexor line, a holonomic constraint ``Phi = x - (d(theta) - d(theta0)) = 0`` whose
+multiplier is the line tension ``T >= 0``. State ``x = (theta, theta_dot, x, x_dot)``
+[rad, rad/s, m, m/s]; ``x`` grows as line is paid out to the leg.
+
+Taut line (eq. 6, consistent form; ``Q = f_fc + F(x_dot) + c x_dot``)::
+
+    [ I   0   r ] [theta_ddot]   [ tau_e            ]
+    [ 0   m  -1 ] [x_ddot    ] = [ -Q               ]
+    [ r  -1   0 ] [T         ]   [ -r' theta_dot^2  ]
+
+    T = (Q + m r tau_e / I + m r' theta_dot^2) / (1 + m r^2 / I)
+    theta_ddot = (tau_e - r T) / I,   x_ddot = r theta_ddot + r' theta_dot^2
+
+Slack line: ``I theta_ddot = tau_e``; ``m x_ddot = -f_fc - sigma F(|x_dot|) - c x_dot`` while
+the rotor slides in direction ``sigma``, ``x_ddot = 0`` while it sticks (``|f_fc| <= static``).
+Re-tension (gap closes) is a perfectly inelastic line impact conserving
+``I theta_dot + m r x_dot``; before launch it *is* the launch, with ``omega = theta_dot^-``.
+
+Internal modes and their public names (shared/PHYSICS.md):
+
+================  ================  ===============================================
+internal          public            leaves by
+================  ================  ===============================================
+``pre``           ``pre``           ``f_fc < F_bal - static`` -> ``spring_taut``
+``spring_taut``   ``spring_taut``   ``T = 0`` -> slack; ``theta = theta_k`` ->
+                                    ``nospring_taut`` (launch); ``theta_ddot <= 0``
+                                    -> launch; back at ``theta0`` -> ``pre``
+``slack_fwd``     ``spring_slack``  rotor sliding toward the lump (sigma = +1)
+``slack_back``    ``spring_slack``  rotor sliding away (sigma = -1)
+``slack_stuck``   ``spring_slack``  rotor stuck; slides when ``|f_fc| > static``
+                                    (all slack: gap = 0 -> impact = launch;
+                                    ``theta = theta_k`` -> ``free`` = launch)
+``nospring_taut`` ``nospring_taut`` launch at entry
+``free``          ``free``          launch at entry
+``post``          ``post``          end
+================  ================  ===============================================
+"""
+
+from __future__ import annotations
+
+import torch
+
+from . import mechanics
+from .friction import friction_law
+from .hybrid import (Aux, AbstractHybridModel, guard_back_at_stop, guard_decelerating,
+                     guard_spring_end, stop_reset)
+
+__all__ = ["RotorModel", "line_tension"]
+
+
+def line_tension(theta, theta_dot, x_dot, u, p, tau=None, geo=None):
+    """Taut-line tension ``T`` [N] and leg acceleration [rad/s^2] (eq. 6, closed form).
+
+    Parameters
+    ----------
+    theta, theta_dot, x_dot : tensors ``(batch,)``
+        Leg angle [rad], leg rate [rad/s], rotor velocity [m/s].
+    u : tensor ``(batch,)``
+        Commanded force ``f_fc`` [N] (positive pulls the rotor back, restraining the leg).
+    """
+    if tau is None:
+        tau = mechanics.extensor_torque(theta, p, engaged=True)
+    if geo is None:
+        geo = mechanics.flexor_geometry(theta, p)
+    r, r1 = geo.d1, geo.d2
+    inertia, m, c = p.inertia, p.actuator.mass, p.actuator.damping
+    q = u + friction_law(p).kinetic(x_dot, p) + c * x_dot                     # Q = f_fc + F + c x_dot
+    om2 = theta_dot * theta_dot
+    tension = (q + m * r * tau / inertia + m * r1 * om2) / (1.0 + m * r * r / inertia)
+    acc = (tau - r * tension) / inertia
+    return tension, acc
+
+
+class RotorModel(AbstractHybridModel):
+    """Rotor inertia, damping and friction in the loop through the line constraint."""
+
+    name = "rotor"
+    state_names = ("theta", "theta_dot", "x", "x_dot")
+    mode_names = ("pre", "spring_taut", "slack_fwd", "slack_back", "slack_stuck", "nospring_taut", "free", "post")
+    public_names = ("pre", "spring_taut", "spring_slack", "spring_slack", "spring_slack", "nospring_taut", "free", "post")
+    guard_names = ("spring_end", "decelerating", "back_at_stop", "slack", "retension", "rotor_stop", "rotor_unstick")
+    release_mode = 1
+    TAUT, FWD, BACK, STUCK, NOSPRING_TAUT, FREE = 1, 2, 3, 4, 5, 6
+
+    def command_limits(self, p):
+        return -p.actuator.f_max, p.actuator.f_max
+
+    def release_level(self, p):
+        # the rotor breaks free once the tension F_bal exceeds command + static friction
+        return mechanics.balance_force(p) - friction_law(p).static(p)
+
+    def initial_state(self, p, batch, dtype, device):
+        th0 = torch.as_tensor(p.leg.theta0, dtype=dtype, device=device).expand(batch)
+        z = torch.zeros_like(th0)
+        return torch.stack([th0, z, z, z], dim=1)
+
+    def _is_slack(self, mode):
+        return (mode >= self.FWD) & (mode <= self.STUCK)
+
+    def flow(self, t, x, u, p, mode):
+        th, om, _, v = x.unbind(1)
+        tau = mechanics.extensor_torque(th, p, engaged=True)
+        geo = mechanics.flexor_geometry(th, p)
+        zero = torch.zeros_like(th)
+        taut = mode == self.TAUT
+        slack = self._is_slack(mode)
+        tension, acc_t = line_tension(th, om, v, u, p, tau, geo)
+        xacc_t = geo.d1 * acc_t + geo.d2 * om * om                               # x_ddot = r theta_ddot + r' theta_dot^2
+        # slack: free leg, free rotor sliding in direction sigma (0: stuck)
+        sigma = torch.where(mode == self.FWD, 1.0, torch.where(mode == self.BACK, -1.0, 0.0)).to(th.dtype)
+        acc_s = tau / p.inertia
+        f_rotor = -u - sigma * friction_law(p).kinetic(v, p) - p.actuator.damping * v
+        xacc_s = torch.where(mode == self.STUCK, zero, f_rotor / p.actuator.mass)
+        acc = torch.where(taut, acc_t, torch.where(slack, acc_s, zero))
+        xacc = torch.where(taut, xacc_t, torch.where(slack, xacc_s, zero))
+        moving = taut | slack
+        om_dot = torch.where(moving, om, zero)
+        v_dot = torch.where(moving, v, zero)
+        tension = torch.where(taut, tension, zero)
+        return torch.stack([om_dot, acc, v_dot, xacc], dim=1), Aux(acc, tension, tension)
+
+    def guards(self, t, x, u, aux, p, mode):
+        taut = mode == self.TAUT
+        slack = self._is_slack(mode)
+        neg = torch.full_like(x[:, 0], -1.0)
+        v = x[:, 3]
+        g_end = torch.where(taut | slack, guard_spring_end(x, p), neg)
+        g_dec = torch.where(taut, guard_decelerating(x, aux), neg)
+        g_stop = torch.where(taut, guard_back_at_stop(x, p), neg)
+        g_slack = torch.where(taut, -aux.tension, neg)
+        g_ret = torch.where(slack, -mechanics.line_gap(x[:, 0], x[:, 2], p), neg)
+        g_rstop = torch.where(mode == self.FWD, -v, torch.where(mode == self.BACK, v, neg))
+        g_unstick = torch.where(mode == self.STUCK, u.abs() - friction_law(p).static(p), neg)
+        return torch.stack([g_end, g_dec, g_stop, g_slack, g_ret, g_rstop, g_unstick], dim=1)
+
+    def transition(self, j, t, x, u, aux, p, mode):
+        full = lambda m: torch.full_like(mode, m)  # noqa: E731
+        post, none = full(self.POST), full(-1)
+        slack = self._is_slack(mode)
+        th, om, xr, v = x.unbind(1)
+        static = friction_law(p).static(p)
+        slide_dir = torch.where(u < 0, full(self.FWD), full(self.BACK))         # -f_fc pushes toward +x
+        # rotor stops (j=5): stick if the command cannot break it free, else reverse
+        stopped = torch.where(u.abs() <= static, full(self.STUCK), slide_dir)
+        # slack entry (j=3): direction of the rotor's current motion
+        into_slack = torch.where(v > 0, full(self.FWD), torch.where(v < 0, full(self.BACK), stopped))
+        new_mode = post
+        new_mode = torch.where(j == 2, full(self.PRE), new_mode)
+        new_mode = torch.where(j == 3, into_slack, new_mode)
+        new_mode = torch.where(j == 5, stopped, new_mode)
+        new_mode = torch.where(j == 6, slide_dir, new_mode)
+        via = torch.where((j == 0) & slack, full(self.FREE), torch.where(j == 0, full(self.NOSPRING_TAUT), none))
+        # resets
+        r = mechanics.moment_arm(th, p)
+        m, inertia = p.actuator.mass, p.inertia
+        om_plus = (inertia * om + m * r * v) / (inertia + m * r * r)             # inelastic line impact
+        x_imp = torch.stack([th, om_plus, xr, r * om_plus], dim=1)
+        x_stopped = torch.stack([th, om, xr, torch.zeros_like(v)], dim=1)
+        new_x = torch.where((j == 2)[:, None], stop_reset(x, p), x)
+        new_x = torch.where((j == 4)[:, None], x_imp, new_x)
+        new_x = torch.where(((j == 5) | (j == 6))[:, None], x_stopped, new_x)
+        return new_mode, new_x, via
+
+    def energy(self, x, u, p):
+        """``I theta_dot^2/2 + m x_dot^2/2 + V_e(theta) + f_fc x`` [J] (conserved, lossless, constant command)."""
+        return super().energy(x, u, p) + 0.5 * p.actuator.mass * x[:, 3] ** 2 + u * x[:, 2]
