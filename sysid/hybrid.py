@@ -22,6 +22,7 @@ jumps to ``<= 0``) and, in the rotordynamics model, a re-tension impact.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import Any, NamedTuple
 
@@ -125,6 +126,14 @@ class AbstractHybridModel(ABC):
         ``via_mode`` is a mode passed through at the same instant (``-1`` if none), e.g.
         ``nospring_taut`` on the way from ``spring_taut`` to ``post``.
         """
+
+    def max_step(self, x: torch.Tensor, mode: torch.Tensor, p) -> torch.Tensor | float:
+        """Largest stable/accurate step [s] for each row's mode (default: no limit)."""
+        return math.inf
+
+    def project(self, x: torch.Tensor, mode: torch.Tensor, p) -> torch.Tensor:
+        """Project states onto their mode's constraint manifold after a step (default: none)."""
+        return x
 
     def energy(self, x: torch.Tensor, u: torch.Tensor, p) -> torch.Tensor:
         """Mechanical energy ``I theta_dot^2 / 2 + V_e(theta) + ...`` [J] (for invariants)."""

@@ -33,7 +33,10 @@ _INF = math.inf
 
 
 def _as_batch(v: Num, dtype, device, name: str) -> torch.Tensor:
-    t = v if isinstance(v, torch.Tensor) else torch.as_tensor(v, dtype=dtype, device=device)
+    try:
+        t = v if isinstance(v, torch.Tensor) else torch.as_tensor(v, dtype=dtype, device=device)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"profile: '{name}' must be a number or a 1-d batch of numbers ({exc})") from None
     t = t.to(dtype=dtype, device=device)
     if t.dim() == 0:
         t = t.reshape(1)
@@ -150,7 +153,10 @@ class Knots(AbstractProfile):
     """
 
     def __init__(self, values: Num, knot_dt: float = DEFAULT_KNOT_DT, *, dtype=torch.float64, device=None):
-        v = values if isinstance(values, torch.Tensor) else torch.as_tensor(values, dtype=dtype, device=device)
+        try:
+            v = values if isinstance(values, torch.Tensor) else torch.as_tensor(values, dtype=dtype, device=device)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"profile: knots must be a (batch, K) array of numbers ({exc})") from None
         v = v.to(dtype=dtype, device=device)
         if v.dim() == 1:
             v = v.unsqueeze(0)

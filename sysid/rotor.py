@@ -41,6 +41,8 @@ internal          public            leaves by
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from . import mechanics
@@ -159,10 +161,30 @@ class RotorModel(AbstractHybridModel):
         om_plus = (inertia * om + m * r * v) / (inertia + m * r * r)             # inelastic line impact
         x_imp = torch.stack([th, om_plus, xr, r * om_plus], dim=1)
         x_stopped = torch.stack([th, om, xr, torch.zeros_like(v)], dim=1)
-        new_x = torch.where((j == 2)[:, None], stop_reset(x, p), x)
+        new_x = torch.where((j == 3)[:, None], self.project(x, torch.full_like(mode, self.TAUT), p), x)
+        new_x = torch.where((j == 2)[:, None], stop_reset(x, p), new_x)
         new_x = torch.where((j == 4)[:, None], x_imp, new_x)
         new_x = torch.where(((j == 5) | (j == 6))[:, None], x_stopped, new_x)
         return new_mode, new_x, via
+
+    def max_step(self, x, mode, p):
+        """Slack rows: ``h <= 0.5 m / c``, the free rotor's time constant (explicit RK stability/accuracy)."""
+        tau_r = p.actuator.mass / torch.as_tensor(p.actuator.damping, dtype=x.dtype, device=x.device).clamp(min=1e-300)
+        lim = (0.5 * tau_r).expand(x.shape[0])
+        return torch.where(self._is_slack(mode), lim, torch.full_like(lim, math.inf))
+
+    def project(self, x, mode, p):
+        """Coordinate projection of taut rows onto the line constraint (Hairer & Wanner, VII.2).
+
+        ``x = d(theta) - d(theta0)``, ``x_dot = r(theta) theta_dot``; the integrator's drift
+        off the constraint (``O(h^4)``) is removed after every step, and the slack state starts
+        exactly on the constraint (gap 0).
+        """
+        th, om = x[:, 0], x[:, 1]
+        geo = mechanics.flexor_geometry(th, p)
+        d0 = mechanics.flexor_geometry(p.leg.theta0, p).length
+        on = torch.stack([th, om, geo.length - d0, geo.d1 * om], dim=1)
+        return torch.where((mode == self.TAUT)[:, None], on, x)
 
     def energy(self, x, u, p):
         """``I theta_dot^2/2 + m x_dot^2/2 + V_e(theta) + f_fc x`` [J] (conserved, lossless, constant command)."""

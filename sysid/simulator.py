@@ -38,10 +38,10 @@ from .profiles import AbstractProfile
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END"]
 
-DEFAULT_DT = 2.5e-4   # s, nominal step (20 steps per 5 ms knot interval)
+DEFAULT_DT = 1e-3     # s, nominal step (5 steps per 5 ms knot interval; see tests/test_reference.py)
 DEFAULT_T_END = 0.5   # s, simulation horizon
 _ILLINOIS_ITERS = 40
-_S_TOL = 1e-14
+_S_TOL = 1e-11
 
 
 @dataclass
@@ -285,9 +285,10 @@ def simulate(
         if g0 is None:
             g0 = model.guards(t, x, u, aux, p, mode)
         h = torch.minimum(torch.minimum(profile.next_breakpoint(t) - t, t_end - t), torch.full_like(t, dt))
+        h = torch.minimum(h, _tensor(model.max_step(x, mode, p), t).expand_as(h))
         h = torch.where(active, h.clamp(min=0.0), torch.zeros_like(h))
         vf = lambda tt, xx: ctx.evaluate(tt, xx, mode)[0]  # noqa: E731 - the frozen-mode vector field
-        x1 = stepper.step(vf, t, x, h, k1)
+        x1 = model.project(stepper.step(vf, t, x, h, k1), mode, p)
         t1 = t + h
         g1, f1, aux1, u1 = ctx.guards(t1, x1, mode)
         crossed = (g0 < 0) & (g1 >= 0) & active[:, None]
@@ -458,7 +459,7 @@ def _locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g1, crossed):
                 b, gb = torch.where(fire, s, b), torch.where(fire, gs, gb)
                 a, ga = torch.where(fire, a, s), torch.where(fire, ga, gs)
                 side = torch.where(fire, torch.ones_like(side), -torch.ones_like(side))
-                if float(((b - a) * mask).max()) < _S_TOL:
+                if not bool((mask & (b - a > _S_TOL) & (gs != 0)).any()):
                     break
             gb_true, _, _ = g_at(b, jj, False)
             ga_true, _, _ = g_at(a, jj, False)
