@@ -42,6 +42,7 @@ DEFAULT_DT = 1e-3     # s, nominal step (5 steps per 5 ms knot interval; see tes
 DEFAULT_T_END = 0.5   # s, simulation horizon
 _ILLINOIS_ITERS = 40
 _S_TOL = 1e-11
+_SLOPE_DS = 1e-5
 
 
 @dataclass
@@ -461,9 +462,11 @@ def _locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g1, crossed):
                 side = torch.where(fire, torch.ones_like(side), -torch.ones_like(side))
                 if not bool((mask & (b - a > _S_TOL) & (gs != 0)).any()):
                     break
-            gb_true, _, _ = g_at(b, jj, False)
-            ga_true, _, _ = g_at(a, jj, False)
-            slope = (gb_true - ga_true) / (b - a).clamp(min=1e-300)
+            # dg/ds by a central difference on the (smooth) interpolant, for the IFT step below;
+            # the final bracket is too narrow to give it (its ends differ by round-off only)
+            g_hi, _, _ = g_at(b + _SLOPE_DS, jj, False)
+            g_lo, _, _ = g_at(b - _SLOPE_DS, jj, False)
+            slope = (g_hi - g_lo) / (2 * _SLOPE_DS)
             better = mask & (b < s_best)
             s_best = torch.where(better, b, s_best)
             j_best = torch.where(better, jj, j_best)
