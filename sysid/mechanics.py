@@ -101,7 +101,7 @@ def spring_geometry(theta: Any, p) -> CosineLaw:
 
 def spring_extension(theta: Any, p) -> Any:
     """Spring extension beyond its preload length, ``e = s(theta) - s(theta_k)`` [m]."""
-    return spring_geometry(theta, p).length - spring_geometry(p.extensor.theta_k, p).length
+    return spring_geometry(theta, p).length - p.spring_rest_length
 
 
 def extensor_force(theta: Any, p, engaged: bool | None = None) -> Any:
@@ -150,9 +150,7 @@ def line_gap(theta: Any, x: Any, p) -> Any:
 
     ``x`` [m] is the rotor displacement toward the lump (line paid out to the leg).
     """
-    d = flexor_geometry(theta, p).length
-    d0 = flexor_geometry(p.leg.theta0, p).length
-    return x - (d - d0)
+    return x - (flexor_geometry(theta, p).length - p.flexor_rest_length)
 
 
 def line_jacobian(theta: Any, p) -> tuple[Any, Any]:

@@ -13,6 +13,7 @@ physical parameter flow through such tensors.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -251,10 +252,26 @@ class CatapultParams:
         mechanics.check_geometry(self, source)
 
     # ------------------------------------------------------------------ derived values
-    @property
+    # Derived constants are cached per instance (the instance is immutable; a simulation
+    # converts its parameters with as_tensors() once, so a cache never outlives one graph).
+    @functools.cached_property
     def inertia(self) -> Scalar:
         """Leg inertia about the knee, ``I = I_arm + m_p r_p^2`` [kg m^2]."""
         return self.leg.arm_inertia + self.leg.projectile_mass * self.leg.projectile_radius**2
+
+    @functools.cached_property
+    def spring_rest_length(self) -> Scalar:
+        """Spring length at its preload length, ``s(theta_k)`` [m]."""
+        from . import mechanics
+
+        return mechanics.spring_geometry(self.extensor.theta_k, self).length
+
+    @functools.cached_property
+    def flexor_rest_length(self) -> Scalar:
+        """Flexor segment length at rest, ``d(theta0)`` [m]."""
+        from . import mechanics
+
+        return mechanics.flexor_geometry(self.leg.theta0, self).length
 
     def as_tensors(self, dtype: torch.dtype = torch.float64, device: Union[str, torch.device, None] = None) -> "CatapultParams":
         """Copy whose numeric fields are tensors of ``dtype`` on ``device``.

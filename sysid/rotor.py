@@ -182,8 +182,7 @@ class RotorModel(AbstractHybridModel):
         """
         th, om = x[:, 0], x[:, 1]
         geo = mechanics.flexor_geometry(th, p)
-        d0 = mechanics.flexor_geometry(p.leg.theta0, p).length
-        on = torch.stack([th, om, geo.length - d0, geo.d1 * om], dim=1)
+        on = torch.stack([th, om, geo.length - p.flexor_rest_length, geo.d1 * om], dim=1)
         return torch.where((mode == self.TAUT)[:, None], on, x)
 
     def energy(self, x, u, p):

@@ -41,7 +41,7 @@ __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END"]
 DEFAULT_DT = 1e-3     # s, nominal step (5 steps per 5 ms knot interval; see tests/test_reference.py)
 DEFAULT_T_END = 0.5   # s, simulation horizon
 _ILLINOIS_ITERS = 40
-_S_TOL = 1e-11
+_S_TOL = 1e-9
 _SLOPE_DS = 1e-5
 
 
