@@ -1,11 +1,16 @@
-"""catapult-sysid physics layer: parameters, mechanics, force profiles, hybrid models, simulator."""
+"""catapult-sysid physics layer: parameters, mechanics, force profiles, hybrid models, simulator.
+
+The batched simulator is :func:`sysid.simulator.simulate` (``from sysid.simulator import
+simulate``); ``sysid.simulate`` is the command-line module of the same name.
+"""
 
 from ._errors import ConfigError, InputError, SimulationError
 from .params import CatapultParams, load_params
 from .profiles import Constant, Knots, PolyDecay
 from .rotor import RotorModel
 from .simple import SimpleModel
-from .simulator import SimResult, Trajectory, simulate
+from . import simulator
+from .simulator import SimResult, Trajectory
 
 __version__ = "0.1.0"
 
@@ -23,5 +28,5 @@ def make_model(name: str, **kwargs):
 __all__ = [
     "CatapultParams", "ConfigError", "Constant", "InputError", "Knots", "MODELS", "PolyDecay",
     "RotorModel", "SimResult", "SimpleModel", "SimulationError", "Trajectory", "load_params",
-    "make_model", "simulate", "__version__",
+    "make_model", "simulator", "__version__",
 ]

@@ -14,6 +14,7 @@ smooth extension of a sliding mode past ``v = 0`` (the stop is an event).
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -31,6 +32,10 @@ class AbstractFriction(ABC):
     @abstractmethod
     def kinetic(self, v: Any, p) -> Any:
         """Dry friction magnitude ``F(v)`` [N] while sliding at velocity ``v`` [m/s] (even in ``v``)."""
+
+    def max_slope(self, p) -> Any:
+        """Largest ``|dF/dv|`` [N s/m] (bounds the sliding rotor's stiffness)."""
+        return 0.0
 
     def static(self, p) -> Any:
         """Breakaway force [N]: the rotor sticks while the applied force stays within it."""
@@ -55,6 +60,11 @@ class StribeckFriction(AbstractFriction):
         fr = p.friction
         xp = torch if isinstance(v, torch.Tensor) else np
         return fr.coulomb + (fr.static - fr.coulomb) * xp.exp(-((v / fr.stribeck_velocity) ** 2))
+
+    def max_slope(self, p) -> Any:
+        # max of |d/dv exp(-(v/vs)^2)| = sqrt(2/e) / vs, at v = vs / sqrt(2)
+        fr = p.friction
+        return (fr.static - fr.coulomb) * math.sqrt(2.0 / math.e) / fr.stribeck_velocity
 
 
 _LAWS = {"coulomb": CoulombFriction(), "stribeck": StribeckFriction()}

@@ -37,7 +37,9 @@ __all__ = [
     "guard_spring_end",
     "guard_back_at_stop",
     "guard_decelerating",
+    "guard_armed",
     "stop_reset",
+    "hold_force",
 ]
 
 ARM_OMEGA = 1e-3  # rad/s: the theta_ddot <= 0 launch test is armed once theta_dot reaches this
@@ -97,8 +99,11 @@ class AbstractHybridModel(ABC):
         """Clipping range ``(lo, hi)`` [N] applied to the raw command."""
 
     @abstractmethod
-    def release_level(self, p) -> Any:
-        """``pre`` releases the first time the clipped command drops below this level [N]."""
+    def release_level(self, x: torch.Tensor, p) -> Any:
+        """``pre`` releases the first time the clipped command drops below this level [N].
+
+        ``x`` is the held state (``theta0`` on the stop, or a mid-stroke hold).
+        """
 
     def default_f0(self, p) -> Any:
         """Default initial force of a polynomial decay [N]."""
@@ -152,8 +157,19 @@ def guard_back_at_stop(x: torch.Tensor, p) -> torch.Tensor:
 
 
 def guard_decelerating(x: torch.Tensor, aux: Aux) -> torch.Tensor:
-    """Launch test ``theta_ddot <= 0`` as ``-theta_ddot``, armed once ``theta_dot >= ARM_OMEGA``."""
-    return torch.where(x[:, 1] >= ARM_OMEGA, -aux.theta_ddot, torch.full_like(aux.theta_ddot, -1.0))
+    """Launch test ``theta_ddot <= 0`` as ``-theta_ddot`` (active in armed modes only)."""
+    return -aux.theta_ddot
+
+
+def guard_armed(x: torch.Tensor) -> torch.Tensor:
+    """Arming of the launch test: ``theta_dot - ARM_OMEGA`` (fires upward; a located event)."""
+    return x[:, 1] - ARM_OMEGA
+
+
+def hold_force(x: torch.Tensor, p) -> torch.Tensor:
+    """Line tension that holds the leg at rest at ``theta``: ``tau_e(theta) / r(theta)`` [N] (F_bal at theta0)."""
+    th = x[:, 0]
+    return mechanics.extensor_torque(th, p) / mechanics.moment_arm(th, p)
 
 
 def stop_reset(x: torch.Tensor, p) -> torch.Tensor:

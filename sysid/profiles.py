@@ -61,6 +61,11 @@ class AbstractProfile(ABC):
         """First kink strictly after ``t`` [s] (``inf`` if none), shape ``(batch,)``."""
 
     @abstractmethod
+    def next_crossing(self, level: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """First time strictly after ``t`` (before the next breakpoint) where the raw value crosses
+        ``level`` (``inf`` if none): a kink of the clipped command, where steps must end."""
+
+    @abstractmethod
     def first_time_below(self, level: torch.Tensor, t_from: torch.Tensor) -> torch.Tensor:
         """Earliest ``t >= t_from`` with ``value(t) < level`` (``inf`` if never), shape ``(batch,)``.
 
@@ -111,6 +116,14 @@ class PolyDecay(AbstractProfile):
 
     def next_breakpoint(self, t: torch.Tensor) -> torch.Tensor:
         return torch.where(t < self.t_d, self.t_d, torch.full_like(t, _INF))
+
+    def next_crossing(self, level: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        level = torch.as_tensor(level, dtype=self.f0.dtype, device=self.f0.device).expand_as(self.f0)
+        f0 = torch.where(self.f0 != 0, self.f0, torch.ones_like(self.f0))
+        q = 1.0 - level / f0                                         # (t/t_d)^n at the crossing
+        ok = (self.f0 != 0) & (q > 0) & (q < 1)
+        tc = self.t_d * torch.where(ok, q, torch.full_like(q, 0.5)) ** (1.0 / self.n)
+        return torch.where(ok & (tc > t), tc, torch.full_like(tc, _INF)).detach()
 
     def first_time_below(self, level: torch.Tensor, t_from: torch.Tensor) -> torch.Tensor:
         level = torch.as_tensor(level, dtype=self.f0.dtype, device=self.f0.device).expand_as(self.f0)
@@ -188,6 +201,19 @@ class Knots(AbstractProfile):
         nxt = k * self.knot_dt
         return torch.where(nxt <= self.horizon * (1 + 1e-12), nxt, torch.full_like(nxt, _INF))
 
+    def next_crossing(self, level: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        level = torch.as_tensor(level, dtype=self.values.dtype, device=self.values.device).expand(self.batch)
+        inf = torch.full_like(t, _INF)
+        if self.n_knots == 1:
+            return inf
+        t = t.detach()
+        tb = torch.minimum(self.next_breakpoint(t), torch.full_like(t, self.horizon))
+        a, b = self.value(t).detach(), self.value(tb).detach()
+        cross = ((a - level) * (b - level) < 0) & (tb > t)
+        frac = (level - a) / torch.where(cross, b - a, torch.ones_like(a))
+        tc = t + frac * (tb - t)
+        return torch.where(cross & (tc > t), tc, inf)
+
     def first_time_below(self, level: torch.Tensor, t_from: torch.Tensor) -> torch.Tensor:
         level = torch.as_tensor(level, dtype=self.values.dtype, device=self.values.device).expand(self.batch)
         now = self.value(t_from) < level
@@ -233,6 +259,9 @@ class Constant(AbstractProfile):
         return self.f + 0.0 * t
 
     def next_breakpoint(self, t: torch.Tensor) -> torch.Tensor:
+        return torch.full_like(t, _INF)
+
+    def next_crossing(self, level: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         return torch.full_like(t, _INF)
 
     def first_time_below(self, level: torch.Tensor, t_from: torch.Tensor) -> torch.Tensor:

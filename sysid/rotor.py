@@ -24,10 +24,18 @@ Internal modes and their public names (shared/PHYSICS.md):
 ================  ================  ===============================================
 internal          public            leaves by
 ================  ================  ===============================================
-``pre``           ``pre``           ``f_fc < F_bal - static`` -> ``spring_taut``
+``pre``           ``pre``           ``f_fc < F_hold - static`` -> ``spring_taut``
+                                    (``F_hold = tau_e / r``: F_bal on the stop; a
+                                    leg that comes to rest before arming is held
+                                    where it stopped)
+``taut_unarmed``  ``spring_taut``   just released, ``theta_dot < ARM_OMEGA``: arms when
+                                    ``theta_dot`` reaches it (a located event); if the
+                                    leg comes to rest first it is held (``pre``) or
+                                    turns back (``taut_back``, friction reversed)
+``taut_back``     ``spring_taut``   leg pulled back; back at ``theta0`` -> ``pre``
 ``spring_taut``   ``spring_taut``   ``T = 0`` -> slack; ``theta = theta_k`` ->
                                     ``nospring_taut`` (launch); ``theta_ddot <= 0``
-                                    -> launch; back at ``theta0`` -> ``pre``
+                                    -> launch (armed only); back at ``theta0`` -> ``pre``
 ``slack_fwd``     ``spring_slack``  rotor sliding toward the lump (sigma = +1)
 ``slack_back``    ``spring_slack``  rotor sliding away (sigma = -1)
 ``slack_stuck``   ``spring_slack``  rotor stuck; slides when ``|f_fc| > static``
@@ -47,13 +55,13 @@ import torch
 
 from . import mechanics
 from .friction import friction_law
-from .hybrid import (Aux, AbstractHybridModel, guard_back_at_stop, guard_decelerating,
-                     guard_spring_end, stop_reset)
+from .hybrid import (Aux, AbstractHybridModel, guard_armed, guard_back_at_stop, guard_decelerating,
+                     guard_spring_end, hold_force, stop_reset)
 
 __all__ = ["RotorModel", "line_tension"]
 
 
-def line_tension(theta, theta_dot, x_dot, u, p, tau=None, geo=None):
+def line_tension(theta, theta_dot, x_dot, u, p, tau=None, geo=None, sigma=1.0):
     """Taut-line tension ``T`` [N] and leg acceleration [rad/s^2] (eq. 6, closed form).
 
     Parameters
@@ -62,6 +70,9 @@ def line_tension(theta, theta_dot, x_dot, u, p, tau=None, geo=None):
         Leg angle [rad], leg rate [rad/s], rotor velocity [m/s].
     u : tensor ``(batch,)``
         Commanded force ``f_fc`` [N] (positive pulls the rotor back, restraining the leg).
+    sigma : float or tensor ``(batch,)``
+        Direction of the rotor's sliding (+1: toward the lump, the leg extending; -1: back).
+        Friction is ``sigma F(x_dot)``: the smooth law of that direction (a reversal is an event).
     """
     if tau is None:
         tau = mechanics.extensor_torque(theta, p, engaged=True)
@@ -69,7 +80,7 @@ def line_tension(theta, theta_dot, x_dot, u, p, tau=None, geo=None):
         geo = mechanics.flexor_geometry(theta, p)
     r, r1 = geo.d1, geo.d2
     inertia, m, c = p.inertia, p.actuator.mass, p.actuator.damping
-    q = u + friction_law(p).kinetic(x_dot, p) + c * x_dot                     # Q = f_fc + F + c x_dot
+    q = u + sigma * friction_law(p).kinetic(x_dot, p) + c * x_dot              # Q = f_fc + F + c x_dot
     om2 = theta_dot * theta_dot
     tension = (q + m * r * tau / inertia + m * r1 * om2) / (1.0 + m * r * r / inertia)
     acc = (tau - r * tension) / inertia
@@ -81,35 +92,44 @@ class RotorModel(AbstractHybridModel):
 
     name = "rotor"
     state_names = ("theta", "theta_dot", "x", "x_dot")
-    mode_names = ("pre", "spring_taut", "slack_fwd", "slack_back", "slack_stuck", "nospring_taut", "free", "post")
-    public_names = ("pre", "spring_taut", "spring_slack", "spring_slack", "spring_slack", "nospring_taut", "free", "post")
-    guard_names = ("spring_end", "decelerating", "back_at_stop", "slack", "retension", "rotor_stop", "rotor_unstick")
+    mode_names = ("pre", "taut_unarmed", "spring_taut", "taut_back", "slack_fwd", "slack_back", "slack_stuck",
+                  "nospring_taut", "free", "post")
+    public_names = ("pre", "spring_taut", "spring_taut", "spring_taut", "spring_slack", "spring_slack",
+                    "spring_slack", "nospring_taut", "free", "post")
+    guard_names = ("spring_end", "decelerating", "back_at_stop", "slack", "retension", "rotor_stop", "rotor_unstick",
+                   "armed", "comes_to_rest")
     release_mode = 1
-    TAUT, FWD, BACK, STUCK, NOSPRING_TAUT, FREE = 1, 2, 3, 4, 5, 6
+    TAUT_UNARMED, TAUT, TAUT_BACK, FWD, BACK, STUCK, NOSPRING_TAUT, FREE = 1, 2, 3, 4, 5, 6, 7, 8
 
     def command_limits(self, p):
         return -p.actuator.f_max, p.actuator.f_max
 
-    def release_level(self, p):
-        # the rotor breaks free once the tension F_bal exceeds command + static friction
-        return mechanics.balance_force(p) - friction_law(p).static(p)
+    def release_level(self, x, p):
+        # the rotor breaks free once the holding tension exceeds command + static friction
+        return hold_force(x, p) - friction_law(p).static(p)
 
     def initial_state(self, p, batch, dtype, device):
         th0 = torch.as_tensor(p.leg.theta0, dtype=dtype, device=device).expand(batch)
         z = torch.zeros_like(th0)
         return torch.stack([th0, z, z, z], dim=1)
 
-    def _is_slack(self, mode):
+    def is_slack(self, mode):
+        """Rows whose line is slack (rotor sliding or stuck)."""
         return (mode >= self.FWD) & (mode <= self.STUCK)
+
+    def is_taut(self, mode):
+        """Rows in the spring-driven taut state (armed or not, leg moving out or back)."""
+        return (mode >= self.TAUT_UNARMED) & (mode <= self.TAUT_BACK)
 
     def flow(self, t, x, u, p, mode):
         th, om, _, v = x.unbind(1)
         tau = mechanics.extensor_torque(th, p, engaged=True)
         geo = mechanics.flexor_geometry(th, p)
         zero = torch.zeros_like(th)
-        taut = mode == self.TAUT
-        slack = self._is_slack(mode)
-        tension, acc_t = line_tension(th, om, v, u, p, tau, geo)
+        taut = self.is_taut(mode)
+        slack = self.is_slack(mode)
+        sigma_t = torch.where(mode == self.TAUT_BACK, -1.0, 1.0).to(th.dtype)
+        tension, acc_t = line_tension(th, om, v, u, p, tau, geo, sigma_t)
         xacc_t = geo.d1 * acc_t + geo.d2 * om * om                               # x_ddot = r theta_ddot + r' theta_dot^2
         # slack: free leg, free rotor sliding in direction sigma (0: stuck)
         sigma = torch.where(mode == self.FWD, 1.0, torch.where(mode == self.BACK, -1.0, 0.0)).to(th.dtype)
@@ -125,35 +145,45 @@ class RotorModel(AbstractHybridModel):
         return torch.stack([om_dot, acc, v_dot, xacc], dim=1), Aux(acc, tension, tension)
 
     def guards(self, t, x, u, aux, p, mode):
-        taut = mode == self.TAUT
-        slack = self._is_slack(mode)
+        taut = self.is_taut(mode)
+        slack = self.is_slack(mode)
         neg = torch.full_like(x[:, 0], -1.0)
         v = x[:, 3]
         g_end = torch.where(taut | slack, guard_spring_end(x, p), neg)
-        g_dec = torch.where(taut, guard_decelerating(x, aux), neg)
+        g_dec = torch.where(mode == self.TAUT, guard_decelerating(x, aux), neg)
+        g_arm = torch.where(mode == self.TAUT_UNARMED, guard_armed(x), neg)
         g_stop = torch.where(taut, guard_back_at_stop(x, p), neg)
         g_slack = torch.where(taut, -aux.tension, neg)
         g_ret = torch.where(slack, -mechanics.line_gap(x[:, 0], x[:, 2], p), neg)
         g_rstop = torch.where(mode == self.FWD, -v, torch.where(mode == self.BACK, v, neg))
         g_unstick = torch.where(mode == self.STUCK, u.abs() - friction_law(p).static(p), neg)
-        return torch.stack([g_end, g_dec, g_stop, g_slack, g_ret, g_rstop, g_unstick], dim=1)
+        # before arming, the leg may stop and turn back with the rotor (x_dot through 0)
+        g_rest = torch.where(mode == self.TAUT_UNARMED, -v, torch.where(mode == self.TAUT_BACK, v, neg))
+        return torch.stack([g_end, g_dec, g_stop, g_slack, g_ret, g_rstop, g_unstick, g_arm, g_rest], dim=1)
 
     def transition(self, j, t, x, u, aux, p, mode):
         full = lambda m: torch.full_like(mode, m)  # noqa: E731
         post, none = full(self.POST), full(-1)
-        slack = self._is_slack(mode)
+        slack = self.is_slack(mode)
         th, om, xr, v = x.unbind(1)
         static = friction_law(p).static(p)
         slide_dir = torch.where(u < 0, full(self.FWD), full(self.BACK))         # -f_fc pushes toward +x
         # rotor stops (j=5): stick if the command cannot break it free, else reverse
         stopped = torch.where(u.abs() <= static, full(self.STUCK), slide_dir)
-        # slack entry (j=3): direction of the rotor's current motion
-        into_slack = torch.where(v > 0, full(self.FWD), torch.where(v < 0, full(self.BACK), stopped))
+        # slack entry (j=3): direction of the rotor's current motion; at rest (slack at the release
+        # instant) it follows the line forward: a stuck rotor would hold the line taut
+        into_slack = torch.where(v < 0, full(self.BACK), full(self.FWD))
         new_mode = post
         new_mode = torch.where(j == 2, full(self.PRE), new_mode)
         new_mode = torch.where(j == 3, into_slack, new_mode)
         new_mode = torch.where(j == 5, stopped, new_mode)
         new_mode = torch.where(j == 6, slide_dir, new_mode)
+        new_mode = torch.where(j == 7, full(self.TAUT), new_mode)
+        # leg and rotor at rest mid-stroke (j=8): held by static friction (pre, at this theta) unless
+        # the command exceeds the holding tension plus static friction: then it keeps moving back
+        held = (u - hold_force(x, p)).abs() <= static
+        turn = torch.where(mode == self.TAUT_BACK, full(self.TAUT_UNARMED), full(self.TAUT_BACK))
+        new_mode = torch.where(j == 8, torch.where(held, full(self.PRE), turn), new_mode)
         via = torch.where((j == 0) & slack, full(self.FREE), torch.where(j == 0, full(self.NOSPRING_TAUT), none))
         # resets
         r = mechanics.moment_arm(th, p)
@@ -165,13 +195,16 @@ class RotorModel(AbstractHybridModel):
         new_x = torch.where((j == 2)[:, None], stop_reset(x, p), new_x)
         new_x = torch.where((j == 4)[:, None], x_imp, new_x)
         new_x = torch.where(((j == 5) | (j == 6))[:, None], x_stopped, new_x)
+        x_rest = torch.stack([th, torch.zeros_like(om), xr, torch.zeros_like(v)], dim=1)
+        new_x = torch.where((j == 8)[:, None], x_rest, new_x)
         return new_mode, new_x, via
 
     def max_step(self, x, mode, p):
-        """Slack rows: ``h <= 0.5 m / c``, the free rotor's time constant (explicit RK stability/accuracy)."""
-        tau_r = p.actuator.mass / torch.as_tensor(p.actuator.damping, dtype=x.dtype, device=x.device).clamp(min=1e-300)
+        """Slack rows: ``h <= 0.5 m / (c + max|F'|)``, the free rotor's time constant (explicit RK accuracy)."""
+        slope = p.actuator.damping + friction_law(p).max_slope(p)
+        tau_r = p.actuator.mass / torch.as_tensor(slope, dtype=x.dtype, device=x.device).clamp(min=1e-300)
         lim = (0.5 * tau_r).expand(x.shape[0])
-        return torch.where(self._is_slack(mode), lim, torch.full_like(lim, math.inf))
+        return torch.where(self.is_slack(mode), lim, torch.full_like(lim, math.inf))
 
     def project(self, x, mode, p):
         """Coordinate projection of taut rows onto the line constraint (Hairer & Wanner, VII.2).
@@ -183,7 +216,7 @@ class RotorModel(AbstractHybridModel):
         th, om = x[:, 0], x[:, 1]
         geo = mechanics.flexor_geometry(th, p)
         on = torch.stack([th, om, geo.length - p.flexor_rest_length, geo.d1 * om], dim=1)
-        return torch.where((mode == self.TAUT)[:, None], on, x)
+        return torch.where(self.is_taut(mode)[:, None], on, x)
 
     def energy(self, x, u, p):
         """``I theta_dot^2/2 + m x_dot^2/2 + V_e(theta) + f_fc x`` [J] (conserved, lossless, constant command)."""

@@ -9,7 +9,9 @@ State ``x = (theta, theta_dot)`` [rad, rad/s]. Modes (shared/PHYSICS.md):
 =========  =====================================  ==========================================
 ``pre``    leg held at ``theta0``                 leaves when ``f_f(t) < F_bal``
 ``spring`` eq. 1 with the spring engaged          ``theta = theta_k`` (spring done), or
-                                                  ``theta_ddot <= 0`` -> launch;
+                                                  ``theta_ddot <= 0`` -> launch (once armed:
+                                                  internal mode ``spring_unarmed`` until
+                                                  ``theta_dot`` reaches ARM_OMEGA);
                                                   back at ``theta0`` -> ``pre``
 ``free``   spring done, no force                  launch at entry
 ``post``   projectile gone                        end
@@ -26,8 +28,8 @@ import math
 import torch
 
 from . import mechanics
-from .hybrid import (Aux, AbstractHybridModel, guard_back_at_stop, guard_decelerating,
-                     guard_spring_end, stop_reset)
+from .hybrid import (Aux, AbstractHybridModel, guard_armed, guard_back_at_stop, guard_decelerating,
+                     guard_spring_end, hold_force, stop_reset)
 
 __all__ = ["SimpleModel"]
 
@@ -37,11 +39,11 @@ class SimpleModel(AbstractHybridModel):
 
     name = "simple"
     state_names = ("theta", "theta_dot")
-    mode_names = ("pre", "spring", "free", "post")
-    public_names = ("pre", "spring", "free", "post")
-    guard_names = ("spring_end", "decelerating", "back_at_stop")
+    mode_names = ("pre", "spring_unarmed", "spring", "free", "post")
+    public_names = ("pre", "spring", "spring", "free", "post")
+    guard_names = ("spring_end", "decelerating", "back_at_stop", "armed")
     release_mode = 1
-    SPRING, FREE = 1, 2
+    SPRING_UNARMED, SPRING, FREE = 1, 2, 3
 
     def __init__(self, limit_force: bool = False):
         self.limit_force = bool(limit_force)
@@ -49,8 +51,8 @@ class SimpleModel(AbstractHybridModel):
     def command_limits(self, p):
         return 0.0, (p.actuator.f_max if self.limit_force else math.inf)
 
-    def release_level(self, p):
-        return mechanics.balance_force(p)
+    def release_level(self, x, p):
+        return hold_force(x, p)
 
     def default_f0(self, p):
         return mechanics.balance_force(p)
@@ -61,7 +63,7 @@ class SimpleModel(AbstractHybridModel):
 
     def flow(self, t, x, u, p, mode):
         th, om = x[:, 0], x[:, 1]
-        spring = mode == self.SPRING
+        spring = self.is_spring(mode)
         tau = mechanics.extensor_torque(th, p, engaged=True)
         r = mechanics.moment_arm(th, p)
         acc = (tau - r * u) / p.inertia                      # eq. 1
@@ -70,16 +72,24 @@ class SimpleModel(AbstractHybridModel):
         f_f = torch.where(spring | (mode == self.PRE), u, torch.zeros_like(u))
         return torch.stack([om_dot, acc], dim=1), Aux(acc, f_f, f_f)
 
+    def is_spring(self, mode):
+        """Rows in the spring-driven state (armed or not)."""
+        return (mode == self.SPRING) | (mode == self.SPRING_UNARMED)
+
     def guards(self, t, x, u, aux, p, mode):
-        spring = mode == self.SPRING
+        spring = self.is_spring(mode)
         neg = torch.full_like(x[:, 0], -1.0)
-        g = [guard_spring_end(x, p), guard_decelerating(x, aux), guard_back_at_stop(x, p)]
-        return torch.stack([torch.where(spring, gi, neg) for gi in g], dim=1)
+        g = [torch.where(spring, guard_spring_end(x, p), neg),
+             torch.where(mode == self.SPRING, guard_decelerating(x, aux), neg),
+             torch.where(spring, guard_back_at_stop(x, p), neg),
+             torch.where(mode == self.SPRING_UNARMED, guard_armed(x), neg)]
+        return torch.stack(g, dim=1)
 
     def transition(self, j, t, x, u, aux, p, mode):
         post = torch.full_like(mode, self.POST)
         none = torch.full_like(mode, -1)
         new_mode = torch.where(j == 2, torch.full_like(mode, self.PRE), post)
+        new_mode = torch.where(j == 3, torch.full_like(mode, self.SPRING), new_mode)
         via = torch.where(j == 0, torch.full_like(mode, self.FREE), none)
         new_x = torch.where((j == 2)[:, None], stop_reset(x, p), x)
         return new_mode, new_x, via

@@ -147,12 +147,14 @@ class _Ctx:
         self.model, self.p, self.profile = model, p, profile
         lo, hi = model.command_limits(p)
         self.lo, self.hi = _tensor(lo, ref), _tensor(hi, ref)
+        self.finite_limits = [v for v in (self.lo, self.hi) if bool(torch.isfinite(v).all())]
 
     def index(self, idx: torch.Tensor) -> "_Ctx":
         out = _Ctx.__new__(_Ctx)
         out.model, out.p, out.profile = self.model, self.p.index(idx), self.profile.index(idx)
         out.lo = self.lo[idx] if self.lo.dim() else self.lo
         out.hi = self.hi[idx] if self.hi.dim() else self.hi
+        out.finite_limits = [v for v in (out.lo, out.hi) if bool(torch.isfinite(v).all())]
         return out
 
     def command(self, t: torch.Tensor) -> torch.Tensor:
@@ -267,7 +269,7 @@ def simulate(
         # ---- pre: jump to the exact release instant
         in_pre = (mode == PRE) & (t < t_end) & ~failed
         if bool(in_pre.any()):
-            t_rel = _release_time(ctx, t)
+            t_rel = _release_time(ctx, t, x)
             released = in_pre & (t_rel <= t_end)
             t = torch.where(released, t_rel, torch.where(in_pre, torch.full_like(t, t_end), t))
             t_release = torch.where(released & torch.isnan(t_release), t, t_release)
@@ -276,6 +278,9 @@ def simulate(
             x, mode = _entry_checks(ctx, t, x, mode, released, log, n_events, max_events)
             k1, aux, u = ctx.evaluate(t, x, mode)
             g0 = None
+            moving_now = released & (mode != POST)
+            peak_T = torch.where(moving_now, torch.maximum(peak_T, aux.tension), peak_T)
+            min_T = torch.where(moving_now, torch.minimum(min_T, aux.tension), min_T)
             record(released, aux, u)
         active = (mode != PRE) & (mode != POST) & (t < t_end) & ~failed
         if not bool(active.any()):
@@ -286,13 +291,17 @@ def simulate(
         if g0 is None:
             g0 = model.guards(t, x, u, aux, p, mode)
         h = torch.minimum(torch.minimum(profile.next_breakpoint(t) - t, t_end - t), torch.full_like(t, dt))
+        for lim in ctx.finite_limits:  # kinks of the clipped command
+            h = torch.minimum(h, profile.next_crossing(lim, t) - t)
         h = torch.minimum(h, _tensor(model.max_step(x, mode, p), t).expand_as(h))
         h = torch.where(active, h.clamp(min=0.0), torch.zeros_like(h))
         vf = lambda tt, xx: ctx.evaluate(tt, xx, mode)[0]  # noqa: E731 - the frozen-mode vector field
         x1 = model.project(stepper.step(vf, t, x, h, k1), mode, p)
         t1 = t + h
         g1, f1, aux1, u1 = ctx.guards(t1, x1, mode)
-        crossed = (g0 < 0) & (g1 >= 0) & active[:, None]
+        # a guard fires when it crosses from < 0 to >= 0, or leaves 0 upward (e.g. a gap that is
+        # exactly closed on entry and closes further)
+        crossed = (((g0 < 0) & (g1 >= 0)) | ((g0 == 0) & (g1 > 0))) & active[:, None]
         bad = active & ~torch.isfinite(x1).all(dim=1)
         if bool(bad.any()):
             if throw:
@@ -383,9 +392,9 @@ def _public_index(model: AbstractHybridModel) -> torch.Tensor:
     return torch.tensor([names.index(n) for n in model.public_names], dtype=torch.long)
 
 
-def _release_time(ctx: _Ctx, t: torch.Tensor) -> torch.Tensor:
+def _release_time(ctx: _Ctx, t: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """First ``t' >= t`` at which the clipped command drops below the model's release level."""
-    level = _tensor(ctx.model.release_level(ctx.p), t).expand_as(t)
+    level = _tensor(ctx.model.release_level(x, ctx.p), t).expand_as(t)
     lo, hi = ctx.lo.expand_as(t), ctx.hi.expand_as(t)
     t_raw = ctx.profile.first_time_below(torch.where(level > hi, hi, level), t)
     inf = torch.full_like(t, math.inf)

@@ -11,7 +11,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sysid import Knots, PolyDecay, RotorModel, SimpleModel, load_params, simulate
+from sysid import Knots, PolyDecay, RotorModel, SimpleModel, load_params
+from sysid.simulator import simulate
 from sysid import mechanics as M
 
 P = load_params()

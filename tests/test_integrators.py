@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from sysid import PolyDecay, RotorModel, load_params, simulate
+from sysid import PolyDecay, RotorModel, load_params
+from sysid.simulator import simulate
 from sysid.integrators import RK4, Euler, Midpoint, hermite
 
 

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import torch
 
-from sysid import Constant, Knots, PolyDecay, RotorModel, SimpleModel, load_params, simulate
+from sysid import Constant, Knots, PolyDecay, RotorModel, SimpleModel, load_params
+from sysid.simulator import simulate
 from sysid import mechanics as M
 
 P = load_params()
@@ -67,7 +68,7 @@ def test_energy_conserved_rotor_lossless_constant_command():
     tr = r.trajectory
     qt = q.as_tensors()
     E = RotorModel().energy(tr.x[0], tr.command[0], qt)
-    taut = tr.valid[0] & (tr.mode[0] == RotorModel.TAUT)
+    taut = tr.valid[0] & RotorModel().is_taut(tr.mode[0])
     assert int(taut.sum()) > 10
     e = E[taut]
     drift = float((e - e[0]).abs().max() / e[0].abs())
@@ -78,7 +79,7 @@ def test_energy_conserved_simple_constant_command():
     u = 3.0
     r = simulate(SimpleModel(), P, Constant([u]), dense=True)
     tr = r.trajectory
-    v = tr.valid[0] & (tr.mode[0] == SimpleModel.SPRING)
+    v = tr.valid[0] & SimpleModel().is_spring(tr.mode[0])
     th, om = tr.x[0, :, 0][v], tr.x[0, :, 1][v]
     d0 = M.flexor_geometry(P.leg.theta0, P).length
     # work of a constant line force: u (d(theta) - d(theta0))
@@ -109,10 +110,10 @@ def _random_rotor_profiles(n=48, seed=0):
 def test_constraint_holds_and_tension_nonnegative():
     res = simulate(RotorModel(), P, _random_rotor_profiles(), dense=True)
     tr = res.trajectory
-    taut = tr.valid & (tr.mode == RotorModel.TAUT)
+    taut = tr.valid & RotorModel().is_taut(tr.mode)
     gap = M.line_gap(tr.x[..., 0], tr.x[..., 2], P)
     assert float(gap[taut].abs().max()) < 1e-9
-    slack = tr.valid & (tr.mode >= RotorModel.FWD) & (tr.mode <= RotorModel.STUCK)
+    slack = tr.valid & RotorModel().is_slack(tr.mode)
     if bool(slack.any()):
         assert float(gap[slack].min()) > -1e-9  # slack means line paid out, gap >= 0
     assert float(tr.tension[tr.valid].min()) >= 0.0
@@ -125,7 +126,7 @@ def test_constraint_holds_and_tension_nonnegative():
 def test_constraint_velocity_consistent_while_taut():
     res = simulate(RotorModel(), P, PolyDecay(3.0, 0.1, 2.0), dense=True)
     tr = res.trajectory
-    taut = tr.valid[0] & (tr.mode[0] == RotorModel.TAUT)
+    taut = tr.valid[0] & RotorModel().is_taut(tr.mode[0])
     th, om, v = tr.x[0, :, 0][taut], tr.x[0, :, 1][taut], tr.x[0, :, 3][taut]
     jt, jx = M.line_jacobian(th, P)
     assert float((jt * om + jx * v).abs().max()) < 1e-9  # J q_dot = 0
@@ -174,10 +175,12 @@ def test_every_rotor_transition_reached():
     assert [m for m, _ in r.modes(0)] == ["pre", "spring_taut", "nospring_taut", "post"]
     assert [m for m, _ in r.modes(1)] == ["pre", "spring_taut", "post"]
     assert float(r.theta_launch[1]) < P.extensor.theta_k and float(r.omega_launch[1]) < 30.0
-    # back at the stop (needs more than 3 N to pull the leg back)
-    q = P.replace(**{"actuator.f_max": 10.0})
-    r = simulate(R(), q, Knots([[3.0, 2.614] + [10.0] * 3 + [0.0] * 36]))
+    # released, comes to rest before arming, held mid-stroke by static friction, released again
+    q = P.replace(**{"actuator.f_max": 10.0, "friction.static": P.friction.coulomb})
+    lv = F_BAL - P.friction.coulomb
+    r = simulate(R(), q, Knots([[lv + 0.2, lv - 0.001] + [10.0] * 3 + [0.0] * 36]), dense=True)
     assert [m for m, _ in r.modes(0)] == ["pre", "spring_taut", "pre", "spring_taut", "nospring_taut", "post"]
+    assert _internal_sequence(r, 0) == [R.PRE, R.TAUT_UNARMED, R.PRE, R.TAUT_UNARMED, R.TAUT, POST]
     # slack line: low friction and damping, rotor pushed ahead
     q = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
                      "leg.arm_inertia": 3e-4})
@@ -187,10 +190,10 @@ def test_every_rotor_transition_reached():
          base + [3.0] * 32]         # slack, rotor stops and reverses, re-tension impact
     r = simulate(R(), q, Knots(k), dense=True)
     assert [m for m, _ in r.modes(0)] == ["pre", "spring_taut", "spring_slack", "free", "post"]
-    assert _internal_sequence(r, 1) == [R.PRE, R.TAUT, R.FWD, R.STUCK, POST]
+    assert _internal_sequence(r, 1) == [R.PRE, R.TAUT_UNARMED, R.TAUT, R.FWD, R.STUCK, POST]
     assert [m for m, _ in r.modes(1)] == ["pre", "spring_taut", "spring_slack", "post"]
     assert float(r.theta_launch[1]) < P.extensor.theta_k  # re-tension impact before the spring's end
-    assert _internal_sequence(r, 2) == [R.PRE, R.TAUT, R.FWD, R.BACK, POST]
+    assert _internal_sequence(r, 2) == [R.PRE, R.TAUT_UNARMED, R.TAUT, R.FWD, R.BACK, POST]
     # unstick: while stuck, push with more than the static friction
     tr = r.trajectory
     stuck_t = tr.t[1][tr.valid[1] & (tr.mode[1] == R.STUCK)]
@@ -201,7 +204,28 @@ def test_every_rotor_transition_reached():
     vals = torch.where(grid > t_s + 0.3 * (t_imp - t_s), torch.full_like(vals, -3.0), vals)
     r2 = simulate(R(), q, Knots(vals[None, :], knot_dt=dt), dense=True)
     seq = _internal_sequence(r2, 0)
-    assert seq[:5] == [R.PRE, R.TAUT, R.FWD, R.STUCK, R.FWD]
+    assert seq[:6] == [R.PRE, R.TAUT_UNARMED, R.TAUT, R.FWD, R.STUCK, R.FWD]
+
+
+def test_leg_at_rest_before_arming_is_held_or_turns_back():
+    """comes_to_rest (guard 8): held if |f_fc - F_hold| <= static, else pulled back (taut_back)."""
+    R = RotorModel()
+    qt = P.replace(**{"actuator.f_max": 10.0}).as_tensors()
+    x = torch.tensor([[0.25, 0.0, 1e-4, 0.0]] * 2, dtype=torch.float64)
+    mode = torch.full((2,), R.TAUT_UNARMED)
+    from sysid.hybrid import hold_force
+    f_hold = float(hold_force(x[:1], qt))
+    u = torch.tensor([f_hold + 0.5 * P.friction.static, f_hold + 1.5 * P.friction.static], dtype=torch.float64)
+    t = torch.zeros(2, dtype=torch.float64)
+    aux = R.flow(t, x, u, qt, mode)[1]
+    new_mode, new_x, _ = R.transition(torch.full((2,), 8), t, x, u, aux, qt, mode)
+    assert new_mode.tolist() == [R.PRE, R.TAUT_BACK]
+    # pulled back, the leg returns to the stop: back_at_stop -> pre at theta0
+    g = R.guards(t, torch.tensor([[P.leg.theta0 - 1e-9, -1.0, 0.0, -0.03]] * 2, dtype=torch.float64), u, aux, qt,
+                 torch.full((2,), R.TAUT_BACK))
+    assert float(g[0, 2]) > 0
+    m2, x2, _ = R.transition(torch.full((2,), 2), t, x, u, aux, qt, torch.full((2,), R.TAUT_BACK))
+    assert m2.tolist() == [R.PRE, R.PRE] and float(x2[0, 0]) == P.leg.theta0 and float(x2[0, 1]) == 0.0
 
 
 def test_retension_impact_conserves_line_momentum():
@@ -228,7 +252,7 @@ def test_launch_rule_decelerating_is_first_zero_of_theta_ddot():
     prof = Knots([[3.0] * 8 + [-3.0] * 2 + [3.0] * 31])
     r = simulate(RotorModel(), P, prof, dense=True)
     tr = r.trajectory
-    v = tr.valid[0] & (tr.mode[0] == RotorModel.TAUT)
+    v = tr.valid[0] & RotorModel().is_taut(tr.mode[0])
     th, om = tr.x[0, :, 0][v], tr.x[0, :, 1][v]
     t = tr.t[0][v]
     acc = RotorModel().flow(t, tr.x[0][v], tr.command[0][v], P.as_tensors(), tr.mode[0][v])[1].theta_ddot

@@ -1,0 +1,192 @@
+"""Shared plumbing of the project's command-line tools.
+
+Every CLI of the project follows one contract for bad input: exit status 2 and exactly
+one line on stderr naming the problem (``error: --poly: t_d must be > 0, got -1``), no
+traceback and no partial output files. This module provides the pieces:
+
+* :class:`ArgumentParser`: an :class:`argparse.ArgumentParser` whose ``error()`` prints one
+  line and exits 2, and which reads numeric-looking tokens such as ``-1e-3`` or ``-3,3``
+  as values rather than as unknown options;
+* :func:`run_cli`: runs ``main(argv)`` and turns the project's user errors
+  (:class:`~sysid.ConfigError`, :class:`~sysid.InputError`, :class:`~sysid.SimulationError`)
+  and argparse errors into that one line and exit status 2;
+* :class:`AtomicOutputs`: stages output files as temporary files in their target folders and
+  moves them into place together (``os.replace``) only once all of them were written;
+* small parsers for numbers that name the option in their error (:func:`parse_float`).
+
+Example
+-------
+>>> def main(argv=None):                                  # doctest: +SKIP
+...     args = ArgumentParser(prog="python -m sysid.tool").parse_args(argv)
+...     ...
+>>> if __name__ == "__main__":                            # doctest: +SKIP
+...     run_cli(main)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import sys
+import tempfile
+from pathlib import Path
+from typing import Callable, NoReturn, Optional, Sequence, Union
+
+from ._errors import ConfigError, InputError, SimulationError
+
+__all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "AtomicOutputs", "USAGE_ERROR"]
+
+USAGE_ERROR = 2  # exit status of every bad-input failure
+
+# A token that starts with '-' but is a value: a number (-1, -.5, -1e-3, -inf, -nan) or a
+# comma-separated list that starts with one (-3,3,...). No option of ours starts like this.
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+def one_line(message: object) -> str:
+    """``message`` as a single line (newlines and the whitespace around them become one space)."""
+    return re.sub(r"\s*[\r\n]+\s*", " ", str(message)).strip()
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An argparse parser for the project's contract: errors are one line and exit status 2.
+
+    ``--help`` and ``--version`` behave as usual (exit 0). Tokens that look like negative
+    numbers, or lists of numbers, are taken as option values (``--poly -1 2``,
+    ``--knots -3,3``), so that the value checks can name the problem.
+    """
+
+    def error(self, message: str) -> NoReturn:  # noqa: D102 - argparse hook
+        self.exit(USAGE_ERROR, f"error: {one_line(message)}\n")
+
+    def _parse_optional(self, arg_string):  # argparse hook: is this token an option?
+        if _NEGATIVE_VALUE.match(arg_string):
+            return None
+        return super()._parse_optional(arg_string)
+
+
+def run_cli(main: Callable[[Optional[Sequence[str]]], Optional[int]], argv: Optional[Sequence[str]] = None) -> NoReturn:
+    """Run ``main(argv)`` and exit with its status, reporting user errors on one line.
+
+    Parameters
+    ----------
+    main
+        The tool's entry point; returns an exit status (``None`` means 0).
+    argv
+        Arguments without the program name (default: ``sys.argv[1:]``).
+
+    Notes
+    -----
+    :class:`~sysid.ConfigError`, :class:`~sysid.InputError`, :class:`~sysid.SimulationError`,
+    :class:`argparse.ArgumentError` and :class:`argparse.ArgumentTypeError` become
+    ``error: <message>`` on stderr and exit status 2. Any other exception is a bug and keeps
+    its traceback.
+    """
+    try:
+        status = main(argv)
+    except (ConfigError, InputError, SimulationError, argparse.ArgumentError, argparse.ArgumentTypeError) as exc:
+        sys.stderr.write(f"error: {one_line(exc)}\n")
+        sys.stderr.flush()
+        sys.exit(USAGE_ERROR)
+    except KeyboardInterrupt:
+        sys.stderr.write("error: interrupted\n")
+        sys.exit(130)
+    sys.exit(int(status or 0))
+
+
+def parse_float(text: str, what: str) -> float:
+    """``text`` as a finite float, or :class:`~sysid.InputError` naming ``what``.
+
+    >>> parse_float("1e-3", "--poly: t_d")
+    0.001
+    """
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise InputError(f"{what} must be finite, got {text!r}")
+    return value
+
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+class AtomicOutputs:
+    """Write several output files all-or-nothing.
+
+    ``stage(path, write)`` calls ``write(tmp_path)`` on a temporary file in ``path``'s folder
+    (created if missing); :meth:`commit` then moves every staged file into place with
+    :func:`os.replace`. If a ``write`` fails, or the block is left by an exception, the
+    temporary files are removed and no target is touched. Use as a context manager::
+
+        with AtomicOutputs() as out:
+            out.stage("out/a.csv", lambda tmp: tmp.write_text(text))
+            out.stage("out/a.png", lambda tmp: fig.savefig(tmp, format="png"))
+        # both files now exist, or neither changed
+
+    ``OSError`` while writing becomes :class:`~sysid.InputError` naming the target.
+    """
+
+    def __init__(self) -> None:
+        self._staged: list[tuple[Path, Path]] = []
+
+    def stage(self, path: PathLike, write: Callable[[Path], object], what: str = "output") -> None:
+        """Write ``path``'s new content to a temporary file next to it (see the class notes)."""
+        target = Path(path)
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+            os.close(fd)
+        except OSError as exc:
+            raise InputError(f"{what}: cannot write {str(target)!r} ({exc.strerror or exc})") from None
+        tmp = Path(tmp_name)
+        self._staged.append((tmp, target))
+        try:
+            write(tmp)
+        except OSError as exc:
+            self.discard()
+            raise InputError(f"{what}: cannot write {str(target)!r} ({exc.strerror or exc})") from None
+        except BaseException:
+            self.discard()
+            raise
+
+    def commit(self) -> list[Path]:
+        """Move every staged file into place; returns the targets."""
+        done = []
+        try:
+            for tmp, target in self._staged:
+                os.chmod(tmp, 0o666 & ~_umask())
+                os.replace(tmp, target)
+                done.append(target)
+        except OSError as exc:
+            self.discard()
+            raise InputError(f"output: cannot write {str(target)!r} ({exc.strerror or exc})") from None
+        self._staged = []
+        return done
+
+    def discard(self) -> None:
+        """Remove the staged temporary files (targets are left as they were)."""
+        for tmp, _ in self._staged:
+            try:
+                tmp.unlink()
+            except FileNotFoundError:
+                pass
+        self._staged = []
+
+    def __enter__(self) -> "AtomicOutputs":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
