@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["AbstractFriction", "CoulombFriction", "StribeckFriction", "friction_law"]
+__all__ = ["AbstractFriction", "CoulombFriction", "StribeckFriction", "friction_law", "friction_law_names",
+           "register_friction_law"]
 
 
 class AbstractFriction(ABC):
@@ -67,9 +68,25 @@ class StribeckFriction(AbstractFriction):
         return (fr.static - fr.coulomb) * math.sqrt(2.0 / math.e) / fr.stribeck_velocity
 
 
-_LAWS = {"coulomb": CoulombFriction(), "stribeck": StribeckFriction()}
+_LAWS: dict[str, AbstractFriction] = {"coulomb": CoulombFriction(), "stribeck": StribeckFriction()}
 
 
 def friction_law(p) -> AbstractFriction:
     """The friction law named by ``p.friction.law``."""
     return _LAWS[p.friction.law]
+
+
+def friction_law_names() -> tuple[str, ...]:
+    """Names accepted for ``friction.law`` (the built-in laws plus registered ones)."""
+    return tuple(_LAWS)
+
+
+def register_friction_law(law: AbstractFriction) -> None:
+    """Make ``law`` selectable as ``friction.law: <law.name>`` (e.g. a rig's own low-speed law).
+
+    A law uses only the ``friction`` group's keys (``coulomb``, ``static``,
+    ``stribeck_velocity``); registering an existing name replaces it.
+    """
+    if not isinstance(law, AbstractFriction):
+        raise TypeError(f"register_friction_law: expected an AbstractFriction, got {type(law).__name__}")
+    _LAWS[law.name] = law

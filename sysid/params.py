@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 Scalar = Union[float, torch.Tensor]
-FRICTION_LAWS = ("coulomb", "stribeck")
+FRICTION_LAWS = ("coulomb", "stribeck")  # built-in; see sysid.friction.register_friction_law
 
 
 def _f(unit: str, doc: str, check: str = "any") -> Any:
@@ -236,9 +236,11 @@ class CatapultParams:
                 if bad_pos:
                     what = "positive" if check == "positive" else "non-negative"
                     raise ConfigError(f"{source}: '{gname}.{f.name}' must be {what} ({f.metadata['unit']}), got {_float_value(v)!r}")
-        if self.friction.law not in FRICTION_LAWS:
+        from .friction import friction_law_names  # local import: friction is a leaf module
+
+        if self.friction.law not in friction_law_names():
             raise ConfigError(
-                f"{source}: 'friction.law' must be one of {', '.join(FRICTION_LAWS)}, got {self.friction.law!r}"
+                f"{source}: 'friction.law' must be one of {', '.join(friction_law_names())}, got {self.friction.law!r}"
             )
         if _float_value(self.friction.static) < _float_value(self.friction.coulomb) - 1e-15:
             raise ConfigError(f"{source}: 'friction.static' must be >= 'friction.coulomb'")
@@ -315,7 +317,7 @@ class CatapultParams:
 def _coerce(value: Any, f: dataclasses.Field, dotted: str, source: str) -> Any:
     if f.metadata["check"] == "law":
         if not isinstance(value, str):
-            raise ConfigError(f"{source}: '{dotted}' must be a string ({', '.join(FRICTION_LAWS)})")
+            raise ConfigError(f"{source}: '{dotted}' must be a string (a friction law name, e.g. {', '.join(FRICTION_LAWS)})")
         return value.strip().lower()
     if isinstance(value, bool):
         raise ConfigError(f"{source}: '{dotted}' must be a number, got {value!r}")
