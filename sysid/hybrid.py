@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from typing import Any, NamedTuple
+from dataclasses import dataclass
+from typing import Any, Callable, NamedTuple
 
 import torch
 
@@ -32,6 +33,7 @@ from . import mechanics
 
 __all__ = [
     "Aux",
+    "Guard",
     "AbstractHybridModel",
     "ARM_OMEGA",
     "guard_spring_end",
@@ -58,6 +60,20 @@ class Aux(NamedTuple):
     delivered: torch.Tensor
 
 
+@dataclass(frozen=True)
+class Guard:
+    """A signed guard: fires when ``fn`` rises through 0 while the row is in one of ``modes``.
+
+    ``fn(t, x, u, aux, p, mode) -> (rows,)``; ``needs_aux`` says whether it reads the flow's
+    :class:`Aux` (tension, acceleration): the others are evaluated without a flow call.
+    """
+
+    name: str
+    modes: tuple[int, ...]
+    fn: Callable[..., torch.Tensor]
+    needs_aux: bool = False
+
+
 class AbstractHybridModel(ABC):
     """Interface of a hybrid catapult model, consumed by :func:`sysid.simulator.simulate`.
 
@@ -71,8 +87,8 @@ class AbstractHybridModel(ABC):
         Internal modes; index 0 is ``pre``, the last is ``post``.
     public_names : tuple of str
         Public state name (shared/PHYSICS.md) of each internal mode.
-    guard_names : tuple of str
-        One name per guard column.
+    guard_specs : tuple of Guard
+        One :class:`Guard` per guard column (``guard_names`` lists their names).
     release_mode : int
         Mode entered when ``pre`` releases.
     """
@@ -81,7 +97,6 @@ class AbstractHybridModel(ABC):
     state_names: tuple[str, ...]
     mode_names: tuple[str, ...]
     public_names: tuple[str, ...]
-    guard_names: tuple[str, ...]
     release_mode: int
     PRE = 0
 
@@ -119,9 +134,34 @@ class AbstractHybridModel(ABC):
         """Vector field of each row's mode: ``x_dot`` ``(batch, n_state)`` and :class:`Aux`."""
 
     # -- discrete part --------------------------------------------------------------
-    @abstractmethod
+    guard_specs: tuple[Guard, ...]
+
+    @property
+    def guard_names(self) -> tuple[str, ...]:
+        return tuple(g.name for g in self.guard_specs)
+
+    def _active(self, j: int, mode: torch.Tensor) -> torch.Tensor:
+        """Rows whose mode activates guard ``j`` (a lookup in a per-device table)."""
+        cache = self.__dict__.setdefault("_active_tables", {})
+        table = cache.get(mode.device)
+        if table is None:
+            table = torch.zeros(len(self.guard_specs), len(self.mode_names), dtype=torch.bool, device=mode.device)
+            for k, g in enumerate(self.guard_specs):
+                table[k, list(g.modes)] = True
+            cache[mode.device] = table
+        return table[j][mode]
+
     def guards(self, t: torch.Tensor, x: torch.Tensor, u: torch.Tensor, aux: Aux, p, mode: torch.Tensor) -> torch.Tensor:
         """Guard values ``(batch, n_guards)``; ``-1`` where a guard is inactive."""
+        neg = torch.full_like(x[:, 0], -1.0)
+        cols = [torch.where(self._active(j, mode), g.fn(t, x, u, aux, p, mode), neg) for j, g in enumerate(self.guard_specs)]
+        return torch.stack(cols, dim=1)
+
+    def guard_value(self, j: int, t: torch.Tensor, x: torch.Tensor, u: torch.Tensor, p, mode: torch.Tensor) -> torch.Tensor:
+        """Guard ``j`` alone (``-1`` where inactive), with a flow call only if it needs :class:`Aux`."""
+        g = self.guard_specs[j]
+        aux = self.flow(t, x, u, p, mode)[1] if g.needs_aux else None
+        return torch.where(self._active(j, mode), g.fn(t, x, u, aux, p, mode), torch.full_like(x[:, 0], -1.0))
 
     @abstractmethod
     def transition(self, j: torch.Tensor, t: torch.Tensor, x: torch.Tensor, u: torch.Tensor, aux: Aux, p,

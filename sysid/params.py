@@ -13,7 +13,6 @@ physical parameter flow through such tensors.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -256,24 +255,36 @@ class CatapultParams:
     # ------------------------------------------------------------------ derived values
     # Derived constants are cached per instance (the instance is immutable; a simulation
     # converts its parameters with as_tensors() once, so a cache never outlives one graph).
-    @functools.cached_property
+    # A plain attribute cache (no functools.cached_property: its lock breaks torch.compile graphs).
+    def _cached(self, name: str, fn):
+        d = self.__dict__
+        if name not in d:
+            object.__setattr__(self, name, fn())
+        return d[name]
+
+    @property
     def inertia(self) -> Scalar:
         """Leg inertia about the knee, ``I = I_arm + m_p r_p^2`` [kg m^2]."""
-        return self.leg.arm_inertia + self.leg.projectile_mass * self.leg.projectile_radius**2
+        return self._cached("_inertia", lambda: self.leg.arm_inertia + self.leg.projectile_mass * self.leg.projectile_radius**2)
 
-    @functools.cached_property
+    @property
     def spring_rest_length(self) -> Scalar:
         """Spring length at its preload length, ``s(theta_k)`` [m]."""
         from . import mechanics
 
-        return mechanics.spring_geometry(self.extensor.theta_k, self).length
+        return self._cached("_spring_rest", lambda: mechanics.spring_geometry(self.extensor.theta_k, self).length)
 
-    @functools.cached_property
+    @property
     def flexor_rest_length(self) -> Scalar:
         """Flexor segment length at rest, ``d(theta0)`` [m]."""
         from . import mechanics
 
-        return mechanics.flexor_geometry(self.leg.theta0, self).length
+        return self._cached("_flexor_rest", lambda: mechanics.flexor_geometry(self.leg.theta0, self).length)
+
+    def _warm(self) -> "CatapultParams":
+        """Fill the derived-constant cache (before a compiled region reads it)."""
+        self.inertia, self.spring_rest_length, self.flexor_rest_length  # noqa: B018
+        return self
 
     def as_tensors(self, dtype: torch.dtype = torch.float64, device: Union[str, torch.device, None] = None) -> "CatapultParams":
         """Copy whose numeric fields are tensors of ``dtype`` on ``device``.
@@ -294,7 +305,7 @@ class CatapultParams:
                 else:
                     kw[f.name] = torch.tensor(float(v), dtype=dtype, device=device)
             groups[gname] = type(grp)(**kw)
-        return CatapultParams(**groups)
+        return CatapultParams(**groups)._warm()
 
     def index(self, idx: torch.Tensor) -> "CatapultParams":
         """Rows ``idx`` of a batched parameter set (0-d fields are kept as they are)."""
@@ -306,7 +317,7 @@ class CatapultParams:
                 v = getattr(grp, f.name)
                 kw[f.name] = v[idx] if (_is_tensor(v) and v.dim() > 0) else v
             groups[gname] = type(grp)(**kw)
-        return CatapultParams(**groups)
+        return CatapultParams(**groups)._warm()
 
     @staticmethod
     def names() -> list[str]:

@@ -55,10 +55,13 @@ import torch
 
 from . import mechanics
 from .friction import friction_law
-from .hybrid import (Aux, AbstractHybridModel, guard_armed, guard_back_at_stop, guard_decelerating,
+from .hybrid import (Aux, AbstractHybridModel, Guard, guard_armed, guard_back_at_stop, guard_decelerating,
                      guard_spring_end, hold_force, stop_reset)
 
 __all__ = ["RotorModel", "line_tension"]
+
+# internal mode numbers (RotorModel.mode_names)
+_TAUT_UNARMED, _TAUT, _TAUT_BACK, _FWD, _BACK, _STUCK, _NOSPRING_TAUT, _FREE = 1, 2, 3, 4, 5, 6, 7, 8
 
 
 def line_tension(theta, theta_dot, x_dot, u, p, tau=None, geo=None, sigma=1.0):
@@ -96,10 +99,25 @@ class RotorModel(AbstractHybridModel):
                   "nospring_taut", "free", "post")
     public_names = ("pre", "spring_taut", "spring_taut", "spring_taut", "spring_slack", "spring_slack",
                     "spring_slack", "nospring_taut", "free", "post")
-    guard_names = ("spring_end", "decelerating", "back_at_stop", "slack", "retension", "rotor_stop", "rotor_unstick",
-                   "armed", "comes_to_rest")
     release_mode = 1
-    TAUT_UNARMED, TAUT, TAUT_BACK, FWD, BACK, STUCK, NOSPRING_TAUT, FREE = 1, 2, 3, 4, 5, 6, 7, 8
+    TAUT_UNARMED, TAUT, TAUT_BACK, FWD, BACK, STUCK = _TAUT_UNARMED, _TAUT, _TAUT_BACK, _FWD, _BACK, _STUCK
+    NOSPRING_TAUT, FREE = _NOSPRING_TAUT, _FREE
+    _TAUT_MODES = (_TAUT_UNARMED, _TAUT, _TAUT_BACK)
+    _SLACK_MODES = (_FWD, _BACK, _STUCK)
+    guard_specs = (
+        Guard("spring_end", _TAUT_MODES + _SLACK_MODES, lambda t, x, u, a, p, m: guard_spring_end(x, p)),
+        Guard("decelerating", (_TAUT,), lambda t, x, u, a, p, m: guard_decelerating(x, a), needs_aux=True),
+        Guard("back_at_stop", _TAUT_MODES, lambda t, x, u, a, p, m: guard_back_at_stop(x, p)),
+        Guard("slack", _TAUT_MODES, lambda t, x, u, a, p, m: -a.tension, needs_aux=True),           # T = 0
+        Guard("retension", _SLACK_MODES, lambda t, x, u, a, p, m: -mechanics.line_gap(x[:, 0], x[:, 2], p)),
+        # the sliding rotor stops: -x_dot (sliding toward the lump) or +x_dot (sliding back)
+        Guard("rotor_stop", (_FWD, _BACK), lambda t, x, u, a, p, m: torch.where(m == _BACK, x[:, 3], -x[:, 3])),
+        Guard("rotor_unstick", (_STUCK,), lambda t, x, u, a, p, m: u.abs() - friction_law(p).static(p)),
+        Guard("armed", (_TAUT_UNARMED,), lambda t, x, u, a, p, m: guard_armed(x)),
+        # before arming the leg may come to rest with the rotor (x_dot through 0)
+        Guard("comes_to_rest", (_TAUT_UNARMED, _TAUT_BACK),
+              lambda t, x, u, a, p, m: torch.where(m == _TAUT_BACK, x[:, 3], -x[:, 3])),
+    )
 
     def command_limits(self, p):
         return -p.actuator.f_max, p.actuator.f_max
@@ -131,35 +149,22 @@ class RotorModel(AbstractHybridModel):
         sigma_t = torch.where(mode == self.TAUT_BACK, -1.0, 1.0).to(th.dtype)
         tension, acc_t = line_tension(th, om, v, u, p, tau, geo, sigma_t)
         xacc_t = geo.d1 * acc_t + geo.d2 * om * om                               # x_ddot = r theta_ddot + r' theta_dot^2
-        # slack: free leg, free rotor sliding in direction sigma (0: stuck)
-        sigma = torch.where(mode == self.FWD, 1.0, torch.where(mode == self.BACK, -1.0, 0.0)).to(th.dtype)
-        acc_s = tau / p.inertia
-        f_rotor = -u - sigma * friction_law(p).kinetic(v, p) - p.actuator.damping * v
-        xacc_s = torch.where(mode == self.STUCK, zero, f_rotor / p.actuator.mass)
-        acc = torch.where(taut, acc_t, torch.where(slack, acc_s, zero))
-        xacc = torch.where(taut, xacc_t, torch.where(slack, xacc_s, zero))
+        if torch.compiler.is_compiling() or bool(slack.any()):  # skip the slack flow when no row is slack
+            # slack: free leg, free rotor sliding in direction sigma (0: stuck)
+            sigma = torch.where(mode == self.FWD, 1.0, torch.where(mode == self.BACK, -1.0, 0.0)).to(th.dtype)
+            acc_s = tau / p.inertia
+            f_rotor = -u - sigma * friction_law(p).kinetic(v, p) - p.actuator.damping * v
+            xacc_s = torch.where(mode == self.STUCK, zero, f_rotor / p.actuator.mass)
+            acc = torch.where(taut, acc_t, torch.where(slack, acc_s, zero))
+            xacc = torch.where(taut, xacc_t, torch.where(slack, xacc_s, zero))
+        else:
+            acc = torch.where(taut, acc_t, zero)
+            xacc = torch.where(taut, xacc_t, zero)
         moving = taut | slack
         om_dot = torch.where(moving, om, zero)
         v_dot = torch.where(moving, v, zero)
         tension = torch.where(taut, tension, zero)
         return torch.stack([om_dot, acc, v_dot, xacc], dim=1), Aux(acc, tension, tension)
-
-    def guards(self, t, x, u, aux, p, mode):
-        taut = self.is_taut(mode)
-        slack = self.is_slack(mode)
-        neg = torch.full_like(x[:, 0], -1.0)
-        v = x[:, 3]
-        g_end = torch.where(taut | slack, guard_spring_end(x, p), neg)
-        g_dec = torch.where(mode == self.TAUT, guard_decelerating(x, aux), neg)
-        g_arm = torch.where(mode == self.TAUT_UNARMED, guard_armed(x), neg)
-        g_stop = torch.where(taut, guard_back_at_stop(x, p), neg)
-        g_slack = torch.where(taut, -aux.tension, neg)
-        g_ret = torch.where(slack, -mechanics.line_gap(x[:, 0], x[:, 2], p), neg)
-        g_rstop = torch.where(mode == self.FWD, -v, torch.where(mode == self.BACK, v, neg))
-        g_unstick = torch.where(mode == self.STUCK, u.abs() - friction_law(p).static(p), neg)
-        # before arming, the leg may stop and turn back with the rotor (x_dot through 0)
-        g_rest = torch.where(mode == self.TAUT_UNARMED, -v, torch.where(mode == self.TAUT_BACK, v, neg))
-        return torch.stack([g_end, g_dec, g_stop, g_slack, g_ret, g_rstop, g_unstick, g_arm, g_rest], dim=1)
 
     def transition(self, j, t, x, u, aux, p, mode):
         full = lambda m: torch.full_like(mode, m)  # noqa: E731

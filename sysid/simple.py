@@ -28,10 +28,12 @@ import math
 import torch
 
 from . import mechanics
-from .hybrid import (Aux, AbstractHybridModel, guard_armed, guard_back_at_stop, guard_decelerating,
+from .hybrid import (Aux, AbstractHybridModel, Guard, guard_armed, guard_back_at_stop, guard_decelerating,
                      guard_spring_end, hold_force, stop_reset)
 
 __all__ = ["SimpleModel"]
+
+_SPRING_UNARMED, _SPRING, _FREE = 1, 2, 3  # internal mode numbers (SimpleModel.mode_names)
 
 
 class SimpleModel(AbstractHybridModel):
@@ -41,9 +43,14 @@ class SimpleModel(AbstractHybridModel):
     state_names = ("theta", "theta_dot")
     mode_names = ("pre", "spring_unarmed", "spring", "free", "post")
     public_names = ("pre", "spring", "spring", "free", "post")
-    guard_names = ("spring_end", "decelerating", "back_at_stop", "armed")
     release_mode = 1
-    SPRING_UNARMED, SPRING, FREE = 1, 2, 3
+    SPRING_UNARMED, SPRING, FREE = _SPRING_UNARMED, _SPRING, _FREE
+    guard_specs = (
+        Guard("spring_end", (_SPRING_UNARMED, _SPRING), lambda t, x, u, a, p, m: guard_spring_end(x, p)),
+        Guard("decelerating", (_SPRING,), lambda t, x, u, a, p, m: guard_decelerating(x, a), needs_aux=True),
+        Guard("back_at_stop", (_SPRING_UNARMED, _SPRING), lambda t, x, u, a, p, m: guard_back_at_stop(x, p)),
+        Guard("armed", (_SPRING_UNARMED,), lambda t, x, u, a, p, m: guard_armed(x)),
+    )
 
     def __init__(self, limit_force: bool = False):
         self.limit_force = bool(limit_force)
@@ -75,15 +82,6 @@ class SimpleModel(AbstractHybridModel):
     def is_spring(self, mode):
         """Rows in the spring-driven state (armed or not)."""
         return (mode == self.SPRING) | (mode == self.SPRING_UNARMED)
-
-    def guards(self, t, x, u, aux, p, mode):
-        spring = self.is_spring(mode)
-        neg = torch.full_like(x[:, 0], -1.0)
-        g = [torch.where(spring, guard_spring_end(x, p), neg),
-             torch.where(mode == self.SPRING, guard_decelerating(x, aux), neg),
-             torch.where(spring, guard_back_at_stop(x, p), neg),
-             torch.where(mode == self.SPRING_UNARMED, guard_armed(x), neg)]
-        return torch.stack(g, dim=1)
 
     def transition(self, j, t, x, u, aux, p, mode):
         post = torch.full_like(mode, self.POST)

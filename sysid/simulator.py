@@ -181,6 +181,7 @@ def simulate(
     dense: bool = False,
     max_events: int = 32,
     throw: bool = True,
+    compile: bool = False,
 ) -> SimResult:
     """Simulate ``profile.batch`` launches of ``model``.
 
@@ -206,6 +207,10 @@ def simulate(
     throw
         Raise :class:`SimulationError` on a row that hits the event limit or goes non-finite;
         otherwise such rows are reported as not launched.
+    compile
+        Run the per-step hot path (step, flows, guards) through :func:`torch.compile` as one
+        fused graph. The first call compiles (tens of seconds on a small CPU); afterwards a
+        step at batch 1024 is several times faster. Results equal the eager path to round-off.
 
     Returns
     -------
@@ -214,6 +219,7 @@ def simulate(
     if not (dt > 0 and math.isfinite(dt)):
         raise SimulationError(f"simulate: dt must be a positive number, got {dt!r}")
     stepper = stepper or RK4()
+    step_fn = _step_function(compile)
     ref = _profile_ref(profile)
     B = profile.batch
     p = params.as_tensors(dtype=ref.dtype, device=ref.device)
@@ -253,6 +259,8 @@ def simulate(
 
     lo_raw, hi_raw = profile.bounds()
     clipped = (lo_raw < ctx.lo) | (hi_raw > ctx.hi)
+    if not bool(clipped.any()):
+        ctx.finite_limits = []  # the clipped command has no kinks beyond the profile's breakpoints
 
     traj: list[tuple] = []
 
@@ -290,18 +298,7 @@ def simulate(
             raise SimulationError(f"simulate: step limit {max_steps} reached (t_end={t_end}, dt={dt})")
         if g0 is None:
             g0 = model.guards(t, x, u, aux, p, mode)
-        h = torch.minimum(torch.minimum(profile.next_breakpoint(t) - t, t_end - t), torch.full_like(t, dt))
-        for lim in ctx.finite_limits:  # kinks of the clipped command
-            h = torch.minimum(h, profile.next_crossing(lim, t) - t)
-        h = torch.minimum(h, _tensor(model.max_step(x, mode, p), t).expand_as(h))
-        h = torch.where(active, h.clamp(min=0.0), torch.zeros_like(h))
-        vf = lambda tt, xx: ctx.evaluate(tt, xx, mode)[0]  # noqa: E731 - the frozen-mode vector field
-        x1 = model.project(stepper.step(vf, t, x, h, k1), mode, p)
-        t1 = t + h
-        g1, f1, aux1, u1 = ctx.guards(t1, x1, mode)
-        # a guard fires when it crosses from < 0 to >= 0, or leaves 0 upward (e.g. a gap that is
-        # exactly closed on entry and closes further)
-        crossed = (((g0 < 0) & (g1 >= 0)) | ((g0 == 0) & (g1 > 0))) & active[:, None]
+        x1, t1, h, f1, aux1, u1, g1, crossed = step_fn(model, stepper, ctx, t, x, k1, g0, mode, active, t_end, dt)
         bad = active & ~torch.isfinite(x1).all(dim=1)
         if bool(bad.any()):
             if throw:
@@ -343,8 +340,13 @@ def simulate(
                 if throw:
                     raise SimulationError(f"simulate: more than {max_events} hybrid transitions in row {int(over.nonzero()[0])} (chattering?)")
                 failed = failed | over
-            k1, aux, u = ctx.evaluate(t, x, mode)
-            g0 = None
+            # refresh the cached flow and guards of the event rows only
+            sub = ctx.index(rows)
+            g_r, k_r, aux_r, u_r = sub.guards(t[rows], x[rows], mode[rows])
+            k1 = f1.index_put((rows,), k_r)
+            aux = Aux(*(a.index_put((rows,), ar) for a, ar in zip(aux1, aux_r)))
+            u = u1.index_put((rows,), u_r)
+            g0 = g1.index_put((rows,), g_r)
         peak_T = torch.where(moving, torch.maximum(peak_T, T_now), peak_T)
         min_T = torch.where(moving, torch.minimum(min_T, T_now), min_T)
         record(active, aux, u)
@@ -371,6 +373,43 @@ def simulate(
 
 
 # ----------------------------------------------------------------------------- helpers
+def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: float):
+    """One step of every active row (the hot path; compiled as one graph with ``compile=True``).
+
+    The step ends at ``dt``, the profile's next breakpoint, a kink of the clipped command, the
+    horizon, or the model's stability limit, whichever comes first. Returns the end state,
+    time, step, flow, :class:`Aux`, command and guards at the end, and the rows x guards
+    that crossed during the step.
+    """
+    profile, p = ctx.profile, ctx.p
+    h = torch.minimum(torch.minimum(profile.next_breakpoint(t) - t, t_end - t), torch.full_like(t, dt))
+    for lim in ctx.finite_limits:  # kinks of the clipped command
+        h = torch.minimum(h, profile.next_crossing(lim, t) - t)
+    h = torch.minimum(h, _tensor(model.max_step(x, mode, p), t).expand_as(h))
+    h = torch.where(active, h.clamp(min=0.0), torch.zeros_like(h))
+    vf = lambda tt, xx: ctx.evaluate(tt, xx, mode)[0]  # noqa: E731 - the frozen-mode vector field
+    x1 = model.project(stepper.step(vf, t, x, h, k1), mode, p)
+    t1 = t + h
+    g1, f1, aux1, u1 = ctx.guards(t1, x1, mode)
+    # a guard fires when it crosses from < 0 to >= 0, or leaves 0 upward (e.g. a gap that is
+    # exactly closed on entry and closes further)
+    crossed = (((g0 < 0) & (g1 >= 0)) | ((g0 == 0) & (g1 > 0))) & active[:, None]
+    return x1, t1, h, f1, aux1, u1, g1, crossed
+
+
+_COMPILED_STEP = None
+
+
+def _step_function(compile: bool):
+    """The eager step, or its ``torch.compile`` d version (compiled once per process, dynamic shapes)."""
+    global _COMPILED_STEP
+    if not compile:
+        return _step
+    if _COMPILED_STEP is None:
+        _COMPILED_STEP = torch.compile(_step, dynamic=True)
+    return _COMPILED_STEP
+
+
 def _profile_ref(profile: AbstractProfile) -> torch.Tensor:
     for name in ("values", "f0", "f"):
         v = getattr(profile, name, None)
@@ -402,19 +441,26 @@ def _release_time(ctx: _Ctx, t: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
 
 
 def _entry_checks(ctx, t, x, mode, rows, log, n_events, max_events, passes: int = 4):
-    """Fire guards that already hold (``g > 0``) on entry to a new mode (e.g. slack at release)."""
+    """Fire guards that already hold (``g > 0``) on entry to a new mode (e.g. slack at release).
+
+    Works on the rows of the boolean mask ``rows`` only.
+    """
     model = ctx.model
+    r = rows.nonzero().squeeze(1)
     for _ in range(passes):
-        if not bool(rows.any()):
+        if r.numel() == 0:
             break
-        g, _, aux, u = ctx.guards(t, x, mode)
-        fire = (g > 0) & rows[:, None] & (mode != model.POST)[:, None] & (mode != model.PRE)[:, None]
-        if not bool(fire.any()):
-            break
-        r = fire.any(dim=1).nonzero().squeeze(1)
-        j = torch.argmax(fire[r].to(torch.int8), dim=1)
         sub = ctx.index(r)
-        new_m, new_x, via = model.transition(j, t[r], x[r], u[r], Aux(*(a[r] for a in aux)), sub.p, mode[r])
+        tr, xr, mr = t[r], x[r], mode[r]
+        g, _, aux, u = sub.guards(tr, xr, mr)
+        fire = (g > 0) & (mr != model.POST)[:, None] & (mr != model.PRE)[:, None]
+        hit = fire.any(dim=1)
+        if not bool(hit.any()):
+            break
+        k = hit.nonzero().squeeze(1)
+        r = r[k]
+        j = torch.argmax(fire[k].to(torch.int8), dim=1)
+        new_m, new_x, via = model.transition(j, tr[k], xr[k], u[k], Aux(*(a[k] for a in aux)), sub.p.index(k), mr[k])
         via_full = torch.full_like(mode, -1).index_put((r,), via)
         sel = torch.zeros_like(rows)
         sel[r] = True
@@ -422,7 +468,6 @@ def _entry_checks(ctx, t, x, mode, rows, log, n_events, max_events, passes: int 
         x = x.index_put((r,), new_x)
         log(sel & (via_full >= 0), via_full, t)
         log(sel, mode, t)
-        rows = sel
     return x, mode
 
 
@@ -438,11 +483,17 @@ def _locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g1, crossed):
     R, G = crossed[rows].shape
     cr = crossed[rows]
 
-    def g_at(s, j_sel, keep_graph):
+    model = ctx.model
+
+    def g_at(s, j):
+        """Guard ``j`` (an int, or a per-row tensor) on the step's interpolant at fractions ``s``."""
         xs = hermite(x0r, f0r, x1r, f1r, hr, s)
         ts = t0 + s * hr
-        g, _, aux, _ = sub.guards(ts, xs, mr)
-        return g.gather(1, j_sel[:, None]).squeeze(1), xs, aux
+        us = sub.command(ts)
+        if isinstance(j, int):
+            return model.guard_value(j, ts, xs, us, sub.p, mr)
+        g = torch.stack([model.guard_value(k, ts, xs, us, sub.p, mr) for k in range(G)], dim=1)
+        return g.gather(1, j[:, None]).squeeze(1)
 
     s_best = torch.full((R,), math.inf, dtype=t.dtype, device=t.device)
     j_best = torch.zeros(R, dtype=torch.long, device=t.device)
@@ -461,7 +512,7 @@ def _locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g1, crossed):
                 denom = gb - ga
                 s = torch.where(denom > 0, (a * gb - b * ga) / torch.where(denom > 0, denom, torch.ones_like(denom)), 0.5 * (a + b))
                 s = torch.where((s <= a) | (s >= b), 0.5 * (a + b), s)
-                gs, _, _ = g_at(s, jj, False)
+                gs = g_at(s, j)
                 fire = gs >= 0
                 # Illinois: halve the retained end's value when the same end is kept twice
                 ga = torch.where(fire & (side == 1), 0.5 * ga, ga)
@@ -473,18 +524,18 @@ def _locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g1, crossed):
                     break
             # dg/ds by a central difference on the (smooth) interpolant, for the IFT step below;
             # the final bracket is too narrow to give it (its ends differ by round-off only)
-            g_hi, _, _ = g_at(b + _SLOPE_DS, jj, False)
-            g_lo, _, _ = g_at(b - _SLOPE_DS, jj, False)
+            g_hi = g_at(b + _SLOPE_DS, j)
+            g_lo = g_at(b - _SLOPE_DS, j)
             slope = (g_hi - g_lo) / (2 * _SLOPE_DS)
             better = mask & (b < s_best)
             s_best = torch.where(better, b, s_best)
             j_best = torch.where(better, jj, j_best)
             slope_best = torch.where(better, slope, slope_best)
     # one Newton step with the graph: value unchanged to round-off, gradient = IFT
-    g_val, _, _ = g_at(s_best, j_best, True)
+    g_val = g_at(s_best, j_best) if not bool((j_best == j_best[0]).all()) else g_at(s_best, int(j_best[0]))
     slope_ok = torch.isfinite(slope_best) & (slope_best.abs() > 0)
     corr = torch.where(slope_ok, g_val / torch.where(slope_ok, slope_best, torch.ones_like(slope_best)), torch.zeros_like(g_val))
     s = (s_best - corr).clamp(0.0, 1.0)
     xs = hermite(x0r, f0r, x1r, f1r, hr, s)
-    _, _, aux, _ = sub.guards(t0 + s * hr, xs, mr)
+    _, aux, _ = sub.evaluate(t0 + s * hr, xs, mr)
     return s, j_best, xs, aux
