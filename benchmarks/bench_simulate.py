@@ -5,8 +5,9 @@ Runs side by side in one process (machines are noisy: read the ratios):
 * the batched simulator (:func:`sysid.simulator.simulate`, RK4, default step) at batch sizes
   1, 64, 1024, 8192 on the CPU;
 * scipy ``solve_ivp`` one trajectory at a time (:func:`sysid.reference.simulate_reference`)
-  with RK45 and Radau, at tolerances that give an accuracy comparable to the batched
-  simulator's (|d omega| well under the 0.05 rad/s target);
+  with RK45 and Radau, each at two tolerances picked from a ladder on the accuracy sample:
+  "matched" (the loosest at least as accurate as the batched simulator) and "target" (the
+  loosest meeting |d omega| < 0.05 rad/s and |d t| < 0.1 ms: the most generous baseline);
 * accuracy of every method against the tight reference (RK45, rtol 1e-10) on a fixed sample.
 
 Profiles: a fixed, seeded mix of polynomial decays (t_d in [0.01, 0.2] s, n in [0.5, 8],
@@ -41,9 +42,9 @@ def make_profiles(n: int, seed: int = 0):
     return PolyDecay(3.0, td, nn), Knots(k)
 
 
-def run_batched(p, profs, dt):
+def run_batched(p, profs, dt, compile=False):
     t0 = time.perf_counter()
-    res = [simulate(RotorModel(), p, pr, dt=dt) for pr in profs if pr.batch > 0]
+    res = [simulate(RotorModel(), p, pr, dt=dt, compile=compile) for pr in profs if pr.batch > 0]
     el = time.perf_counter() - t0
     w = torch.cat([r.omega_launch for r in res])
     t = torch.cat([r.t_launch for r in res])
@@ -70,56 +71,73 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller samples (smoke run)")
     ap.add_argument("--dt", type=float, default=DEFAULT_DT, help="batched simulator step [s]")
+    ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile rows")
     args = ap.parse_args()
     torch.set_default_dtype(torch.float64)
     p = load_params()
     n_acc = 16 if args.quick else 48
     n_scipy = 16 if args.quick else 64
     batches = [1, 64, 1024] if args.quick else [1, 64, 1024, 8192]
-    baselines = {"RK45": (1e-6, 1e-9), "Radau": (1e-6, 1e-9)}
+    rtols = [1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+    variants = [("eager", False)] + ([] if args.no_compile else [("compiled", True)])
 
-    # ---- accuracy against the tight reference, same sample for every method
+    # ---- accuracy against the tight reference (RK45, rtol 1e-10), same sample for every method
     acc_profs = make_profiles(n_acc, seed=1)
     _, w_ref, t_ref = run_scipy(p, acc_profs, "RK45", 1e-10, 1e-12)
     _, w_b, t_b = run_batched(p, acc_profs, args.dt)
-    acc = {"batched": (err(w_b, w_ref), err(t_b, t_ref))}
-    for m, (rt, at) in baselines.items():
-        _, w, t = run_scipy(p, acc_profs, m, rt, at)
-        acc[m] = (err(w, w_ref), err(t, t_ref))
+    acc_b = (err(w_b, w_ref), err(t_b, t_ref))
+    acc_s = {}
+    for m in ("RK45", "Radau"):
+        for rt in rtols:
+            _, w, t = run_scipy(p, acc_profs, m, rt, rt * 1e-3)
+            acc_s[(m, rt)] = (err(w, w_ref), err(t, t_ref))
+
+    def loosest(m, bound_w, bound_t):
+        ok = [rt for rt in rtols if acc_s[(m, rt)][0] <= bound_w and acc_s[(m, rt)][1] <= bound_t]
+        return max(ok) if ok else min(rtols)
+
+    # baseline tolerances: "matched" = at least as accurate as the batched simulator;
+    # "target" = the loosest meeting the target (|dw| < 0.05 rad/s, |dt| < 0.1 ms)
+    chosen = {}
+    for m in ("RK45", "Radau"):
+        chosen[(m, "matched")] = loosest(m, acc_b[0], acc_b[1] if acc_b[1] > 0 else 1e-4)
+        chosen[(m, "target")] = loosest(m, 0.05, 1e-4)
 
     # ---- throughput
     rows = []
     scipy_rate = {}
-    for m, (rt, at) in baselines.items():
-        profs = make_profiles(n_scipy, seed=2)
-        el, _, _ = run_scipy(p, profs, m, rt, at)
-        scipy_rate[m] = n_scipy / el
-        rows.append((f"solve_ivp {m} rtol={rt:g}", 1, el, n_scipy / el, acc[m]))
-    simulate(RotorModel(), p, make_profiles(64, seed=9)[0], dt=args.dt)  # warm-up
+    profs = make_profiles(n_scipy, seed=2)
+    for (m, kind), rt in chosen.items():
+        el, _, _ = run_scipy(p, profs, m, rt, rt * 1e-3)
+        scipy_rate[(m, kind)] = n_scipy / el
+        rows.append((f"solve_ivp {m} rtol={rt:g} ({kind})", 1, el, n_scipy / el, acc_s[(m, rt)]))
+    base = scipy_rate[("RK45", "matched")]
     batched_rate = {}
-    for B in batches:
-        profs = make_profiles(B, seed=3)
-        reps = 3 if B <= 64 else 1
-        best = min(run_batched(p, profs, args.dt)[0] for _ in range(reps))
-        batched_rate[B] = B / best
-        rows.append((f"batched RK4 dt={args.dt:g}", B, best, B / best, acc["batched"]))
+    for name, comp in variants:
+        simulate(RotorModel(), p, make_profiles(64, seed=9)[0], dt=args.dt, compile=comp)  # warm-up / compile
+        simulate(RotorModel(), p, make_profiles(64, seed=9)[1], dt=args.dt, compile=comp)
+        for B in batches:
+            bp = make_profiles(B, seed=3)
+            reps = 3 if B <= 64 else 2
+            best = min(run_batched(p, bp, args.dt, comp)[0] for _ in range(reps))
+            batched_rate[(name, B)] = B / best
+            rows.append((f"batched RK4 dt={args.dt:g} {name}", B, best, B / best, acc_b))
 
-    print(f"{'method':34s} {'batch':>6s} {'time [s]':>10s} {'launches/s':>12s} {'max|dw| [rad/s]':>16s} {'max|dt| [s]':>12s} "
-          f"{'x RK45':>8s}")
+    print(f"{'method':40s} {'batch':>6s} {'time [s]':>10s} {'launches/s':>12s} {'max|dw| [rad/s]':>16s} "
+          f"{'max|dt| [s]':>12s} {'x RK45m':>8s}")
     for name, B, el, rate, (ew, et) in rows:
-        print(f"{name:34s} {B:6d} {el:10.3f} {rate:12.1f} {ew:16.2e} {et:12.2e} {rate / scipy_rate['RK45']:8.1f}")
-    b_ratio = max(batches) if 1024 not in batched_rate else 1024
+        print(f"{name:40s} {B:6d} {el:10.3f} {rate:12.1f} {ew:16.2e} {et:12.2e} {rate / base:8.1f}")
+    best_1024 = max(r for (n, B), r in batched_rate.items() if B == 1024)
     summary = {
         "dt": args.dt,
-        "launches_per_s": {str(B): round(r, 1) for B, r in batched_rate.items()},
-        "scipy_launches_per_s": {m: round(r, 2) for m, r in scipy_rate.items()},
-        "ratio_vs_rk45": {str(B): round(r / scipy_rate["RK45"], 1) for B, r in batched_rate.items()},
-        "ratio_vs_radau": {str(B): round(r / scipy_rate["Radau"], 1) for B, r in batched_rate.items()},
-        "max_abs_domega_rad_s": {k: v[0] for k, v in acc.items()},
-        "max_abs_dt_s": {k: v[1] for k, v in acc.items()},
-        "ratio_at_1024_vs_rk45": round(batched_rate[b_ratio] / scipy_rate["RK45"], 1),
+        "launches_per_s": {f"{n}_{B}": round(r, 1) for (n, B), r in batched_rate.items()},
+        "scipy_launches_per_s": {f"{m}_{k}_rtol{chosen[(m, k)]:g}": round(r, 2) for (m, k), r in scipy_rate.items()},
+        "max_abs_domega_rad_s": {"batched": acc_b[0], **{f"{m}_rtol{rt:g}": v[0] for (m, rt), v in acc_s.items()}},
+        "max_abs_dt_s": {"batched": acc_b[1], **{f"{m}_rtol{rt:g}": v[1] for (m, rt), v in acc_s.items()}},
+        "ratio_at_1024_vs_rk45_matched": round(best_1024 / base, 1),
+        "ratio_at_1024_vs_rk45_target": round(best_1024 / scipy_rate[("RK45", "target")], 1),
+        "ratio_at_1024_vs_radau_matched": round(best_1024 / scipy_rate[("Radau", "matched")], 1),
         "target_ratio": 100.0,
-        "accuracy_target": {"domega_rad_s": 0.05, "dt_s": 1e-4},
         "torch_threads": torch.get_num_threads(),
     }
     print(json.dumps(summary))

@@ -309,6 +309,8 @@ class CatapultParams:
 
     def index(self, idx: torch.Tensor) -> "CatapultParams":
         """Rows ``idx`` of a batched parameter set (0-d fields are kept as they are)."""
+        if not self._batched():
+            return self
         groups = {}
         for gname in _GROUPS:
             grp = getattr(self, gname)
@@ -318,6 +320,14 @@ class CatapultParams:
                 kw[f.name] = v[idx] if (_is_tensor(v) and v.dim() > 0) else v
             groups[gname] = type(grp)(**kw)
         return CatapultParams(**groups)._warm()
+
+    def _batched(self) -> bool:
+        d = self.__dict__
+        if "_is_batched" not in d:
+            object.__setattr__(self, "_is_batched", any(
+                _is_tensor(getattr(getattr(self, g), f.name)) and getattr(getattr(self, g), f.name).dim() > 0
+                for g in _GROUPS for f in dataclasses.fields(_GROUPS[g])))
+        return d["_is_batched"]
 
     @staticmethod
     def names() -> list[str]:

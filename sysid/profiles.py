@@ -237,15 +237,24 @@ class Knots(AbstractProfile):
 
     def value_matrix(self, t: torch.Tensor) -> torch.Tensor:
         """Values at a matrix of times ``t`` of shape ``(batch, M)``."""
-        M = t.shape[1]
-        rows = Knots(self.values.repeat_interleave(M, dim=0), self.knot_dt)
-        return rows.value(t.reshape(-1)).reshape(self.batch, M)
+        K = self.n_knots
+        if K == 1:
+            return self.values[:, :1] + 0.0 * t
+        u = (t / self.knot_dt).clamp(min=0.0, max=float(K - 1))
+        i = torch.floor(u.detach()).long().clamp(max=K - 2)
+        w = u - i.to(u.dtype)
+        a = self.values.gather(1, i)
+        b = self.values.gather(1, i + 1)
+        return a + w * (b - a)
 
     def bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
         return self.values.min(dim=1).values, self.values.max(dim=1).values
 
     def index(self, idx: torch.Tensor) -> "Knots":
-        return Knots(self.values[idx], self.knot_dt)
+        out = Knots.__new__(Knots)  # rows of a validated profile: no re-validation
+        out.values, out.knot_dt, out.n_knots, out.horizon = self.values[idx], self.knot_dt, self.n_knots, self.horizon
+        out.batch = out.values.shape[0]
+        return out
 
 
 class Constant(AbstractProfile):
