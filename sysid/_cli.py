@@ -26,7 +26,6 @@ Example
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import re
 import sys
@@ -34,7 +33,7 @@ import tempfile
 from pathlib import Path
 from typing import Callable, NoReturn, Optional, Sequence, Union
 
-from ._errors import ConfigError, InputError, SimulationError
+from ._errors import ConfigError, InputError, SimulationError, finite_float
 
 __all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "AtomicOutputs", "USAGE_ERROR"]
 
@@ -102,13 +101,7 @@ def parse_float(text: str, what: str) -> float:
     >>> parse_float("1e-3", "--poly: t_d")
     0.001
     """
-    try:
-        value = float(text)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise InputError(f"{what} must be finite, got {text!r}")
-    return value
+    return finite_float(text, what, InputError)
 
 
 PathLike = Union[str, "os.PathLike[str]"]

@@ -7,7 +7,10 @@ by the command-line tools (see :func:`sysid._cli.run_cli`).
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "InputError", "SimulationError"]
+import math
+from typing import Any
+
+__all__ = ["ConfigError", "InputError", "SimulationError", "finite_float"]
 
 
 class ConfigError(ValueError):
@@ -20,3 +23,15 @@ class InputError(ValueError):
 
 class SimulationError(RuntimeError):
     """The simulator could not finish (event limit reached, non-finite state)."""
+
+
+def finite_float(value: Any, what: str, error: type[ValueError] = None) -> float:
+    """``value`` as a finite float, else ``error`` (default :class:`InputError`) naming ``what``."""
+    error = error or InputError
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise error(f"{what} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise error(f"{what} must be finite, got {value!r}")
+    return v

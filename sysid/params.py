@@ -13,7 +13,6 @@ physical parameter flow through such tensors.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +21,7 @@ from typing import Any, Union
 import torch
 import yaml
 
-from ._errors import ConfigError
+from ._errors import ConfigError, finite_float
 
 __all__ = [
     "Leg",
@@ -342,13 +341,7 @@ def _coerce(value: Any, f: dataclasses.Field, dotted: str, source: str) -> Any:
         return value.strip().lower()
     if isinstance(value, bool):
         raise ConfigError(f"{source}: '{dotted}' must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{source}: '{dotted}' must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ConfigError(f"{source}: '{dotted}' must be finite, got {value!r}")
-    return v
+    return finite_float(value, f"{source}: '{dotted}'", ConfigError)
 
 
 def default_config_path() -> Path:

@@ -225,7 +225,7 @@ def simulate(
     p = params.as_tensors(dtype=ref.dtype, device=ref.device)
     ctx = _Ctx(model, p, profile, ref)
     POST, PRE = model.POST, model.PRE
-    G = len(model.guard_names)
+
 
     t = torch.zeros(B, dtype=ref.dtype, device=ref.device)
     x = model.initial_state(p, B, ref.dtype, ref.device)

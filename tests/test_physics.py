@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 import torch
 
@@ -80,7 +79,7 @@ def test_energy_conserved_simple_constant_command():
     r = simulate(SimpleModel(), P, Constant([u]), dense=True)
     tr = r.trajectory
     v = tr.valid[0] & SimpleModel().is_spring(tr.mode[0])
-    th, om = tr.x[0, :, 0][v], tr.x[0, :, 1][v]
+    om = tr.x[0, :, 1][v]
     d0 = M.flexor_geometry(P.leg.theta0, P).length
     # work of a constant line force: u (d(theta) - d(theta0))
     E = 0.5 * P.inertia * om**2 + M.extensor_potential(th, P) + u * (M.flexor_geometry(th, P).length - d0)
@@ -253,7 +252,7 @@ def test_launch_rule_decelerating_is_first_zero_of_theta_ddot():
     r = simulate(RotorModel(), P, prof, dense=True)
     tr = r.trajectory
     v = tr.valid[0] & RotorModel().is_taut(tr.mode[0])
-    th, om = tr.x[0, :, 0][v], tr.x[0, :, 1][v]
+    om = tr.x[0, :, 1][v]
     t = tr.t[0][v]
     acc = RotorModel().flow(t, tr.x[0][v], tr.command[0][v], P.as_tensors(), tr.mode[0][v])[1].theta_ddot
     assert float(acc[om > 1e-3].min()) > -1e-9
