@@ -79,7 +79,7 @@ def test_energy_conserved_simple_constant_command():
     r = simulate(SimpleModel(), P, Constant([u]), dense=True)
     tr = r.trajectory
     v = tr.valid[0] & SimpleModel().is_spring(tr.mode[0])
-    om = tr.x[0, :, 1][v]
+    th, om = tr.x[0, :, 0][v], tr.x[0, :, 1][v]
     d0 = M.flexor_geometry(P.leg.theta0, P).length
     # work of a constant line force: u (d(theta) - d(theta0))
     E = 0.5 * P.inertia * om**2 + M.extensor_potential(th, P) + u * (M.flexor_geometry(th, P).length - d0)
