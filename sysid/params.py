@@ -320,6 +320,11 @@ class CatapultParams:
             groups[gname] = type(grp)(**kw)
         return CatapultParams(**groups)._warm()
 
+    def requires_grad(self) -> bool:
+        """Whether any numeric field is a tensor that requires grad."""
+        return any(_is_tensor(getattr(getattr(self, g), f.name)) and getattr(getattr(self, g), f.name).requires_grad
+                   for g in _GROUPS for f in dataclasses.fields(_GROUPS[g]) if f.name != "law")
+
     def _batched(self) -> bool:
         d = self.__dict__
         if "_is_batched" not in d:

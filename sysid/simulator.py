@@ -495,6 +495,9 @@ def _locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g1, crossed):
         g = torch.stack([model.guard_value(k, ts, xs, us, sub.p, mr) for k in range(G)], dim=1)
         return g.gather(1, j[:, None]).squeeze(1)
 
+    # gradients wanted? then the located time gets an IFT (Newton) step carried by autograd
+    need_grad = torch.is_grad_enabled() and (
+        any(v.requires_grad for v in (x0r, f0r, x1r, f1r, t0, hr)) or sub.p.requires_grad())
     s_best = torch.full((R,), math.inf, dtype=t.dtype, device=t.device)
     j_best = torch.zeros(R, dtype=torch.long, device=t.device)
     slope_best = torch.ones(R, dtype=t.dtype, device=t.device)
@@ -524,18 +527,23 @@ def _locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g1, crossed):
                     break
             # dg/ds by a central difference on the (smooth) interpolant, for the IFT step below;
             # the final bracket is too narrow to give it (its ends differ by round-off only)
-            g_hi = g_at(b + _SLOPE_DS, j)
-            g_lo = g_at(b - _SLOPE_DS, j)
-            slope = (g_hi - g_lo) / (2 * _SLOPE_DS)
+            if need_grad:
+                slope = (g_at(b + _SLOPE_DS, j) - g_at(b - _SLOPE_DS, j)) / (2 * _SLOPE_DS)
+            else:
+                slope = torch.ones_like(b)
             better = mask & (b < s_best)
             s_best = torch.where(better, b, s_best)
             j_best = torch.where(better, jj, j_best)
             slope_best = torch.where(better, slope, slope_best)
-    # one Newton step with the graph: value unchanged to round-off, gradient = IFT
-    g_val = g_at(s_best, j_best) if not bool((j_best == j_best[0]).all()) else g_at(s_best, int(j_best[0]))
-    slope_ok = torch.isfinite(slope_best) & (slope_best.abs() > 0)
-    corr = torch.where(slope_ok, g_val / torch.where(slope_ok, slope_best, torch.ones_like(slope_best)), torch.zeros_like(g_val))
-    s = (s_best - corr).clamp(0.0, 1.0)
+    if need_grad:
+        # one Newton step with the graph: value unchanged to round-off, gradient = IFT
+        g_val = g_at(s_best, j_best) if not bool((j_best == j_best[0]).all()) else g_at(s_best, int(j_best[0]))
+        slope_ok = torch.isfinite(slope_best) & (slope_best.abs() > 0)
+        corr = torch.where(slope_ok, g_val / torch.where(slope_ok, slope_best, torch.ones_like(slope_best)),
+                           torch.zeros_like(g_val))
+        s = (s_best - corr).clamp(0.0, 1.0)
+    else:
+        s = s_best
     xs = hermite(x0r, f0r, x1r, f1r, hr, s)
     _, aux, _ = sub.evaluate(t0 + s * hr, xs, mr)
     return s, j_best, xs, aux
