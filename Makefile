@@ -27,6 +27,7 @@ test: setup
 
 bench: setup
 	$(PY) benchmarks/bench_simulate.py
+	$(PY) benchmarks/bench_load.py
 
 clean:
 	rm -rf out .pytest_cache

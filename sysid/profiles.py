@@ -13,6 +13,7 @@ rotordynamics model, ``>= 0`` for the simple model) and report the clipping.
 * :class:`Knots`: values every ``knot_dt`` (default 5 ms) from ``t = 0``, linearly
   interpolated, held at the last knot after the horizon ``(K - 1) knot_dt``.
 * :class:`Constant`: ``f`` for all ``t``.
+* :class:`MixedProfile`: rows of polynomial decays and rows of knots in one batch.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import torch
 
 from ._errors import InputError
 
-__all__ = ["AbstractProfile", "PolyDecay", "Knots", "Constant", "DEFAULT_KNOT_DT"]
+__all__ = ["AbstractProfile", "PolyDecay", "Knots", "Constant", "MixedProfile", "DEFAULT_KNOT_DT"]
 
 DEFAULT_KNOT_DT = 0.005
 Num = Union[float, Sequence[float], torch.Tensor]
@@ -284,3 +285,46 @@ class Constant(AbstractProfile):
         out.f = self.f[idx]
         out.batch = out.f.shape[0]
         return out
+
+
+class MixedProfile(AbstractProfile):
+    """Rows of polynomial decays and rows of knots in one batch (for one batched ``simulate``).
+
+    Parameters
+    ----------
+    poly : PolyDecay
+        ``B`` rows (rows where ``is_poly`` is False are ignored).
+    knots : Knots
+        ``B`` rows (rows where ``is_poly`` is True are ignored).
+    is_poly : torch.Tensor of bool, shape (B,)
+        Which rows are polynomial decays.
+    """
+
+    def __init__(self, poly: PolyDecay, knots: Knots, is_poly: torch.Tensor):
+        if not (poly.batch == knots.batch == is_poly.shape[0]):
+            raise InputError("MixedProfile: poly, knots and is_poly must have the same batch")
+        self.poly, self.knots, self.is_poly = poly, knots, is_poly.to(torch.bool)
+        self.values = knots.values          # dtype/device reference for the simulator
+        self.batch = poly.batch
+
+    def _pick(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return torch.where(self.is_poly, a, b)
+
+    def value(self, t):
+        return self._pick(self.poly.value(t), self.knots.value(t))
+
+    def next_breakpoint(self, t):
+        return self._pick(self.poly.next_breakpoint(t), self.knots.next_breakpoint(t))
+
+    def next_crossing(self, level, t):
+        return self._pick(self.poly.next_crossing(level, t), self.knots.next_crossing(level, t))
+
+    def first_time_below(self, level, t_from):
+        return self._pick(self.poly.first_time_below(level, t_from), self.knots.first_time_below(level, t_from))
+
+    def bounds(self):
+        (pl, ph), (kl, kh) = self.poly.bounds(), self.knots.bounds()
+        return self._pick(pl, kl), self._pick(ph, kh)
+
+    def index(self, idx):
+        return MixedProfile(self.poly.index(idx), self.knots.index(idx), self.is_poly[idx])
