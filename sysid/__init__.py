@@ -4,7 +4,7 @@ The batched simulator is :func:`sysid.simulator.simulate` (``from sysid.simulato
 simulate``); ``sysid.simulate`` is the command-line module of the same name.
 """
 
-from ._errors import ConfigError, InputError, SimulationError
+from ._errors import ConfigError, InputError, NotFittedError, SimulationError
 from .params import CatapultParams, load_params
 from .profiles import Constant, Knots, PolyDecay
 from .rotor import RotorModel
@@ -26,7 +26,7 @@ def make_model(name: str, **kwargs):
 
 
 __all__ = [
-    "CatapultParams", "ConfigError", "Constant", "InputError", "Knots", "MODELS", "PolyDecay",
+    "CatapultParams", "ConfigError", "NotFittedError", "Constant", "InputError", "Knots", "MODELS", "PolyDecay",
     "RotorModel", "SimResult", "SimpleModel", "SimulationError", "Trajectory", "load_params",
     "make_model", "simulator", "__version__",
 ]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["ConfigError", "InputError", "SimulationError", "finite_float"]
+__all__ = ["ConfigError", "InputError", "NotFittedError", "SimulationError", "finite_float"]
 
 
 class ConfigError(ValueError):
@@ -19,6 +19,10 @@ class ConfigError(ValueError):
 
 class InputError(ValueError):
     """A command-line argument or force profile is invalid (non-finite number, t_d <= 0, ...)."""
+
+
+class NotFittedError(ValueError, AttributeError):
+    """An estimator's learned attribute was read before ``fit`` (as in scikit-learn)."""
 
 
 class SimulationError(RuntimeError):
