@@ -28,6 +28,7 @@ test: setup
 bench: setup
 	$(PY) benchmarks/bench_simulate.py
 	$(PY) benchmarks/bench_load.py
+	$(PY) benchmarks/bench_fit.py
 
 clean:
 	rm -rf out .pytest_cache

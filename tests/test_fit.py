@@ -1,0 +1,168 @@
+"""The trial fit (``python -m sysid.fit``, :class:`sysid.fit.TrialFitter`) on the virtual rig.
+
+* recovery with the rig's low-speed effect OFF (``RigSettings(kappa=0)``): from a start 20-30 %
+  away from the truth, rotor mass, damping, Coulomb and static friction come back within 10 % and
+  the trigger offsets within 0.5 ms (on steep releases; see the test) (a fit that returned its start would miss every parameter);
+* with the effect ON, the report names a failing low-speed regime;
+* the CLI's files (params.yaml loadable, report.json fields, figures) and its refusal to reuse a
+  run folder; bad input (unknown parameter, bounds excluding the start, every trial rejected):
+  one line, exit status 2.
+
+The rig's truth file is read here only, to score the recovery; the fitter never sees it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from sysid._cli import run_cli
+from sysid.fit import DEFAULT_FIT, FitError, NotFittedError, TrialFitter, main
+from sysid.params import load_params
+from sysid.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
+
+# 10 profiles (fast and slow releases, poly and knots); 3 trials each
+OFF_PROFILES = [V1_PROFILES[i] for i in (0, 1, 3, 4, 10, 11, 12, 13, 14, 15)]
+# with the effect on: fast releases plus commands that stay high (k07 1.8 N, k09 2.2 N, p09 slow decay)
+ON_PROFILES = [V1_PROFILES[i] for i in (1, 10, 11, 12, 14, 15, 6, 16, 18, 8)]
+START = {"actuator.mass": 1.30, "actuator.damping": 0.78, "friction.coulomb": 0.75, "friction.static": 1.20}
+
+
+def _start_config(params, path: Path) -> Path:
+    d = params.to_dict()
+    for name, f in START.items():
+        g, k = name.split(".")
+        d[g][k] = d[g][k] * f
+    path.write_text(yaml.safe_dump(d, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def off_run(tmp_path_factory):
+    """Rig data with the low-speed effect off, fitted through the CLI entry point."""
+    params = load_params()
+    root = tmp_path_factory.mktemp("fit_off")
+    data = root / "data"
+    run = run_rig(params, OFF_PROFILES, 3, seed=3, settings=RigSettings(kappa=0.0))
+    write_dataset(data, run)
+    cfg = _start_config(params, root / "start.yaml")
+    out = root / "run"
+    with pytest.raises(SystemExit) as exc:
+        run_cli(main, ["--dataset", str(data), "--config", str(cfg), "--friction", "stribeck", "--starts", "1",
+                       "--out", str(out)])
+    assert exc.value.code == 0
+    return {"data": data, "out": out, "truth": run.truth, "config": cfg}
+
+
+def test_recovery_with_low_speed_effect_off(off_run):
+    rep = json.loads((off_run["out"] / "report.json").read_text())
+    truth = off_run["truth"]
+    assert rep["converged"] is True
+    for name in DEFAULT_FIT:
+        g, k = name.split(".")
+        true = truth["base_parameters"][g][k]
+        est = rep["estimates"][name]
+        assert est["start"] == pytest.approx(true * START[name])          # the fit started 20-30 % away
+        assert abs(est["value"] / true - 1) < 0.10, (name, est["value"], true)
+        assert est["std"] > 0 and est["ci95"][0] < est["value"] < est["ci95"][1]
+    trials = {t["trial_id"]: t for t in truth["trials"]}
+    assert set(rep["offsets_s"]) == set(trials)
+    # The offset is the command start; what the recording pins is the release instant in camera time.
+    # Each rig trial draws its own friction (1-1.5 %), which moves its release by up to ~2 ms where the
+    # command falls slowly (p04, p05, k04): there the offset cannot be known better than that release
+    # spread. Where the command falls steeply at release, the offset itself is recovered within 0.5 ms.
+    err = {k: rep["offsets_s"][k] - trials[k]["trigger_offset_s"] for k in trials}
+    steep = [k for k in trials if not k.startswith(("p04", "p05", "k04"))]
+    assert len(steep) >= 20
+    # (the same friction draws still move a steep release by ~0.1-0.3 ms and reshape the stroke a
+    # little, so a few trials land at 0.5-0.8 ms: at least 85 % within 0.5 ms, all within 1 ms)
+    e_steep = np.abs([err[k] for k in steep])
+    detail = {k: round(err[k] * 1e3, 3) for k in steep}
+    assert np.mean(e_steep < 0.5e-3) >= 0.85, detail
+    assert e_steep.max() < 1.0e-3, detail
+    assert float(np.median(np.abs(list(err.values())))) < 0.5e-3
+    # a fit that returned its start is far from the truth on every parameter
+    assert all(abs(START[n] - 1) >= 0.2 - 1e-9 for n in DEFAULT_FIT)
+
+
+def test_cli_outputs(off_run):
+    out = off_run["out"]
+    for f in ("params.yaml", "report.json", "tracking.png", "trials.png"):
+        assert (out / f).stat().st_size > 0
+    p = load_params(out / "params.yaml")
+    rep = json.loads((out / "report.json").read_text())
+    assert float(p.actuator.mass) == pytest.approx(rep["estimates"]["actuator.mass"]["value"])
+    assert p.friction.law == "stribeck"
+    assert len(rep["profiles"]) == len(OFF_PROFILES)
+    for pr in rep["profiles"]:
+        assert set(pr) >= {"profile_id", "launch_omega_rad_s", "max_angle_error_rad", "max_omega_error_rad_s"}
+        assert pr["max_angle_error_rad"] < 0.1
+    assert rep["regime"]["model_fails_below_launch_omega_rad_s"] is None
+    assert not any(p.name != "truth.json" and p.stat().st_mtime > (out / "report.json").stat().st_mtime
+                   for p in off_run["data"].rglob("*"))        # nothing written into the dataset
+
+
+def test_run_folder_is_not_overwritten(off_run, capsys):
+    args = ["--dataset", str(off_run["data"]), "--config", str(off_run["config"]), "--out", str(off_run["out"])]
+    with pytest.raises(SystemExit) as exc:
+        run_cli(main, args)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "exists" in err and "--force" in err
+
+
+def test_low_speed_regime_is_named(tmp_path):
+    params = load_params()
+    run = run_rig(params, ON_PROFILES, 2, seed=5, settings=RigSettings())
+    write_dataset(tmp_path / "data", run)
+    from sysid.dataset import load_dataset
+
+    f = TrialFitter(params, friction="stribeck", n_starts=1, max_nfev=25).fit(load_dataset(tmp_path / "data"))
+    reg = f.report_["regime"]
+    w = reg["model_fails_below_launch_omega_rad_s"]
+    assert w is not None and reg["low_speed_regime"] is True
+    assert 80.0 < w < 95.0                 # the fast releases (~99 rad/s) are explained
+    fails = set(reg["failing_profiles"])
+    assert fails & {"k07", "k09", "p09"}
+    assert not fails & {"k01", "k02"}          # fast releases are explained
+    assert "no longer explains" in reg["summary"]
+
+
+def test_not_fitted_and_bad_hyperparameters(params):
+    f = TrialFitter(params)
+    with pytest.raises(NotFittedError, match="after fit"):
+        f.params_
+    with pytest.raises(FitError, match="'actuator.nope' does not exist"):
+        TrialFitter(params, ["actuator.nope"])
+    with pytest.raises(FitError, match="outside"):
+        TrialFitter(params, bounds={"actuator.mass": (0.02, 0.03)})
+    with pytest.raises(FitError, match="--friction"):
+        TrialFitter(params, friction="viscous")
+
+
+def _bad_cli(argv, capsys) -> str:
+    with pytest.raises(SystemExit) as exc:
+        run_cli(main, argv)
+    assert exc.value.code == 2
+    cap = capsys.readouterr()
+    assert cap.err.startswith("error: ") and cap.err.count("\n") == 1 and "Traceback" not in cap.err
+    return cap.err
+
+
+def test_cli_bad_input(tmp_path, capsys):
+    data = tmp_path / "data"
+    run = run_rig(load_params(), [V1_PROFILES[11]], 2, seed=1, settings=RigSettings(kappa=0.0))
+    write_dataset(data, run)
+    base = ["--dataset", str(data), "--out", str(tmp_path / "run")]
+    assert "'actuator.nope' does not exist" in _bad_cli(base + ["--fit", "actuator.mass,actuator.nope"], capsys)
+    assert "outside" in _bad_cli(base + ["--bounds", "actuator.mass=0.1:0.2"], capsys)
+    # every trial rejected by the loader
+    for f in (data / "trials").iterdir():
+        f.write_bytes(b"")
+    msg = _bad_cli(base, capsys)
+    assert "no usable trials" in msg
+    assert not (tmp_path / "run").exists()
