@@ -29,6 +29,7 @@ bench: setup
 	$(PY) benchmarks/bench_simulate.py
 	$(PY) benchmarks/bench_load.py
 	$(PY) benchmarks/bench_fit.py
+	$(PY) benchmarks/bench_shoot.py
 
 clean:
 	rm -rf out .pytest_cache

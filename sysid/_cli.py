@@ -31,7 +31,7 @@ import re
 import sys
 import tempfile
 from pathlib import Path
-from typing import Callable, NoReturn, Optional, Sequence, Union
+from typing import Any, Callable, NoReturn, Optional, Sequence, Union
 
 from ._errors import ConfigError, InputError, SimulationError, finite_float
 
@@ -183,3 +183,20 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` items as ``{dotted_name: value}`` (numbers, or a string for friction.law)."""
+    from .params import CatapultParams  # local import: params is heavier than this module
+
+    names = set(CatapultParams.names())
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise InputError(f"--set: expected KEY=VALUE, got {item!r}")
+        if key not in names:
+            raise InputError(f"--set: unknown parameter {key!r} (expected a dotted name such as 'actuator.mass')")
+        out[key] = text.strip() if key == "friction.law" else parse_float(text.strip(), f"--set: '{key}'")
+    return out

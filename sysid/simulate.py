@@ -38,9 +38,9 @@ from typing import Any, Optional, Sequence
 
 from . import Knots, MODELS, PolyDecay, load_params, make_model
 from .simulator import simulate
-from ._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
+from ._cli import ArgumentParser, AtomicOutputs, parse_float, parse_overrides, run_cli
 from ._errors import InputError
-from .params import CatapultParams, default_config_path
+from .params import default_config_path
 from .profiles import DEFAULT_KNOT_DT
 
 __all__ = ["main", "build_parser", "MAX_KNOTS", "trajectory_csv"]
@@ -90,20 +90,6 @@ def build_parser() -> ArgumentParser:
 
 
 # ----------------------------------------------------------------------------- input parsing
-def _parse_overrides(items: Sequence[str]) -> dict[str, Any]:
-    names = set(CatapultParams.names())
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep:
-            raise InputError(f"--set: expected KEY=VALUE, got {item!r}")
-        if key not in names:
-            raise InputError(f"--set: unknown parameter {key!r} (expected a dotted name such as 'actuator.mass')")
-        out[key] = text.strip() if key == "friction.law" else parse_float(text.strip(), f"--set: '{key}'")
-    return out
-
-
 def _parse_poly(args) -> dict[str, Any]:
     t_text, n_text = args.poly
     t_d = parse_float(t_text, "--poly: t_d")
@@ -183,7 +169,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     # --- everything the user typed is checked before anything runs or is written
     model = make_model(args.model)
     spec = _parse_poly(args) if args.poly is not None else _parse_knots(args)
-    overrides = _parse_overrides(args.overrides)
+    overrides = parse_overrides(args.overrides)
     _check_output_paths(args)
     config = Path(args.config) if args.config is not None else default_config_path()
     params = load_params(config)

@@ -17,6 +17,9 @@ import torch
 import sysid
 
 SEED = 0
+# Tests use small batches, for which one intra-op thread is as fast as two and immune to
+# oversubscription when other jobs share the machine.
+torch.set_num_threads(1)
 
 
 @pytest.fixture(autouse=True)

@@ -1,0 +1,360 @@
+"""Command-line direct single shooting: force knots for a target launch, or a whole target map.
+
+Usage::
+
+    python -m sysid.shoot [--config configs/catapult.yaml] [--model rotor]
+        (--target OMEGA T_LAUNCH | --grid W_LO W_HI NW T_LO T_HI NT --out DIR)
+        [--knot-dt 0.005] [--horizon 0.2] [--allow-fizzle | --min-theta RAD]
+        [--max-iter N] [--restarts N] [--set key=value ...] [--json] [--plot PNG]
+
+One target (``--target``, rad/s and s): solves it (:func:`sysid.shooting.solve_shooting`) and prints
+a short summary, or with ``--json`` one JSON object: ``target, achieved: {omega_launch_rad_s,
+t_launch_s, theta_launch_rad}, error, distance, knots_N, knot_dt_s, converged, solve_time_s,
+peak_tension_N, min_tension_N, full_stroke, ...``. Re-simulating ``knots_N`` with ``python -m
+sysid.simulate --knots ... --knot-dt ...`` gives the same ``achieved`` values. ``--plot`` draws
+the launch panel of the solution.
+
+A target map (``--grid``: ``NW`` launch rates from ``W_LO`` to ``W_HI`` rad/s times ``NT`` launch
+times from ``T_LO`` to ``T_HI`` s, one batched solve) writes to ``DIR``: ``targets.csv`` (target,
+achieved, error, converged, reachable, knots), ``targets.png`` (Fig. 5 a/b/c), ``reachable.csv``
+and ``reachable.png`` (the reachable set, :func:`sysid.reachable.reachable_set`, against the
+``(t_d, n)`` families of the simple and rotordynamics models, :func:`sysid.sweep.sweep_poly`) and
+``summary.json`` (success rate over the reachable targets, timings, boundary). ``--reachable``
+chooses where the reachable set is searched: at the map's launch times and beyond, over the whole
+range of launch times (``extend``, default), at the map's launch times only (``grid``), or not at
+all (``off``: no ``reachable.*`` files, no success rate).
+
+A target outside the reachable set is not an error: its closest point is reported with
+``converged: false`` and its ``distance`` (exit status 0). Malformed input (unparsable or
+non-finite numbers, ``OMEGA <= 0``, ``T_LAUNCH <= 0``, empty or reversed ranges, a horizon that
+is not a multiple of the knot interval) exits with status 2 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from ._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
+from ._errors import InputError
+from .params import default_config_path
+from .profiles import DEFAULT_KNOT_DT
+
+__all__ = ["main", "build_parser", "targets_csv", "MAX_TARGETS"]
+
+PROG = "python -m sysid.shoot"
+MAX_TARGETS = 10_000
+MAX_KNOTS = 1000
+
+
+def build_parser() -> ArgumentParser:
+    """The argument parser of ``python -m sysid.shoot``."""
+    from . import MODELS
+    from .shooting import DEFAULT_HORIZON
+
+    ap = ArgumentParser(prog=PROG, description="Direct single shooting over force knots: hit a target launch "
+                                               "rate and time, or map a grid of targets and the reachable set.")
+    ap.add_argument("--config", default=None, metavar="PATH", help=f"parameter file (default: {default_config_path()})")
+    ap.add_argument("--model", default="rotor", metavar="{" + ",".join(MODELS) + "}",
+                    help="hybrid model (default rotor: rotordynamics with the f_max limit)")
+    what = ap.add_mutually_exclusive_group(required=True)
+    what.add_argument("--target", nargs=2, metavar=("OMEGA", "T_LAUNCH"),
+                      help="target launch rate [rad/s] and launch time [s] (from the command start)")
+    what.add_argument("--grid", nargs=6, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
+                      help="target map: NW rates in [W_LO, W_HI] rad/s times NT times in [T_LO, T_HI] s")
+    ap.add_argument("--out", default=None, metavar="DIR", help="output folder of --grid")
+    ap.add_argument("--knot-dt", default=None, metavar="DT", help=f"knot interval [s] (default {DEFAULT_KNOT_DT})")
+    ap.add_argument("--horizon", default=None, metavar="T",
+                    help=f"time of the last knot [s] (default {DEFAULT_HORIZON}: 41 knots at 5 ms)")
+    ang = ap.add_mutually_exclusive_group()
+    ang.add_argument("--allow-fizzle", action="store_true",
+                     help="accept launches before the spring's end (theta < theta_k: the fizzle branch); "
+                          "default: require a full stroke")
+    ang.add_argument("--min-theta", default=None, metavar="RAD", help="require a launch angle >= RAD [rad]")
+    ap.add_argument("--max-iter", default=None, metavar="N", help="Levenberg-Marquardt iterations per pass (default 30)")
+    ap.add_argument("--restarts", default=None, metavar="N", help="further starts per failed target (default 4)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                    help="override a parameter by its dotted name, e.g. actuator.f_max=4 (repeatable)")
+    ap.add_argument("--reachable", default="extend", choices=("extend", "grid", "off"),
+                    help="--grid: search the reachable set at the map's launch times and beyond, over its whole "
+                         "time range (extend, default), at the map's launch times only (grid), or not at all (off)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    ap.add_argument("--plot", default=None, metavar="PNG", help="--target: draw the launch panel of the solution")
+    ap.add_argument("--threads", default="1", metavar="N",
+                    help="torch intra-op threads (default 1: the batched tensors are small)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return ap
+
+
+# ----------------------------------------------------------------------------- parsing
+def _count(text: str, what: str, hi: int) -> int:
+    from .sweep import parse_count
+
+    return parse_count(text, what, lo=1, hi=hi)
+
+
+def _parse_target(items: Sequence[str]) -> tuple[float, float]:
+    omega = parse_float(items[0], "--target: OMEGA")
+    t = parse_float(items[1], "--target: T_LAUNCH")
+    if omega <= 0:
+        raise InputError(f"--target: OMEGA must be > 0 rad/s, got {items[0]}")
+    if t <= 0:
+        raise InputError(f"--target: T_LAUNCH must be > 0 s, got {items[1]}")
+    return omega, t
+
+
+def _parse_grid(items: Sequence[str]) -> np.ndarray:
+    w_lo = parse_float(items[0], "--grid: W_LO")
+    w_hi = parse_float(items[1], "--grid: W_HI")
+    nw = _count(items[2], "--grid: NW", 1000)
+    t_lo = parse_float(items[3], "--grid: T_LO")
+    t_hi = parse_float(items[4], "--grid: T_HI")
+    nt = _count(items[5], "--grid: NT", 1000)
+    if w_lo <= 0:
+        raise InputError(f"--grid: W_LO must be > 0 rad/s, got {items[0]}")
+    if t_lo <= 0:
+        raise InputError(f"--grid: T_LO must be > 0 s, got {items[3]}")
+    if w_hi < w_lo:
+        raise InputError(f"--grid: W_HI must be >= W_LO, got {items[0]} {items[1]}")
+    if t_hi < t_lo:
+        raise InputError(f"--grid: T_HI must be >= T_LO, got {items[3]} {items[4]}")
+    if nw > 1 and w_hi == w_lo:
+        raise InputError("--grid: W_LO == W_HI needs NW = 1")
+    if nt > 1 and t_hi == t_lo:
+        raise InputError("--grid: T_LO == T_HI needs NT = 1")
+    if nw * nt > MAX_TARGETS:
+        raise InputError(f"--grid: NW * NT must be at most {MAX_TARGETS}, got {nw * nt}")
+    W = np.linspace(w_lo, w_hi, nw) if nw > 1 else np.array([w_lo])
+    T = np.linspace(t_lo, t_hi, nt) if nt > 1 else np.array([t_lo])
+    WW, TT = np.meshgrid(W, T, indexing="ij")
+    return np.stack([WW.ravel(), TT.ravel()], axis=1)
+
+
+def _plot_path(text: str) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if not text.strip():
+        raise InputError("--plot: empty path")
+    p = Path(text)
+    if p.is_dir():
+        raise InputError(f"--plot: {text!r} is a directory")
+    fmt = p.suffix.lower().lstrip(".") or "png"
+    if fmt not in FigureCanvasAgg.get_supported_filetypes():
+        raise InputError(f"--plot: unsupported file type {fmt!r}")
+    return p
+
+
+# ----------------------------------------------------------------------------- outputs
+def targets_csv(result, reachable: Optional[np.ndarray] = None) -> str:
+    """``targets.csv``: one row per target (``repr`` floats, empty where not launched).
+
+    Columns: ``target_omega_rad_s, target_t_launch_s, omega_launch_rad_s, t_launch_s,
+    theta_launch_rad, error_omega_rad_s, error_t_s, distance, converged, reachable, full_stroke,
+    peak_tension_N, min_tension_N, iterations, attempts, knot_00_N ... knot_{K-1}_N``.
+    """
+    K = result.knots.shape[1]
+    width = max(2, len(str(K - 1)))
+    cols = ["target_omega_rad_s", "target_t_launch_s", "omega_launch_rad_s", "t_launch_s", "theta_launch_rad",
+            "error_omega_rad_s", "error_t_s", "distance", "converged", "reachable", "full_stroke", "peak_tension_N",
+            "min_tension_N", "iterations", "attempts"] + [f"knot_{k:0{width}d}_N" for k in range(K)]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+
+    def f(v):
+        v = float(v)
+        return repr(v) if math.isfinite(v) else ""
+
+    full = result.full_stroke
+    for i in range(result.n_targets):
+        reach = "" if reachable is None else ("true" if reachable[i] else "false")
+        w.writerow([f(result.targets[i, 0]), f(result.targets[i, 1]), f(result.omega[i]), f(result.t_launch[i]),
+                    f(result.theta_launch[i]), f(result.error_omega[i]), f(result.error_t[i]), f(result.distance[i]),
+                    "true" if result.converged[i] else "false", reach, "true" if full[i] else "false",
+                    f(result.peak_tension[i]), f(result.min_tension[i]), int(result.iterations[i]),
+                    int(result.attempts[i])] + [repr(float(v)) for v in result.knots[i]])
+    return buf.getvalue()
+
+
+def _text_summary(row: dict) -> str:
+    tg, ach, err = row["target"], row["achieved"], row["error"]
+    status = "converged" if row["converged"] else "NOT reached (closest point found)"
+    lines = [f"target   omega {tg['omega_launch_rad_s']:.4f} rad/s, t_launch {tg['t_launch_s']:.5f} s",
+             f"achieved omega {ach['omega_launch_rad_s']:.4f} rad/s, t_launch {ach['t_launch_s']:.5f} s"
+             f" (error {err['omega_rad_s']:+.4f} rad/s, {err['t_s'] * 1e3:+.4f} ms; distance {row['distance']:.4g})"
+             if ach["omega_launch_rad_s"] is not None else "achieved: no launch",
+             f"status   {status}, {'full stroke' if row['full_stroke'] else 'launch before theta_k'}, "
+             f"{row['iterations']} iterations, {row['attempts']} starts, {row['solve_time_s']:.2f} s",
+             f"tension  {row['min_tension_N']:.3f} to {row['peak_tension_N']:.3f} N" if row["min_tension_N"] is not None
+             else "tension  -",
+             "knots_N  " + ",".join(repr(v) for v in row["knots_N"]) + f"  (every {row['knot_dt_s']:g} s)"]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``python -m sysid.shoot`` (see the module docstring)."""
+    from . import load_params, make_model
+    from .shooting import DEFAULT_HORIZON, ShootingProblem, n_knots_for, torch_threads
+    from ._cli import parse_overrides
+    from .sweep import check_out_dir
+
+    args = build_parser().parse_args(argv)
+    model = make_model(args.model)
+    targets = np.array([_parse_target(args.target)]) if args.target is not None else _parse_grid(args.grid)
+    knot_dt = DEFAULT_KNOT_DT if args.knot_dt is None else parse_float(args.knot_dt, "--knot-dt")
+    if knot_dt <= 0:
+        raise InputError(f"--knot-dt must be > 0, got {args.knot_dt}")
+    horizon = DEFAULT_HORIZON if args.horizon is None else parse_float(args.horizon, "--horizon")
+    if horizon < 0:
+        raise InputError(f"--horizon must be >= 0, got {args.horizon}")
+    try:
+        n_knots = n_knots_for(horizon, knot_dt)
+    except InputError as exc:
+        raise InputError(f"--horizon/--knot-dt: {exc}".replace("shooting: ", "")) from None
+    if n_knots > MAX_KNOTS:
+        raise InputError(f"--horizon/--knot-dt: at most {MAX_KNOTS} knots, got {n_knots}")
+    min_theta = None if args.min_theta is None else parse_float(args.min_theta, "--min-theta")
+    kw: dict[str, Any] = {}
+    if args.max_iter is not None:
+        kw["max_iter"] = _count(args.max_iter, "--max-iter", 10_000)
+    if args.restarts is not None:
+        from .sweep import parse_count
+
+        kw["restarts"] = parse_count(args.restarts, "--restarts", lo=0, hi=100)
+    threads = _count(args.threads, "--threads", 256)
+    overrides = parse_overrides(args.overrides)
+    if args.grid is not None:
+        if args.out is None:
+            raise InputError("--grid needs --out DIR")
+        if args.plot is not None:
+            raise InputError("--plot applies to --target only (--grid writes its figures to --out)")
+        out_dir = check_out_dir(args.out)
+    elif args.out is not None:
+        raise InputError("--out applies to --grid only")
+    plot = _plot_path(args.plot) if args.plot is not None else None
+    config = Path(args.config) if args.config is not None else default_config_path()
+    params = load_params(config)
+    if overrides:
+        params = params.with_overrides(overrides, source="--set")
+    progress = not args.no_progress
+
+    with torch_threads(threads):
+        problem = ShootingProblem(model, params, targets, knot_dt=knot_dt, horizon=horizon,
+                                  full_stroke=not args.allow_fizzle, min_theta=min_theta, **kw)
+        if args.target is not None:
+            result = problem.solve(progress=progress)
+            row = result.row(0)
+            row.update(model=model.name, config=str(config), overrides=overrides)
+            if plot is not None:
+                import torch
+
+                from .plotting import launch_figure
+                from .profiles import Knots
+                from .simulator import simulate
+
+                prof = Knots(torch.as_tensor(result.knots[:1]), knot_dt)
+                sim = simulate(model, params, prof, dense=True, throw=False)
+                fig = launch_figure(sim, model, params, prof, title=(
+                    f"shooting: target ({targets[0, 0]:g} rad/s, {targets[0, 1]:g} s) -> "
+                    f"({row['achieved']['omega_launch_rad_s'] or float('nan'):.3f} rad/s, "
+                    f"{row['achieved']['t_launch_s'] or float('nan'):.5f} s)"))
+                with AtomicOutputs() as out:
+                    out.stage(plot, lambda tmp: fig.savefig(tmp, format=plot.suffix.lstrip(".") or "png", dpi=120),
+                              what="--plot")
+            sys.stdout.write(json.dumps(row, allow_nan=False) + "\n" if args.json else _text_summary(row))
+            return 0
+        return _run_map(problem, model, params, config, overrides, out_dir, args, progress)
+
+
+def _run_map(problem, model, params, config, overrides, out_dir: Path, args, progress: bool) -> int:
+    """``--grid``: solve the map, search the reachable set, sweep the families, write everything."""
+    from .reachable import family_area, reachable_figure, reachable_set
+    from .shooting import targets_figure
+    from .sweep import DEFAULT_N_RANGE, DEFAULT_TD_RANGE, sweep_poly
+
+    t0 = time.perf_counter()
+    result = problem.solve(progress=progress)
+    t_map = time.perf_counter() - t0
+    t_grid = np.unique(problem.targets[:, 1])
+    rs = None
+    if args.reachable != "off":
+        rs = reachable_set(model, params, t_grid, knot_dt=problem.knot_dt, horizon=problem.horizon,
+                           extend=(args.reachable == "extend"), extra_knots=result.knots[result.converged],
+                           progress=progress)
+    sweeps = {}
+    td = np.linspace(*DEFAULT_TD_RANGE, 20)
+    nn = np.linspace(*DEFAULT_N_RANGE, 16)
+    from . import make_model
+
+    for name in ("simple", "rotor"):
+        m = make_model(name)
+        sweeps[f"{name} model"] = sweep_poly(m, params, td, nn)
+    fizzle = bool(args.allow_fizzle or (problem._th_lo < float(params.extensor.theta_k) - 1e-6).any())
+    if rs is not None:
+        reach = rs.contains(problem.targets[:, 0], problem.targets[:, 1], fizzle=fizzle)
+        n_reach = int(reach.sum())
+        outside_conv = int((result.converged & ~reach).sum())
+        n_reach_conv = int((result.converged & reach).sum())
+    else:
+        reach, n_reach, outside_conv, n_reach_conv = None, None, None, None
+    wall = time.perf_counter() - t0
+    summary = {
+        "model": model.name, "config": str(config), "overrides": overrides,
+        "grid": {"omega_rad_s": [float(problem.targets[:, 0].min()), float(problem.targets[:, 0].max()),
+                                 int(np.unique(problem.targets[:, 0]).size)],
+                 "t_launch_s": [float(t_grid.min()), float(t_grid.max()), int(t_grid.size)]},
+        "n_targets": result.n_targets,
+        "n_converged": int(result.converged.sum()),
+        "n_reachable": n_reach,
+        "n_reachable_converged": n_reach_conv,
+        "success_rate_reachable": (n_reach_conv / n_reach) if n_reach else None,
+        "n_converged_outside_boundary": outside_conv,
+        "tolerance": {"omega_rad_s": result.tolerances[0], "t_s": result.tolerances[1]},
+        "full_stroke_required": not args.allow_fizzle,
+        "map_wall_time_s": t_map,
+        "time_per_target_s": t_map / max(result.n_targets, 1),
+        "median_iterations": float(np.median(result.iterations)),
+        "n_simulations": result.n_simulations,
+        "reachable": rs.summary() if rs is not None else None,
+        "sweeps": {k: v.summary() for k, v in sweeps.items()},
+        "areas_rad": {**({"reachable_full_stroke": rs.area(), "reachable_up_to_horizon": rs.area(problem.horizon)}
+                         if rs is not None else {}),
+                      **{k: family_area(v.t_launch, v.omega_launch) for k, v in sweeps.items()}},
+        "total_wall_time_s": wall,
+    }
+    csv_text = targets_csv(result, reach)
+    fig_t = targets_figure(result, model, params)
+    fig_r = reachable_figure(rs, sweeps, result) if rs is not None else None
+    json_text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
+    with AtomicOutputs() as out:
+        out.stage(out_dir / "targets.csv", lambda tmp: tmp.write_text(csv_text), what="--out")
+        out.stage(out_dir / "targets.png", lambda tmp: fig_t.savefig(tmp, format="png", dpi=110), what="--out")
+        if rs is not None:
+            out.stage(out_dir / "reachable.csv", lambda tmp: tmp.write_text(rs.csv_text()), what="--out")
+            out.stage(out_dir / "reachable.png", lambda tmp: fig_r.savefig(tmp, format="png", dpi=110), what="--out")
+        out.stage(out_dir / "summary.json", lambda tmp: tmp.write_text(json_text), what="--out")
+    if args.json:
+        sys.stdout.write(json.dumps({k: v for k, v in summary.items() if k not in ("sweeps",)}, allow_nan=False) + "\n")
+    else:
+        rate = summary["success_rate_reachable"]
+        text = (f"{summary['n_converged']}/{result.n_targets} targets converged; map {t_map:.1f} s "
+                f"({summary['time_per_target_s']:.3f} s per target), total {wall:.1f} s")
+        if rs is not None:
+            rsum = summary["reachable"]
+            text += (f"; {n_reach_conv}/{n_reach} of the reachable ones ({(rate or 0) * 100:.1f} %); reachable omega "
+                     f"{rsum['omega_min_rad_s']:.3f}-{rsum['omega_max_rad_s']:.3f} rad/s, t_launch "
+                     f"{rs.t_fastest:.4f}-{rs.t_latest:.4f} s")
+        sys.stdout.write(text + f"; wrote {', '.join(sorted(p.name for p in out_dir.iterdir() if p.suffix in ('.csv', '.png', '.json')))} in {out_dir}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    run_cli(main)
