@@ -14,6 +14,7 @@ smooth extension of a sliding mode past ``v = 0`` (the stop is an event).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from abc import ABC, abstractmethod
 from typing import Any
@@ -22,7 +23,7 @@ import numpy as np
 import torch
 
 __all__ = ["AbstractFriction", "CoulombFriction", "StribeckFriction", "friction_law", "friction_law_names",
-           "register_friction_law"]
+           "register_friction_law", "temporary_friction_law"]
 
 
 class AbstractFriction(ABC):
@@ -79,6 +80,20 @@ def friction_law(p) -> AbstractFriction:
 def friction_law_names() -> tuple[str, ...]:
     """Names accepted for ``friction.law`` (the built-in laws plus registered ones)."""
     return tuple(_LAWS)
+
+
+@contextlib.contextmanager
+def temporary_friction_law(law: AbstractFriction):
+    """Register ``law`` for the duration of a ``with`` block, then restore what was there."""
+    old = _LAWS.get(law.name)
+    register_friction_law(law)
+    try:
+        yield law
+    finally:
+        if old is None:
+            _LAWS.pop(law.name, None)
+        else:
+            _LAWS[law.name] = old
 
 
 def register_friction_law(law: AbstractFriction) -> None:

@@ -76,7 +76,7 @@ import yaml
 from ._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
 from ._errors import InputError
 from .dataset import MANIFEST, MANIFEST_COLUMNS, MARKER_COLUMNS, TIME_COLUMN, ProfileSpec, DatasetError
-from .friction import AbstractFriction, register_friction_law
+from .friction import AbstractFriction, register_friction_law, temporary_friction_law
 from .params import CatapultParams, default_config_path, load_params
 from .profiles import AbstractProfile, Knots, MixedProfile, PolyDecay
 from .rotor import RotorModel
@@ -479,7 +479,7 @@ def _marker_table(theta: np.ndarray, t_cam: np.ndarray, rot: float, pivot: np.nd
     return pd.DataFrame(cols, columns=[TIME_COLUMN, *MARKER_COLUMNS])
 
 
-def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int, seed: int,
+def _run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int, seed: int,
             settings: RigSettings = RigSettings(), *, progress: bool = False) -> RigRun:
     """Simulate ``trials`` trials of each profile on the virtual rig (one batched simulation).
 
@@ -508,8 +508,6 @@ def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int,
     ids = [p.profile_id for p in profiles]
     if len(set(ids)) != len(ids):
         raise InputError("profiles: duplicated profile id")
-    law = settings.law()
-    register_friction_law(law)
     rng = np.random.default_rng(seed)
     P = len(profiles)
     B = P * trials
@@ -565,7 +563,7 @@ def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int,
         "seed": int(seed),
         "trials_per_profile": int(trials),
         "base_parameters": base,
-        "friction_law": {"name": RIG_LAW, **law.constants(),
+        "friction_law": {"name": RIG_LAW, **settings.law().constants(),
                          "formula": "F(v) = coulomb + (static - coulomb) exp(-(v/v_s)^2) + kappa damping "
                                     "(sqrt(v^2 + eps^2) - eps) exp(-(v/(lam v_s))^2), v_s = stribeck_velocity, "
                                     "eps = v_s / 10; breakaway = static"},
@@ -580,7 +578,7 @@ def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int,
     return RigRun(trials=tuple(out), truth=truth, seed=int(seed))
 
 
-def compare_with_plain(params: CatapultParams, profiles: Sequence[RigProfile],
+def _compare_with_plain(params: CatapultParams, profiles: Sequence[RigProfile],
                        settings: RigSettings = RigSettings()) -> pd.DataFrame:
     """Launches of the plain model (the parameter file) and of the rig's nominal model, per profile.
 
@@ -590,7 +588,6 @@ def compare_with_plain(params: CatapultParams, profiles: Sequence[RigProfile],
         ``profile_id, plain_launched, plain_t_launch_s, plain_omega_rad_s, rig_launched,
         rig_t_launch_s, rig_omega_rad_s`` (two batched simulations, no variation, no noise).
     """
-    register_friction_law(settings.law())
     prof = batch_profile([p.spec for p in profiles])
     a = simulate(RotorModel(), params, prof, t_end=settings.t_end_s)
     b = simulate(RotorModel(), params.replace(**{"friction.law": RIG_LAW}), prof, t_end=settings.t_end_s)
@@ -803,6 +800,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     sys.stdout.write(f"wrote {out}: {len(run.trials)} trials of {len(profiles)} profiles ({n_full} full-stroke "
                      f"launches, {len(run.trials) - n_full} stuck or fizzled), {size / 1e6:.2f} MB\n")
     return 0
+
+
+def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int, seed: int,
+            settings: RigSettings = RigSettings(), *, progress: bool = False) -> RigRun:
+    """Simulate a rig dataset (:func:`_run_rig`); the rig's friction law is registered only meanwhile."""
+    with temporary_friction_law(settings.law()):
+        return _run_rig(params, profiles, trials, seed, settings, progress=progress)
+
+
+def compare_with_plain(params: CatapultParams, profiles: Sequence[RigProfile],
+                       settings: RigSettings = RigSettings()) -> pd.DataFrame:
+    """Plain model against the rig's nominal model (:func:`_compare_with_plain`), law registered meanwhile."""
+    with temporary_friction_law(settings.law()):
+        return _compare_with_plain(params, profiles, settings)
 
 
 if __name__ == "__main__":
