@@ -24,7 +24,7 @@ Everything is batch-first torch (float64 by default) and device-agnostic.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
@@ -102,7 +102,6 @@ class SimResult:
     public_names: tuple[str, ...]
     n_steps: int
     trajectory: Optional[Trajectory] = None
-    extras: dict[str, Any] = field(default_factory=dict)
 
     @property
     def batch(self) -> int:
@@ -154,7 +153,7 @@ class _Ctx:
         out.model, out.p, out.profile = self.model, self.p.index(idx), self.profile.index(idx)
         out.lo = self.lo[idx] if self.lo.dim() else self.lo
         out.hi = self.hi[idx] if self.hi.dim() else self.hi
-        out.finite_limits = [v for v in (out.lo, out.hi) if bool(torch.isfinite(v).all())]
+        out.finite_limits = [v[idx] if v.dim() else v for v in self.finite_limits]
         return out
 
     def command(self, t: torch.Tensor) -> torch.Tensor:
