@@ -70,7 +70,7 @@ class _Trials(Dataset):
         return self.items[i]
 
 
-def _collate(items: list[dict]) -> dict[str, Any]:
+def collate_trials(items: list[dict]) -> dict[str, Any]:
     """Pad a list of trials to ``(B, M_max)`` tensors (masks are 0 on the padding)."""
     B = len(items)
     M = max(it["t"].size for it in items)
@@ -238,7 +238,7 @@ class TrialDataModule(L.LightningDataModule):
     # ------------------------------------------------------------------ loaders
     def _loader(self, items: list[dict], shuffle: bool) -> DataLoader:
         bs = self.batch_size or max(1, len(items))
-        return DataLoader(_Trials(items), batch_size=bs, shuffle=shuffle, collate_fn=_collate, num_workers=0)
+        return DataLoader(_Trials(items), batch_size=bs, shuffle=shuffle, collate_fn=collate_trials, num_workers=0)
 
     def train_dataloader(self) -> DataLoader:
         return self._loader(self.train_items_, shuffle=True)

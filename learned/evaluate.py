@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sysid._cli import ArgumentParser, AtomicOutputs, run_cli
+from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, run_cli
 from sysid._errors import ConfigError, InputError
 from sysid.dataset import DatasetWarning, load_dataset
 from sysid.preprocess import process_trial
@@ -53,7 +53,7 @@ from sysid.rig import batch_profile
 from sysid.rotor import RotorModel
 from sysid.simulator import simulate
 
-from .data import TrialDataModule, TrialSpecs, resolve_path
+from .data import TrialDataModule, collate_trials, resolve_path
 from .systems import ResidualSystem, interpolate_trajectory
 
 __all__ = ["REGIME_SPLIT_RAD_S", "evaluate", "load_checkpoint", "main"]
@@ -173,23 +173,6 @@ def _load_trials(root: Path, system: ResidualSystem, dm_hp: dict, trained_here: 
     return items, skipped, split
 
 
-def _batch(items: list[dict]) -> dict[str, Any]:
-    B = len(items)
-    M = max(it["t"].size for it in items)
-    out = {k: torch.zeros(B, M, dtype=torch.float64) for k in ("t", "theta", "omega", "mask_theta", "mask_omega")}
-    for i, it in enumerate(items):
-        m = it["t"].size
-        out["t"][i, :m] = torch.from_numpy(it["t"])
-        out["t"][i, m:] = float(it["t"][-1])
-        out["theta"][i, :m] = torch.from_numpy(it["theta"])
-        out["omega"][i, :m] = torch.from_numpy(it["omega"])
-        out["mask_theta"][i, :m] = 1.0
-        out["mask_omega"][i, :m] = torch.from_numpy(it["mask_omega"].astype(np.float64))
-    out["offset"] = torch.tensor([it["offset"] for it in items], dtype=torch.float64)
-    out["specs"] = TrialSpecs([it["spec"] for it in items])
-    return out
-
-
 # ---------------------------------------------------------------------------- evaluation
 def _trial_errors(system: ResidualSystem, model, batch: dict) -> tuple[np.ndarray, np.ndarray, dict]:
     """Per-trial max angle and rate errors ``(B,)`` of one batched simulation of ``model``."""
@@ -249,7 +232,7 @@ def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> dict:
         raise InputError(f"--dataset: {dataset} has no manifest.csv (a dataset folder is expected)")
     trained_here = _same_folder(dm_hp.get("dataset"), root)
     items, skipped, split = _load_trials(root, system, dm_hp, trained_here)
-    batch = _batch(items)
+    batch = collate_trials(items)
     a_p, w_p, info_p = _trial_errors(system, RotorModel(), batch)
     a_h, w_h, info_h = _trial_errors(system, system.hybrid, batch)
     by: dict[str, dict] = {}
@@ -322,21 +305,6 @@ def plot_errors(report: dict, path) -> None:
     plt.close(fig)
 
 
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
 def build_parser() -> ArgumentParser:
     ap = ArgumentParser(prog="python -m learned.evaluate",
                         description="Per-profile Fig. 6 errors of the physics-only and the hybrid model.")
@@ -363,7 +331,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     system, dm_hp = load_checkpoint(args.checkpoint)
     rep = evaluate(system, dm_hp, dataset_dir)
     rep["checkpoint"] = str(args.checkpoint)
-    text = json.dumps(_clean(rep), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(json_ready(rep), indent=2, allow_nan=False) + "\n"
     with AtomicOutputs() as ao:
         ao.stage(out / "report.json", lambda p: p.write_text(text), "report.json")
         ao.stage(out / "errors.png", lambda p: plot_errors(rep, p), "errors.png")

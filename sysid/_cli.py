@@ -26,12 +26,15 @@ Example
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Callable, NoReturn, Optional, Sequence, Union
+
+import numpy as np
 
 from ._errors import ConfigError, InputError, SimulationError, finite_float
 
@@ -200,3 +203,19 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
             raise InputError(f"--set: unknown parameter {key!r} (expected a dotted name such as 'actuator.mass')")
         out[key] = text.strip() if key == "friction.law" else parse_float(text.strip(), f"--set: '{key}'")
     return out
+
+
+def json_ready(obj):
+    """JSON-ready copy: NaN/inf become None, numpy scalars plain Python."""
+    if isinstance(obj, dict):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj

@@ -61,7 +61,7 @@ import numpy as np
 import torch
 import yaml
 
-from ._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
+from ._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli, json_ready
 from ._errors import InputError
 from .dataset import Dataset, DatasetWarning, load_dataset
 from .params import CatapultParams, default_config_path, load_params
@@ -747,22 +747,6 @@ def _parse_bounds(text: Optional[str]) -> dict:
     return out
 
 
-def _clean(obj):
-    """JSON-ready copy: NaN/inf become None, numpy scalars plain Python."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.fit`` (module notes)."""
     args = build_parser().parse_args(argv)
@@ -796,7 +780,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rep = dict(fitter.report_)
     rep["dataset"] = str(args.dataset)
     rep["config"] = str(config)
-    text = json.dumps(_clean(rep), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(json_ready(rep), indent=2, allow_nan=False) + "\n"
     params_yaml = "# fitted by python -m sysid.fit\n" + yaml.safe_dump(fitter.params_.to_dict(), sort_keys=False)
     with AtomicOutputs() as ao:
         ao.stage(out / "params.yaml", lambda p: p.write_text(params_yaml), "params.yaml")
