@@ -78,6 +78,10 @@ class ResidualNet(nn.Module):
         hidden = [int(h) for h in hidden]
         if not hidden or any(h < 1 for h in hidden):
             raise ValueError(f"ResidualNet: hidden must be a non-empty list of widths >= 1, got {hidden!r}")
+        #: constructor arguments: ``ResidualNet(**net.config)`` rebuilds the architecture (plain types)
+        self.config = {"hidden": hidden, "f_scale": float(f_scale), "v_gate": float(v_gate), "v_rest": float(v_rest),
+                       "theta_scale": float(theta_scale), "omega_scale": float(omega_scale), "v_scale": float(v_scale),
+                       "u_scale": float(u_scale), "theta_ref": float(theta_ref)}
         layers: list[nn.Module] = []
         width = self.n_features
         for h in hidden:
@@ -117,6 +121,16 @@ class HybridRotorModel(RotorModel):
 
     def __init__(self, net: ResidualNet | None):
         self.net = net
+
+    def fingerprint(self) -> str:
+        """Digest of the network's current weights (keeps caches of a physics model and this one apart)."""
+        import hashlib
+
+        h = hashlib.sha256(b"physics" if self.net is None else repr(self.net.config).encode())
+        if self.net is not None:
+            for t in self.net.state_dict().values():
+                h.update(t.detach().cpu().contiguous().numpy().tobytes())
+        return h.hexdigest()[:16]
 
     def residual_force(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """``r_nn`` [N], ``(batch,)``, for states ``x`` ``(batch, 4)`` and clipped commands ``u``."""

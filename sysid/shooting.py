@@ -308,7 +308,10 @@ _LIBRARY_CACHE: dict[Any, Library] = {}
 
 
 def _library_key(model, params, knot_dt, n_knots, dt, t_end):
-    return (model.name, repr(params.to_dict()), getattr(model, "limit_force", None), knot_dt, n_knots, dt, t_end)
+    # a model with learned parts (learned.residual.HybridRotorModel) shares the physics model's name:
+    # its ``fingerprint()`` (a digest of its weights) keeps the two libraries apart
+    fp = model.fingerprint() if callable(getattr(model, "fingerprint", None)) else None
+    return (model.name, fp, repr(params.to_dict()), getattr(model, "limit_force", None), knot_dt, n_knots, dt, t_end)
 
 
 def build_library(model: AbstractHybridModel, params: CatapultParams, knot_dt: float, n_knots: int, *,
@@ -484,6 +487,10 @@ class ShootingProblem:
         Restart failed targets also from converged neighbours' knots, shifted in time.
     initial_knots : array_like, shape ``(N, K)`` or ``(K,)``, optional
         Extra user starting points, tried before the library's.
+    library_first : bool
+        With ``initial_knots``, also start every target from its nearest library seed in the first
+        pass (default). ``False`` (a warm start, e.g. from the inverse model's knots) starts from
+        ``initial_knots`` alone; only the targets they do not solve go on to the library seeds.
     dt, t_end
         Simulator step and horizon [s] (keep the defaults for ``python -m sysid.simulate``
         to reproduce the results).
@@ -508,6 +515,7 @@ class ShootingProblem:
     restarts: int = 4
     continuation: bool = True
     initial_knots: Any = None
+    library_first: bool = True
     dt: float = DEFAULT_DT
     t_end: float = DEFAULT_T_END
 
@@ -775,8 +783,13 @@ class ShootingProblem:
         t_start = time.perf_counter()
         N, K = self.n_targets, self.n_knots
         was_cached = _library_key(self.model, self.params, self.knot_dt, K, self.dt, self.t_end) in _LIBRARY_CACHE
-        lib = self.library()
-        lib_time = 0.0 if was_cached else lib.wall_time_s
+        warm_only = self.initial_knots is not None and not self.library_first
+        lib_box: dict[str, Library] = {}
+
+        def library() -> Library:      # built on first use: a warm start that solves everything needs none
+            if "lib" not in lib_box:
+                lib_box["lib"] = self.library()
+            return lib_box["lib"]
         best = {"x": np.zeros((N, K)), "score": np.full(N, np.inf), "omega": np.full(N, np.nan),
                 "t": np.full(N, np.nan), "nit": np.zeros(N, dtype=int), "cost": np.full(N, np.inf)}
         attempts = np.zeros(N, dtype=int)
@@ -809,17 +822,19 @@ class ShootingProblem:
             return np.nonzero(~ok)[0]
 
         # pass 1: user guesses and the nearest library seed of every target
-        first = self.seeds(lib, np.arange(N), 1)[:, 0]
-        if np.all(first < 0) and self.initial_knots is None:
-            raise InputError("shooting: no profile of the seed library launches with an admissible angle "
-                             "(check the parameters and the launch-angle requirement)")
         x0, idx = [], []
         if self.initial_knots is not None:
             x0.append(self.initial_knots)
             idx.append(np.arange(N))
-        has = first >= 0
-        x0.append(lib.knots[first[has]])
-        idx.append(np.nonzero(has)[0])
+        if not warm_only:
+            lib = library()
+            first = self.seeds(lib, np.arange(N), 1)[:, 0]
+            if np.all(first < 0) and self.initial_knots is None:
+                raise InputError("shooting: no profile of the seed library launches with an admissible angle "
+                                 "(check the parameters and the launch-angle requirement)")
+            has = first >= 0
+            x0.append(lib.knots[first[has]])
+            idx.append(np.nonzero(has)[0])
         run(np.concatenate(x0), np.concatenate(idx), "shooting")
 
         # pass 2: restarts of the failures: diverse library seeds and converged neighbours (continuation)
@@ -827,7 +842,8 @@ class ShootingProblem:
         if fail.size and (self.restarts > 0 or self.continuation):
             x0, idx = [], []
             if self.restarts > 0:
-                more = self.seeds(lib, fail, int(self.restarts), skip=1)
+                lib = library()
+                more = self.seeds(lib, fail, int(self.restarts), skip=0 if warm_only else 1)
                 for c in range(more.shape[1]):
                     ok = more[:, c] >= 0
                     x0.append(lib.knots[more[ok, c]])
@@ -860,10 +876,11 @@ class ShootingProblem:
             theta_launch=th, launched=launched, admissible=adm, converged=conv, error_omega=err_om, error_t=err_t,
             distance=dist, cost=best["cost"], peak_tension=ev.peak_tension.numpy(),
             min_tension=ev.min_tension.numpy(), iterations=best["nit"], attempts=attempts,
-            n_simulations=int(n_sim + N), wall_time_s=wall, library_time_s=lib_time,
+            n_simulations=int(n_sim + N), wall_time_s=wall,
+            library_time_s=0.0 if (was_cached or "lib" not in lib_box) else lib_box["lib"].wall_time_s,
             theta_k=float(self.params.extensor.theta_k), tolerances=(self.omega_tol, self.t_tol),
             info={"model": self.model.name, "bounds_N": [self.lo, self.hi], "full_stroke_required": self.full_stroke,
-                  "theta_range_rad": [float(self._th_lo.min()), float(self._th_hi.max())], "library_size": int(lib.knots.shape[0])},
+                  "theta_range_rad": [float(self._th_lo.min()), float(self._th_hi.max())], "library_size": int(lib_box["lib"].knots.shape[0]) if "lib" in lib_box else 0},
         )
         if throw and not result.success:
             bad = np.nonzero(~conv)[0]

@@ -1,0 +1,44 @@
+# python -m learned.train_inverse --config configs/inverse.yaml  (LightningCLI; see learned/train_inverse.py)
+# The inverse model (target omega, t_launch -> 41 force knots) for the rotordynamics physics, CPU.
+seed_everything: 0
+trainer:
+  max_epochs: 60
+  accelerator: cpu
+  devices: 1
+  log_every_n_steps: 1
+  gradient_clip_val: 1.0
+  default_root_dir: out/inverse
+  num_sanity_val_steps: 0
+  logger: true   # true: CSVLogger under default_root_dir/csv (learned/train_inverse.py)
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        monitor: val/loss
+        mode: min
+        save_last: true
+        filename: "epoch{epoch:03d}"
+        auto_insert_metric_name: false
+    - class_path: lightning.pytorch.callbacks.EarlyStopping
+      init_args:
+        monitor: val/loss
+        mode: min
+        patience: 15
+model:
+  physics: configs/catapult.yaml   # or a sysid.fit params.yaml
+  hybrid: null                     # or a learned.train checkpoint: train for the hybrid model
+  box: [76.0, 104.0, 0.04, 0.2]    # target box (omega_lo, omega_hi [rad/s], t_lo, t_hi [s])
+  knot_dt: 0.005
+  horizon: 0.2
+  hidden: [64, 64, 64]
+  reach_hidden: [32, 32]
+  lr: 0.0005
+  smooth_weight: 0.001
+  fallback_weight: 100.0
+  warm_steps: 3000
+  reach_steps: 2000
+data:
+  grid: [16, 16]
+  samples_per_epoch: 512
+  batch_size: 64
+  jitter: 0.5
+  val_targets: 48
