@@ -1,0 +1,47 @@
+# python -m learned.pipeline --dataset DIR --out RUN_DIR [--settings configs/pipeline.yaml] [--preset tiny]
+# Settings of every stage (learned/pipeline.py: DEFAULT_SETTINGS lists them; unknown keys are errors).
+# The defaults aim at < 20 min for datasets/virtual-rig-v1 on the 2-core CPU.
+seed: 0
+fit:
+  exclude_below: null      # rad/s: leave slower profiles out of the fit (sysid.fit --exclude-below)
+  starts: 2
+  fit: null                # null: sysid.fit's default parameters
+  friction: null
+  extra_args: []
+residual:
+  max_epochs: 30
+  extra_args: []           # more LightningCLI arguments for learned.train
+inverse:
+  max_epochs: 30
+  extra_args: []           # more LightningCLI arguments for learned.train_inverse
+  physics_variant: true    # also train the physics-only inverse (needed by closed_loop)
+reachable:
+  n_t: 8                   # launch times of the boundary search (0.03 .. 0.15 s, extended)
+  max_iter: 25
+  continuation_rounds: 1
+grid:                      # export grid: n_omega x n_t targets inside the reachable set's range
+  n_omega: 8
+  n_t: 8
+  omega_margin_rad_s: 0.5
+  t_margin_s: 0.002
+export:
+  extra_args: []
+firmware:
+  build: true              # build with make when avr-gcc is installed
+  make_timeout_s: 300
+closed_loop:
+  variations: 3            # extra varied-rig draws per target (0: base truth only)
+  seed: 0
+  split_rad_s: 80.0
+presets:
+  tiny:                    # tests: 1 epoch each, a 3 x 3 grid, a coarse reachable set
+    fit: {starts: 1}
+    residual: {max_epochs: 1}
+    inverse:
+      max_epochs: 1
+      extra_args: ["--data.grid", "[2, 2]", "--data.samples_per_epoch", "16", "--data.val_targets", "4",
+                   "--model.warm_steps", "30", "--model.reach_steps", "30"]
+    reachable: {n_t: 3, max_iter: 8, continuation_rounds: 0}
+    grid: {n_omega: 3, n_t: 3}
+    export: {extra_args: ["--refine"]}   # 1-epoch inverse nets call every target unreachable: refine by shooting
+    closed_loop: {variations: 1}
