@@ -2,7 +2,7 @@
 # The inverse model (target omega, t_launch -> 41 force knots) for the rotordynamics physics, CPU.
 seed_everything: 0
 trainer:
-  max_epochs: 60
+  max_epochs: 80
   accelerator: cpu
   devices: 1
   log_every_n_steps: 1
@@ -22,7 +22,7 @@ trainer:
       init_args:
         monitor: val/loss
         mode: min
-        patience: 15
+        patience: 25
 model:
   physics: configs/catapult.yaml   # or a sysid.fit params.yaml
   hybrid: null                     # or a learned.train checkpoint: train for the hybrid model
@@ -37,7 +37,7 @@ model:
   warm_steps: 3000
   reach_steps: 2000
 data:
-  grid: [16, 16]
+  grid: [24, 16]
   samples_per_epoch: 512
   batch_size: 64
   jitter: 0.5

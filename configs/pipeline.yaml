@@ -3,7 +3,7 @@
 # The defaults aim at < 20 min for datasets/virtual-rig-v1 on the 2-core CPU.
 seed: 0
 fit:
-  exclude_below: null      # rad/s: leave slower profiles out of the fit (sysid.fit --exclude-below)
+  exclude_below: 88.0      # rad/s: fit the physics where it holds (bundled data: above ~88 rad/s, docs of issue 5); the residual learns the rest; null: every profile
   starts: 2
   fit: null                # null: sysid.fit's default parameters
   friction: null
@@ -35,7 +35,7 @@ closed_loop:
   split_rad_s: 80.0
 presets:
   tiny:                    # tests: 1 epoch each, a 3 x 3 grid, a coarse reachable set
-    fit: {starts: 1}
+    fit: {starts: 1, exclude_below: null}
     residual: {max_epochs: 1}
     inverse:
       max_epochs: 1

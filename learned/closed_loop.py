@@ -55,7 +55,7 @@ from sysid.rig import RIG_LAW, RigSettings
 from sysid.rotor import RotorModel
 from sysid.simulator import DEFAULT_T_END, simulate
 
-__all__ = ["Truth", "load_truth", "load_table", "play_check", "replay", "summarize", "run_closed_loop",
+__all__ = ["Truth", "load_truth", "load_table", "play_check", "replay", "summarize", "run_closed_loop", "closed_loop_figure",
            "TICK_S", "SPLIT_RAD_S"]
 
 TICK_S = 20e-6          # s: the firmware's update interval (50 kHz)
@@ -269,23 +269,24 @@ def _rows_csv(per: Mapping[str, list[dict]]) -> str:
     return buf.getvalue()
 
 
-def figure(per: Mapping[str, list[dict]], path) -> None:
-    """Achieved against target launch rate and time, both pipelines side by side."""
-    import matplotlib
+def closed_loop_figure(per: Mapping[str, list[dict]]):
+    """Achieved against target launch rate and time, both pipelines side by side (a matplotlib Figure)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    fig = Figure(figsize=(10, 4.2))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    nan = float("nan")
     for name, rows, mk in ((n, r, m) for (n, r), m in zip(per.items(), ("o", "s", "^"))):
         if not rows:
             continue
-        tw = [r["target_omega_rad_s"] for r in rows]
-        aw = [r["achieved_omega_rad_s"] for r in rows]
-        tt = [1e3 * r["target_t_launch_s"] for r in rows]
-        at = [1e3 * r["achieved_t_launch_s"] for r in rows]
-        axes[0].plot(tw, aw, mk, mfc="none", label=name)
-        axes[1].plot(tt, at, mk, mfc="none", label=name)
+        axes[0].plot([r["target_omega_rad_s"] for r in rows],
+                     [nan if r["achieved_omega_rad_s"] is None else r["achieved_omega_rad_s"] for r in rows],
+                     mk, mfc="none", label=name)
+        axes[1].plot([1e3 * r["target_t_launch_s"] for r in rows],
+                     [nan if r["achieved_t_launch_s"] is None else 1e3 * r["achieved_t_launch_s"] for r in rows],
+                     mk, mfc="none", label=name)
     for ax, lab in ((axes[0], "launch rate [rad/s]"), (axes[1], "launch time [ms]")):
         lo, hi = ax.get_xlim()
         ax.plot([lo, hi], [lo, hi], "k:", lw=0.8)
@@ -294,8 +295,12 @@ def figure(per: Mapping[str, list[dict]], path) -> None:
         ax.legend()
     fig.suptitle("closed loop: exported tables replayed on the virtual rig")
     fig.tight_layout()
-    fig.savefig(path, format="png", dpi=90)
-    plt.close(fig)
+    return fig
+
+
+def figure(per: Mapping[str, list[dict]], path) -> None:
+    """:func:`closed_loop_figure` written to ``path`` (PNG)."""
+    closed_loop_figure(per).savefig(path, format="png", dpi=90)
 
 
 def run_closed_loop(tables: Mapping[str, str | Path], truth_path: str | Path, out_dir: str | Path, *,

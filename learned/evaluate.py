@@ -34,10 +34,8 @@ from __future__ import annotations
 import json
 import math
 import os
-import pickle
 import sys
 import warnings
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -53,6 +51,7 @@ from sysid.rig import batch_profile
 from sysid.rotor import RotorModel
 from sysid.simulator import simulate
 
+from ._lightning import read_checkpoint
 from .data import TrialDataModule, collate_trials, resolve_path
 from .systems import ResidualSystem, interpolate_trajectory
 
@@ -71,17 +70,7 @@ def load_checkpoint(path: str | Path) -> tuple[ResidualSystem, dict]:
     Raises :class:`~sysid.InputError` (one line) when the file is missing, is not a checkpoint of
     :class:`~learned.systems.ResidualSystem`, or its physics file cannot be read.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"--checkpoint: {path} does not exist (or is not a file)")
-    try:
-        ck = torch.load(p, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError,
-            AttributeError, TypeError, KeyError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"--checkpoint: {path} is not a checkpoint readable with weights_only=True ({msg[:160]})") from None
-    if not isinstance(ck, dict) or not isinstance(ck.get("state_dict"), dict) or not isinstance(ck.get("hyper_parameters"), dict):
-        raise InputError(f"--checkpoint: {path} is not a Lightning checkpoint (no state_dict / hyper_parameters)")
+    ck = read_checkpoint(path)
     hp = {k: v for k, v in ck["hyper_parameters"].items() if not str(k).startswith("_")}
     try:
         system = ResidualSystem(**hp)

@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import pickle
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -38,6 +36,7 @@ from sysid.profiles import Knots
 from sysid.rotor import RotorModel
 from sysid.simulator import simulate
 
+from ._lightning import read_checkpoint
 from .residual import HybridRotorModel, ResidualNet
 
 __all__ = ["InverseNet", "ReachNet", "InversePolicy", "load_inverse", "make_model", "normalise_targets",
@@ -201,17 +200,9 @@ def load_inverse(path: str | Path) -> InversePolicy:
     not an inverse-model checkpoint.
     """
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"--checkpoint: {path} does not exist (or is not a file)")
-    try:
-        ck = torch.load(p, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError,
-            AttributeError, TypeError, KeyError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"--checkpoint: {path} is not a checkpoint readable with weights_only=True ({msg[:160]})") from None
-    hp = ck.get("hyper_parameters") if isinstance(ck, dict) else None
-    state = ck.get("state_dict") if isinstance(ck, dict) else None
-    if not isinstance(hp, dict) or not isinstance(state, dict) or "physics_params" not in hp or "n_knots" not in hp:
+    ck = read_checkpoint(p)
+    hp, state = ck["hyper_parameters"], ck["state_dict"]
+    if "physics_params" not in hp or "n_knots" not in hp:
         raise InputError(f"--checkpoint: {path} is not a checkpoint of the inverse model (learned.train_inverse)")
     try:
         params = CatapultParams.from_dict(hp["physics_params"], source=str(path))

@@ -16,15 +16,15 @@ Training (one Lightning ``fit``):
 2. **Amortised optimisation** (the Lightning epochs): every step simulates the batch's predicted
    knots with the batched simulator and minimises, over the network's weights::
 
-       loss = mean_launched[ rho((omega - omega*) / s_omega) + rho((t - t*) / s_t) ]
-              + w_fb mean_not_launched[ |u - u_nearest|^2 / f_ref^2 ]
+       loss = mean_ok[ rho((omega - omega*) / s_omega) + rho((t - t*) / s_t) ]
+              + w_fb mean_not_ok[ 1 + |u - u_nearest|^2 / f_ref^2 + (theta_k - theta_L) / 0.1 rad ]
               + w_s mean[ (u_{i+1} - u_i)^2 / f_ref^2 ]
 
    with ``rho(z) = 2 (sqrt(1 + z^2) - 1)`` (soft L1), ``s_omega = 1 rad/s``, ``s_t = 1 ms`` (the
-   shooting solver's units), a launch before the spring's end (the fizzle branch, ~5 rad/s) scored like
-   any other (its large rate error pushes it back to a full stroke), ``u_nearest`` the knots of the
-   nearest exact pair (a target whose predicted knots do not launch gets a supervised pull back
-   instead of no gradient), ``f_ref = f_max`` and ``w_s`` the smoothness weight.
+   shooting solver's units), ``ok`` = launched at full stroke (``theta >= theta_k``; not the fizzle
+   branch), ``u_nearest`` the knots of the nearest exact pair: a target whose predicted knots do not
+   launch at full stroke gets a supervised pull back (its constant 1 only counts it in the loss), and a
+   fizzle the gradient of its launch-angle shortfall ``theta_k - theta_L`` as well, ``f_ref = f_max`` and ``w_s`` the smoothness weight.
    Gradients of the launch rate and time come through the simulator's event times (implicit function
    theorem); non-finite gradient entries (a row on an event's grazing edge) are zeroed.
 
@@ -153,25 +153,29 @@ class InverseSystem(L.LightningModule):
         return self.params.as_tensors(dtype=torch.float64, device=device)
 
     def outcome(self, knots: torch.Tensor):
-        """Simulated launch of knot vectors ``(B, K)``: ``(omega, t, ok, launched)`` (ok: at full stroke)."""
+        """Simulated launch of ``(B, K)`` knots: ``(omega, t, ok, launched, theta)`` (ok: at full stroke)."""
         r = simulate(self.model, self._params_on(knots.device), Knots(knots, self.hparams.knot_dt),
                      dt=self.hparams.dt, t_end=self.hparams.t_end, throw=False)
         ok = r.launched & (torch.nan_to_num(r.theta_launch, nan=-1.0) >= self.theta_k - THETA_EPS)
-        return r.omega_launch, r.t_launch, ok, r.launched
+        return r.omega_launch, r.t_launch, ok, r.launched, r.theta_launch
 
     def _losses(self, targets: torch.Tensor, fallback: torch.Tensor) -> dict[str, torch.Tensor]:
         knots = self.net(targets)
         if knots.requires_grad:
             knots.register_hook(_sanitise)
-        omega, t, ok, launched = self.outcome(knots)
+        omega, t, ok, launched, theta = self.outcome(knots)
         zero = torch.zeros_like(omega)
-        # every launched row is scored on its outcome, a fizzle (theta_launch < theta_k, ~5 rad/s) too:
-        # its large rate error pushes it back to a full stroke (scoring only full strokes would let the
-        # optimiser drop hard targets into the fizzle branch to escape their error)
-        e_w = torch.where(launched, omega - targets[:, 0], zero) / self.hparams.omega_scale
-        e_t = torch.where(launched, t - targets[:, 1], zero) / self.hparams.t_scale
-        task = torch.where(launched, _soft_l1(e_w) + _soft_l1(e_t), zero)
-        fb = torch.where(launched, zero, ((knots - fallback) ** 2).mean(-1) / self.f_max**2)
+        # a row that does not launch at full stroke (no launch, or the fizzle branch: theta_launch <
+        # theta_k at ~5 rad/s) is pulled back towards the nearest exact pair's knots, with a weight that
+        # makes leaving the full-stroke branch costlier than any error on it (else the optimiser
+        # escapes a hard target's error by dropping it into the fizzle branch)
+        e_w = torch.where(ok, omega - targets[:, 0], zero) / self.hparams.omega_scale
+        e_t = torch.where(ok, t - targets[:, 1], zero) / self.hparams.t_scale
+        task = torch.where(ok, _soft_l1(e_w) + _soft_l1(e_t), zero)
+        fb = torch.where(ok, zero, 1.0 + ((knots - fallback) ** 2).mean(-1) / self.f_max**2)
+        # a fizzle also gets the gradient of its launch angle (event-time IFT): back to a full stroke
+        short = torch.where(launched & ~ok, (self.theta_k - torch.nan_to_num(theta, nan=self.theta_k)) / 0.1, zero)
+        fb = fb + short
         smooth = ((knots[:, 1:] - knots[:, :-1]) ** 2).mean() / self.f_max**2
         B = targets.shape[0]
         loss = task.sum() / B + self.hparams.fallback_weight * fb.sum() / B + self.hparams.smooth_weight * smooth

@@ -175,22 +175,9 @@ def _fig_closed_loop(cl: dict) -> Optional[str]:
     per = cl.get("targets") if isinstance(cl, dict) else None
     if not per:
         return None
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for (name, rows), mk in zip(per.items(), ("o", "s")):
-        axes[0].plot([r["target_omega_rad_s"] for r in rows], [r["achieved_omega_rad_s"] for r in rows], mk,
-                     mfc="none", label=name)
-        axes[1].plot([1e3 * r["target_t_launch_s"] for r in rows],
-                     [1e3 * r["achieved_t_launch_s"] if r["achieved_t_launch_s"] is not None else np.nan for r in rows],
-                     mk, mfc="none", label=name)
-    for ax, lab in ((axes[0], "launch rate [rad/s]"), (axes[1], "launch time [ms]")):
-        lo, hi = ax.get_xlim()
-        ax.plot([lo, hi], [lo, hi], "k:", lw=0.8)
-        ax.set_xlabel(f"target {lab}")
-        ax.set_ylabel(f"achieved on the rig {lab}")
-        ax.legend()
-    fig.tight_layout()
-    return _png(fig)
+    from .closed_loop import closed_loop_figure
+
+    return _png(closed_loop_figure(per))
 
 
 def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, dataset: Path, config: Path,
