@@ -1,4 +1,5 @@
-# Quickstart: `make demo`, `make test` (both set up .venv on first use).
+# Quickstart: `make demo` (the main job: python -m learned.pipeline on the bundled dataset), `make test`
+# (both set up .venv on first use).
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -6,7 +7,7 @@ STAMP  := $(VENV)/.stamp
 # torch first, pinned: the CPU build lies on local disk; an unpinned torch would pull a multi-GB CUDA build
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo demo-simulate test bench clean
 
 setup: $(STAMP)
 
@@ -18,6 +19,11 @@ $(STAMP): pyproject.toml
 	touch $@
 
 demo: setup
+	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v1 --out out/pipeline --resume
+	@echo "open out/pipeline/report.html; the firmware is in out/pipeline/firmware, the tables in out/pipeline/export"
+
+# the old demo: one simulated launch per model (Fig. 4 c/f)
+demo-simulate: setup
 	$(PY) -m sysid.simulate --model simple --poly 0.1 2 --plot out/demo_simple.png --trajectory out/demo_simple.csv
 	$(PY) -m sysid.simulate --model rotor --poly 0.1 2 --plot out/demo.png --trajectory out/demo.csv
 	@echo "wrote out/demo.png, out/demo.csv, out/demo_simple.png, out/demo_simple.csv"
@@ -30,6 +36,7 @@ bench: setup
 	$(PY) benchmarks/bench_load.py
 	$(PY) benchmarks/bench_fit.py
 	$(PY) benchmarks/bench_shoot.py
+	$(if $(INVERSE_CKPT),$(PY) benchmarks/bench_inverse.py --checkpoint $(INVERSE_CKPT),@echo "bench_inverse.py skipped: make bench INVERSE_CKPT=path/to/inverse.ckpt")
 
 clean:
 	rm -rf out .pytest_cache

@@ -31,7 +31,7 @@ model:
   horizon: 0.2
   hidden: [64, 64, 64]
   reach_hidden: [32, 32]
-  lr: 0.0005
+  lr: 0.0002
   smooth_weight: 0.001
   fallback_weight: 100.0
   warm_steps: 3000
