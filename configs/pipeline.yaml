@@ -12,8 +12,8 @@ residual:
   max_epochs: 30
   extra_args: []           # more LightningCLI arguments for learned.train
 inverse:
-  max_epochs: 30
-  extra_args: []           # more LightningCLI arguments for learned.train_inverse
+  max_epochs: 25
+  extra_args: ["--data.grid", "[16, 12]"]   # more LightningCLI arguments for learned.train_inverse (a coarser shooting table than configs/inverse.yaml: the export refines)
   physics_variant: true    # also train the physics-only inverse (needed by closed_loop)
 reachable:
   n_t: 8                   # launch times of the boundary search (0.03 .. 0.15 s, extended)
@@ -25,7 +25,7 @@ grid:                      # export grid: n_omega x n_t targets inside the reach
   omega_margin_rad_s: 0.5
   t_margin_s: 0.002
 export:
-  extra_args: []
+  extra_args: ["--refine"]   # refine the inverse model's knots with the warm-started shooting solver
 firmware:
   build: true              # build with make when avr-gcc is installed
   make_timeout_s: 300
