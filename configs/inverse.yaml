@@ -33,7 +33,7 @@ model:
   reach_hidden: [32, 32]
   lr: 0.0002
   smooth_weight: 0.001
-  fallback_weight: 100.0
+  fallback_weight: 10.0
   warm_steps: 3000
   reach_steps: 2000
 data:

@@ -17,14 +17,16 @@ Training (one Lightning ``fit``):
    knots with the batched simulator and minimises, over the network's weights::
 
        loss = mean_ok[ rho((omega - omega*) / s_omega) + rho((t - t*) / s_t) ]
-              + w_fb mean_not_ok[ 1 + |u - u_nearest|^2 / f_ref^2 + (theta_k - theta_L) / 0.1 rad ]
+              + w_fb mean_not_ok[ 1 + rho(rms(u - u_nearest) / 0.3 N) + rho((theta_k - theta_L) / 0.1 rad) ]
               + w_s mean[ (u_{i+1} - u_i)^2 / f_ref^2 ]
 
    with ``rho(z) = 2 (sqrt(1 + z^2) - 1)`` (soft L1), ``s_omega = 1 rad/s``, ``s_t = 1 ms`` (the
    shooting solver's units), ``ok`` = launched at full stroke (``theta >= theta_k``; not the fizzle
    branch), ``u_nearest`` the knots of the nearest exact pair: a target whose predicted knots do not
-   launch at full stroke gets a supervised pull back (its constant 1 only counts it in the loss), and a
-   fizzle the gradient of its launch-angle shortfall ``theta_k - theta_L`` as well, ``f_ref = f_max`` and ``w_s`` the smoothness weight.
+   launch at full stroke gets a supervised pull back (its constant 1 only counts it in the loss), a
+   fizzle the gradient of its launch-angle shortfall ``theta_k - theta_L`` as well (both soft L1:
+   bounded gradients, so one failing row cannot dictate a clipped step); ``f_ref = f_max``, ``w_s``
+   the smoothness weight.
    Gradients of the launch rate and time come through the simulator's event times (implicit function
    theorem); non-finite gradient entries (a row on an event's grazing edge) are zeroed.
 
@@ -49,7 +51,9 @@ from .data import resolve_path
 from .inverse_net import DEFAULT_BOX, InverseNet, ReachNet, make_model
 from .residual import ResidualNet
 
-__all__ = ["InverseSystem", "load_physics"]
+__all__ = ["InverseSystem", "load_physics", "FALLBACK_SCALE_N"]
+
+FALLBACK_SCALE_N = 0.3   # N: unit of the pull towards the nearest exact pair (rms over the knots)
 
 
 def load_physics(physics: Optional[str], hybrid: Optional[str]) -> tuple[CatapultParams, Optional[ResidualNet]]:
@@ -109,7 +113,7 @@ class InverseSystem(L.LightningModule):
     def __init__(self, physics: Optional[str] = None, hybrid: Optional[str] = None,
                  box: list[float] = list(DEFAULT_BOX), knot_dt: float = 0.005, horizon: float = DEFAULT_HORIZON,  # noqa: B006
                  hidden: list[int] = [64, 64, 64], reach_hidden: list[int] = [32, 32],  # noqa: B006
-                 lr: float = 1e-3, weight_decay: float = 0.0, smooth_weight: float = 1e-3, fallback_weight: float = 100.0,
+                 lr: float = 1e-3, weight_decay: float = 0.0, smooth_weight: float = 1e-3, fallback_weight: float = 10.0,
                  omega_scale: float = 1.0, t_scale: float = 1e-3, warm_steps: int = 3000, warm_lr: float = 3e-3,
                  reach_steps: int = 2000, dt: float = 1e-3, t_end: float = 0.4):
         super().__init__()
@@ -172,10 +176,13 @@ class InverseSystem(L.LightningModule):
         e_w = torch.where(ok, omega - targets[:, 0], zero) / self.hparams.omega_scale
         e_t = torch.where(ok, t - targets[:, 1], zero) / self.hparams.t_scale
         task = torch.where(ok, _soft_l1(e_w) + _soft_l1(e_t), zero)
-        fb = torch.where(ok, zero, 1.0 + ((knots - fallback) ** 2).mean(-1) / self.f_max**2)
+        # soft L1 keeps the pull's gradient bounded like a task row's: with gradient clipping, an
+        # unbounded penalty of one row would set the direction of the whole batch's step
+        rms = torch.sqrt(((knots - fallback) ** 2).mean(-1) + 1e-12) / FALLBACK_SCALE_N
+        fb = torch.where(ok, zero, 1.0 + _soft_l1(rms))
         # a fizzle also gets the gradient of its launch angle (event-time IFT): back to a full stroke
         short = torch.where(launched & ~ok, (self.theta_k - torch.nan_to_num(theta, nan=self.theta_k)) / 0.1, zero)
-        fb = fb + short
+        fb = fb + torch.where(launched & ~ok, _soft_l1(short), zero)
         smooth = ((knots[:, 1:] - knots[:, :-1]) ** 2).mean() / self.f_max**2
         B = targets.shape[0]
         loss = task.sum() / B + self.hparams.fallback_weight * fb.sum() / B + self.hparams.smooth_weight * smooth
