@@ -30,7 +30,6 @@ import csv
 import io
 import json
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -38,7 +37,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from sysid import InputError
-from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_float, run_cli
+from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_target_grid, run_cli
 from sysid.shooting import ShootingProblem, build_library, torch_threads
 
 from .inverse_data import grid_targets
@@ -51,26 +50,6 @@ PROG = "python -m learned.compare_inverse"
 #: issue 7's acceptance thresholds over the reachable targets
 CRITERIA = {"median_abs_domega_rad_s": 1.0, "median_abs_dt_s": 2e-3, "p95_abs_domega_rad_s": 3.0,
             "p95_abs_dt_s": 5e-3, "inference_time_per_target_s": 1e-3, "warm_speedup": 2.0}
-
-
-def parse_grid(values: Sequence[str]) -> tuple[float, float, int, float, float, int]:
-    """``W_LO W_HI NW T_LO T_HI NT`` checked (one-line InputError naming the field)."""
-    w_lo, w_hi = parse_float(values[0], "--grid: W_LO"), parse_float(values[1], "--grid: W_HI")
-    t_lo, t_hi = parse_float(values[3], "--grid: T_LO"), parse_float(values[4], "--grid: T_HI")
-    counts = []
-    for name, v in (("NW", values[2]), ("NT", values[5])):
-        try:
-            n = int(v)
-        except ValueError:
-            raise InputError(f"--grid: {name} must be an integer >= 1, got {v!r}") from None
-        if not 1 <= n <= 100:
-            raise InputError(f"--grid: {name} must be between 1 and 100, got {n}")
-        counts.append(n)
-    if not 0 < w_lo <= w_hi:
-        raise InputError(f"--grid: need 0 < W_LO <= W_HI, got {w_lo:g}, {w_hi:g}")
-    if not 0 < t_lo <= t_hi:
-        raise InputError(f"--grid: need 0 < T_LO <= T_HI, got {t_lo:g}, {t_hi:g}")
-    return w_lo, w_hi, counts[0], t_lo, t_hi, counts[1]
 
 
 def _stats(dw: np.ndarray, dt: np.ndarray) -> dict[str, Any]:
@@ -208,7 +187,8 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
-    w_lo, w_hi, nw, t_lo, t_hi, nt = parse_grid(args.grid)
+    W, T = parse_target_grid(args.grid, max_targets=10_000, max_count=100)
+    w_lo, w_hi, nw, t_lo, t_hi, nt = W[0], W[-1], len(W), T[0], T[-1], len(T)
     out = Path(args.out)
     if out.exists() and not args.force:
         raise InputError(f"--out: {out} exists (use --force to write into it)")

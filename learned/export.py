@@ -94,7 +94,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_float, run_cli
+from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_float, parse_target_grid, run_cli
 from sysid._errors import InputError
 
 __all__ = [
@@ -676,27 +676,7 @@ def build_parser() -> ArgumentParser:
 
 
 def _parse_grid(items: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    from sysid.sweep import parse_count
-
-    w_lo, w_hi = parse_float(items[0], "--grid: W_LO"), parse_float(items[1], "--grid: W_HI")
-    nw = parse_count(items[2], "--grid: NW", lo=1, hi=1000)
-    t_lo, t_hi = parse_float(items[3], "--grid: T_LO"), parse_float(items[4], "--grid: T_HI")
-    nt = parse_count(items[5], "--grid: NT", lo=1, hi=1000)
-    if w_lo <= 0:
-        raise InputError(f"--grid: W_LO must be > 0 rad/s, got {items[0]}")
-    if t_lo <= 0:
-        raise InputError(f"--grid: T_LO must be > 0 s, got {items[3]}")
-    if w_hi < w_lo or (nw > 1 and w_hi == w_lo) or (nw == 1 and w_hi != w_lo):
-        raise InputError(f"--grid: need W_LO < W_HI with NW > 1, or W_LO == W_HI with NW = 1; got "
-                         f"{items[0]} {items[1]} {items[2]}")
-    if t_hi < t_lo or (nt > 1 and t_hi == t_lo) or (nt == 1 and t_hi != t_lo):
-        raise InputError(f"--grid: need T_LO < T_HI with NT > 1, or T_LO == T_HI with NT = 1; got "
-                         f"{items[3]} {items[4]} {items[5]}")
-    if nw * nt > MAX_TARGETS:
-        raise InputError(f"--grid: NW * NT must be at most {MAX_TARGETS}, got {nw * nt}")
-    W = np.linspace(w_lo, w_hi, nw) if nw > 1 else np.array([w_lo])
-    T = np.linspace(t_lo, t_hi, nt) if nt > 1 else np.array([t_lo])
-    return W, T
+    return parse_target_grid(items, MAX_TARGETS)
 
 
 def _load_inverse(path: Path):

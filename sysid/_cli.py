@@ -38,7 +38,7 @@ import numpy as np
 
 from ._errors import ConfigError, InputError, SimulationError, finite_float
 
-__all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "AtomicOutputs", "USAGE_ERROR"]
+__all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "parse_target_grid", "AtomicOutputs", "USAGE_ERROR"]
 
 USAGE_ERROR = 2  # exit status of every bad-input failure
 
@@ -105,6 +105,45 @@ def parse_float(text: str, what: str) -> float:
     0.001
     """
     return finite_float(text, what, InputError)
+
+
+def parse_target_grid(items: Sequence[str], max_targets: int = 10_000,
+                      max_count: int = 1000) -> tuple[np.ndarray, np.ndarray]:
+    """``--grid W_LO W_HI NW T_LO T_HI NT`` as its axes ``(W (NW,) [rad/s], T (NT,) [s])``.
+
+    One-line :class:`~sysid.InputError` naming the field: non-numbers, ``W_LO <= 0`` or
+    ``T_LO <= 0``, reversed ranges, equal ends with a count above 1, counts outside
+    ``[1, max_count]``, more than ``max_targets`` targets. A count of 1 takes the low end.
+    """
+    w_lo, w_hi = parse_float(items[0], "--grid: W_LO"), parse_float(items[1], "--grid: W_HI")
+    t_lo, t_hi = parse_float(items[3], "--grid: T_LO"), parse_float(items[4], "--grid: T_HI")
+    counts = []
+    for name, text in (("NW", items[2]), ("NT", items[5])):
+        try:
+            n = int(text)
+        except (TypeError, ValueError):
+            raise InputError(f"--grid: {name} must be an integer, got {text!r}") from None
+        if not 1 <= n <= max_count:
+            raise InputError(f"--grid: {name} must be between 1 and {max_count}, got {text}")
+        counts.append(n)
+    nw, nt = counts
+    if w_lo <= 0:
+        raise InputError(f"--grid: W_LO must be > 0 rad/s, got {items[0]}")
+    if t_lo <= 0:
+        raise InputError(f"--grid: T_LO must be > 0 s, got {items[3]}")
+    if w_hi < w_lo:
+        raise InputError(f"--grid: W_HI must be >= W_LO, got {items[0]} {items[1]}")
+    if t_hi < t_lo:
+        raise InputError(f"--grid: T_HI must be >= T_LO, got {items[3]} {items[4]}")
+    if nw > 1 and w_hi == w_lo:
+        raise InputError("--grid: W_LO == W_HI needs NW = 1")
+    if nt > 1 and t_hi == t_lo:
+        raise InputError("--grid: T_LO == T_HI needs NT = 1")
+    if nw * nt > max_targets:
+        raise InputError(f"--grid: NW * NT must be at most {max_targets}, got {nw * nt}")
+    W = np.linspace(w_lo, w_hi, nw) if nw > 1 else np.array([w_lo])
+    T = np.linspace(t_lo, t_hi, nt) if nt > 1 else np.array([t_lo])
+    return W, T
 
 
 PathLike = Union[str, "os.PathLike[str]"]

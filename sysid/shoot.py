@@ -43,7 +43,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from ._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
+from ._cli import ArgumentParser, AtomicOutputs, parse_float, parse_target_grid, run_cli
 from ._errors import InputError
 from .params import default_config_path
 from .profiles import DEFAULT_KNOT_DT
@@ -112,28 +112,7 @@ def _parse_target(items: Sequence[str]) -> tuple[float, float]:
 
 
 def _parse_grid(items: Sequence[str]) -> np.ndarray:
-    w_lo = parse_float(items[0], "--grid: W_LO")
-    w_hi = parse_float(items[1], "--grid: W_HI")
-    nw = _count(items[2], "--grid: NW", 1000)
-    t_lo = parse_float(items[3], "--grid: T_LO")
-    t_hi = parse_float(items[4], "--grid: T_HI")
-    nt = _count(items[5], "--grid: NT", 1000)
-    if w_lo <= 0:
-        raise InputError(f"--grid: W_LO must be > 0 rad/s, got {items[0]}")
-    if t_lo <= 0:
-        raise InputError(f"--grid: T_LO must be > 0 s, got {items[3]}")
-    if w_hi < w_lo:
-        raise InputError(f"--grid: W_HI must be >= W_LO, got {items[0]} {items[1]}")
-    if t_hi < t_lo:
-        raise InputError(f"--grid: T_HI must be >= T_LO, got {items[3]} {items[4]}")
-    if nw > 1 and w_hi == w_lo:
-        raise InputError("--grid: W_LO == W_HI needs NW = 1")
-    if nt > 1 and t_hi == t_lo:
-        raise InputError("--grid: T_LO == T_HI needs NT = 1")
-    if nw * nt > MAX_TARGETS:
-        raise InputError(f"--grid: NW * NT must be at most {MAX_TARGETS}, got {nw * nt}")
-    W = np.linspace(w_lo, w_hi, nw) if nw > 1 else np.array([w_lo])
-    T = np.linspace(t_lo, t_hi, nt) if nt > 1 else np.array([t_lo])
+    W, T = parse_target_grid(items, MAX_TARGETS)
     WW, TT = np.meshgrid(W, T, indexing="ij")
     return np.stack([WW.ravel(), TT.ravel()], axis=1)
 

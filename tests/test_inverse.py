@@ -214,4 +214,4 @@ def test_compare_inverse_small_grid(trained, tmp_path):
 def test_compare_inverse_bad_grid(trained, tmp_path):
     r = _run("learned.compare_inverse", "--checkpoint", str(trained), "--grid", "94", "86", "2", "0.09", "0.13", "2",
              "--out", str(tmp_path / "x"))
-    assert r.returncode == 2 and "W_LO <= W_HI" in r.stderr and not (tmp_path / "x").exists()
+    assert r.returncode == 2 and "W_HI must be >= W_LO" in r.stderr and not (tmp_path / "x").exists()
