@@ -16,8 +16,6 @@ import math
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
-import numpy as np
-
 from sysid._cli import AtomicOutputs, json_ready
 
 __all__ = ["write_report", "build_report"]
