@@ -28,7 +28,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Optional, Sequence
 
 import lightning as L
 import numpy as np
@@ -228,9 +228,3 @@ class InverseDataModule(L.LightningDataModule):
     def val_dataloader(self) -> DataLoader:
         ds = TensorDataset(self.val_targets, self.val_fallback)
         return DataLoader(ds, batch_size=max(int(self.hparams.batch_size), len(ds)), shuffle=False)
-
-    def state(self) -> dict[str, Any]:
-        """Summary for logs: grid, solved and converged counts, solve time."""
-        t = self.table
-        return {} if t is None else {"grid": list(self.hparams.grid), "converged": int(t.converged.sum()),
-                                     "admissible": int(t.admissible.sum()), "solve_time_s": t.wall_time_s}
