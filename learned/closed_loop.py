@@ -249,8 +249,10 @@ def _stats(rows: Sequence[dict]) -> dict:
 
 
 def summarize(rows: Sequence[dict], split_rad_s: float = SPLIT_RAD_S) -> dict:
-    """``{all, low, high}`` metrics (module notes); ``low``: target omega below ``split_rad_s``."""
-    return {"all": _stats(rows),
+    """Metrics over all targets (top level, as issue 9's ``closed_loop.{physics,hybrid}`` names them),
+    and again as ``all``, ``low`` (target omega below ``split_rad_s``) and ``high``."""
+    overall = _stats(rows)
+    return {**overall, "all": overall,
             "low": _stats([r for r in rows if r["target_omega_rad_s"] < split_rad_s]),
             "high": _stats([r for r in rows if r["target_omega_rad_s"] >= split_rad_s]),
             "split_rad_s": float(split_rad_s)}

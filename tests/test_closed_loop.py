@@ -101,7 +101,7 @@ def test_run_closed_loop_writes_both_pipelines(tmp_path, params, solved):
                           _plain_truth(tmp_path, params), tmp_path / "out")
     assert set(rep["closed_loop"]) == {"physics", "hybrid"}
     for key in ("median_abs_domega_rad_s", "median_abs_dt_s", "p95_abs_domega_rad_s", "p95_abs_dt_s", "n_targets"):
-        assert key in rep["closed_loop"]["hybrid"]["all"]
+        assert key in rep["closed_loop"]["hybrid"]["all"] and key in rep["closed_loop"]["hybrid"]
     assert (tmp_path / "out" / "closed_loop.png").is_file() and (tmp_path / "out" / "targets.csv").is_file()
 
 

@@ -196,7 +196,7 @@ def test_end_to_end_tiny(tmp_path):
     cl = rep["closed_loop"]
     for name in ("physics", "hybrid"):
         for key in ("median_abs_domega_rad_s", "median_abs_dt_s", "p95_abs_domega_rad_s", "p95_abs_dt_s", "n_targets"):
-            assert key in cl[name]["all"]
+            assert key in cl[name]["all"] and cl[name][key] == cl[name]["all"][key]
     html = (run / "report.html").read_text()
     assert "data:image/png;base64," in html and "<img" in html
     print(f"end-to-end tiny: {wall:.1f} s; " + ", ".join(f"{s['name']} {s['wall_time_s']:.1f}s" for s in rep["stages"]))
