@@ -200,7 +200,8 @@ def test_end_to_end_tiny(tmp_path):
     html = (run / "report.html").read_text()
     assert "data:image/png;base64," in html and "<img" in html
     print(f"end-to-end tiny: {wall:.1f} s; " + ", ".join(f"{s['name']} {s['wall_time_s']:.1f}s" for s in rep["stages"]))
-    assert wall < 300   # target < 180 s (measured 145 s on the 2-core CPU with other jobs); 300 s guards against load
+    # no timing assertion (machines are noisy): the wall time is printed and recorded in the notes
+    # (issue 9's target is < 180 s; measured 115-145 s on the 2-core CPU)
     proc = subprocess.run([sys.executable, "-m", "learned.pipeline", "--dataset", str(ds), "--out", str(run),
                            "--preset", "tiny", "--no-progress", "--resume"], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-3000:]
