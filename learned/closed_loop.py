@@ -153,20 +153,18 @@ def ticks_per_knot(table: Mapping) -> int:
 def play_check(table: Mapping) -> dict:
     """Largest |firmware duty - linear interpolation of the knots| over every tick, in counts.
 
-    Uses :func:`learned.firmware_model.play` (``play(counts_row, ticks_per_knot)``: the signed duty
-    per tick). Returns ``{max_dev_counts, within_1_lsb, n_profiles}``.
+    Uses :func:`learned.firmware_model.play` (the signed duty per tick) against
+    :func:`learned.firmware_model.exact` (the exact interpolation at the same ticks). Returns ``{max_dev_counts, within_1_lsb, n_profiles}``.
     """
-    from learned.firmware_model import play
+    from learned.firmware_model import exact, play
 
     tpk = ticks_per_knot(table)
     worst = 0.0
     for pr in table["profiles"]:
-        counts = np.asarray(pr["knots_counts"], dtype=float)
+        counts = np.asarray(pr["knots_counts"], dtype=np.int64)
         # the last write is the player's brake (0) after the final knot: not part of the profile
-        duty = np.asarray(play(np.asarray(pr["knots_counts"], dtype=np.int64), tpk), dtype=float)[:-1]
-        t = np.arange(duty.size) / tpk                       # in knot intervals
-        ref = np.interp(t, np.arange(counts.size), counts)  # last knot held
-        worst = max(worst, float(np.max(np.abs(duty - ref))) if duty.size else 0.0)
+        dev = np.abs(play(counts, tpk).astype(float) - exact(counts, tpk))[:-1]
+        worst = max(worst, float(dev.max()) if dev.size else 0.0)
     return {"max_dev_counts": worst, "within_1_lsb": bool(worst <= 1.0 + 1e-9), "n_profiles": len(table["profiles"]),
             "ticks_per_knot": tpk}
 
