@@ -111,6 +111,11 @@ class TrialDataModule(L.LightningDataModule):
         Explicit validation profiles (overrides ``val_fraction``).
     split_seed : int
         Seed of the profile split.
+    split : str
+        ``random`` (a seeded permutation of the profiles) or ``stratified``: the profiles sorted by
+        their recorded launch speed (median over their trials, from the tracking alone) are cut
+        into as many equal strata as there are validation profiles, and one seeded pick per
+        stratum is held out, so that slow and fast launches are both validated.
     batch_size : int
         Trials per batch; 0: all of a split in one batch (one batched simulation per step).
     sample_hz : float
@@ -121,11 +126,13 @@ class TrialDataModule(L.LightningDataModule):
 
     def __init__(self, dataset: str = DEFAULT_DATASET, physics: str | None = None, fit_report: str | None = None,
                  val_fraction: float = 0.25, val_profiles: list[str] | None = None, split_seed: int = 0,
-                 batch_size: int = 0, sample_hz: float = 1000.0, pre_onset_s: float = 0.005,
+                 split: str = "random", batch_size: int = 0, sample_hz: float = 1000.0, pre_onset_s: float = 0.005,
                  launch_margin_s: float = 0.0, rate_guard_s: float = 0.002):
         super().__init__()
         if not (0.0 < val_fraction < 1.0):
             raise ValueError(f"TrialDataModule: val_fraction must lie in (0, 1), got {val_fraction!r}")
+        if split not in ("random", "stratified"):
+            raise ValueError(f"TrialDataModule: split must be 'random' or 'stratified', got {split!r}")
         if int(batch_size) < 0:
             raise ValueError(f"TrialDataModule: batch_size must be >= 0 (0: the whole split), got {batch_size!r}")
         for name, v in (("sample_hz", sample_hz),):
@@ -137,6 +144,7 @@ class TrialDataModule(L.LightningDataModule):
         self.save_hyperparameters()
         self.dataset, self.physics, self.fit_report = str(dataset), physics, fit_report
         self.val_fraction, self.val_profiles, self.split_seed = float(val_fraction), val_profiles, int(split_seed)
+        self.split = split
         self.batch_size, self.sample_hz = int(batch_size), float(sample_hz)
         self.pre_onset_s, self.launch_margin_s, self.rate_guard_s = float(pre_onset_s), float(launch_margin_s), float(rate_guard_s)
         self.preprocess = PreprocessConfig()
@@ -176,7 +184,9 @@ class TrialDataModule(L.LightningDataModule):
         if not items:
             raise ValueError(f"--data.dataset: {root}: no launched trial to train on")
         self._offsets(items, params)
+        launch = {}
         for it in items:
+            launch.setdefault(it["profile_id"], []).append(float(it["kin"].omega_launch_rad_s))
             del it["kin"]
         profiles = sorted({it["profile_id"] for it in items})
         if self.val_profiles:
@@ -188,8 +198,14 @@ class TrialDataModule(L.LightningDataModule):
             if len(profiles) < 2:
                 raise ValueError(f"{root}: one launched profile only; a split by profile needs at least two")
             n_val = min(len(profiles) - 1, max(1, round(self.val_fraction * len(profiles))))
-            perm = np.random.default_rng(self.split_seed).permutation(len(profiles))
-            val = sorted(profiles[i] for i in perm[:n_val])
+            rng = np.random.default_rng(self.split_seed)
+            if self.split == "stratified":
+                by_speed = sorted(profiles, key=lambda q: (float(np.median(launch[q])), q))
+                strata = np.array_split(np.arange(len(profiles)), n_val)
+                val = sorted(by_speed[int(rng.choice(s))] for s in strata)
+            else:
+                perm = rng.permutation(len(profiles))
+                val = sorted(profiles[i] for i in perm[:n_val])
         self.val_profiles_ = val
         self.train_profiles_ = [p for p in profiles if p not in val]
         self.train_items_ = [it for it in items if it["profile_id"] not in val]

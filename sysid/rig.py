@@ -9,7 +9,7 @@ imperfections of a real recording and a low-speed friction effect that the plain
     python -m sysid.rig --config configs/catapult.yaml --profiles SPEC --trials 5 --seed S --out DIR
         [--format csv.gz|csv|parquet]
 
-``SPEC`` is ``v1`` (the 20 profiles of ``datasets/virtual-rig-v1``), a YAML file (a list of
+``SPEC`` is ``v1`` or ``v2`` (the 20 and 30 profiles of ``datasets/virtual-rig-v1``, ``-v2``), a YAML file (a list of
 ``{id, kind: poly, f0_N, t_d_s, n}`` / ``{id, kind: knots, knot_dt_s, knots_N: [...]}``), or an
 inline list ``poly:T_D:N[:F0],knots:F1;F2;...[@DT]``. ``DIR`` receives ``manifest.csv``,
 ``trials/<trial_id>.csv.gz``, ``README.md`` and ``truth.json`` (the rig's true parameters: no
@@ -266,6 +266,16 @@ class RigSettings:
     def law(self) -> LowSpeedFriction:
         return LowSpeedFriction(self.kappa, self.lam)
 
+    @property
+    def version(self) -> str:
+        """``v1`` or ``v2`` for the film of that bundled dataset, else ``kappa=K lam=L``."""
+        film = (float(self.kappa), float(self.lam))
+        if film == (5.0, 3.0):
+            return "v1"
+        if film == V2_FILM:
+            return "v2"
+        return f"kappa={self.kappa:g} lam={self.lam:g}"
+
 
 def _poly(pid, t_d, n, f0=3.0):
     return RigProfile(pid, ProfileSpec("poly", f0_N=f0, t_d_s=t_d, n=n))
@@ -294,9 +304,25 @@ V1_PROFILES: tuple[RigProfile, ...] = (
     _knots("k10", [3.0, 2.5] + [3.0] * (_K - 2)),                 # plain model's slowest full stroke
 )
 
+#: Film constants of ``datasets/virtual-rig-v2`` (``--kappa 2.5 --lam 14``): a weaker film than v1's
+#: (``kappa 5, lam 3``) that thins out at a ~5x higher sliding speed (``v_f = 0.7 m/s``), so that it
+#: still drags during the first part of the stroke. Fast drops (commands at or below 0 N) pay little
+#: (2-10 ms, 1-4 rad/s); releases that keep the command above ~1.5 N creep through it for 35-80 ms
+#: and launch below 80 rad/s (the paper's failing regime).
+V2_FILM: tuple[float, float] = (2.5, 14.0)
+#: The 30 profiles of ``datasets/virtual-rig-v2``: the 20 of v1 and 10 slow releases (commands held
+#: at 0.5-2.5 N after the 3 N hold, a slow staircase, slow polynomial decays).
+V2_PROFILES: tuple[RigProfile, ...] = V1_PROFILES + (
+    _knots("h05", [3.0] + [0.5] * (_K - 1)), _knots("h12", [3.0] + [1.2] * (_K - 1)),
+    _knots("h15", [3.0] + [1.5] * (_K - 1)), _knots("h20", [3.0] + [2.0] * (_K - 1)),
+    _knots("h24", [3.0] + [2.4] * (_K - 1)), _knots("h25", [3.0] + [2.5] * (_K - 1)),
+    _knots("h26", [3.0] + [2.4] * 20 + [1.5] * (_K - 21)),       # 100 ms at 2.4 N, then 1.5 N
+    _poly("s01", 0.40, 1.0), _poly("s02", 0.30, 2.0), _poly("s03", 0.50, 0.5),
+)
+
 
 def parse_profiles(spec: str) -> tuple[RigProfile, ...]:
-    """Profiles from ``--profiles``: ``v1``, a YAML file, or an inline list (module notes).
+    """Profiles from ``--profiles``: ``v1``, ``v2``, a YAML file, or an inline list (module notes).
 
     Raises
     ------
@@ -308,6 +334,8 @@ def parse_profiles(spec: str) -> tuple[RigProfile, ...]:
         raise InputError("--profiles: empty")
     if text == "v1":
         return V1_PROFILES
+    if text == "v2":
+        return V2_PROFILES
     p = Path(text)
     if p.suffix.lower() in (".yaml", ".yml") or p.is_file():
         return _profiles_from_yaml(p)
@@ -558,7 +586,7 @@ def _run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int
         out.append(RigTrial(trial_id=tid, profile_id=prof.profile_id, spec=prof.spec, overrides=ov,
                             trigger_offset_s=float(offsets[i]), result=keep, t_s=t_cam, theta_rad=theta, table=table))
     truth = {
-        "generator": "sysid.rig (virtual rig v1)",
+        "generator": f"sysid.rig (virtual rig {settings.version})",
         "warning": "the rig's true parameters: no fitter or network may read this file",
         "seed": int(seed),
         "trials_per_profile": int(trials),
@@ -754,11 +782,15 @@ def build_parser() -> ArgumentParser:
     ap = ArgumentParser(prog=PROG, description="Virtual rig: write synthetic camera-tracking trials as a dataset.")
     ap.add_argument("--config", default=None, metavar="PATH", help=f"parameter file (default: {default_config_path()})")
     ap.add_argument("--profiles", required=True, metavar="SPEC",
-                    help="v1, a YAML list of profiles, or poly:T_D:N[:F0],knots:F1;F2;...[@DT]")
+                    help="v1, v2, a YAML list of profiles, or poly:T_D:N[:F0],knots:F1;F2;...[@DT]")
     ap.add_argument("--trials", default="5", metavar="N", help="trials per profile (default 5)")
     ap.add_argument("--seed", required=True, metavar="S", help="random seed (an integer >= 0)")
     ap.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
     ap.add_argument("--format", default="csv.gz", metavar="{csv.gz,csv,parquet}", help="trial table format")
+    ap.add_argument("--kappa", default=None, metavar="K",
+                    help="film drag in units of actuator.damping (default 5; datasets/virtual-rig-v2: 2.5)")
+    ap.add_argument("--lam", default=None, metavar="L",
+                    help="film thinning speed in units of friction.stribeck_velocity (default 3; v2: 14)")
     return ap
 
 
@@ -788,11 +820,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     _old_rig_files(out)  # refuse early, before simulating
     if args.format == "parquet":
         _parquet_bytes("t_s\n0\n")
-    run = run_rig(params, profiles, trials, seed, progress=True)
+    settings = RigSettings()
+    if args.kappa is not None or args.lam is not None:
+        kappa = parse_float(args.kappa, "--kappa") if args.kappa is not None else settings.kappa
+        lam = parse_float(args.lam, "--lam") if args.lam is not None else settings.lam
+        LowSpeedFriction(kappa, lam)                     # one-line error for kappa < 0 or lam <= 0
+        settings = dataclasses.replace(settings, kappa=kappa, lam=lam)
+    run = run_rig(params, profiles, trials, seed, settings, progress=True)
     parts = [PROG, "--config", str(args.config if args.config is not None else "configs/catapult.yaml"),
              "--profiles", args.profiles, "--trials", str(trials), "--seed", str(seed), "--out", args.out]
     if args.format != "csv.gz":
         parts += ["--format", args.format]
+    if args.kappa is not None:
+        parts += ["--kappa", args.kappa]
+    if args.lam is not None:
+        parts += ["--lam", args.lam]
     written = write_dataset(out, run, fmt=args.format, command=" ".join(parts), progress=True)
     theta_k = float(params.extensor.theta_k)
     n_full = sum(1 for t in run.trials if t.result["launched"] and t.result["theta_launch_rad"] >= theta_k - 1e-6)

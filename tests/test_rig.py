@@ -27,7 +27,7 @@ from sysid._cli import run_cli
 from sysid.dataset import MANIFEST_COLUMNS, MARKER_COLUMNS, ProfileSpec, load_dataset
 from sysid.friction import friction_law, friction_law_names
 from sysid.preprocess import align_trials, process_trials
-from sysid.rig import (RIG_LAW, V1_PROFILES, LowSpeedFriction, RigSettings, batch_profile, compare_with_plain,
+from sysid.rig import (RIG_LAW, V1_PROFILES, V2_FILM, V2_PROFILES, LowSpeedFriction, RigSettings, batch_profile, compare_with_plain,
                        parse_profiles, run_rig, write_dataset)
 from sysid.rotor import RotorModel
 from sysid.simulator import simulate
@@ -37,6 +37,10 @@ BUNDLE = REPO / "datasets" / "virtual-rig-v1"
 BUNDLE_SEED = 20240611
 BUNDLE_COMMAND = ("python -m sysid.rig --config configs/catapult.yaml --profiles v1 --trials 5 --seed 20240611 "
                   "--out datasets/virtual-rig-v1")
+BUNDLE_V2 = REPO / "datasets" / "virtual-rig-v2"
+BUNDLE_V2_SEED = 20261215
+BUNDLE_V2_COMMAND = ("python -m sysid.rig --config configs/catapult.yaml --profiles v2 --trials 5 --seed 20261215 "
+                     "--out datasets/virtual-rig-v2 --kappa 2.5 --lam 14")
 SMALL = (V1_PROFILES[0], V1_PROFILES[11])          # p01 (poly, fast) and k02 (knots, fastest)
 
 
@@ -101,8 +105,23 @@ def test_rig_effect_slow_releases_later_fast_ones_unchanged(params):
     assert df.loc["k10", "rig_omega_rad_s"] < 1.0
 
 
+def test_v2_film_launches_slow_releases_below_80_and_fast_ones_near_the_model(params):
+    """v2's film (kappa 2.5, lam 14) drags into the stroke: held commands >= 1.5 N launch < 80 rad/s."""
+    settings = RigSettings(kappa=V2_FILM[0], lam=V2_FILM[1])
+    assert settings.version == "v2" and RigSettings().version == "v1"
+    ids = ("k01", "k02", "k03", "k09", "h20", "h24", "h25")
+    df = compare_with_plain(params, tuple(p for p in V2_PROFILES if p.profile_id in ids), settings).set_index("profile_id")
+    dt = (df.rig_t_launch_s - df.plain_t_launch_s) * 1e3
+    for pid in ("k01", "k02", "k03"):                  # fast drops: a few ms and 1-4 rad/s
+        assert df.loc[pid, "rig_omega_rad_s"] > 88.0 and 0.0 < dt[pid] < 20.0, pid
+    for pid in ("k09", "h20", "h24", "h25"):           # the model says 81-83 rad/s; the rig creeps, then launches slower
+        assert df.loc[pid, "plain_omega_rad_s"] > 80.5, pid
+        assert df.loc[pid, "rig_omega_rad_s"] < 79.0 and dt[pid] > 40.0, pid
+
+
 def test_parse_profiles():
     assert parse_profiles("v1") == V1_PROFILES and len(V1_PROFILES) == 20
+    assert parse_profiles("v2") == V2_PROFILES and len(V2_PROFILES) == 30 and V2_PROFILES[:20] == V1_PROFILES
     ps = parse_profiles("poly:0.1:2,knots:3;3;-3@0.01,poly:0.2:1:2.5")
     assert [p.profile_id for p in ps] == ["p01", "k02", "p03"]
     assert ps[1].spec == ProfileSpec("knots", knot_dt_s=0.01, knots_N=(3.0, 3.0, -3.0))
@@ -229,6 +248,39 @@ def test_bundled_dataset_regenerates_byte_for_byte(params, tmp_path):
     assert files == new
     for f in files:
         assert (BUNDLE / f).read_bytes() == (tmp_path / "v1" / f).read_bytes(), f
+
+
+def test_bundled_v2_dataset_has_the_papers_failing_regime():
+    """v2: launches below 80 rad/s from slow releases, fast ones above 85; five trials of every launching profile."""
+    assert BUNDLE_V2.is_dir(), "datasets/virtual-rig-v2 is missing (regenerate it, see its README)"
+    assert sum(p.stat().st_size for p in BUNDLE_V2.rglob("*") if p.is_file()) < 5e6
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = load_dataset(BUNDLE_V2)
+    assert len(ds) == 150 and ds.rejected == () and ds.synthetic and len(ds.profile_ids) == 30
+    assert BUNDLE_V2_COMMAND in (BUNDLE_V2 / "README.md").read_text()
+    assert json.loads((BUNDLE_V2 / "truth.json").read_text())["generator"] == "sysid.rig (virtual rig v2)"
+    kin, failed = process_trials(ds.trials)
+    assert failed == []
+    med = {}
+    for pid in ds.profile_ids:
+        w = [k.omega_launch_rad_s for k in kin if k.profile_id == pid and k.launched]
+        if len(w) >= 3:
+            med[pid] = float(np.median(w))
+    assert "k10" not in med                                         # still a stuck release
+    low = [p for p, w in med.items() if w < 80.0]
+    assert len(low) >= 5 and {"k09", "h24", "h25"} <= set(low)
+    assert sum(w > 85.0 for w in med.values()) >= 10 and max(med.values()) > 95.0
+
+
+@pytest.mark.slow
+def test_bundled_v2_dataset_regenerates_byte_for_byte(params, tmp_path):
+    run = run_rig(params, V2_PROFILES, 5, BUNDLE_V2_SEED, RigSettings(kappa=V2_FILM[0], lam=V2_FILM[1]))
+    write_dataset(tmp_path / "v2", run, command=BUNDLE_V2_COMMAND)
+    files = sorted(p.relative_to(BUNDLE_V2) for p in BUNDLE_V2.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "v2") for p in (tmp_path / "v2").rglob("*") if p.is_file())
+    for f in files:
+        assert (BUNDLE_V2 / f).read_bytes() == (tmp_path / "v2" / f).read_bytes(), f
 
 
 # ============================================================================ command lines
