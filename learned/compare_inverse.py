@@ -3,7 +3,7 @@
 Usage::
 
     python -m learned.compare_inverse --checkpoint CKPT --grid W_LO W_HI NW T_LO T_HI NT --out RUN_DIR
-        [--force] [--no-progress]
+        [--per-target M] [--force] [--no-progress]
 
 For every target of the ``NW x NT`` grid (rad/s x s), on the model the checkpoint was trained for:
 
@@ -11,7 +11,13 @@ For every target of the ``NW x NT`` grid (rad/s x s), on the model the checkpoin
 * the shooting solver's knots from its own seeds (*cold*), and again warm-started from the inverse
   model's knots (``ShootingProblem(initial_knots=..., library_first=False)``: the library seeds
   are used only for the targets the warm start does not solve). The seed library is simulated once
-  before either solve and its time is reported apart, so both solves are timed alike.
+  before either solve and its time is reported apart, so both solves are timed alike (``warm_speedup``,
+  the criterion, is this batched ratio with the library cached);
+* per target, one at a time (``--per-target M`` targets spread over the grid, default 25; 0: none):
+  cold and warm solve times with the seed library cached, and again with the in-process library
+  cache cleared before every solve (what a fresh process, e.g. one ``python -m sysid.shoot`` call,
+  pays: the cold solve simulates the library, a warm start only where it fails). Medians and ratios
+  are reported in ``warm_start.per_target``; they are not criteria.
 
 The **reachable set** is the shooting solver's: the targets its cold solve reaches (within 0.5 rad/s
 and 1 ms, full stroke). Statistics of the inverse model's errors are over those targets (a target
@@ -38,6 +44,7 @@ import numpy as np
 
 from sysid import InputError
 from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_target_grid, run_cli
+from sysid import shooting as _shooting
 from sysid.shooting import ShootingProblem, build_library, torch_threads
 
 from .inverse_data import grid_targets
@@ -66,7 +73,42 @@ def _abs_err(omega, t, launched, targets) -> tuple[np.ndarray, np.ndarray]:
     return np.nan_to_num(dw, nan=np.inf), np.nan_to_num(dt, nan=np.inf)
 
 
-def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True, repeats: int = 20) -> dict[str, Any]:
+def per_target_times(policy: InversePolicy, targets: np.ndarray, knots: np.ndarray, picks: np.ndarray) -> dict[str, Any]:
+    """Cold and warm solve times of the targets ``picks``, one at a time, library cached and cleared.
+
+    Every solve is timed from the construction of its :class:`ShootingProblem` to its result. "fresh"
+    clears the in-process seed-library cache before each solve (the library is cached again after).
+    """
+    kw = dict(knot_dt=policy.knot_dt, horizon=(policy.n_knots - 1) * policy.knot_dt)
+    times: dict[str, list[float]] = {f"{m}_{c}": [] for c in ("cached", "fresh") for m in ("cold", "warm")}
+    conv = {k: 0 for k in times}
+    libs = {k: 0 for k in times}
+    for fresh in (False, True):
+        for i in picks:
+            for mode in ("cold", "warm"):
+                extra = {} if mode == "cold" else {"initial_knots": knots[i], "library_first": False}
+                if fresh:
+                    _shooting._LIBRARY_CACHE.clear()
+                else:
+                    build_library(policy.model, policy.params, policy.knot_dt, policy.n_knots)
+                t0 = time.perf_counter()
+                r = ShootingProblem(policy.model, policy.params, targets[i], **kw, **extra).solve()
+                key = f"{mode}_{'fresh' if fresh else 'cached'}"
+                times[key].append(time.perf_counter() - t0)
+                conv[key] += int(r.converged[0])
+                libs[key] += int(r.library_time_s > 0)
+    build_library(policy.model, policy.params, policy.knot_dt, policy.n_knots)
+    out: dict[str, Any] = {"n": int(len(picks)), "indices": [int(i) for i in picks]}
+    for k, v in times.items():
+        out[k] = {"median_s": float(np.median(v)), "mean_s": float(np.mean(v)), "max_s": float(np.max(v)),
+                  "converged": conv[k], "library_built": libs[k]}
+    for c in ("cached", "fresh"):
+        out[f"speedup_{c}"] = out[f"cold_{c}"]["median_s"] / max(out[f"warm_{c}"]["median_s"], 1e-12)
+    return out
+
+
+def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True, repeats: int = 20,
+            per_target: int = 25) -> dict[str, Any]:
     """Inverse model vs shooting solver over ``targets`` ``(N, 2)`` (see the module notes)."""
     N = targets.shape[0]
     theta_k = float(policy.params.extensor.theta_k)
@@ -90,6 +132,8 @@ def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True
         t_lib = time.perf_counter() - t0
         cold = prob().solve(progress=progress)
         warm = prob(initial_knots=knots_inv, library_first=False).solve(progress=progress)
+        picks = np.unique(np.linspace(0, N - 1, min(int(per_target), N)).round().astype(int)) if per_target > 0 else []
+        one = per_target_times(policy, targets, knots_inv, np.asarray(picks, dtype=int)) if len(picks) else None
     reach = cold.converged
     dw_sh, dt_sh = _abs_err(cold.omega, cold.t_launch, cold.admissible & cold.launched, targets)
     dw_wm, dt_wm = _abs_err(warm.omega, warm.t_launch, warm.admissible & warm.launched, targets)
@@ -108,7 +152,9 @@ def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True
                      "solve_time_s": cold.wall_time_s, "time_per_target_s": per_target_cold},
         "warm_start": {"solve_time_s": warm.wall_time_s, "converged": int(warm.converged.sum()),
                        "converged_on_reachable": int(warm.converged[reach].sum()),
-                       "speedup": speedup, **{f"warm_{k}": v for k, v in _stats(dw_wm[reach], dt_wm[reach]).items()}},
+                       "speedup": speedup, "library_used": bool(warm.info.get("library_size", 0) > 0),
+                       "iterations_max": int(warm.iterations.max()), "cold_iterations_max": int(cold.iterations.max()),
+                       **{f"warm_{k}": v for k, v in _stats(dw_wm[reach], dt_wm[reach]).items()}},
         "reachability": {"accuracy": float(np.mean(pr == reach)), "false_positives": int(np.sum(pr & ~reach)),
                          "false_negatives": int(np.sum(~pr & reach)),
                          "brier": float(np.mean((p - reach.astype(float)) ** 2))},
@@ -124,6 +170,8 @@ def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True
                                            "pass": bool(per_target_inf <= CRITERIA["inference_time_per_target_s"])}
     crit["warm_speedup"] = {"value": speedup, "limit": CRITERIA["warm_speedup"], "pass": bool(speedup >= CRITERIA["warm_speedup"])}
     report["criteria"] = crit
+    if one is not None:
+        report["warm_start"]["per_target"] = one
     rows = []
     for i in range(N):
         rows.append({"omega_target_rad_s": targets[i, 0], "t_target_s": targets[i, 1], "reachable": bool(reach[i]),
@@ -180,6 +228,8 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--grid", nargs=6, required=True, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
                     help="NW target rates in [W_LO, W_HI] rad/s times NT launch times in [T_LO, T_HI] s")
     ap.add_argument("--out", required=True, metavar="RUN_DIR", help="output folder (created; see --force)")
+    ap.add_argument("--per-target", type=int, default=25, metavar="M",
+                    help="also time M targets one at a time, cold vs warm, library cached and cleared (0: skip)")
     ap.add_argument("--force", action="store_true", help="write into an existing RUN_DIR")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     return ap
@@ -194,7 +244,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise InputError(f"--out: {out} exists (use --force to write into it)")
     policy = load_inverse(args.checkpoint)
     targets = grid_targets((w_lo, w_hi, t_lo, t_hi), nw, nt)
-    report = compare(policy, targets, progress=not args.no_progress)
+    if args.per_target < 0:
+        raise InputError(f"--per-target must be >= 0, got {args.per_target}")
+    report = compare(policy, targets, progress=not args.no_progress, per_target=args.per_target)
     report["grid"] = {"omega_rad_s": [w_lo, w_hi, nw], "t_launch_s": [t_lo, t_hi, nt]}
     report["checkpoint"] = str(args.checkpoint)
     fig = errors_figure(report, (nt, nw), (w_lo, w_hi, t_lo, t_hi))
@@ -210,7 +262,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f"inference {1e3 * tm['inference_time_per_target_s']:.4f} ms per target (batched) vs shooting "
           f"{1e3 * tm['shooting_time_per_target_s']:.1f} ms: ratio {tm['ratio_shooting_over_inference']:.0f}x")
     print(f"warm-started shooting {ws['solve_time_s']:.1f} s vs cold {report['shooting']['solve_time_s']:.1f} s: "
-          f"{ws['speedup']:.2f}x faster")
+          f"{ws['speedup']:.2f}x faster (batched, library cached: the criterion)")
+    pt = ws.get("per_target")
+    if pt:
+        for c, what in (("cached", "library cached"), ("fresh", "library cache cleared before each solve")):
+            print(f"one at a time ({pt['n']} targets, {what}): median warm {pt[f'warm_{c}']['median_s']:.2f} s "
+                  f"vs cold {pt[f'cold_{c}']['median_s']:.2f} s: {pt[f'speedup_{c}']:.2f}x faster")
     ra = report["reachability"]
     print(f"reachability head: accuracy {ra['accuracy']:.3f}, {ra['false_positives']} false positives, "
           f"{ra['false_negatives']} false negatives, Brier {ra['brier']:.3f}")

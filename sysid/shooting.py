@@ -20,14 +20,30 @@ which launches early at ``theta < theta_k``) drops it (shared/PHYSICS.md, "The r
 
 Solver: a batched, box-constrained Levenberg-Marquardt (Gauss-Newton) iteration over all
 targets at once. The cost is separable over targets, so every target keeps its own damping
-``mu``, accepts or rejects its own steps and drops out once converged; each iteration is ONE
-batched simulation of the remaining targets' trial points, then one batched simulation with
-gradients (``d omega/du`` and ``d t/du``, from one backward pass over a doubled batch) of those
-that accepted their step and go on. The step solves
+``mu``, accepts or rejects its own steps and drops out once converged. The step solves
 ``(J^T J + S^T S + mu I) delta = -g`` on the free knots (a knot at a bound whose gradient points
 outward is held: the projected Newton method of Bertsekas 1982), then clips to the box. Nielsen's damping update (Madsen, Nielsen &
 Tingleff, *Methods for non-linear least squares problems*, 2004, sec. 3.2). Rejected trials
 (no launch, inadmissible angle, higher cost) only raise ``mu``.
+
+The simulator's cost is per time step, nearly not per row (measured on one thread: 1 row 0.08 s,
+225 rows 0.17 s, 1125 rows 0.20 s without gradients; 0.27 s, 0.50 s, 0.78 s with them), so the
+wall time is the number of sequential batched simulations, the gradient ones above all. Hence:
+
+* each iteration simulates, in ONE batch without gradients, the trial steps of every remaining
+  start at several dampings (``mu`` times :attr:`ShootingProblem._MU_FACTORS`) and keeps the
+  lowest accepted cost (a parallel line search over the damping);
+* after an accepted step whose gain ratio is at least ``_SECANT_RHO`` the Jacobian is updated by
+  Broyden's rank-one secant formula instead of a gradient simulation; a poorer step, or a failed
+  step from a secant Jacobian, gets the exact Jacobian (``d omega/du`` and ``d t/du``, from one
+  backward pass over a doubled batch) in one batched simulation of the rows that go on;
+* when several starts share a target, they all stop once one reaches the inner tolerance;
+* a warm start (``library_first=False``) that stopped, or is still outside the tolerance after
+  ``_PATIENCE`` slow iterations, is replaced in the same pass by its nearest library seed (its
+  own closest point is kept as an attempt), so one bad start does not add a restart pass.
+
+Convergence is judged on simulated outcomes only, and the returned outcomes come from a final
+re-simulation of the returned knots.
 
 Initial guesses come from a library of step profiles (:func:`step_library`): ``+f_max`` until
 a switch time, a drop to a "dip" level (from just below the release level to ``-f_max``), then
@@ -494,6 +510,9 @@ class ShootingProblem:
     dt, t_end
         Simulator step and horizon [s] (keep the defaults for ``python -m sysid.simulate``
         to reproduce the results).
+    secant
+        Update the Jacobian by secant (Broyden) steps after well-predicted accepted steps (default);
+        ``False``: an exact Jacobian after every accepted step.
     """
 
     model: AbstractHybridModel
@@ -518,6 +537,15 @@ class ShootingProblem:
     library_first: bool = True
     dt: float = DEFAULT_DT
     t_end: float = DEFAULT_T_END
+    secant: bool = True
+
+    #: damping multipliers of the trial steps tried together in each iteration (one batched simulation)
+    _MU_FACTORS = (0.01, 0.1, 1.0, 10.0, 100.0, 1000.0)
+    #: an accepted step whose gain ratio is at least this updates the Jacobian by a secant (Broyden) step
+    _SECANT_RHO = 0.5
+    #: a warm start (``library_first=False``) outside the tolerance after this many slow iterations is
+    #: replaced by its nearest library seed in the same pass
+    _PATIENCE = 2
 
     def __post_init__(self):
         tg = np.asarray(self.targets, dtype=float)
@@ -624,7 +652,7 @@ class ShootingProblem:
 
     # ------------------------------------------------------------------ the solver
     def iterate(self, x0: np.ndarray, tgt_idx: np.ndarray, progress: bool = False,
-                desc: str = "shooting") -> dict[str, Any]:
+                desc: str = "shooting", fallback=None) -> dict[str, Any]:
         """Batched box-constrained Levenberg-Marquardt from the starts ``x0``.
 
         Parameters
@@ -635,12 +663,18 @@ class ShootingProblem:
             Target of each start (several starts may share a target).
         progress, desc
             tqdm progress bar and its label.
+        fallback : callable, optional
+            ``fallback(targets) -> (n, K)`` replacement starts (NaN rows: none) for hopeless starts
+            (see the module notes); ``None``: no replacement.
 
         Returns
         -------
         dict
-            ``x`` ``(R, K)`` final knots; ``omega``, ``t``, ``theta``, ``launched``, ``cost``, ``nit``,
-            ``peak``, ``min`` ``(R,)`` at them; ``n_sim``: trajectories simulated.
+            ``x`` ``(R', K)`` final knots; ``omega``, ``t``, ``theta``, ``launched``, ``cost``, ``nit``,
+            ``peak``, ``min``, ``tgt`` (target index) ``(R',)`` at them, where ``R' = R`` plus the starts
+            abandoned for a fallback (appended); ``replaced_targets``; ``n_sim``: trajectories
+            simulated; ``n_jacobian_calls``, ``n_trial_calls``: batched simulations with and without
+            gradients.
         """
         tgt_idx = np.asarray(tgt_idx, dtype=int)
         R, K = x0.shape
@@ -679,7 +713,7 @@ class ShootingProblem:
         x = torch.as_tensor(x0, dtype=torch.float64).clamp(lo, hi)
         all_rows = torch.arange(R)
         ev, res, J, cost = full_eval(x, all_rows)
-        n_sim = 2 * R
+        n_sim, n_jac_calls = 2 * R, 1
         om, tl, th = ev.omega.clone(), ev.t.clone(), ev.theta.clone()
         launched = ev.launched.clone()
         pk, mn = ev.peak_tension.clone(), ev.min_tension.clone()
@@ -689,12 +723,23 @@ class ShootingProblem:
         nit = torch.zeros(R, dtype=torch.long)
         stall = torch.zeros(R, dtype=torch.long)
 
+        tgt_t = torch.as_tensor(tgt_idx)
+        shared = bool(np.unique(tgt_idx).size < R)      # several starts of one target (restarts)
+
         def is_done():
             e_om, e_t = (om - tg[:, 0]).abs(), (tl - tg[:, 1]).abs()
             close = (e_om <= inner_om) & (e_t <= inner_t) & torch.isfinite(cost)
+            if shared:
+                # a start of a target reached the inner tolerance: its other starts stop too
+                hit = torch.zeros(self.n_targets, dtype=torch.bool)
+                hit[tgt_t[close]] = True
+                close = close | hit[tgt_t]
             # within tolerance and no longer improving (e.g. a target on the boundary): stop early
             settled = (e_om <= self.omega_tol) & (e_t <= self.t_tol) & (stall >= 2)
             return close | settled | (mu > 1e10) | (stall >= 6) | ~torch.isfinite(cost)
+
+        def in_tol():
+            return ((om - tg[:, 0]).abs() <= self.omega_tol) & ((tl - tg[:, 1]).abs() <= self.t_tol) & torch.isfinite(cost)
 
         done = is_done()
         bar = None
@@ -702,10 +747,60 @@ class ShootingProblem:
             from tqdm.auto import tqdm
 
             bar = tqdm(total=int(self.max_iter), desc=desc, unit="it", file=sys.stderr, leave=False)
+        exact = torch.ones(R, dtype=torch.bool)          # J[r] is the exact Jacobian at x[r] (else a secant update)
+        # fallback: a start still outside the tolerance after `_PATIENCE` slow iterations (or one that stopped
+        # there) is replaced, in this pass, by ``fallback(targets)`` (its abandoned state is returned too)
+        replaced = torch.zeros(R, dtype=torch.bool)
+        last_gain = torch.full((R,), math.inf, dtype=torch.float64)
+        abandoned: list[dict] = []
+        n_trial_calls = 0
+        fac = torch.as_tensor(self._MU_FACTORS, dtype=torch.float64)
+        T = int(fac.numel())
+        def refresh(need: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+            """Exact Jacobians of the rows ``need``; hopeless starts swapped for their fallback (one call)."""
+            nonlocal n_sim, n_jac_calls
+            swap = torch.zeros(0, dtype=torch.long)
+            if fallback is not None:
+                slow = (nit >= self._PATIENCE) & (last_gain < 0.5)
+                cand = (~replaced & ~in_tol() & (done | slow)).nonzero().squeeze(1)
+                if cand.numel():
+                    x_fb = fallback(tgt_idx[cand.numpy()])          # (n, K), NaN rows: no fallback
+                    has = torch.as_tensor(np.all(np.isfinite(x_fb), axis=1))
+                    swap = cand[has]
+                    if swap.numel():
+                        abandoned.append({"x": x[swap].clone(), "omega": om[swap].clone(), "t": tl[swap].clone(),
+                                          "theta": th[swap].clone(), "launched": launched[swap].clone(),
+                                          "cost": cost[swap].clone(), "nit": nit[swap].clone(), "peak": pk[swap].clone(),
+                                          "min": mn[swap].clone(), "tgt": torch.as_tensor(tgt_idx[swap.numpy()])})
+                        x[swap] = torch.as_tensor(x_fb[has.numpy()], dtype=torch.float64).clamp(lo, hi)
+                        replaced[swap] = True
+                        need = need[~torch.isin(need, swap)]
+            if need.numel() or swap.numel():
+                rows_j = torch.cat([need, swap])
+                ev_j, res_j, J_new, cost_j = full_eval(x[rows_j], rows_j)
+                J[rows_j] = J_new
+                exact[rows_j] = True
+                n_sim += 2 * int(rows_j.numel())
+                n_jac_calls += 1
+                if swap.numel():
+                    q = slice(need.numel(), None)
+                    res[swap], cost[swap] = res_j[q], cost_j[q]
+                    om[swap], tl[swap], th[swap], launched[swap] = ev_j.omega[q], ev_j.t[q], ev_j.theta[q], ev_j.launched[q]
+                    pk[swap], mn[swap] = ev_j.peak_tension[q], ev_j.min_tension[q]
+                    Hs = J_new[q].transpose(1, 2) @ J_new[q] + StS
+                    mu[swap] = 1e-3 * torch.diagonal(Hs, dim1=1, dim2=2).amax(1).clamp(min=1e-6)
+                    nu[swap], nit[swap], stall[swap] = 2.0, 0, 0
+                    last_gain[swap] = math.inf
+                    done = is_done()
+            return done
+
+        if fallback is not None:
+            done = refresh(torch.zeros(0, dtype=torch.long), done)
         for _ in range(int(self.max_iter)):
             act = (~done).nonzero().squeeze(1)
             if act.numel() == 0:
                 break
+            A_ = act.numel()
             xa, Ja, ra = x[act], J[act], res[act]
             g = (Ja.transpose(1, 2) @ ra.unsqueeze(2)).squeeze(2) + xa @ StS    # J^T r + S^T S u
             Ha = Ja.transpose(1, 2) @ Ja + StS
@@ -713,48 +808,76 @@ class ShootingProblem:
             at_hi = (xa >= hi - 1e-12) & (g < 0)
             free = ~(at_lo | at_hi)
             ff = free.unsqueeze(2) & free.unsqueeze(1)
-            eye = torch.eye(K, dtype=torch.float64).expand_as(Ha)
-            A = torch.where(ff, Ha, torch.zeros_like(Ha)) + eye * torch.where(free, mu[act, None], torch.ones_like(xa)).unsqueeze(2)
+            eye = torch.eye(K, dtype=torch.float64).expand(A_, T, K, K)
+            mu_c = mu[act, None] * fac[None, :]                                  # (A, T) damping of each trial
+            Hf = torch.where(ff, Ha, torch.zeros_like(Ha)).unsqueeze(1)          # (A, 1, K, K)
+            diag = torch.where(free.unsqueeze(1), mu_c.unsqueeze(2), torch.ones(A_, T, K, dtype=torch.float64))
+            Am = Hf + eye * diag.unsqueeze(3)
             b = torch.where(free, -g, torch.zeros_like(g))
-            delta = torch.linalg.solve(A, b.unsqueeze(2)).squeeze(2)
-            xn = (xa + delta).clamp(lo, hi)
-            step = xn - xa
-            pred = -((g * step).sum(1) + 0.5 * (step.unsqueeze(1) @ Ha @ step.unsqueeze(2)).squeeze(2).squeeze(1))
-            # the trial point without gradients; the Jacobian only where a step is accepted and iterating goes on
-            ev_n, res_n, _, cost_n = full_eval(xn, act, jacobian=False)
-            n_sim += int(act.numel())
+            delta = torch.linalg.solve(Am, b[:, None, :, None].expand(A_, T, K, 1)).squeeze(3)   # (A, T, K)
+            xn = (xa.unsqueeze(1) + delta).clamp(lo, hi)
+            step = xn - xa.unsqueeze(1)
+            pred = -((g.unsqueeze(1) * step).sum(2)
+                     + 0.5 * (step.unsqueeze(2) @ Ha.unsqueeze(1) @ step.unsqueeze(3)).squeeze(3).squeeze(2))
+            # all trial points of all active rows in ONE simulation without gradients (the simulator's cost is
+            # per time step, nearly not per row); the Jacobian only where iterating goes on
+            rows_t = act.repeat_interleave(T)
+            ev_n, res_n, _, cost_n = full_eval(xn.reshape(A_ * T, K), rows_t, jacobian=False)
+            n_sim += A_ * T
+            n_trial_calls += 1
+            cost_n = cost_n.reshape(A_, T)
             c_old = cost[act]
-            accept = torch.isfinite(cost_n) & (cost_n < c_old)
-            rho = (c_old - cost_n) / pred.clamp(min=1e-300)
-            # Nielsen's damping update
-            mu_acc = mu[act] * torch.clamp(1.0 - (2.0 * rho - 1.0) ** 3, min=1.0 / 3.0)
-            mu_rej = mu[act] * nu[act]
-            mu[act] = torch.where(accept, mu_acc, mu_rej)
-            nu[act] = torch.where(accept, torch.full_like(nu[act], 2.0), 2.0 * nu[act])
-            rel_gain = (c_old - cost_n) / c_old.clamp(min=1e-300)
-            stall[act] = torch.where(accept & (rel_gain > self.stall_tol), torch.zeros_like(stall[act]), stall[act] + 1)
+            ok_t = torch.isfinite(cost_n) & (cost_n < c_old[:, None])
+            pick = torch.where(ok_t, cost_n, torch.full_like(cost_n, math.inf)).argmin(1)   # the best accepted trial
+            accept = ok_t.any(1)
+            ar = torch.arange(A_)
+            flat = ar * T + pick
+            cost_p = cost_n[ar, pick]
+            rho = (c_old - cost_p) / pred[ar, pick].clamp(min=1e-300)
+            # Nielsen's damping update from the chosen trial; a rejection raises mu beyond the largest trial's
+            mu_acc = mu_c[ar, pick] * torch.clamp(1.0 - (2.0 * rho - 1.0) ** 3, min=1.0 / 3.0)
+            mu_rej = mu_c[:, -1] * nu[act]
+            # a rejection with a secant Jacobian first refreshes the Jacobian (mu kept)
+            stale = ~accept & ~exact[act]
+            mu[act] = torch.where(accept, mu_acc, torch.where(stale, mu[act], mu_rej))
+            nu[act] = torch.where(accept | stale, torch.full_like(nu[act], 2.0), 2.0 * nu[act])
+            rel_gain = (c_old - cost_p) / c_old.clamp(min=1e-300)
+            last_gain[act] = torch.where(accept, rel_gain, torch.where(stale, last_gain[act], torch.zeros_like(rel_gain)))
+            stall[act] = torch.where(accept & (rel_gain > self.stall_tol), torch.zeros_like(stall[act]),
+                                     torch.where(stale, stall[act], stall[act] + 1))
             nit[act] += 1
             sel = act[accept]
             if sel.numel():
-                a = accept
-                x[sel] = xn[a]
-                res[sel], cost[sel] = res_n[a], cost_n[a]
+                a = flat[accept]
+                s_acc = step.reshape(A_ * T, K)[a]
+                y_acc = res_n[a] - ra[accept]
+                x[sel] = xn.reshape(A_ * T, K)[a]
+                res[sel], cost[sel] = res_n[a], cost_n.reshape(-1)[a]
                 om[sel], tl[sel], th[sel], launched[sel] = ev_n.omega[a], ev_n.t[a], ev_n.theta[a], ev_n.launched[a]
                 pk[sel], mn[sel] = ev_n.peak_tension[a], ev_n.min_tension[a]
+                # Broyden's (rank-one, least-change) secant update of the accepted rows' Jacobians
+                Js = J[sel]
+                corr = (y_acc - (Js @ s_acc.unsqueeze(2)).squeeze(2)) / (s_acc * s_acc).sum(1, keepdim=True).clamp(min=1e-300)
+                J[sel] = Js + corr.unsqueeze(2) * s_acc.unsqueeze(1)
+                exact[sel] = False
             done = is_done()
-            need = sel[~done[sel]] if sel.numel() else sel
-            if need.numel():
-                _, _, J_new, _ = full_eval(x[need], need)
-                J[need] = J_new
-                n_sim += 2 * int(need.numel())
+            # exact Jacobians where iterating goes on and the linear model was poor (or a secant step failed)
+            good = torch.zeros(R, dtype=torch.bool)
+            good[act] = accept & (rho >= self._SECANT_RHO) & self.secant
+            need = act[(~done[act]) & ((accept & ~good[act]) | stale)]
+            done = refresh(need, done)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(active=int((~done).sum()))
         if bar is not None:
             bar.close()
-        return {"x": x.numpy(), "omega": om.numpy(), "t": tl.numpy(), "theta": th.numpy(),
-                "launched": launched.numpy(), "cost": cost.numpy(), "nit": nit.numpy(), "n_sim": n_sim,
-                "peak": pk.numpy(), "min": mn.numpy()}
+        out = {"x": x, "omega": om, "t": tl, "theta": th, "launched": launched, "cost": cost, "nit": nit,
+               "peak": pk, "min": mn, "tgt": torch.as_tensor(tgt_idx)}
+        for ab in abandoned:
+            out = {k: torch.cat([v, ab[k]]) for k, v in out.items()}
+        out = {k: v.numpy() for k, v in out.items()}
+        return {**out, "n_sim": n_sim, "replaced_targets": tgt_idx[replaced.numpy()],
+                "n_jacobian_calls": n_jac_calls, "n_trial_calls": n_trial_calls}
 
     def _score(self, idx: np.ndarray, omega: np.ndarray, t: np.ndarray, adm: np.ndarray) -> np.ndarray:
         """Dimensionless distance to the targets ``idx`` (inf where inadmissible)."""
@@ -795,12 +918,23 @@ class ShootingProblem:
         attempts = np.zeros(N, dtype=int)
         n_sim = 0
 
-        def run(x0: np.ndarray, idx: np.ndarray, desc: str):
+        tried_first = np.zeros(N, dtype=bool)   # the nearest library seed was tried (in-pass fallback)
+
+        def fallback(tgt: np.ndarray) -> np.ndarray:
+            lib = library()
+            first = self.seeds(lib, tgt, 1)[:, 0]
+            xs = np.full((tgt.size, K), np.nan)
+            xs[first >= 0] = lib.knots[first[first >= 0]]
+            return xs
+
+        def run(x0: np.ndarray, idx: np.ndarray, desc: str, fb=None):
             nonlocal n_sim
             if idx.size == 0:
                 return
-            out = self.iterate(x0, idx, progress, desc)
+            out = self.iterate(x0, idx, progress, desc, fallback=fb)
             n_sim += out["n_sim"]
+            tried_first[out["replaced_targets"]] = True
+            idx = out["tgt"]
             adm = self.admissible(out["launched"], out["theta"], idx)
             score = self._score(idx, out["omega"], out["t"], adm)
             # cost breaks ties (among converged starts, prefer the smoother profile)
@@ -835,7 +969,7 @@ class ShootingProblem:
             has = first >= 0
             x0.append(lib.knots[first[has]])
             idx.append(np.nonzero(has)[0])
-        run(np.concatenate(x0), np.concatenate(idx), "shooting")
+        run(np.concatenate(x0), np.concatenate(idx), "shooting", fb=fallback if warm_only else None)
 
         # pass 2: restarts of the failures: diverse library seeds and converged neighbours (continuation)
         fail = failed()
@@ -843,11 +977,15 @@ class ShootingProblem:
             x0, idx = [], []
             if self.restarts > 0:
                 lib = library()
-                more = self.seeds(lib, fail, int(self.restarts), skip=0 if warm_only else 1)
-                for c in range(more.shape[1]):
-                    ok = more[:, c] >= 0
-                    x0.append(lib.knots[more[ok, c]])
-                    idx.append(fail[ok])
+                for sub in (fail[~tried_first[fail]], fail[tried_first[fail]]):
+                    if sub.size == 0:
+                        continue
+                    skip = 1 if (not warm_only or tried_first[sub[0]]) else 0
+                    more = self.seeds(lib, sub, int(self.restarts), skip=skip)
+                    for c in range(more.shape[1]):
+                        ok = more[:, c] >= 0
+                        x0.append(lib.knots[more[ok, c]])
+                        idx.append(sub[ok])
             if self.continuation:
                 xs, ids = self._neighbour_seeds(fail, best)
                 x0 += xs

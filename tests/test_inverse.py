@@ -200,9 +200,16 @@ def test_inverse_cli_missing_checkpoint(tmp_path):
 def test_compare_inverse_small_grid(trained, tmp_path):
     out = tmp_path / "cmp"
     r = _run("learned.compare_inverse", "--checkpoint", str(trained), "--grid", "89", "96", "2", "0.09", "0.13", "2",
-             "--out", str(out), "--no-progress")
+             "--out", str(out), "--no-progress", "--per-target", "2")
     assert r.returncode == 0, r.stderr
     rep = json.loads((out / "report.json").read_text())
+    # cold and warm, batched and one at a time (library cached and cleared), are reported side by side
+    pt = rep["warm_start"]["per_target"]
+    assert pt["n"] == 2 and {"speedup_cached", "speedup_fresh"} <= pt.keys()
+    for key in ("cold_cached", "warm_cached", "cold_fresh", "warm_fresh"):
+        assert pt[key]["median_s"] > 0 and pt[key]["converged"] <= 2
+    assert pt["cold_fresh"]["library_built"] == 2 and pt["cold_cached"]["library_built"] == 0
+    assert rep["warm_start"]["speedup"] == pytest.approx(rep["shooting"]["solve_time_s"] / rep["warm_start"]["solve_time_s"])
     assert rep["n_targets"] == 4 and rep["n_reachable"] == 4
     # timings are reported, not asserted (machines are noisy)
     assert {"inference_time_per_target_s", "shooting_time_per_target_s", "ratio_shooting_over_inference"} <= rep["timing"].keys()

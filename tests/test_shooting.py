@@ -149,6 +149,41 @@ def test_library_and_time_shift():
     assert time_shift(row[None], [0.01], 0.005, fill=3.0)[0, 0] == 3.0
 
 
+def test_secant_steps_and_exact_jacobians_reach_the_same_targets(rotor, params):
+    """Secant (Broyden) updates between exact Jacobians change the path, not what a converged target means."""
+    targets = [[84.0, 0.08], [92.0, 0.11], [97.0, 0.17]]
+    for secant in (True, False):
+        p = ShootingProblem(rotor, params, targets, secant=secant)
+        out = p.iterate(p.library().knots[p.seeds(p.library(), np.arange(3), 1)[:, 0]], np.arange(3))
+        assert out["n_jacobian_calls"] >= 1 and out["n_trial_calls"] >= 1
+        r = p.solve()
+        assert r.converged.all()
+        assert np.all(np.abs(r.error_omega) <= 0.5) and np.all(np.abs(r.error_t) <= 1e-3)
+        # the reported outcome is the final re-simulation of the returned knots
+        again = evaluate_knots(rotor, params, torch.as_tensor(r.knots), 0.005)
+        np.testing.assert_allclose(again.omega.numpy(), r.omega, atol=1e-9)
+        np.testing.assert_allclose(again.t.numpy(), r.t_launch, atol=1e-12)
+
+
+def test_failed_warm_start_falls_back_to_the_library_in_the_same_pass(rotor, params, monkeypatch):
+    """A warm start that cannot launch (the leg held throughout) is replaced by its nearest library
+    seed inside the first pass: no restart pass, and the abandoned start is counted as an attempt."""
+    passes = []
+    orig = ShootingProblem.iterate
+
+    def counting(self, *a, **k):
+        passes.append(k.get("desc", a[3] if len(a) > 3 else None))
+        return orig(self, *a, **k)
+
+    monkeypatch.setattr(ShootingProblem, "iterate", counting)
+    targets = np.array([[90.0, 0.1], [95.0, 0.14]])
+    held = np.full((2, K), 3.0)                       # +f_max: never released, never launches
+    r = ShootingProblem(rotor, params, targets, initial_knots=held, library_first=False).solve()
+    assert r.converged.all() and passes == ["shooting"]
+    assert np.all(r.attempts == 2) and r.info["library_size"] > 0
+    assert np.all(np.abs(r.error_omega) <= 0.5) and np.all(np.abs(r.error_t) <= 1e-3)
+
+
 def test_library_is_cached(rotor, params):
     a = build_library(rotor, params, 0.005, K)
     b = build_library(rotor, params, 0.005, K)
