@@ -28,6 +28,12 @@ Equations (PHYSICS.md, "Equations of motion"):
 
 Every guard is written as a function that fires when it rises through zero (``direction =
 +1``); on entry to a mode, a guard that already holds (``> 0``) fires at once.
+
+Trajectories (``t_eval``, :func:`reference_trajectory`): every segment keeps solve_ivp's dense
+output, so ``theta(t), theta_dot(t)`` can be read at any sample times up to launch. The
+conventions are those of the trial fit's simulated trajectory (:mod:`sysid.fit`): at rest at
+``theta0`` before the release (and for ``t < 0``), and after the last simulated instant (the
+launch, or ``t_end``) extrapolated at the rate there, ``theta_f + theta_dot_f (t - t_f)``.
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ from .friction import friction_law
 from .params import CatapultParams
 from .profiles import Constant, Knots, PolyDecay
 
-__all__ = ["RefCommand", "simulate_reference", "ARM_OMEGA"]
+__all__ = ["RefCommand", "simulate_reference", "reference_trajectory", "ARM_OMEGA"]
 
 ARM_OMEGA = 1e-3     # rad/s: the theta_ddot <= 0 launch test is armed from this rate on
 _BP_TOL = 1e-12      # s: breakpoints closer than this to the current time are skipped
@@ -274,7 +280,8 @@ class _Model:
 
 def simulate_reference(model_name: str, params: CatapultParams, command: RefCommand, *,
                        t_end: float = 0.5, rtol: float = 1e-10, atol: float = 1e-12,
-                       method: str = "RK45", max_events: int = 64) -> dict:
+                       method: str = "RK45", max_events: int = 64, t_eval: Any = None,
+                       dense: bool = False) -> dict:
     """Simulate one launch of the ``simple`` or ``rotor`` model with scipy (the reference).
 
     Parameters
@@ -293,6 +300,15 @@ def simulate_reference(model_name: str, params: CatapultParams, command: RefComm
         events) is a separate call, so that command kinks never sit inside a step.
     max_events
         Limit on hybrid transitions (arming does not count).
+    t_eval
+        Optional sample times [s] from the command start, shape ``(M,)``, finite and
+        non-decreasing (any range: before the release the leg is at rest, after the launch or
+        ``t_end`` it is extrapolated at the final rate, module notes). Every segment then keeps
+        solve_ivp's dense output.
+    dense
+        Keep every segment's dense output and return it as ``out["sample"]``, a function
+        ``t_eval -> (theta, theta_dot)`` with the conventions of ``t_eval`` (to sample one
+        simulation at many shifted time sets, as the trial fit's offsets do).
 
     Returns
     -------
@@ -302,16 +318,23 @@ def simulate_reference(model_name: str, params: CatapultParams, command: RefComm
         (``[[guard, internal_mode, t_s], ...]``, arming included), ``t_final_s`` and
         ``state_final`` (``[theta, theta_dot, x, x_dot]`` there: at launch, pre-impact),
         ``peak_tension_N`` (line tension max over the moving phase, sampled on the accepted
-        steps and events), ``n_rhs`` (vector-field evaluations) and ``n_steps``.
+        steps and events), ``n_rhs`` (vector-field evaluations) and ``n_steps``. With
+        ``t_eval``: also ``t_eval_s``, ``theta_rad`` and ``theta_dot_rad_s``, arrays ``(M,)``;
+        with ``dense``: ``sample``.
 
     Raises
     ------
+    InputError
+        ``t_eval`` not a 1-D array of finite, non-decreasing times.
     SimulationError
         Solver failure, non-finite state, more than ``max_events`` transitions, or a taut
         rotor that reverses (not covered by PHYSICS.md).
     """
     mdl = _Model(model_name, params, command, t_end)
     public = _PUBLIC[model_name]
+    t_q = None if t_eval is None else _check_t_eval(t_eval)
+    keep = t_q is not None or bool(dense)
+    pieces: list[tuple[float, Any]] = []   # (t_start, OdeSolution or None = at rest), in time order
     t, y, mode, armed = 0.0, np.array([mdl.th0, 0.0, 0.0, 0.0]), "pre", False
     modes: list[list[Any]] = [["pre", 0.0]]
     transitions: list[list[Any]] = []  # [guard, internal mode entered, t] of every transition
@@ -357,6 +380,7 @@ def simulate_reference(model_name: str, params: CatapultParams, command: RefComm
             t_rel = mdl.release_time(t, t_end)
             if t_rel is None or t_rel > t_end:
                 break
+            pieces.append((t, None))
             t, mode, armed = t_rel, "taut", False
             if out["t_release_s"] is None:
                 out["t_release_s"] = t
@@ -369,8 +393,11 @@ def simulate_reference(model_name: str, params: CatapultParams, command: RefComm
         n = 2 if mode == "taut" else 4
         guards = mdl.guards(mode, armed)
         events = [_guard(g) for _, g in guards]
-        sol = solve_ivp(mdl.flow(mode), (t, t_b), y[:n], method=method, rtol=rtol, atol=atol, events=events,
-                        dense_output=(mode == "taut"))
+        # y[:n].copy(): solve_ivp keeps its y0 (a view otherwise) inside the first step's dense output
+        sol = solve_ivp(mdl.flow(mode), (t, t_b), y[:n].copy(), method=method, rtol=rtol, atol=atol, events=events,
+                        dense_output=(mode == "taut" or keep))
+        if keep:
+            pieces.append((t, sol.sol))
         n_rhs += sol.nfev
         n_steps += sol.t.size - 1
         if sol.status < 0:
@@ -392,4 +419,69 @@ def simulate_reference(model_name: str, params: CatapultParams, command: RefComm
             y, mode, armed = entry_checks(t, y, mode, armed)
     out.update(t_final_s=t, state_final=[float(v) for v in y], modes=modes, transitions=transitions,
                peak_tension_N=(peak if math.isfinite(peak) else None), n_rhs=int(n_rhs), n_steps=int(n_steps))
+    if keep:
+        t_f, y_f, th0 = t, y.copy(), mdl.th0
+
+        def sample(t_eval_: Any) -> tuple[np.ndarray, np.ndarray]:
+            return _sample(pieces, t_f, y_f, th0, _check_t_eval(t_eval_))
+
+        if dense:
+            out["sample"] = sample
+        if t_q is not None:
+            th_q, om_q = _sample(pieces, t_f, y_f, th0, t_q)
+            out.update(t_eval_s=t_q, theta_rad=th_q, theta_dot_rad_s=om_q)
     return out
+
+
+def _check_t_eval(t_eval: Any) -> np.ndarray:
+    """``t_eval`` as a float array ``(M,)``; :class:`InputError` unless 1-D, finite and non-decreasing."""
+    try:
+        t_q = np.asarray(t_eval, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("simulate_reference: t_eval must be an array of times [s]") from None
+    if t_q.ndim != 1:
+        raise InputError(f"simulate_reference: t_eval must be 1-D, got shape {t_q.shape}")
+    if not np.all(np.isfinite(t_q)):
+        raise InputError("simulate_reference: t_eval has non-finite times; pass finite times [s]")
+    if t_q.size > 1 and np.any(np.diff(t_q) < 0):
+        i = int(np.argmax(np.diff(t_q) < 0))
+        raise InputError(f"simulate_reference: t_eval must be non-decreasing (t[{i + 1}]={t_q[i + 1]:.6g} s < "
+                         f"t[{i}]={t_q[i]:.6g} s); sort it first")
+    return t_q
+
+
+def _sample(pieces: list, t_f: float, y_f: np.ndarray, th0: float, t_q: np.ndarray):
+    """``(theta, theta_dot)`` at ``t_q`` from the segments' dense outputs (module notes' conventions).
+
+    ``pieces``: ``(t_start, sol)`` in time order, each valid up to the next start (the last one up to
+    ``t_f``); ``sol = None`` is the leg at rest at ``theta0``. After ``t_f``:
+    ``theta = y_f[0] + y_f[1] (t - t_f)``, ``theta_dot = y_f[1]``.
+    """
+    th = np.full(t_q.shape, th0)
+    om = np.zeros(t_q.shape)
+    after = t_q > t_f
+    th[after] = y_f[0] + y_f[1] * (t_q[after] - t_f)
+    om[after] = y_f[1]
+    starts = np.array([a for a, _ in pieces])
+    inside = (t_q >= 0.0) & ~after
+    if starts.size and inside.any():
+        k = np.searchsorted(starts, t_q, side="right") - 1
+        for j, (_, sol) in enumerate(pieces):
+            sel = inside & (k == j)
+            if sol is None or not sel.any():
+                continue
+            yy = sol(t_q[sel])
+            th[sel], om[sel] = yy[0], yy[1]
+    return th, om
+
+
+def reference_trajectory(model_name: str, params: CatapultParams, command: RefCommand, t_eval: Any,
+                         **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Reference ``(theta, theta_dot)`` [rad], [rad/s] at ``t_eval`` [s], each ``(M,)``.
+
+    Shorthand for ``simulate_reference(model_name, params, command, t_eval=t_eval, **kwargs)``
+    (same keywords, same conventions: at rest before the release, extrapolated at the launch
+    rate after the launch).
+    """
+    out = simulate_reference(model_name, params, command, t_eval=t_eval, **kwargs)
+    return out["theta_rad"], out["theta_dot_rad_s"]

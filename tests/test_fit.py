@@ -3,6 +3,8 @@
 * recovery with the rig's low-speed effect OFF (``RigSettings(kappa=0)``): from a start 20-30 %
   away from the truth, rotor mass, damping, Coulomb and static friction come back within 10 % and
   the trigger offsets within 0.5 ms (on steep releases; see the test) (a fit that returned its start would miss every parameter);
+* the same with the rig's trial-to-trial variation off too (``RigSettings(kappa=0, variation={})``,
+  10 profiles x 5 trials): every trial's offset within 0.5 ms;
 * with the effect ON, the report names a failing low-speed regime;
 * the CLI's files (params.yaml loadable, report.json fields, figures) and its refusal to reuse a
   run folder; bad input (unknown parameter, bounds excluding the start, every trial rejected):
@@ -87,6 +89,35 @@ def test_recovery_with_low_speed_effect_off(off_run):
     assert float(np.median(np.abs(list(err.values())))) < 0.5e-3
     # a fit that returned its start is far from the truth on every parameter
     assert all(abs(START[n] - 1) >= 0.2 - 1e-9 for n in DEFAULT_FIT)
+
+
+@pytest.mark.slow
+def test_recovery_without_trial_variation(tmp_path):
+    """No low-speed effect and no trial-to-trial variation (``variation={}``): 10 profiles x 5 trials.
+
+    Every trial's trigger offset comes back within 0.5 ms (slow releases included: without the
+    per-trial friction draws a release instant pins the offset), and mass, damping, Coulomb and
+    static friction within 10 %, from the same start 20-30 % away as above (~40 s).
+    """
+    from sysid.dataset import load_dataset
+
+    params = load_params()
+    run = run_rig(params, OFF_PROFILES, 5, seed=3, settings=RigSettings(kappa=0.0, variation={}))
+    write_dataset(tmp_path / "data", run)
+    start = params.with_overrides({n: float(getattr(getattr(params, n.split(".")[0]), n.split(".")[1])) * f
+                                   for n, f in START.items()})
+    f = TrialFitter(start, friction="stribeck", n_starts=1).fit(load_dataset(tmp_path / "data"))
+    truth = run.truth              # read here only, to score
+    assert f.converged_
+    for name in DEFAULT_FIT:
+        g, k = name.split(".")
+        true = truth["base_parameters"][g][k]
+        assert f.report_["estimates"][name]["start"] == pytest.approx(true * START[name])   # 20-30 % away
+        assert abs(f.estimates_[name] / true - 1) < 0.10, (name, f.estimates_[name], true)
+    trials = {t["trial_id"]: t["trigger_offset_s"] for t in truth["trials"]}
+    assert len(trials) == 50 and set(f.offsets_) == set(trials)
+    err = {k: round((f.offsets_[k] - v) * 1e3, 3) for k, v in trials.items()}     # [ms]
+    assert all(abs(e) < 0.5 for e in err.values()), err
 
 
 def test_cli_outputs(off_run):

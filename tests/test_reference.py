@@ -11,6 +11,8 @@ every reachable state: rotor friction plus damping exceed the 3 N push), so the 
 and re-tension branches are exercised on a "slack-prone" variant (light, weakly damped rotor,
 ``f_max`` = 6 N), at a finer simulator step.
 Edge cases that once disagreed (slack at release, arming within a step, clip kinks) are kept as tests.
+(c) The reference's trajectory (``t_eval``, :func:`~sysid.reference.reference_trajectory`) agrees
+    with the simulator's dense output (1e-5 rad, 1e-3 rad/s); bad ``t_eval``: one-line InputError.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import torch
 
 from sysid import mechanics
 from sysid.profiles import Constant, Knots, PolyDecay
-from sysid.reference import RefCommand, simulate_reference
+from sysid._errors import InputError
+from sysid.reference import RefCommand, reference_trajectory, simulate_reference
 from sysid.rotor import RotorModel
 from sysid.simple import SimpleModel
 from sysid.simulator import simulate
@@ -273,3 +276,52 @@ def test_clipped_commands(params):
     values[:, 0] = 4.5
     bad, _, _ = _disagreements("rotor", params, Knots(values))
     assert not bad, "\n".join(bad)
+
+
+# ----------------------------------------------------------------------------- trajectories
+@pytest.mark.parametrize("model, law", [("rotor", "coulomb"), ("rotor", "stribeck"), ("simple", "coulomb")])
+def test_reference_trajectory_agrees_with_dense_simulator(params, model, law):
+    """``theta(t), theta_dot(t)`` of the reference (``t_eval``) at the simulator's dense output points.
+
+    Two poly decays and two knot commands (a fast and a slow release each); the simulator's RK4 at
+    its default 1 ms step is within 1e-5 rad and 1e-3 rad/s of the reference everywhere up to launch.
+    Outside the simulated span the conventions of the trial fit hold: at rest before the command
+    start, extrapolated at the launch rate after the launch.
+    """
+    p = params.replace(**{"friction.law": law})
+    fb = float(mechanics.balance_force(p))
+    if model == "simple":
+        profiles = [PolyDecay([fb, fb], [0.1, 0.2], [2.0, 8.0]), Knots(np.stack([
+            np.r_[[fb + 1.0] * 6, np.linspace(fb, 0.0, 10), [0.0] * 25], np.r_[[fb] * 4, [fb * 0.6] * 37]]))]
+    else:
+        profiles = [PolyDecay([3.0, 3.0], [0.1, 0.2], [2.0, 1.0]), Knots(np.stack([
+            np.r_[[3.0] * 8, [-3.0] * 33], np.r_[[3.0] * 3, np.linspace(2.5, 0.0, 20), [0.0] * 18]]))]
+    for prof in profiles:
+        res = simulate(MODELS[model](), p, prof, dense=True)
+        for i in range(prof.batch):
+            row = res.trajectory.row(i)
+            cmd = RefCommand.from_profile(prof, i)
+            th, om = reference_trajectory(model, p, cmd, row["t"])
+            assert bool(res.launched[i]) and row["t"].size > 20
+            np.testing.assert_allclose(th, row["theta"], rtol=0, atol=1e-5)
+            np.testing.assert_allclose(om, row["theta_dot"], rtol=0, atol=1e-3)
+            sample = simulate_reference(model, p, cmd, dense=True)["sample"]     # one run, any time set
+            for a, b in zip(sample(row["t"]), (th, om)):
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+            out = simulate_reference(model, p, cmd, t_eval=[-0.01, 0.0, out_t := row["t"][-1] + 0.01])
+            assert out["theta_rad"][:2] == pytest.approx([p.leg.theta0] * 2, abs=1e-12)
+            assert out["theta_dot_rad_s"][:2] == pytest.approx([0.0, 0.0], abs=1e-12)
+            w, t_l = out["omega_launch_rad_s"], out["t_launch_s"]
+            assert out["theta_dot_rad_s"][2] == pytest.approx(w, rel=1e-12)
+            assert out["theta_rad"][2] == pytest.approx(out["theta_launch_rad"] + w * (out_t - t_l), rel=1e-12)
+
+
+def test_reference_trajectory_rejects_bad_t_eval(params):
+    cmd = RefCommand.from_profile(PolyDecay(3.0, 0.1, 2.0))
+    for bad, what in (([0.0, 0.02, 0.01], "non-decreasing"), ([0.0, np.nan], "non-finite"),
+                      (np.zeros((2, 2)), "1-D"), (["a", "b"], "array of times")):
+        with pytest.raises(InputError, match=what) as exc:
+            simulate_reference("rotor", params, cmd, t_eval=bad)
+        assert "\n" not in str(exc.value)
+    th, om = reference_trajectory("rotor", params, cmd, [])       # empty: empty arrays
+    assert th.shape == om.shape == (0,)
