@@ -10,7 +10,12 @@ fit:
   extra_args: []
 residual:
   max_epochs: 30
-  extra_args: []           # more LightningCLI arguments for learned.train
+  # more LightningCLI arguments for learned.train. configs/residual.yaml is tuned for
+  # datasets/virtual-rig-v2 (a film that drags up to ~1 m/s, residual up to 5 N, cosine schedule);
+  # these pin the settings the pipeline's numbers for virtual-rig-v1 were measured with.
+  extra_args: ["--model.v_gate", "0.5", "--model.f_scale", "3.0", "--model.lr", "0.0003",
+               "--model.lr_schedule", "constant", "--model.friction_law", "null", "--data.split", "random",
+               "--data.val_fraction", "0.25"]
 inverse:
   max_epochs: 25
   extra_args: ["--data.grid", "[16, 12]"]   # more LightningCLI arguments for learned.train_inverse (a coarser shooting table than configs/inverse.yaml: the export refines)

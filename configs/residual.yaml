@@ -1,5 +1,6 @@
 # python -m learned.train --config configs/residual.yaml  (LightningCLI; see learned/train.py)
-# The residual rotor force network trained on the bundled synthetic dataset, CPU, a few minutes.
+# The residual rotor force network trained on the bundled synthetic dataset datasets/virtual-rig-v2
+# (launches from 66 to 97 rad/s, 8 profiles below 80), CPU, about 8-13 minutes.
 seed_everything: 0
 trainer:
   max_epochs: 60
@@ -25,11 +26,14 @@ trainer:
         patience: 20
 model:
   physics: configs/catapult.yaml   # or a sysid.fit params.yaml
+  friction_law: stribeck           # the file's static/stribeck_velocity, static level decaying to Coulomb: a
+                                   # rest-gated residual cannot supply the Coulomb law's jump at v = 0+
   hidden: [32, 32]
-  f_scale: 3.0
-  v_gate: 0.5
+  f_scale: 5.0                     # N: the film drags up to ~4 N
+  v_gate: 1.0                      # m/s: the correction fades above ~1 m/s of rotor speed
   v_rest: 0.01
-  lr: 0.0003
+  lr: 0.001
+  lr_schedule: cosine              # to lr/20 over max_epochs
   loss: soft_l1
   weight_decay: 0.0001
   output_penalty: 0.01
@@ -37,9 +41,10 @@ model:
   rate_scale: 5.0
   dt: 0.001
 data:
-  dataset: datasets/virtual-rig-v1
+  dataset: datasets/virtual-rig-v2
+  split: stratified                # one held-out profile per launch-speed stratum: both regimes validated
   fit_report: null
-  val_fraction: 0.25
+  val_fraction: 0.3                # 9 of 29 launching profiles of v2 (2 of them below 80 rad/s)
   split_seed: 0
   batch_size: 16
   sample_hz: 1000.0

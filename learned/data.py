@@ -34,10 +34,10 @@ from sysid.dataset import load_dataset
 from sysid.params import default_config_path, load_params
 from sysid.preprocess import PreprocessConfig, process_trial
 
-__all__ = ["DEFAULT_DATASET", "TrialDataModule", "TrialSpecs", "resolve_path"]
+__all__ = ["DEFAULT_DATASET", "TrialDataModule", "TrialSpecs", "load_physics", "resolve_path"]
 
 _ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_DATASET = "datasets/virtual-rig-v1"
+DEFAULT_DATASET = "datasets/virtual-rig-v2"
 
 
 def resolve_path(path: str | Path) -> Path:
@@ -90,6 +90,18 @@ def collate_trials(items: list[dict]) -> dict[str, Any]:
     return out
 
 
+def load_physics(physics: str | Path | None, friction_law: str | None = None):
+    """The parameter set of ``physics`` (None: the project's config), with ``friction.law`` replaced.
+
+    Raises :class:`~sysid.params.ConfigError` (one line) for an unknown law.
+    """
+    params = load_params(resolve_path(physics) if physics else default_config_path())
+    if friction_law is not None:
+        params = params.replace(**{"friction.law": str(friction_law)})
+        params.validate(f"friction_law={friction_law}")
+    return params
+
+
 class TrialDataModule(L.LightningDataModule):
     """Launched trials of a dataset, split by profile (module notes).
 
@@ -102,6 +114,8 @@ class TrialDataModule(L.LightningDataModule):
         Parameter file (``configs/catapult.yaml`` or a ``sysid.fit`` ``params.yaml``) used for
         ``theta0`` and the onset-based trigger offsets; None: the project's config. The training
         CLI links it to ``--model.physics``.
+    friction_law : str or None
+        Replace the parameter file's ``friction.law`` (linked to ``--model.friction_law``).
     fit_report : str or None
         A ``sysid.fit`` ``report.json`` whose ``offsets_s`` give the trigger offsets (trials it
         lacks fall back to the onset estimate).
@@ -126,7 +140,7 @@ class TrialDataModule(L.LightningDataModule):
 
     def __init__(self, dataset: str = DEFAULT_DATASET, physics: str | None = None, fit_report: str | None = None,
                  val_fraction: float = 0.25, val_profiles: list[str] | None = None, split_seed: int = 0,
-                 split: str = "random", batch_size: int = 0, sample_hz: float = 1000.0, pre_onset_s: float = 0.005,
+                 split: str = "random", friction_law: str | None = None, batch_size: int = 0, sample_hz: float = 1000.0, pre_onset_s: float = 0.005,
                  launch_margin_s: float = 0.0, rate_guard_s: float = 0.002):
         super().__init__()
         if not (0.0 < val_fraction < 1.0):
@@ -144,7 +158,7 @@ class TrialDataModule(L.LightningDataModule):
         self.save_hyperparameters()
         self.dataset, self.physics, self.fit_report = str(dataset), physics, fit_report
         self.val_fraction, self.val_profiles, self.split_seed = float(val_fraction), val_profiles, int(split_seed)
-        self.split = split
+        self.split, self.friction_law = split, friction_law
         self.batch_size, self.sample_hz = int(batch_size), float(sample_hz)
         self.pre_onset_s, self.launch_margin_s, self.rate_guard_s = float(pre_onset_s), float(launch_margin_s), float(rate_guard_s)
         self.preprocess = PreprocessConfig()
@@ -157,7 +171,7 @@ class TrialDataModule(L.LightningDataModule):
         root = resolve_path(self.dataset)
         if not (root / "manifest.csv").is_file():
             raise FileNotFoundError(f"--data.dataset: {self.dataset} has no manifest.csv (a dataset folder is expected)")
-        params = load_params(resolve_path(self.physics) if self.physics else default_config_path())
+        params = load_physics(self.physics, self.friction_law)
         theta0 = float(params.leg.theta0)
         ds = load_dataset(root)
         items, self.skipped_ = [], []

@@ -60,7 +60,7 @@ __all__ = ["REGIME_SPLIT_RAD_S", "evaluate", "load_checkpoint", "main"]
 REGIME_SPLIT_RAD_S = 80.0
 _METRICS = ("max_angle_error_rad", "max_omega_error_rad_s")
 _DM_KEYS = ("pre_onset_s", "rate_guard_s", "sample_hz", "launch_margin_s", "split_seed", "split", "val_fraction",
-            "val_profiles", "fit_report", "physics", "dataset", "batch_size")
+            "val_profiles", "fit_report", "physics", "friction_law", "dataset", "batch_size")
 
 
 # ---------------------------------------------------------------------------- checkpoint

@@ -32,11 +32,10 @@ from typing import Any
 import lightning as L
 import torch
 
-from sysid.params import default_config_path, load_params
 from sysid.rig import batch_profile
 from sysid.simulator import simulate
 
-from .data import resolve_path
+from .data import load_physics
 from .residual import HybridRotorModel, ResidualNet
 
 __all__ = ["ResidualSystem", "interpolate_trajectory", "profile_to"]
@@ -97,12 +96,18 @@ class ResidualSystem(L.LightningModule):
     physics : str or None
         Parameter file of the physics the network corrects (a ``sysid.fit`` ``params.yaml`` or
         ``configs/catapult.yaml``); None: the project's config.
+    friction_law : str or None
+        Replace the parameter file's ``friction.law`` (``coulomb`` or ``stribeck``, with the file's
+        own ``static`` and ``stribeck_velocity``); None: keep it. Linked to ``--data.friction_law``.
     hidden : list of int
         Hidden widths of the :class:`ResidualNet`.
     f_scale, v_gate, v_rest : float
         Output bound [N], high-speed gate [m/s], rest gate [m/s] of the network.
     lr, weight_decay : float
         AdamW learning rate and weight decay.
+    lr_schedule : str
+        ``"constant"`` (default) or ``"cosine"``: cosine annealing from ``lr`` to ``lr / 20`` over
+        the trainer's ``max_epochs`` (stepped per epoch).
     output_penalty : float
         Weight of ``mean(r_nn^2)`` [1/N^2] over the simulated moving states.
     angle_scale, rate_scale : float
@@ -121,7 +126,8 @@ class ResidualSystem(L.LightningModule):
                  v_gate: float = 1.0, v_rest: float = 0.01, lr: float = 3e-3, weight_decay: float = 1e-4,
                  output_penalty: float = 1e-3, angle_scale: float = 0.05, rate_scale: float = 5.0,
                  dt: float = 1e-3, max_events: int = 32, loss: str = "soft_l1",
-                 offset_search_s: float = 0.008, offset_step_s: float = 0.0002):
+                 offset_search_s: float = 0.008, offset_step_s: float = 0.0002, lr_schedule: str = "constant",
+                 friction_law: str | None = None):
         super().__init__()
         for name, v in (("lr", lr), ("angle_scale", angle_scale), ("rate_scale", rate_scale), ("dt", dt),
                         ("offset_step_s", offset_step_s)):
@@ -133,8 +139,10 @@ class ResidualSystem(L.LightningModule):
                 raise ValueError(f"ResidualSystem: {name} must be >= 0, got {v!r}")
         if loss not in ("soft_l1", "linear"):
             raise ValueError(f"ResidualSystem: loss must be soft_l1 or linear, got {loss!r}")
+        if lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"ResidualSystem: lr_schedule must be constant or cosine, got {lr_schedule!r}")
         self.save_hyperparameters()
-        self.params = load_params(resolve_path(physics) if physics else default_config_path())
+        self.params = load_physics(physics, friction_law)
         self.theta0 = float(self.params.leg.theta0)
         self.net = ResidualNet(tuple(hidden), f_scale=f_scale, v_gate=v_gate, v_rest=v_rest,
                                theta_ref=0.5 * (self.theta0 + float(self.params.leg.theta_max))).double()
@@ -246,4 +254,9 @@ class ResidualSystem(L.LightningModule):
             self.log("train/nonfinite_grad", 1.0, on_step=True, on_epoch=False)
 
     def configure_optimizers(self):
-        return torch.optim.AdamW(self.net.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        opt = torch.optim.AdamW(self.net.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        if self.hparams.get("lr_schedule", "constant") == "constant":
+            return opt
+        epochs = self.trainer.max_epochs if self._trainer is not None and self.trainer.max_epochs else 100
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, int(epochs)), eta_min=self.hparams.lr / 20)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}

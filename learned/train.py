@@ -7,7 +7,8 @@ Usage (LightningCLI's own syntax)::
 
 Without ``--config`` the defaults are those of ``configs/residual.yaml`` (the bundled dataset,
 ``configs/catapult.yaml`` physics, CSV logs, checkpoints and early stopping on ``val/loss``).
-``--model.physics`` is linked to ``--data.physics`` (theta0 and the onset-based trigger offsets).
+``--model.physics`` is linked to ``--data.physics`` (theta0 and the onset-based trigger offsets), and
+``--model.friction_law`` (replaces the file's ``friction.law``, e.g. ``stribeck``) to ``--data.friction_law``.
 ``--ckpt_path`` resumes from a checkpoint. Accelerator, devices and strategy are Lightning's
 (``--trainer.accelerator gpu --trainer.devices 2``); there is no distribution code here.
 The saved ``config.yaml`` (in the log folder) reproduces a run.
@@ -29,7 +30,7 @@ DEFAULT_CONFIG = "configs/residual.yaml"
 def cli_main(args: Sequence[str] | None = None):
     """Build the CLI (``run=False``), then fit (and resume from ``--ckpt_path`` if given); returns the CLI."""
     return run_training_cli(ResidualSystem, TrialDataModule, DEFAULT_CONFIG, args,
-                            links=[("model.physics", "data.physics")])
+                            links=[("model.physics", "data.physics"), ("model.friction_law", "data.friction_law")])
 
 
 if __name__ == "__main__":

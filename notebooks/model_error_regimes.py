@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -21,11 +23,13 @@
 # against rotor velocity and compares it with what a low-speed (Stribeck-type) friction excess
 # over the fitted Coulomb law would look like, computed from the **fitted** parameters only.
 #
-# The default dataset, `datasets/virtual-rig-v1`, is **synthetic** (the virtual rig, not the lab's
-# catapult). Its `truth.json` is the generator's truth: nothing here reads it.
+# The default dataset, `datasets/virtual-rig-v2`, is **synthetic** (the virtual rig, not the lab's
+# catapult); unlike v1 its slow releases launch below 80 rad/s, the paper's failing regime. Its
+# `truth.json` is the generator's truth: nothing here reads it.
 #
 # Settings (environment variables):
 #
+# * `NOTEBOOK_DATASET=DIR`: another dataset in the format (default `datasets/virtual-rig-v2`).
 # * `NOTEBOOK_QUICK=1`: a small, fast run (a subset of profiles and trials, a cheap fit, one
 #   training epoch, a small network): what the test suite runs. Its numbers are a smoke test,
 #   not results.
@@ -61,12 +65,13 @@ from learned.train import cli_main
 from sysid import mechanics
 from sysid.dataset import DatasetWarning, load_dataset
 from sysid.fit import DEFAULT_FIT, TrialFitter
+from sysid.friction import friction_law
 from sysid.params import default_config_path, load_params
 from sysid.rig import batch_profile
 from sysid.rotor import RotorModel
 from sysid.simulator import simulate
 
-DATASET = "datasets/virtual-rig-v1"
+DATASET = os.environ.get("NOTEBOOK_DATASET") or "datasets/virtual-rig-v2"
 QUICK = os.environ.get("NOTEBOOK_QUICK", "0") == "1"
 RESIDUAL_CKPT = os.environ.get("RESIDUAL_CKPT") or None
 EPOCHS = 1 if QUICK else int(os.environ.get("NOTEBOOK_EPOCHS", "15"))
@@ -312,10 +317,13 @@ print("fit regime summary:", rep_fit["regime"]["summary"])
 #
 # `HybridRotorModel.residual_force` on a grid of states: rotor velocity `x_dot` swept, the leg
 # angle just past rest and `theta_dot = x_dot / r(theta)` (the taut line's kinematics), for a few
-# commands `u`. Overlaid: the force that the fitted Stribeck law adds on top of the Coulomb law
-# the residual corrects, `sign(x_dot) (F_stribeck(|x_dot|) - F_c)`, from **fitted** parameters
-# only (the rotor force is `-(u + r) - sigma F`, so extra friction appears as a residual of the
-# sign of the motion). Grey dots: the residual along the hybrid model's own simulated trajectories.
+# commands `u`. Overlaid: the force that the fitted Stribeck law adds on top of the fitted Coulomb
+# level, `sign(x_dot) (F_stribeck(|x_dot|) - F_c)`, from **fitted** parameters only (the rotor
+# force is `-(u + r) - sigma F`, so extra friction appears as a residual of the sign of the
+# motion). `configs/residual.yaml` trains on the physics file with `friction.law: stribeck`
+# (`--model.friction_law`), so the hybrid's own law already carries a Stribeck excess: the dotted
+# lines add it to the residual (`physics law - F_c + r_nn`: what the hybrid as a whole adds to the
+# Coulomb level). Grey dots: the residual along the hybrid model's own simulated trajectories.
 
 # %%
 pf = system.params
@@ -328,6 +336,8 @@ th = torch.full_like(v, float(pf.leg.theta0) + 0.05)
 r_arm = mechanics.flexor_geometry(th, pf.as_tensors(dtype=torch.float64)).d1
 x = torch.stack([th, v / r_arm, torch.zeros_like(v), v], dim=1)
 excess = np.sign(v.numpy()) * (S_c + (S_s - S_c) * np.exp(-(v.numpy() / v_s) ** 2) - F_c)
+own_law = friction_law(pf)                     # the friction law of the physics the residual corrects
+own_excess = np.sign(v.numpy()) * (np.asarray(own_law.kinetic(np.abs(v.numpy()), pf), dtype=float) - F_c)
 fig, ax = plt.subplots(1, 3, figsize=(16, 4.2))
 r_grid = {}
 with torch.no_grad():
@@ -335,7 +345,10 @@ with torch.no_grad():
         r = system.hybrid.residual_force(x, torch.full_like(v, u)).numpy()
         r_grid[u] = r
         for a in ax[:2]:
-            a.plot(v.numpy(), r, label=f"r_nn, u = {u:+.0f} N")
+            line, = a.plot(v.numpy(), r, label=f"r_nn, u = {u:+.0f} N")
+            if pf.friction.law != "coulomb" and u == 0.0:
+                a.plot(v.numpy(), own_excess + r, ":", c=line.get_color(), lw=2,
+                       label=f"{pf.friction.law} law - F_c + r_nn, u = 0 N")
     trh, mv = sim["hybrid"]["traj"], sim["hybrid"]["moving"]
     xs, us = trh.x[mv], trh.command[mv]
     r_traj = system.hybrid.residual_force(xs, us).numpy()
@@ -361,17 +374,19 @@ low = (vv > 0) & (vv <= 2 * v_s)   # forward rotor motion: where the launches go
 peak_i = int(np.argmax(np.abs(r0)))
 amp = {u: float(np.max(np.abs(r))) for u, r in r_grid.items()}
 spread = max(amp.values()) - min(amp.values())
-cos = float(np.dot(r0[low], excess[low]) / (np.linalg.norm(r0[low]) * np.linalg.norm(excess[low]) + 1e-300))
+tot0 = own_excess + r0                       # what the hybrid adds to the Coulomb level at u = 0
+cos = float(np.dot(tot0[low], excess[low]) / (np.linalg.norm(tot0[low]) * np.linalg.norm(excess[low]) + 1e-300))
 shape = np.sign(vv) * np.exp(-(vv / v_s) ** 2)
 implied = float(np.dot(r0[low], shape[low]) / np.dot(shape[low], shape[low]))
-print(f"Physics the residual corrects: Coulomb {F_c:.3f} N (static {float(pf.friction.static):.3f} N). Fitted Stribeck "
+print(f"Physics the residual corrects: law {pf.friction.law}, Coulomb {F_c:.3f} N (static {float(pf.friction.static):.3f} N, "
+      f"stribeck_velocity {float(pf.friction.stribeck_velocity):.4f} m/s). Fitted Stribeck "
       f"law: coulomb {S_c:.3f} N, static {S_s:.3f} N, stribeck_velocity {v_s:.4f} m/s; its excess over the "
       f"Coulomb law at x_dot -> 0: {S_s - F_c:+.3f} N, at high speed: {S_c - F_c:+.3f} N.")
 print(f"Least-squares amplitude of the residual on the shape sign(x_dot) exp(-(x_dot/v_s)^2) for "
       f"0 < x_dot <= {2 * v_s:.3f} m/s: {implied:+.3f} N (a friction excess would give a positive amplitude).")
 print(f"Learned residual at u = 0: largest |r_nn| {np.abs(r0).max():.3f} N at x_dot = {vv[peak_i]:+.3f} m/s; "
       f"along the hybrid trajectories |r_nn| up to {np.abs(r_traj).max():.3f} N (rms {np.sqrt(np.mean(r_traj**2)):.3f} N).")
-print(f"Shape match with the Stribeck excess for 0 < x_dot <= {2 * v_s:.3f} m/s (cosine similarity): {cos:+.2f} "
+print(f"Shape match of (physics law - F_c + r_nn) with the fitted Stribeck excess for 0 < x_dot <= {2 * v_s:.3f} m/s (cosine similarity): {cos:+.2f} "
       f"(+1: same shape and sign, -1: opposite sign, ~0: unrelated).")
 pos, neg = vv > 0.02, vv < -0.02
 even = float(np.mean(np.abs(r0[pos] - r0[neg][::-1])))

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import lightning as L
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -16,6 +17,7 @@ import yaml
 from learned.data import TrialDataModule
 from learned.residual import HybridRotorModel, ResidualNet
 from learned.systems import ResidualSystem, interpolate_trajectory
+from sysid._errors import ConfigError
 from sysid.params import load_params
 from sysid.rig import V1_PROFILES, RigSettings, batch_profile, run_rig, write_dataset
 from sysid.rotor import RotorModel
@@ -163,6 +165,43 @@ def test_datamodule_splits_by_profile_and_estimates_offsets(tiny):
     assert len(batch["specs"]) == batch["t"].shape[0]
     with pytest.raises(ValueError, match="val_fraction"):
         TrialDataModule(dataset=str(root), val_fraction=1.0)
+    with pytest.raises(ValueError, match="split must be 'random' or 'stratified'"):
+        TrialDataModule(dataset=str(root), split="by_trial")
+
+
+def test_stratified_split_holds_out_one_profile_per_launch_speed_stratum(tiny):
+    """Profiles sorted by recorded launch speed, cut into n_val strata, one held out from each."""
+    from sysid.dataset import load_dataset
+    from sysid.preprocess import process_trials
+
+    root, _ = tiny
+    kin, _ = process_trials(load_dataset(root).trials)
+    speed = {}
+    for k in kin:
+        if k.launched:
+            speed.setdefault(k.profile_id, []).append(k.omega_launch_rad_s)
+    order = sorted(speed, key=lambda q: float(np.median(speed[q])))
+    assert len(order) == 3
+    for seed in range(4):
+        dm = TrialDataModule(dataset=str(root), val_fraction=0.5, split="stratified", split_seed=seed)
+        dm.setup("fit")
+        # 2 strata: the two slowest profiles, the fastest alone: it is always held out, with one of the others
+        assert len(dm.val_profiles_) == 2 and order[2] in dm.val_profiles_
+        assert sorted(dm.train_profiles_ + dm.val_profiles_) == sorted(order)
+
+
+def test_cosine_schedule_and_bad_schedule(tiny, tmp_path):
+    with pytest.raises(ValueError, match="lr_schedule must be constant or cosine"):
+        ResidualSystem(hidden=[4], lr_schedule="step")
+    with pytest.raises(ConfigError, match="friction_law=bogus: 'friction.law' must be one of"):
+        ResidualSystem(hidden=[4], friction_law="bogus")
+    assert ResidualSystem(hidden=[4], friction_law="stribeck").params.friction.law == "stribeck"
+    assert ResidualSystem(hidden=[4]).params.friction.law == "coulomb"
+    root, _ = tiny
+    model = ResidualSystem(hidden=[4], lr=1e-3, lr_schedule="cosine")
+    tr = _trainer(tmp_path, max_epochs=2, num_sanity_val_steps=0, limit_train_batches=1, limit_val_batches=0)
+    tr.fit(model, datamodule=TrialDataModule(dataset=str(root), val_fraction=0.34))
+    assert tr.optimizers[0].param_groups[0]["lr"] == pytest.approx(1e-3 / 20)   # annealed to lr / 20 at the last epoch
 
 
 # ---------------------------------------------------------------------------- training
@@ -226,3 +265,27 @@ def test_cli_trains_checkpoints_and_resumes(tiny, tmp_path):
                        capture_output=True, text=True, check=False, timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
     assert max(torch.load(p, weights_only=True)["epoch"] for p in out.rglob("last*.ckpt")) == 1
+
+
+def test_default_config_validates_both_regimes_of_the_bundled_data():
+    """configs/residual.yaml's split of datasets/virtual-rig-v2 holds out >= 2 profiles below 80 rad/s and >= 2 above."""
+    import yaml
+
+    from learned.data import resolve_path
+
+    cfg = yaml.safe_load(resolve_path("configs/residual.yaml").read_text())
+    data = {k: v for k, v in cfg["data"].items() if k in ("dataset", "split", "val_fraction", "split_seed")}
+    assert data["dataset"] == "datasets/virtual-rig-v2"
+    dm = TrialDataModule(physics=cfg["model"]["physics"], friction_law=cfg["model"].get("friction_law"), **data)
+    dm.setup("fit")
+    speed = {q: [] for q in dm.train_profiles_ + dm.val_profiles_}
+    from sysid.dataset import load_dataset
+    from sysid.preprocess import process_trials
+
+    kin, _ = process_trials(load_dataset(resolve_path(data["dataset"])).trials)
+    for k in kin:
+        if k.launched and k.profile_id in speed:
+            speed[k.profile_id].append(k.omega_launch_rad_s)
+    low = [p for p in dm.val_profiles_ if np.median(speed[p]) < 80.0]
+    assert len(low) >= 2 and len(dm.val_profiles_) - len(low) >= 2, (dm.val_profiles_, low)
+    assert not set(dm.val_profiles_) & set(dm.train_profiles_)

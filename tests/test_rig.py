@@ -300,6 +300,9 @@ def _run(main, argv, capsys):
      "error: --format must be csv.gz, csv or parquet, got 'xlsx'"),
     (["--profiles", "missing.yaml", "--seed", "1", "--out", "{d}"], "error: --profiles: 'missing.yaml' not found"),
     (["--profiles", "v1", "--seed", "1"], "error: the following arguments are required: --out"),
+    (["--profiles", "v2", "--seed", "1", "--out", "{d}", "--kappa", "-1"],
+     "error: LowSpeedFriction: kappa must be >= 0 and lam > 0, got -1.0, 3.0"),
+    (["--profiles", "v2", "--seed", "1", "--out", "{d}", "--lam", "fast"], "error: --lam must be a number, got 'fast'"),
 ])
 def test_rig_cli_bad_input(tmp_path, capsys, argv, message):
     from sysid.rig import main
