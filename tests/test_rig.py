@@ -240,14 +240,18 @@ def test_bundled_dataset_loads_clean_with_the_papers_spread():
     assert min(omegas) < 85.0 and max(omegas) > 95.0
 
 
-def test_bundled_dataset_regenerates_byte_for_byte(params, tmp_path):
-    run = run_rig(params, V1_PROFILES, 5, BUNDLE_SEED)
-    write_dataset(tmp_path / "v1", run, command=BUNDLE_COMMAND)
-    files = sorted(p.relative_to(BUNDLE) for p in BUNDLE.rglob("*") if p.is_file())
-    new = sorted(p.relative_to(tmp_path / "v1") for p in (tmp_path / "v1").rglob("*") if p.is_file())
-    assert files == new
+@pytest.mark.parametrize("version", ["v1", pytest.param("v2", marks=pytest.mark.slow)])
+def test_bundled_dataset_regenerates_byte_for_byte(params, tmp_path, version):
+    bundle, profiles, seed, settings, command = {
+        "v1": (BUNDLE, V1_PROFILES, BUNDLE_SEED, RigSettings(), BUNDLE_COMMAND),
+        "v2": (BUNDLE_V2, V2_PROFILES, BUNDLE_V2_SEED, RigSettings(kappa=V2_FILM[0], lam=V2_FILM[1]), BUNDLE_V2_COMMAND),
+    }[version]
+    run = run_rig(params, profiles, 5, seed, settings)
+    write_dataset(tmp_path / version, run, command=command)
+    files = sorted(p.relative_to(bundle) for p in bundle.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / version) for p in (tmp_path / version).rglob("*") if p.is_file())
     for f in files:
-        assert (BUNDLE / f).read_bytes() == (tmp_path / "v1" / f).read_bytes(), f
+        assert (bundle / f).read_bytes() == (tmp_path / version / f).read_bytes(), f
 
 
 def test_bundled_v2_dataset_has_the_papers_failing_regime():
@@ -271,16 +275,6 @@ def test_bundled_v2_dataset_has_the_papers_failing_regime():
     low = [p for p, w in med.items() if w < 80.0]
     assert len(low) >= 5 and {"k09", "h24", "h25"} <= set(low)
     assert sum(w > 85.0 for w in med.values()) >= 10 and max(med.values()) > 95.0
-
-
-@pytest.mark.slow
-def test_bundled_v2_dataset_regenerates_byte_for_byte(params, tmp_path):
-    run = run_rig(params, V2_PROFILES, 5, BUNDLE_V2_SEED, RigSettings(kappa=V2_FILM[0], lam=V2_FILM[1]))
-    write_dataset(tmp_path / "v2", run, command=BUNDLE_V2_COMMAND)
-    files = sorted(p.relative_to(BUNDLE_V2) for p in BUNDLE_V2.rglob("*") if p.is_file())
-    assert files == sorted(p.relative_to(tmp_path / "v2") for p in (tmp_path / "v2").rglob("*") if p.is_file())
-    for f in files:
-        assert (BUNDLE_V2 / f).read_bytes() == (tmp_path / "v2" / f).read_bytes(), f
 
 
 # ============================================================================ command lines
