@@ -154,6 +154,9 @@ def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True
                        "converged_on_reachable": int(warm.converged[reach].sum()),
                        "speedup": speedup, "library_used": bool(warm.info.get("library_size", 0) > 0),
                        "iterations_max": int(warm.iterations.max()), "cold_iterations_max": int(cold.iterations.max()),
+                       # sequential batched simulations of each solve (its wall time), the final re-simulation apart
+                       "calls": {m: {k: r.info[f"n_{k}_calls"] for k in ("jacobian", "trial")} | {"passes": r.info["n_passes"]}
+                                 for m, r in (("cold", cold), ("warm", warm))},
                        **{f"warm_{k}": v for k, v in _stats(dw_wm[reach], dt_wm[reach]).items()}},
         "reachability": {"accuracy": float(np.mean(pr == reach)), "false_positives": int(np.sum(pr & ~reach)),
                          "false_negatives": int(np.sum(~pr & reach)),

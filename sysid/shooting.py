@@ -917,6 +917,7 @@ class ShootingProblem:
                 "t": np.full(N, np.nan), "nit": np.zeros(N, dtype=int), "cost": np.full(N, np.inf)}
         attempts = np.zeros(N, dtype=int)
         n_sim = 0
+        calls = {"jacobian": 0, "trial": 0, "passes": 0}
 
         tried_first = np.zeros(N, dtype=bool)   # the nearest library seed was tried (in-pass fallback)
 
@@ -933,6 +934,9 @@ class ShootingProblem:
                 return
             out = self.iterate(x0, idx, progress, desc, fallback=fb)
             n_sim += out["n_sim"]
+            calls["jacobian"] += out["n_jacobian_calls"]
+            calls["trial"] += out["n_trial_calls"]
+            calls["passes"] += 1
             tried_first[out["replaced_targets"]] = True
             idx = out["tgt"]
             adm = self.admissible(out["launched"], out["theta"], idx)
@@ -1018,7 +1022,9 @@ class ShootingProblem:
             library_time_s=0.0 if (was_cached or "lib" not in lib_box) else lib_box["lib"].wall_time_s,
             theta_k=float(self.params.extensor.theta_k), tolerances=(self.omega_tol, self.t_tol),
             info={"model": self.model.name, "bounds_N": [self.lo, self.hi], "full_stroke_required": self.full_stroke,
-                  "theta_range_rad": [float(self._th_lo.min()), float(self._th_hi.max())], "library_size": int(lib_box["lib"].knots.shape[0]) if "lib" in lib_box else 0},
+                  "theta_range_rad": [float(self._th_lo.min()), float(self._th_hi.max())], "library_size": int(lib_box["lib"].knots.shape[0]) if "lib" in lib_box else 0,
+                  # sequential batched simulations (the wall time): with gradients, trial steps, passes; + 1 final
+                  "n_jacobian_calls": calls["jacobian"], "n_trial_calls": calls["trial"], "n_passes": calls["passes"]},
         )
         if throw and not result.success:
             bad = np.nonzero(~conv)[0]

@@ -209,6 +209,8 @@ def test_compare_inverse_small_grid(trained, tmp_path):
     for key in ("cold_cached", "warm_cached", "cold_fresh", "warm_fresh"):
         assert pt[key]["median_s"] > 0 and pt[key]["converged"] <= 2
     assert pt["cold_fresh"]["library_built"] == 2 and pt["cold_cached"]["library_built"] == 0
+    calls = rep["warm_start"]["calls"]
+    assert calls["cold"]["passes"] >= 1 and calls["cold"]["jacobian"] >= calls["cold"]["passes"]
     assert rep["warm_start"]["speedup"] == pytest.approx(rep["shooting"]["solve_time_s"] / rep["warm_start"]["solve_time_s"])
     assert rep["n_targets"] == 4 and rep["n_reachable"] == 4
     # timings are reported, not asserted (machines are noisy)

@@ -182,6 +182,8 @@ def test_failed_warm_start_falls_back_to_the_library_in_the_same_pass(rotor, par
     assert r.converged.all() and passes == ["shooting"]
     assert np.all(r.attempts == 2) and r.info["library_size"] > 0
     assert np.all(np.abs(r.error_omega) <= 0.5) and np.all(np.abs(r.error_t) <= 1e-3)
+    # the reported call counts are the passes' own: the first with gradients, then the fallback's refresh
+    assert r.info["n_passes"] == 1 and r.info["n_jacobian_calls"] >= 2 and r.info["n_trial_calls"] >= 1
 
 
 def test_library_is_cached(rotor, params):
