@@ -546,6 +546,8 @@ class ShootingProblem:
     #: a warm start (``library_first=False``) outside the tolerance after this many slow iterations is
     #: replaced by its nearest library seed in the same pass
     _PATIENCE = 2
+    #: rows of the damped Gauss-Newton systems solved at once (memory: rows x 6 x K x K doubles)
+    _SOLVE_ROWS = 512
 
     def __post_init__(self):
         tg = np.asarray(self.targets, dtype=float)
@@ -808,13 +810,17 @@ class ShootingProblem:
             at_hi = (xa >= hi - 1e-12) & (g < 0)
             free = ~(at_lo | at_hi)
             ff = free.unsqueeze(2) & free.unsqueeze(1)
-            eye = torch.eye(K, dtype=torch.float64).expand(A_, T, K, K)
+            eye = torch.eye(K, dtype=torch.float64)
             mu_c = mu[act, None] * fac[None, :]                                  # (A, T) damping of each trial
             Hf = torch.where(ff, Ha, torch.zeros_like(Ha)).unsqueeze(1)          # (A, 1, K, K)
             diag = torch.where(free.unsqueeze(1), mu_c.unsqueeze(2), torch.ones(A_, T, K, dtype=torch.float64))
-            Am = Hf + eye * diag.unsqueeze(3)
             b = torch.where(free, -g, torch.zeros_like(g))
-            delta = torch.linalg.solve(Am, b[:, None, :, None].expand(A_, T, K, 1)).squeeze(3)   # (A, T, K)
+            # the (A, T, K, K) systems in chunks of rows: a 10,000-target grid would need ~0.8 GB at once
+            delta = torch.empty(A_, T, K, dtype=torch.float64)
+            for c0 in range(0, A_, self._SOLVE_ROWS):
+                c = slice(c0, min(A_, c0 + self._SOLVE_ROWS))
+                Am = Hf[c] + eye * diag[c].unsqueeze(3)
+                delta[c] = torch.linalg.solve(Am, b[c, None, :, None].expand(Am.shape[0], T, K, 1)).squeeze(3)
             xn = (xa.unsqueeze(1) + delta).clamp(lo, hi)
             step = xn - xa.unsqueeze(1)
             pred = -((g.unsqueeze(1) * step).sum(2)

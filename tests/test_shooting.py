@@ -256,3 +256,13 @@ def test_shoot_cli_small_map(tmp_path, capsys):
     assert lines[0].split(",")[-1] == "knot_40_N"
     s = json.loads((out / "summary.json").read_text())
     assert s["n_targets"] == 4 and s["n_converged"] == 4
+
+
+def test_chunked_gauss_newton_solves_match_one_batch(rotor, params, monkeypatch):
+    """The damped systems are solved in chunks of rows (memory); the iterates must not change."""
+    targets = np.array([[85.0, 0.08], [92.0, 0.12], [98.0, 0.15]])
+    one = ShootingProblem(rotor, params, targets).solve()
+    monkeypatch.setattr(ShootingProblem, "_SOLVE_ROWS", 1)
+    chunked = ShootingProblem(rotor, params, targets).solve()
+    assert np.array_equal(one.knots, chunked.knots) and np.array_equal(one.iterations, chunked.iterations)
+    assert one.converged.all()
