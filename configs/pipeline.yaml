@@ -15,7 +15,7 @@ residual:
   # these pin the settings the pipeline's numbers for virtual-rig-v1 were measured with.
   extra_args: ["--model.v_gate", "0.5", "--model.f_scale", "3.0", "--model.lr", "0.0003",
                "--model.lr_schedule", "constant", "--model.friction_law", "null", "--data.split", "random",
-               "--data.val_fraction", "0.25"]
+               "--data.val_fraction", "0.25", "--model.launch_weight", "0.0"]
 inverse:
   max_epochs: 25
   extra_args: ["--data.grid", "[16, 12]"]   # more LightningCLI arguments for learned.train_inverse (a coarser shooting table than configs/inverse.yaml: the export refines)

@@ -1,6 +1,6 @@
 # python -m learned.train --config configs/residual.yaml  (LightningCLI; see learned/train.py)
 # The residual rotor force network trained on the bundled synthetic dataset datasets/virtual-rig-v2
-# (launches from 66 to 97 rad/s, 8 profiles below 80), CPU, about 8-13 minutes.
+# (launches from 76 to 97 rad/s, 8 profiles below 80 by the median over trials), CPU, about 9-14 minutes.
 seed_everything: 0
 trainer:
   max_epochs: 60
@@ -39,6 +39,8 @@ model:
   output_penalty: 0.01
   angle_scale: 0.05
   rate_scale: 5.0
+  launch_weight: 1.0               # the recorded launch rate vs the simulated launch event (the rate mask stops
+                                   # 2 ms before launch); on v2 it lowered every held-out error (2 seeds)
   dt: 0.001
 data:
   dataset: datasets/virtual-rig-v2

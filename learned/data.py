@@ -84,6 +84,9 @@ def collate_trials(items: list[dict]) -> dict[str, Any]:
         out["mask_theta"][i, :m] = 1.0
         out["mask_omega"][i, :m] = torch.from_numpy(it["mask_omega"].astype(np.float64))
     out["offset"] = torch.tensor([it["offset"] for it in items], dtype=torch.float64)
+    # the recorded launch (hinge fit of the tracked angle, sysid.preprocess): camera time [s], rate [rad/s]
+    out["t_launch"] = torch.tensor([it["t_launch"] for it in items], dtype=torch.float64)
+    out["omega_launch"] = torch.tensor([it["omega_launch"] for it in items], dtype=torch.float64)
     out["trial_id"] = [it["trial_id"] for it in items]
     out["profile_id"] = [it["profile_id"] for it in items]
     out["specs"] = TrialSpecs([it["spec"] for it in items])
@@ -191,6 +194,7 @@ class TrialDataModule(L.LightningDataModule):
                 self.skipped_.append((tr.trial_id, "too few frames"))
                 continue
             items.append({"trial_id": tr.trial_id, "profile_id": tr.profile_id, "spec": tr.profile, "kin": k,
+                          "t_launch": float(k.t_launch_s), "omega_launch": float(k.omega_launch_rad_s),
                           "t": t[idx].astype(np.float64),
                           "theta": (k.theta_rad[idx] - k.theta_rest_rad + theta0).astype(np.float64),
                           "omega": k.theta_dot_rad_s[idx].astype(np.float64),

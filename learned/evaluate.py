@@ -16,11 +16,15 @@ best alignment, as ``sysid.fit`` does with its fitted offsets.
 
 Metric (the paper's Fig. 6, as in ``sysid.fit``): per profile, the largest angle error over its
 trials' frames from ``pre_onset_s`` before the onset to the launch, and the largest rate error up
-to ``rate_guard_s`` before the launch (every recorded frame, no decimation).
+to ``rate_guard_s`` before the launch (every recorded frame, no decimation); and the largest
+launch-rate and launch-time errors: the recorded launch (the hinge fit of :mod:`sysid.preprocess`)
+against the simulated launch event (camera time: offset plus the aligned shift; null where the
+model does not launch within the recorded window).
 
 Split: when the dataset is the one the checkpoint was trained on, the training run's profile split
 is rebuilt (``split`` is ``train`` or ``val``); on any other dataset every profile is ``test``
-(never seen). ``regimes`` holds, for ``low`` (launch speed below 80 rad/s) and ``high``, the medians
+(never seen). ``regimes`` holds, for ``low`` (launch speed below 80 rad/s: the median of the
+profile's recorded launch rates) and ``high``, the medians
 over the **held-out** profiles (``val``/``test``) of the per-profile errors for ``physics`` and
 ``hybrid`` and their ratio (hybrid / physics); ``regimes_all_profiles`` the same over every profile.
 
@@ -58,7 +62,7 @@ from .systems import ResidualSystem, interpolate_trajectory
 __all__ = ["REGIME_SPLIT_RAD_S", "evaluate", "load_checkpoint", "main"]
 
 REGIME_SPLIT_RAD_S = 80.0
-_METRICS = ("max_angle_error_rad", "max_omega_error_rad_s")
+_METRICS = ("max_angle_error_rad", "max_omega_error_rad_s", "max_launch_omega_error_rad_s", "max_launch_time_error_s")
 _DM_KEYS = ("pre_onset_s", "rate_guard_s", "sample_hz", "launch_margin_s", "split_seed", "split", "val_fraction",
             "val_profiles", "fit_report", "physics", "friction_law", "dataset", "batch_size")
 
@@ -137,7 +141,7 @@ def _load_trials(root: Path, system: ResidualSystem, dm_hp: dict, trained_here: 
                       "theta": (k.theta_rad[idx] - k.theta_rest_rad + theta0).astype(np.float64),
                       "omega": k.theta_dot_rad_s[idx].astype(np.float64),
                       "mask_omega": t[idx] <= k.t_launch_s - guard,
-                      "omega_launch": float(k.omega_launch_rad_s)})
+                      "omega_launch": float(k.omega_launch_rad_s), "t_launch": float(k.t_launch_s)})
     if not items:
         why = skipped[0]["why"] if skipped else f"{len(ds.rejected)} rejected by the loader"
         raise InputError(f"--dataset: {root}: no usable (launched) trial to evaluate ({len(skipped)} skipped: {why})")
@@ -185,7 +189,11 @@ def _trial_errors(system: ResidualSystem, model, batch: dict) -> tuple[np.ndarra
     a, w = e_th.max(1).values, e_om.max(1).values
     a = torch.where(torch.isinf(a), nan[:, 0], a)
     w = torch.where(torch.isinf(w), nan[:, 0], w)
-    info = {"launched": res.launched.cpu().numpy(), "shift_s": shift.cpu().numpy()}
+    # the launch: recorded (hinge fit) against the simulated event, in camera time (NaN: no simulated launch)
+    t_sim = res.t_launch + batch["offset"] + shift
+    info = {"launched": res.launched.cpu().numpy(), "shift_s": shift.cpu().numpy(),
+            "launch_omega_error": (batch["omega_launch"] - res.omega_launch).abs().cpu().numpy(),
+            "launch_time_error": (batch["t_launch"] - t_sim).abs().cpu().numpy()}
     return a.cpu().numpy(), w.cpu().numpy(), info
 
 
@@ -226,18 +234,25 @@ def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> dict:
     a_h, w_h, info_h = _trial_errors(system, system.hybrid, batch)
     by: dict[str, dict] = {}
     for i, it in enumerate(items):
-        d = by.setdefault(it["profile_id"], {"omegas": [], "a_p": [], "w_p": [], "a_h": [], "w_h": [], "ids": []})
+        d = by.setdefault(it["profile_id"], {"omegas": [], "ids": [], **{k: [] for k in
+                                                                        ("a_p", "w_p", "a_h", "w_h", "lw_p", "lt_p", "lw_h", "lt_h")}})
         d["omegas"].append(it["omega_launch"])
         d["ids"].append(it["trial_id"])
         d["a_p"].append(a_p[i]), d["w_p"].append(w_p[i]), d["a_h"].append(a_h[i]), d["w_h"].append(w_h[i])
+        for m, inf in (("p", info_p), ("h", info_h)):
+            d[f"lw_{m}"].append(inf["launch_omega_error"][i]), d[f"lt_{m}"].append(inf["launch_time_error"][i])
     profiles = []
     for pid, d in by.items():
-        w = float(np.mean(d["omegas"]))
+        # median over the trials, as the stratified split: one trial that stalls mid-stroke (the detector's
+        # first deceleration, e.g. k06_t1 of virtual-rig-v2 at 5 rad/s) must not move a profile's regime
+        w = float(np.median(d["omegas"]))
         profiles.append({"profile_id": pid, "split": split[pid],
                          "regime": "low" if w < REGIME_SPLIT_RAD_S else "high",
                          "launch_omega_rad_s": w, "n_trials": len(d["ids"]),
-                         "physics": {"max_angle_error_rad": _nanmax(d["a_p"]), "max_omega_error_rad_s": _nanmax(d["w_p"])},
-                         "hybrid": {"max_angle_error_rad": _nanmax(d["a_h"]), "max_omega_error_rad_s": _nanmax(d["w_h"])}})
+                         **{name: {"max_angle_error_rad": _nanmax(d[f"a_{m}"]), "max_omega_error_rad_s": _nanmax(d[f"w_{m}"]),
+                                   "max_launch_omega_error_rad_s": _nanmax(d[f"lw_{m}"]),
+                                   "max_launch_time_error_s": _nanmax(d[f"lt_{m}"])}
+                            for name, m in (("physics", "p"), ("hybrid", "h"))}})
     profiles.sort(key=lambda p: p["launch_omega_rad_s"])
     held = [p for p in profiles if p["split"] != "train"]
     return {
@@ -253,10 +268,11 @@ def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> dict:
         "regimes": _regimes(held),
         "regimes_all_profiles": _regimes(profiles),
         "trials": [{"trial_id": it["trial_id"], "profile_id": it["profile_id"], "offset_s": it["offset"],
-                    "physics": {"max_angle_error_rad": float(a_p[i]), "max_omega_error_rad_s": float(w_p[i]),
-                                "launched": bool(info_p["launched"][i]), "offset_shift_s": float(info_p["shift_s"][i])},
-                    "hybrid": {"max_angle_error_rad": float(a_h[i]), "max_omega_error_rad_s": float(w_h[i]),
-                               "launched": bool(info_h["launched"][i]), "offset_shift_s": float(info_h["shift_s"][i])}}
+                    **{name: {"max_angle_error_rad": float(a[i]), "max_omega_error_rad_s": float(w[i]),
+                              "launched": bool(inf["launched"][i]), "offset_shift_s": float(inf["shift_s"][i]),
+                              "launch_omega_error_rad_s": float(inf["launch_omega_error"][i]),
+                              "launch_time_error_s": float(inf["launch_time_error"][i])}
+                       for name, a, w, inf in (("physics", a_p, w_p, info_p), ("hybrid", a_h, w_h, info_h))}}
                    for i, it in enumerate(items)],
     }
 
@@ -269,9 +285,10 @@ def plot_errors(report: dict, path) -> None:
     import matplotlib.pyplot as plt
 
     P = report["profiles"]
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, ax = plt.subplots(1, 3, figsize=(16, 4.2))
     for a, key, lab in ((ax[0], "max_angle_error_rad", "max angle error [rad]"),
-                        (ax[1], "max_omega_error_rad_s", "max rate error [rad/s]")):
+                        (ax[1], "max_omega_error_rad_s", "max rate error [rad/s]"),
+                        (ax[2], "max_launch_omega_error_rad_s", "max launch-rate error [rad/s]")):
         for model, c, mk in (("physics", "tab:red", "o"), ("hybrid", "tab:blue", "s")):
             for held, fill in ((True, True), (False, False)):
                 S = [p for p in P if (p["split"] != "train") == held and p[model][key] is not None
@@ -282,7 +299,8 @@ def plot_errors(report: dict, path) -> None:
                           facecolors=c if fill else "none", edgecolors=c,
                           label=f"{model} ({'held out' if held else 'train'})")
         for p in P:
-            a.plot([p["launch_omega_rad_s"]] * 2, [p["physics"][key], p["hybrid"][key]], c="gray", lw=0.6, zorder=0)
+            if p["physics"][key] is not None and p["hybrid"][key] is not None:
+                a.plot([p["launch_omega_rad_s"]] * 2, [p["physics"][key], p["hybrid"][key]], c="gray", lw=0.6, zorder=0)
         a.axvline(REGIME_SPLIT_RAD_S, ls="--", c="gray")
         a.set_yscale("log")
         a.set_xlabel("recorded launch speed [rad/s]")
@@ -328,8 +346,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in ("low", "high"):
         r = rep["regimes"][name]
         if r["n_profiles"]:
+            lw = {m: r[m]["max_launch_omega_error_rad_s"] for m in ("physics", "hybrid")}
             parts.append(f"{name} ({r['n_profiles']} held-out profiles): median max angle error physics "
-                         f"{r['physics']['max_angle_error_rad']:.4g} rad, hybrid {r['hybrid']['max_angle_error_rad']:.4g} rad")
+                         f"{r['physics']['max_angle_error_rad']:.4g} rad, hybrid {r['hybrid']['max_angle_error_rad']:.4g} rad"
+                         + (f", launch rate physics {lw['physics']:.3g} rad/s, hybrid {lw['hybrid']:.3g} rad/s"
+                            if None not in lw.values() else ""))
     sys.stdout.write(f"wrote {out}: {len(rep['profiles'])} profiles, {rep['n_trials']} trials; "
                      + ("; ".join(parts) or "no held-out profile") + "\n")
     return 0

@@ -12,6 +12,12 @@ camera times shifted by the trials' trigger offsets, and minimises::
 with the robust ``rho(z) = 2 (sqrt(1 + z^2) - 1)`` (``soft_l1``, as in :mod:`sysid.fit`: a trial whose
 simulated launch comes far too early must not dominate the gradient), or ``rho(z) = z^2``
          + output_penalty mean(r_nn^2) / (1 N)^2          (over the simulated moving states)
+         + launch_weight mean_trials rho((omega_launch - omega_launch_sim) / rate_scale)
+
+The last term (off by default) scores each trial's recorded launch rate (the hinge fit of
+:mod:`sysid.preprocess`) against the simulated launch event's (differentiable through the event
+time); the rate mask stops ``rate_guard_s`` before the launch, so without it the launch speed is
+constrained only through the angle. A row that does not launch in the window adds nothing there.
 
 Trigger offsets (the camera time of each command start) are nuisance parameters: the data module
 gives an initial estimate, and every step re-aligns each trial within ``+-offset_search_s`` of it
@@ -120,6 +126,8 @@ class ResidualSystem(L.LightningModule):
         ``"soft_l1"`` (default) or ``"linear"`` (squared errors).
     offset_search_s, offset_step_s : float
         Half-width and resolution [s] of the per-step offset alignment (0: keep the data module's).
+    launch_weight : float
+        Weight of the launch-rate term (0: off, the default), relative to the mean per-frame loss.
     """
 
     def __init__(self, physics: str | None = None, hidden: list[int] = [32, 32], f_scale: float = 3.0,  # noqa: B006
@@ -127,14 +135,14 @@ class ResidualSystem(L.LightningModule):
                  output_penalty: float = 1e-3, angle_scale: float = 0.05, rate_scale: float = 5.0,
                  dt: float = 1e-3, max_events: int = 32, loss: str = "soft_l1",
                  offset_search_s: float = 0.008, offset_step_s: float = 0.0002, lr_schedule: str = "constant",
-                 friction_law: str | None = None):
+                 friction_law: str | None = None, launch_weight: float = 0.0):
         super().__init__()
         for name, v in (("lr", lr), ("angle_scale", angle_scale), ("rate_scale", rate_scale), ("dt", dt),
                         ("offset_step_s", offset_step_s)):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"ResidualSystem: {name} must be > 0, got {v!r}")
         for name, v in (("weight_decay", weight_decay), ("output_penalty", output_penalty),
-                        ("offset_search_s", offset_search_s)):
+                        ("offset_search_s", offset_search_s), ("launch_weight", launch_weight)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"ResidualSystem: {name} must be >= 0, got {v!r}")
         if loss not in ("soft_l1", "linear"):
@@ -184,6 +192,13 @@ class ResidualSystem(L.LightningModule):
         rho = self._rho
         return (mt * rho(e_th / self.hparams.angle_scale)).sum(1) + (mo * rho(e_om / self.hparams.rate_scale)).sum(1)
 
+    @staticmethod
+    def launch_rate_error(res, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """Recorded minus simulated launch rate ``(B,)`` [rad/s] (0 where the row did not launch) and the mask."""
+        hit = res.launched & torch.isfinite(res.omega_launch)
+        e = torch.where(hit, batch["omega_launch"] - res.omega_launch, torch.zeros_like(res.omega_launch))
+        return e, hit
+
     def align_offsets(self, tr, tq: torch.Tensor, batch: dict) -> torch.Tensor:
         """Per-trial time shift ``(B,)`` [s] (added to the offset) minimising the trial's loss (no grad)."""
         w, step = self.hparams.offset_search_s, self.hparams.offset_step_s
@@ -226,6 +241,13 @@ class ResidualSystem(L.LightningModule):
             r_rms = pen.detach()
         loss = traj_loss + self.hparams.output_penalty * pen
         B = int(tq.shape[0])
+        e_l, hit = self.launch_rate_error(res, batch)
+        w_l = float(self.hparams.get("launch_weight", 0.0))
+        if w_l > 0:
+            loss = loss + w_l * self._rho(e_l / self.hparams.rate_scale).sum() / B
+        if bool(hit.any()):
+            self.log(f"{stage}/mean_abs_launch_rate_error_rad_s", e_l.abs()[hit].mean().detach(), batch_size=B,
+                     on_step=False, on_epoch=True)
         self.log(f"{stage}/loss", loss, prog_bar=True, batch_size=B, on_step=False, on_epoch=True)
         self.log(f"{stage}/traj_loss", traj_loss, batch_size=B, on_step=False, on_epoch=True)
         self.log(f"{stage}/rms_residual_N", r_rms, batch_size=B, on_step=False, on_epoch=True)

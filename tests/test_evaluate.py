@@ -68,7 +68,8 @@ def test_report_keys_and_regimes(trained):
         g = rep["regimes"][name]
         assert set(g) >= {"physics", "hybrid", "ratio_hybrid_over_physics", "n_profiles"}
         for m in ("physics", "hybrid"):
-            assert set(g[m]) == {"max_angle_error_rad", "max_omega_error_rad_s"}
+            assert set(g[m]) == {"max_angle_error_rad", "max_omega_error_rad_s", "max_launch_omega_error_rad_s",
+                                 "max_launch_time_error_s"}
     held = [p for p in P if p["split"] == "val"]
     assert sum(rep["regimes"][n]["n_profiles"] for n in ("low", "high")) == len(held)
     assert sum(rep["regimes_all_profiles"][n]["n_profiles"] for n in ("low", "high")) == len(P)

@@ -14,7 +14,7 @@ import pytest
 import torch
 import yaml
 
-from learned.data import TrialDataModule
+from learned.data import TrialDataModule, collate_trials
 from learned.residual import HybridRotorModel, ResidualNet
 from learned.systems import ResidualSystem, interpolate_trajectory
 from sysid._errors import ConfigError
@@ -289,3 +289,37 @@ def test_default_config_validates_both_regimes_of_the_bundled_data():
     low = [p for p in dm.val_profiles_ if np.median(speed[p]) < 80.0]
     assert len(low) >= 2 and len(dm.val_profiles_) - len(low) >= 2, (dm.val_profiles_, low)
     assert not set(dm.val_profiles_) & set(dm.train_profiles_)
+
+
+def test_launch_rate_term_and_its_gradient(tiny):
+    """The optional launch-rate term: recorded hinge-fit launch rate against the simulated launch event,
+    differentiable through the event time (autograd against central finite differences)."""
+    root, _ = tiny
+    dm = TrialDataModule(dataset=str(root), val_fraction=0.34)
+    dm.setup("fit")
+    batch = collate_trials(dm.train_items_)
+    with pytest.raises(ValueError, match="launch_weight"):
+        ResidualSystem(hidden=[4], launch_weight=-1.0)
+    system = ResidualSystem(hidden=[16, 16], launch_weight=1.0, f_scale=1.0)
+    torch.manual_seed(3)
+    torch.nn.init.normal_(system.net.head.weight, std=0.3)
+    bias = system.net.head.bias
+
+    def term():
+        res, _ = system.simulate_batch(batch, dense=False)
+        e, hit = system.launch_rate_error(res, batch)
+        assert bool(hit.all())
+        return system._rho(e / system.hparams.rate_scale).sum()
+
+    val = term()
+    g, = torch.autograd.grad(val, bias)
+    h = 1e-5
+    with torch.no_grad():
+        bias += h
+        up = float(term())
+        bias -= 2 * h
+        down = float(term())
+        bias += h
+    fd = (up - down) / (2 * h)
+    assert float(val) > 0 and abs(float(g[0])) > 1e-6
+    assert float(g[0]) == pytest.approx(fd, rel=1e-4, abs=1e-8)
