@@ -8,12 +8,11 @@ camera times shifted by the trials' trigger offsets, and minimises::
 
     loss = sum(mask_th rho((theta - theta_sim) / angle_scale) + mask_om rho((omega - omega_sim) / rate_scale))
            / sum(mask_th + mask_om)
-
-with the robust ``rho(z) = 2 (sqrt(1 + z^2) - 1)`` (``soft_l1``, as in :mod:`sysid.fit`: a trial whose
-simulated launch comes far too early must not dominate the gradient), or ``rho(z) = z^2``
          + output_penalty mean(r_nn^2) / (1 N)^2          (over the simulated moving states)
          + launch_weight mean_trials rho((omega_launch - omega_launch_sim) / rate_scale)
 
+with the robust ``rho(z) = 2 (sqrt(1 + z^2) - 1)`` (``soft_l1``, as in :mod:`sysid.fit`: a trial whose
+simulated launch comes far too early must not dominate the gradient), or ``rho(z) = z^2``.
 The last term (off by default) scores each trial's recorded launch rate (the hinge fit of
 :mod:`sysid.preprocess`) against the simulated launch event's (differentiable through the event
 time); the rate mask stops ``rate_guard_s`` before the launch, so without it the launch speed is
