@@ -388,6 +388,11 @@ class ShootingResult:
         Wall-clock time of :meth:`ShootingProblem.solve` [s] (library included).
     library_time_s : float
         Part of it spent simulating the seed library (0 when cached).
+    info : dict
+        ``model``, ``bounds_N``, ``full_stroke_required``, ``theta_range_rad``, ``library_size`` (0: not
+        used) and the sequential batched simulations the solve made, which set its wall time:
+        ``n_jacobian_calls`` (with gradients), ``n_trial_calls`` (trial steps), ``n_passes``; the final
+        re-simulation comes on top.
     """
 
     targets: np.ndarray
