@@ -61,7 +61,8 @@ def _median_time(fn, repeats: int = 5) -> float:
 
 
 def call_costs(prob: ShootingProblem, knots: np.ndarray) -> dict[str, float]:
-    """Median wall time [s] of the solver's three kinds of batched simulation at this batch size."""
+    """Median wall time [s] of the solver's batched simulations: with gradients, trial steps and the final
+    re-simulation over the ``N`` targets (``6 N`` rows for the trials), and the first two over one row."""
     n_trial = len(ShootingProblem._MU_FACTORS)
     with torch_threads(1):
         return {"gradient_N": _median_time(lambda: prob.evaluate(knots, jacobian=True)),
@@ -76,14 +77,14 @@ def input_secant(pol: InversePolicy, prob: ShootingProblem, iterations: int = 4,
     tg = prob.targets
     N = tg.shape[0]
     tol_w, tol_t = prob.inner_tol * prob.omega_tol, prob.inner_tol * prob.t_tol
-    theta_k = float(prob.params.extensor.theta_k)
     tau, d, rows = tg.copy(), np.asarray(step, dtype=float), []
     done = np.zeros(N, dtype=bool)
     with torch_threads(1):
         for it in range(iterations + 1):
             cand = np.concatenate([tau, tau + [d[0], 0.0], tau + [0.0, d[1]]])
             ev = prob.evaluate(pol.predict(cand)["knots_N"])
-            ok = (ev.launched.numpy() & (np.nan_to_num(ev.theta.numpy(), nan=-1.0) >= theta_k - 1e-9)).reshape(3, N)
+            # launched at full stroke: the solver's own admissibility rule
+            ok = prob.admissible(ev.launched.numpy(), ev.theta.numpy(), np.tile(np.arange(N), 3)).reshape(3, N)
             w, t = ev.omega.numpy().reshape(3, N), ev.t.numpy().reshape(3, N)
             r = np.stack([w[0] - tg[:, 0], t[0] - tg[:, 1]], 1)
             close = ok[0] & (np.abs(r[:, 0]) <= tol_w) & (np.abs(r[:, 1]) <= tol_t)
