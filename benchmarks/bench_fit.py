@@ -1,16 +1,16 @@
-"""Fit time of ``sysid.fit.TrialFitter`` on the bundled dataset (20 profiles x 5 trials), with a baseline.
+"""Fit time of ``sysid.identify.trial_fit.TrialFitter`` on the bundled dataset (20 profiles x 5 trials), with a baseline.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_fit.py [--dataset datasets/virtual-rig-v1]
         [--starts 1] [--baseline-max-nfev N | --full] [--ref-rtol 1e-10]
 
-Ours: :class:`sysid.fit.TrialFitter` (batched torch simulator, one call per residual evaluation,
+Ours: :class:`sysid.identify.trial_fit.TrialFitter` (batched torch simulator, one call per residual evaluation,
 offset columns of the Jacobian in closed form).
 
 Baseline, run for real on the same data, from the same start: :func:`scipy.optimize.least_squares`
 (``method="trf"``, ``jac="2-point"`` with ``diff_step`` = our ``fd_step``, the same loss, ``f_scale``,
 ``x_scale``, bounds, fitted names, scaled-log parameters and per-trial offsets in ms as free
 parameters, and the same static >= coulomb penalty row) whose residual function simulates every
-trial with the solve_ivp reference (:func:`sysid.reference.simulate_reference`, one trial at a
+trial with the solve_ivp reference (:func:`sysid.solver.reference.simulate_reference`, one trial at a
 time) and samples its dense trajectory at the trial's residual times shifted by its offset, exactly
 the samples of :meth:`TrialFitter._residuals`. The reference simulations of one parameter set are
 kept (a few sets), so that the finite-difference columns of the offsets (which only shift the
@@ -39,10 +39,10 @@ from collections import OrderedDict
 import numpy as np
 import torch
 
-from sysid.dataset import load_dataset
-from sysid.fit import TrialFitter
-from sysid.params import load_params
-from sysid.reference import RefCommand, simulate_reference
+from sysid.data.dataset import load_dataset
+from sysid.identify.trial_fit import TrialFitter
+from sysid.model.params import load_params
+from sysid.solver.reference import RefCommand, simulate_reference
 
 MS = 1e-3
 

@@ -5,13 +5,13 @@ trained for, over a target grid (default the 15 x 15 grid 80.5-98.5 rad/s x 0.06
 rotordynamics model's reachable set):
 
 * **inverse, batched**: one forward pass over all targets (best of 20), time / target;
-* **shooting, batched (cold)**: :class:`sysid.shooting.ShootingProblem` from its seed library
+* **shooting, batched (cold)**: :class:`sysid.control.shooting.ShootingProblem` from its seed library
   (built once beforehand, its time reported apart);
 * **shooting, batched (warm)**: the same, started from the inverse model's knots only
   (``library_first=False``);
 * **one at a time** (``--per-target M`` targets spread over the grid, default 25): cold vs warm
   solve time per target (median), with the seed library cached and with the in-process library
-  cache cleared before every solve (a fresh process's cost; see :mod:`learned.compare_inverse`).
+  cache cleared before every solve (a fresh process's cost; see :mod:`learned.inversion.compare`).
 
 Prints a table with the ratios against cold batched shooting, then one JSON line.
 
@@ -44,10 +44,10 @@ import time
 
 import numpy as np
 
-from learned.compare_inverse import compare
-from learned.inverse_data import grid_targets
-from learned.inverse_net import InversePolicy, load_inverse
-from sysid.shooting import ShootingProblem, torch_threads
+from learned.inversion.compare import compare
+from learned.inversion.data import grid_targets
+from learned.inversion.network import InversePolicy, load_inverse
+from sysid.control.shooting import ShootingProblem, torch_threads
 
 
 def _median_time(fn, repeats: int = 5) -> float:

@@ -4,9 +4,9 @@ Builds a 500-trial dataset in a temporary folder from the bundled ``datasets/vir
 (its 100 ``.csv.gz`` tables, each listed 5 times under new trial ids), then times
 
 * ``pandas.read_csv`` of the same 500 files (the floor: parsing alone),
-* :func:`sysid.dataset.load_dataset` (parsing + validation + gap interpolation),
-* :func:`sysid.preprocess.process_trials` (theta, Savitzky-Golay rate, onset, launch),
-* :func:`sysid.preprocess.align_trials` per profile (alignment, envelope, spread),
+* :func:`sysid.data.dataset.load_dataset` (parsing + validation + gap interpolation),
+* :func:`sysid.data.preprocess.process_trials` (theta, Savitzky-Golay rate, onset, launch),
+* :func:`sysid.data.preprocess.align_trials` per profile (alignment, envelope, spread),
 
 best of ``--repeat`` runs each, and prints trials/s. Run: ``python benchmarks/bench_load.py``.
 """
@@ -25,8 +25,8 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from sysid.dataset import load_dataset  # noqa: E402
-from sysid.preprocess import align_trials, process_trials  # noqa: E402
+from sysid.data.dataset import load_dataset  # noqa: E402
+from sysid.data.preprocess import align_trials, process_trials  # noqa: E402
 
 BUNDLE = REPO / "datasets" / "virtual-rig-v1"
 

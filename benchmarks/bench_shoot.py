@@ -4,7 +4,7 @@ A fixed set of 25 reachable targets (launch rates 82, 86, 90, 94, 98 rad/s times
 0.06, 0.09, 0.12, 0.15, 0.18 s; rotordynamics model, ``configs/catapult.yaml``, 41 knots at
 5 ms within +-3 N, full stroke), solved side by side by
 
-* **ours, batched**: :class:`sysid.shooting.ShootingProblem` with all 25 targets at once
+* **ours, batched**: :class:`sysid.control.shooting.ShootingProblem` with all 25 targets at once
   (batched Levenberg-Marquardt, exact gradients through the differentiable simulator); the time
   per target is the batch's wall time / 25;
 * **ours, one at a time**: the same solver called once per target (median of the 25 times; the
@@ -12,7 +12,7 @@ A fixed set of 25 reachable targets (launch rates 82, 86, 90, 94, 98 rad/s times
 * **baseline**: what a MATLAB-``fmincon`` user would do: :func:`scipy.optimize.minimize`
   (``method="SLSQP"``, bounds +-3 N, finite-difference gradients with a 1e-5 N step) of the same
   cost ``(omega - omega*)^2 + ((t - t*)/1 ms)^2 + smoothness`` over the scipy ``solve_ivp``
-  reference model (:func:`sysid.reference.simulate_reference`, one trajectory per call), started
+  reference model (:func:`sysid.solver.reference.simulate_reference`, one trajectory per call), started
   from the same library seed as ours (which favours the baseline).
 
 A target succeeds if the solution (re-simulated by the solver's own model) is within 0.5 rad/s and
@@ -36,8 +36,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from sysid import RotorModel, load_params
-from sysid.reference import RefCommand, simulate_reference
-from sysid.shooting import SMOOTH_WEIGHT, ShootingProblem, build_library, torch_threads
+from sysid.solver.reference import RefCommand, simulate_reference
+from sysid.control.shooting import SMOOTH_WEIGHT, ShootingProblem, build_library, torch_threads
 
 OMEGAS = (82.0, 86.0, 90.0, 94.0, 98.0)
 TIMES = (0.06, 0.09, 0.12, 0.15, 0.18)

@@ -2,9 +2,9 @@
 
 Runs side by side in one process (machines are noisy: read the ratios):
 
-* the batched simulator (:func:`sysid.simulator.simulate`, RK4, default step) at batch sizes
+* the batched simulator (:func:`sysid.solver.simulator.simulate`, RK4, default step) at batch sizes
   1, 64, 1024, 8192 on the CPU;
-* scipy ``solve_ivp`` one trajectory at a time (:func:`sysid.reference.simulate_reference`)
+* scipy ``solve_ivp`` one trajectory at a time (:func:`sysid.solver.reference.simulate_reference`)
   with RK45 and Radau, each at two tolerances picked from a ladder on the accuracy sample:
   "matched" (the loosest at least as accurate as the batched simulator) and "target" (the
   loosest meeting |d omega| < 0.05 rad/s and |d t| < 0.1 ms: the most generous baseline);
@@ -27,8 +27,8 @@ import numpy as np
 import torch
 
 from sysid import Knots, PolyDecay, RotorModel, load_params
-from sysid.reference import RefCommand, simulate_reference
-from sysid.simulator import DEFAULT_DT, simulate
+from sysid.solver.reference import RefCommand, simulate_reference
+from sysid.solver.simulator import DEFAULT_DT, simulate
 
 
 def make_profiles(n: int, seed: int = 0):

@@ -16,7 +16,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from learned.table_format import ProfileTable, pwm_top_for, render_header  # noqa: E402
+from learned.deploy.table_format import ProfileTable, pwm_top_for, render_header  # noqa: E402
 
 FAKE_HASH = "000000000000beef"
 COUNT_MAX = 186

@@ -24,7 +24,7 @@ from lightning.pytorch.cli import LightningCLI
 
 from sysid import InputError
 
-from .data import resolve_path
+from learned.residual.data import resolve_path
 
 __all__ = ["run_training_cli", "read_checkpoint"]
 

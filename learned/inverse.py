@@ -25,7 +25,7 @@ import numpy as np
 from sysid import InputError
 from sysid._cli import ArgumentParser, json_ready, parse_float, run_cli
 
-from .inverse_net import load_inverse
+from learned.inversion.network import load_inverse
 
 __all__ = ["main", "build_parser", "query"]
 

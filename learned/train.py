@@ -18,9 +18,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from ._lightning import run_training_cli
-from .data import TrialDataModule
-from .systems import ResidualSystem
+from learned._lightning import run_training_cli
+from learned.residual.data import TrialDataModule
+from learned.residual.system import ResidualSystem
 
 __all__ = ["DEFAULT_CONFIG", "cli_main"]
 

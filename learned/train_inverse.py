@@ -18,9 +18,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from ._lightning import run_training_cli
-from .inverse_data import InverseDataModule
-from .inverse_system import InverseSystem
+from learned._lightning import run_training_cli
+from learned.inversion.data import InverseDataModule
+from learned.inversion.system import InverseSystem
 
 __all__ = ["DEFAULT_CONFIG", "cli_main"]
 

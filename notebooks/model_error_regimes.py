@@ -16,9 +16,9 @@
 # %% [markdown]
 # # Where and why the model errs (issue 6, part 4)
 #
-# This notebook fits the rotordynamics model to a dataset (`sysid.fit.TrialFitter`), trains (or
+# This notebook fits the rotordynamics model to a dataset (`sysid.identify.trial_fit.TrialFitter`), trains (or
 # loads) the hybrid model with a learned residual rotor force (`learned.train.cli_main`), scores
-# both per profile (`learned.evaluate.evaluate`) and looks for the regime where the physics fails:
+# both per profile (`learned.residual.evaluate.evaluate`) and looks for the regime where the physics fails:
 # against launch speed, peak rotor speed and line tension. It then draws the learned residual force
 # against rotor velocity and compares it with what a low-speed (Stribeck-type) friction excess
 # over the fitted Coulomb law would look like, computed from the **fitted** parameters only.
@@ -59,17 +59,17 @@ import numpy as np
 import torch
 import yaml
 
-from learned.data import resolve_path
-from learned.evaluate import evaluate, load_checkpoint
+from learned.residual.data import resolve_path
+from learned.residual.evaluate import evaluate, load_checkpoint
 from learned.train import cli_main
-from sysid import mechanics
-from sysid.dataset import DatasetWarning, load_dataset
-from sysid.fit import DEFAULT_FIT, TrialFitter
-from sysid.friction import friction_law
-from sysid.params import default_config_path, load_params
-from sysid.rig import batch_profile
-from sysid.rotor import RotorModel
-from sysid.simulator import simulate
+from sysid.model import mechanics
+from sysid.data.dataset import DatasetWarning, load_dataset
+from sysid.identify.trial_fit import DEFAULT_FIT, TrialFitter
+from sysid.model.friction import friction_law
+from sysid.model.params import default_config_path, load_params
+from sysid.synth.rig import batch_profile
+from sysid.model.rotor import RotorModel
+from sysid.solver.simulator import simulate
 
 DATASET = os.environ.get("NOTEBOOK_DATASET") or "datasets/virtual-rig-v2"
 QUICK = os.environ.get("NOTEBOOK_QUICK", "0") == "1"
@@ -130,7 +130,7 @@ print(f"{data_dir}: {len(ds.trials)} usable trials of {len({t.profile_id for t i
 # %% [markdown]
 # ## Physics fit
 #
-# Output-error fit of rotor mass, damping and friction (`sysid.fit.TrialFitter`, the library behind
+# Output-error fit of rotor mass, damping and friction (`sysid.identify.trial_fit.TrialFitter`, the library behind
 # `python -m sysid.fit`). QUICK: Coulomb friction alone, one start, a handful of evaluations.
 
 # %%

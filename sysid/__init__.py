@@ -1,16 +1,16 @@
 """catapult-sysid physics layer: parameters, mechanics, force profiles, hybrid models, simulator.
 
-The batched simulator is :func:`sysid.simulator.simulate` (``from sysid.simulator import
+The batched simulator is :func:`sysid.solver.simulator.simulate` (``from sysid.solver.simulator import
 simulate``); ``sysid.simulate`` is the command-line module of the same name.
 """
 
-from ._errors import ConfigError, InputError, NotFittedError, SimulationError
-from .params import CatapultParams, load_params
-from .profiles import Constant, Knots, PolyDecay
-from .rotor import RotorModel
-from .simple import SimpleModel
-from . import simulator
-from .simulator import SimResult, Trajectory
+from sysid._errors import ConfigError, InputError, NotFittedError, SimulationError
+from sysid.model.params import CatapultParams, load_params
+from sysid.model.profiles import Constant, Knots, PolyDecay
+from sysid.model.rotor import RotorModel
+from sysid.model.simple import SimpleModel
+from sysid.solver import simulator
+from sysid.solver.simulator import SimResult, Trajectory
 
 __version__ = "0.1.0"
 

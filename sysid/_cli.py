@@ -36,7 +36,7 @@ from typing import Any, Callable, NoReturn, Optional, Sequence, Union
 
 import numpy as np
 
-from ._errors import ConfigError, InputError, SimulationError, finite_float
+from sysid._errors import ConfigError, InputError, SimulationError, finite_float
 
 __all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "parse_target_grid", "AtomicOutputs", "USAGE_ERROR"]
 
@@ -229,7 +229,7 @@ def _umask() -> int:
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """``--set KEY=VALUE`` items as ``{dotted_name: value}`` (numbers, or a string for friction.law)."""
-    from .params import CatapultParams  # local import: params is heavier than this module
+    from sysid.model.params import CatapultParams  # local import: params is heavier than this module
 
     names = set(CatapultParams.names())
     out: dict[str, Any] = {}

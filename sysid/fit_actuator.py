@@ -13,7 +13,7 @@ The record is read by its extension, whichever of ``--csv`` / ``--mat`` names it
 ``gtau * vir``) or CSV with the columns ``--columns TIME,FORCE,POSITION`` [s, N, m]. The model
 ``m xdd = u - c xd - F_f(xd) - offset`` is fitted by IDIM-LS (filter, central differences,
 parallel decimation, least squares), optionally refined by closed-loop output error (DIDIM); see
-:mod:`sysid.actuator_id`, of which this module is a thin layer.
+:mod:`sysid.identify.actuator`, of which this module is a thin layer.
 
 Writes, atomically, into a fresh ``RUN_DIR`` (an existing one only with ``--force``):
 
@@ -39,9 +39,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
-from ._errors import InputError
-from .actuator_id import (EMPS_REFERENCE, PARAM_UNITS, ActuatorIdentifier, ActuatorRecord, Butterworth,
+from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
+from sysid._errors import InputError
+from sysid.identify.actuator import (EMPS_REFERENCE, PARAM_UNITS, ActuatorIdentifier, ActuatorRecord, Butterworth,
                           SavitzkyGolay, load_record)
 
 __all__ = ["main", "build_parser", "build_report", "fit_figure", "PROG"]

@@ -6,7 +6,7 @@ Usage::
 
 One column of two panels per profile (all profiles without ``--profile``): theta [rad] and
 theta_dot [rad/s] of each trial against the aligned time (0 = the trials' mean motion onset,
-:func:`sysid.preprocess.align_trials`), the envelope of the trials shaded (the paper's Fig. 6 c
+:func:`sysid.data.preprocess.align_trials`), the envelope of the trials shaded (the paper's Fig. 6 c
 "Exp"), the onsets marked by a vertical line and the launches by crosses. A trial whose leg never
 launches within the recording (a stuck release) is valid data: it is drawn dashed against its
 recording time (shifted by the profile's mean onset when other trials launched) and labelled.
@@ -29,10 +29,10 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ._cli import ArgumentParser, AtomicOutputs, run_cli
-from ._errors import InputError
-from .dataset import Dataset, DatasetError, DatasetWarning, load_dataset
-from .preprocess import AlignedProfile, Kinematics, align_trials, process_trials
+from sysid._cli import ArgumentParser, AtomicOutputs, run_cli
+from sysid._errors import InputError
+from sysid.data.dataset import Dataset, DatasetError, DatasetWarning, load_dataset
+from sysid.data.preprocess import AlignedProfile, Kinematics, align_trials, process_trials
 
 __all__ = ["main", "build_parser", "trials_figure"]
 

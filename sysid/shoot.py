@@ -7,7 +7,7 @@ Usage::
         [--knot-dt 0.005] [--horizon 0.2] [--allow-fizzle | --min-theta RAD]
         [--max-iter N] [--restarts N] [--set key=value ...] [--json] [--plot PNG]
 
-One target (``--target``, rad/s and s): solves it (:func:`sysid.shooting.solve_shooting`) and prints
+One target (``--target``, rad/s and s): solves it (:func:`sysid.control.shooting.solve_shooting`) and prints
 a short summary, or with ``--json`` one JSON object: ``target, achieved: {omega_launch_rad_s,
 t_launch_s, theta_launch_rad}, error, distance, knots_N, knot_dt_s, converged, solve_time_s,
 peak_tension_N, min_tension_N, full_stroke, ...``. Re-simulating ``knots_N`` with ``python -m
@@ -17,8 +17,8 @@ the launch panel of the solution.
 A target map (``--grid``: ``NW`` launch rates from ``W_LO`` to ``W_HI`` rad/s times ``NT`` launch
 times from ``T_LO`` to ``T_HI`` s, one batched solve) writes to ``DIR``: ``targets.csv`` (target,
 achieved, error, converged, reachable, knots), ``targets.png`` (Fig. 5 a/b/c), ``reachable.csv``
-and ``reachable.png`` (the reachable set, :func:`sysid.reachable.reachable_set`, against the
-``(t_d, n)`` families of the simple and rotordynamics models, :func:`sysid.sweep.sweep_poly`) and
+and ``reachable.png`` (the reachable set, :func:`sysid.control.reachable.reachable_set`, against the
+``(t_d, n)`` families of the simple and rotordynamics models, :func:`sysid.control.sweep.sweep_poly`) and
 ``summary.json`` (success rate over the reachable targets, timings, boundary). ``--reachable``
 chooses where the reachable set is searched: at the map's launch times and beyond, over the whole
 range of launch times (``extend``, default), at the map's launch times only (``grid``), or not at
@@ -43,10 +43,10 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from ._cli import ArgumentParser, AtomicOutputs, parse_float, parse_target_grid, run_cli
-from ._errors import InputError
-from .params import default_config_path
-from .profiles import DEFAULT_KNOT_DT
+from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, parse_target_grid, run_cli
+from sysid._errors import InputError
+from sysid.model.params import default_config_path
+from sysid.model.profiles import DEFAULT_KNOT_DT
 
 __all__ = ["main", "build_parser", "targets_csv", "MAX_TARGETS"]
 
@@ -57,8 +57,8 @@ MAX_KNOTS = 1000
 
 def build_parser() -> ArgumentParser:
     """The argument parser of ``python -m sysid.shoot``."""
-    from . import MODELS
-    from .shooting import DEFAULT_HORIZON
+    from sysid import MODELS
+    from sysid.control.shooting import DEFAULT_HORIZON
 
     ap = ArgumentParser(prog=PROG, description="Direct single shooting over force knots: hit a target launch "
                                                "rate and time, or map a grid of targets and the reachable set.")
@@ -96,7 +96,7 @@ def build_parser() -> ArgumentParser:
 
 # ----------------------------------------------------------------------------- parsing
 def _count(text: str, what: str, hi: int) -> int:
-    from .sweep import parse_count
+    from sysid.control.sweep import parse_count
 
     return parse_count(text, what, lo=1, hi=hi)
 
@@ -180,10 +180,10 @@ def _text_summary(row: dict) -> str:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.shoot`` (see the module docstring)."""
-    from . import load_params, make_model
-    from .shooting import DEFAULT_HORIZON, ShootingProblem, n_knots_for, torch_threads
-    from ._cli import parse_overrides
-    from .sweep import check_out_dir
+    from sysid import load_params, make_model
+    from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem, n_knots_for, torch_threads
+    from sysid._cli import parse_overrides
+    from sysid.control.sweep import check_out_dir
 
     args = build_parser().parse_args(argv)
     model = make_model(args.model)
@@ -205,7 +205,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.max_iter is not None:
         kw["max_iter"] = _count(args.max_iter, "--max-iter", 10_000)
     if args.restarts is not None:
-        from .sweep import parse_count
+        from sysid.control.sweep import parse_count
 
         kw["restarts"] = parse_count(args.restarts, "--restarts", lo=0, hi=100)
     threads = _count(args.threads, "--threads", 256)
@@ -235,9 +235,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if plot is not None:
                 import torch
 
-                from .plotting import launch_figure
-                from .profiles import Knots
-                from .simulator import simulate
+                from sysid.plotting.launch import launch_figure
+                from sysid.model.profiles import Knots
+                from sysid.solver.simulator import simulate
 
                 prof = Knots(torch.as_tensor(result.knots[:1]), knot_dt)
                 sim = simulate(model, params, prof, dense=True, throw=False)
@@ -255,9 +255,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 def _run_map(problem, model, params, config, overrides, out_dir: Path, args, progress: bool) -> int:
     """``--grid``: solve the map, search the reachable set, sweep the families, write everything."""
-    from .reachable import family_area, reachable_figure, reachable_set
-    from .shooting import targets_figure
-    from .sweep import DEFAULT_N_RANGE, DEFAULT_TD_RANGE, sweep_poly
+    from sysid.control.reachable import family_area, reachable_figure, reachable_set
+    from sysid.control.shooting import targets_figure
+    from sysid.control.sweep import DEFAULT_N_RANGE, DEFAULT_TD_RANGE, sweep_poly
 
     t0 = time.perf_counter()
     result = problem.solve(progress=progress)
@@ -271,7 +271,7 @@ def _run_map(problem, model, params, config, overrides, out_dir: Path, args, pro
     sweeps = {}
     td = np.linspace(*DEFAULT_TD_RANGE, 20)
     nn = np.linspace(*DEFAULT_N_RANGE, 16)
-    from . import make_model
+    from sysid import make_model
 
     for name in ("simple", "rotor"):
         m = make_model(name)

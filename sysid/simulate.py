@@ -15,7 +15,7 @@ goes to stderr when the model clipped the command.
 
 ``--trajectory`` writes a CSV with columns ``t_s, theta_rad, theta_dot_rad_s``, (rotor:
 ``x_m, x_dot_m_s``), ``command_N, delivered_N, tension_N, state``; ``--plot`` draws the
-Fig. 4(c)/(f) panel (:func:`sysid.plotting.launch_figure`). Both are written atomically,
+Fig. 4(c)/(f) panel (:func:`sysid.plotting.launch.launch_figure`). Both are written atomically,
 and only after the simulation succeeded.
 
 Bad input (unparsable or non-finite numbers, ``t_d <= 0``, ``n <= 0``, a missing or invalid
@@ -36,12 +36,12 @@ import sys
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
-from . import Knots, MODELS, PolyDecay, load_params, make_model
-from .simulator import simulate
-from ._cli import ArgumentParser, AtomicOutputs, parse_float, parse_overrides, run_cli
-from ._errors import InputError
-from .params import default_config_path
-from .profiles import DEFAULT_KNOT_DT
+from sysid import Knots, MODELS, PolyDecay, load_params, make_model
+from sysid.solver.simulator import simulate
+from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, parse_overrides, run_cli
+from sysid._errors import InputError
+from sysid.model.params import default_config_path
+from sysid.model.profiles import DEFAULT_KNOT_DT
 
 __all__ = ["main", "build_parser", "MAX_KNOTS", "trajectory_csv"]
 
@@ -202,7 +202,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 text = trajectory_csv(result.trajectory.row(0))
                 out.stage(args.trajectory, lambda tmp: tmp.write_text(text), what="--trajectory")
             if args.plot is not None:
-                from .plotting import launch_figure
+                from sysid.plotting.launch import launch_figure
 
                 fig = launch_figure(result, model, params, profile)
                 out.stage(args.plot, lambda tmp: fig.savefig(tmp, format=_plot_format(args.plot), dpi=120),

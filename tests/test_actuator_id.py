@@ -1,4 +1,4 @@
-"""Actuator bench identification (:mod:`sysid.actuator_id`, ``python -m sysid.fit_actuator``).
+"""Actuator bench identification (:mod:`sysid.identify.actuator`, ``python -m sysid.fit_actuator``).
 
 * On the real EMPS benchmark (``datasets/emps/``, a copy of the shared data): the published
   reference values, read from the dataset's README, are reproduced within 2 %; the cross-test
@@ -33,7 +33,7 @@ from scipy.io import savemat
 from sysid import InputError
 from sysid import fit_actuator
 from sysid._cli import run_cli
-from sysid.actuator_id import (EMPS_REFERENCE, MIN_SAMPLES, ActuatorIdentifier, ActuatorRecord, Butterworth,
+from sysid.identify.actuator import (EMPS_REFERENCE, MIN_SAMPLES, ActuatorIdentifier, ActuatorRecord, Butterworth,
                                NotFittedError, SavitzkyGolay, load_record, parameter_names, simulate_actuator)
 
 REPO = Path(__file__).resolve().parents[1]

@@ -246,7 +246,7 @@ def test_overrides_match_the_library(runs, params):
     assert out["f0_N"] == 2.9 and out["command"]["f0_N"] == 2.9
     # the CLI is a thin layer: the same library calls give the same numbers
     p = params.with_overrides({"actuator.mass": 0.02, "friction.law": "stribeck"})
-    res = sysid.simulator.simulate(sysid.make_model("rotor"), p, sysid.PolyDecay(2.9, 0.1, 2.0))
+    res = sysid.solver.simulator.simulate(sysid.make_model("rotor"), p, sysid.PolyDecay(2.9, 0.1, 2.0))
     expected = res.summary(0)
     for key in ("launched", "t_launch_s", "omega_launch_rad_s", "theta_launch_rad", "peak_tension_N", "modes"):
         if isinstance(out[key], float):

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import torch
 
-from learned import pipeline as lp
-from learned.closed_loop import load_truth, replay, run_closed_loop, summarize
-from sysid.params import default_config_path, load_params
-from sysid.profiles import Knots
-from sysid.rotor import RotorModel
-from sysid.shooting import solve_shooting
-from sysid.simulator import simulate
+from learned.orchestration import pipeline as lp
+from learned.deploy.closed_loop import load_truth, replay, run_closed_loop, summarize
+from sysid.model.params import default_config_path, load_params
+from sysid.model.profiles import Knots
+from sysid.model.rotor import RotorModel
+from sysid.control.shooting import solve_shooting
+from sysid.solver.simulator import simulate
 
 NPC = 0.016122  # N per count (learned.export's default calibration, ~)
 
@@ -85,8 +85,8 @@ def test_rig_law_truth_changes_slow_releases(tmp_path, params):
 
 
 def test_firmware_playback_within_one_lsb(tmp_path, params, solved):
-    pytest.importorskip("learned.firmware_model")
-    from learned.closed_loop import play_check
+    pytest.importorskip("learned.deploy.firmware_model")
+    from learned.deploy.closed_loop import play_check
 
     table = _table(solved.knots, solved.knot_dt, params, solved.targets)
     chk = play_check(table)
@@ -107,7 +107,7 @@ def test_run_closed_loop_writes_both_pipelines(tmp_path, params, solved):
 
 @pytest.fixture(scope="module")
 def rig_dataset(tmp_path_factory):
-    from sysid.rig import main as rig_main
+    from sysid.synth.rig import main as rig_main
 
     out = tmp_path_factory.mktemp("rig") / "ds"
     assert rig_main(["--profiles", "knots:3;-3,poly:0.05:2", "--trials", "1", "--seed", "3", "--out", str(out)]) == 0

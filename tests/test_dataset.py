@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sysid.dataset import (MARKER_COLUMNS, DatasetError, DatasetWarning, Limits, ProfileSpec, load_dataset, load_trial,
+from sysid.data.dataset import (MARKER_COLUMNS, DatasetError, DatasetWarning, Limits, ProfileSpec, load_dataset, load_trial,
                            read_table)
 
 FPS = 6000.0

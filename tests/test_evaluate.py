@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from learned.evaluate import main
+from learned.residual.evaluate import main
 from sysid._cli import run_cli
-from sysid.params import load_params
-from sysid.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
+from sysid.model.params import load_params
+from sysid.synth.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}

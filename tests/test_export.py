@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import torch
 
-from learned import export as ex
-from learned import table_format as tf
+from learned.deploy import export as ex
+from learned.deploy import table_format as tf
 from sysid import InputError, RotorModel, SimpleModel
 from sysid._cli import run_cli
-from sysid.profiles import Knots
-from sysid.simulator import simulate
+from sysid.model.profiles import Knots
+from sysid.solver.simulator import simulate
 
 GRID_W = np.array([85.0, 95.0])
 GRID_T = np.array([0.08, 0.15])
@@ -296,7 +296,7 @@ class FakePolicy:
 
 @pytest.mark.parametrize("refine", [False, True])
 def test_checkpoint_path_with_fake_policy(solved, params, tmp_path, monkeypatch, capsys, refine):
-    import learned.inverse_net as inv
+    import learned.inversion.network as inv
 
     targets, knots, _ = solved
     by = {(round(w, 6), round(t, 6)): k for (w, t), k in zip(targets, knots)}

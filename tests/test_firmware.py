@@ -23,8 +23,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from learned.firmware_model import exact, nearest_index, play, play_table, recip_q16, tick_times, duty_to_force
-from learned.table_format import ProfileTable, max_abs_delta_for_1lsb, parse_header, render_header
+from learned.deploy.firmware_model import exact, nearest_index, play, play_table, recip_q16, tick_times, duty_to_force
+from learned.deploy.table_format import ProfileTable, max_abs_delta_for_1lsb, parse_header, render_header
 
 ROOT = Path(__file__).resolve().parents[1]
 FIRMWARE = ROOT / "firmware"

@@ -1,4 +1,4 @@
-"""The trial fit (``python -m sysid.fit``, :class:`sysid.fit.TrialFitter`) on the virtual rig.
+"""The trial fit (``python -m sysid.fit``, :class:`sysid.identify.trial_fit.TrialFitter`) on the virtual rig.
 
 * recovery with the rig's low-speed effect OFF (``RigSettings(kappa=0)``): from a start 20-30 %
   away from the truth, rotor mass, damping, Coulomb and static friction come back within 10 % and
@@ -23,9 +23,9 @@ import pytest
 import yaml
 
 from sysid._cli import run_cli
-from sysid.fit import DEFAULT_FIT, FitError, NotFittedError, TrialFitter, main
-from sysid.params import load_params
-from sysid.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
+from sysid.identify.trial_fit import DEFAULT_FIT, FitError, NotFittedError, TrialFitter, main
+from sysid.model.params import load_params
+from sysid.synth.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
 
 # 10 profiles (fast and slow releases, poly and knots); 3 trials each
 OFF_PROFILES = [V1_PROFILES[i] for i in (0, 1, 3, 4, 10, 11, 12, 13, 14, 15)]
@@ -99,7 +99,7 @@ def test_recovery_without_trial_variation(tmp_path):
     per-trial friction draws a release instant pins the offset), and mass, damping, Coulomb and
     static friction within 10 %, from the same start 20-30 % away as above (~40 s).
     """
-    from sysid.dataset import load_dataset
+    from sysid.data.dataset import load_dataset
 
     params = load_params()
     run = run_rig(params, OFF_PROFILES, 5, seed=3, settings=RigSettings(kappa=0.0, variation={}))
@@ -150,7 +150,7 @@ def test_low_speed_regime_is_named(tmp_path):
     params = load_params()
     run = run_rig(params, ON_PROFILES, 2, seed=5, settings=RigSettings())
     write_dataset(tmp_path / "data", run)
-    from sysid.dataset import load_dataset
+    from sysid.data.dataset import load_dataset
 
     f = TrialFitter(params, friction="stribeck", n_starts=1, max_nfev=25).fit(load_dataset(tmp_path / "data"))
     reg = f.report_["regime"]

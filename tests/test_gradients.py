@@ -12,9 +12,8 @@ import pytest
 import torch
 
 from sysid import Knots, PolyDecay, RotorModel, SimpleModel, load_params
-from sysid.simulator import simulate
-from sysid import mechanics as M
-
+from sysid.solver.simulator import simulate
+from sysid.model import mechanics as M
 P = load_params()
 F_BAL = float(M.balance_force(P))
 

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from sysid import PolyDecay, RotorModel, load_params
-from sysid.simulator import simulate
-from sysid.integrators import RK4, Euler, Midpoint, hermite
+from sysid.solver.simulator import simulate
+from sysid.solver.integrators import RK4, Euler, Midpoint, hermite
 
 
 def _oscillator(t, x):

@@ -13,10 +13,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from learned.inverse_net import InverseNet, ReachNet, load_inverse
-from learned.residual import HybridRotorModel, ResidualNet
+from learned.inversion.network import InverseNet, ReachNet, load_inverse
+from learned.residual.network import HybridRotorModel, ResidualNet
 from sysid import RotorModel, load_params
-from sysid.shooting import ShootingProblem, _library_key
+from sysid.control.shooting import ShootingProblem, _library_key
 
 ROOT = Path(__file__).resolve().parents[1]
 BOX = (88.0, 104.0, 0.08, 0.14)  # a small box across the top of the reachable set (79.8-99 rad/s)
@@ -107,8 +107,8 @@ def test_checkpoint_round_trip(trained):
 
 def test_hybrid_checkpoint_carries_the_residual(tmp_path):
     """An inverse model for the hybrid model stores the residual network's weights in its own checkpoint."""
-    from learned.inverse_system import InverseSystem
-    from learned.systems import ResidualSystem
+    from learned.inversion.system import InverseSystem
+    from learned.residual.system import ResidualSystem
 
     rs = ResidualSystem(hidden=[8])
     with torch.no_grad():

@@ -11,8 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sysid import load_params
-from sysid import mechanics as M
-
+from sysid.model import mechanics as M
 P = load_params()
 TH = np.linspace(P.leg.theta0, P.leg.theta_max, 57)
 

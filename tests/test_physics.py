@@ -13,9 +13,8 @@ import pytest
 import torch
 
 from sysid import Constant, Knots, PolyDecay, RotorModel, SimpleModel, load_params
-from sysid.simulator import simulate
-from sysid import mechanics as M
-
+from sysid.solver.simulator import simulate
+from sysid.model import mechanics as M
 P = load_params()
 F_BAL = float(M.balance_force(P))
 REF_KNOTS = [3.0] * 8 + [-3.0] * 33
@@ -212,7 +211,7 @@ def test_leg_at_rest_before_arming_is_held_or_turns_back():
     qt = P.replace(**{"actuator.f_max": 10.0}).as_tensors()
     x = torch.tensor([[0.25, 0.0, 1e-4, 0.0]] * 2, dtype=torch.float64)
     mode = torch.full((2,), R.TAUT_UNARMED)
-    from sysid.hybrid import hold_force
+    from sysid.model.hybrid import hold_force
     f_hold = float(hold_force(x[:1], qt))
     u = torch.tensor([f_hold + 0.5 * P.friction.static, f_hold + 1.5 * P.friction.static], dtype=torch.float64)
     t = torch.zeros(2, dtype=torch.float64)

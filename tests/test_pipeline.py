@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from learned.pipeline import STAGE_FILE, Pipeline, Stage, load_settings, main
+from learned.orchestration.pipeline import STAGE_FILE, Pipeline, Stage, load_settings, main
 from sysid._errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]

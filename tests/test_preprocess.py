@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sysid.dataset import ProfileSpec, Trial
-from sysid.preprocess import (PreprocessConfig, align_trials, detect_launch, detect_onset, noise_std, process_trial,
+from sysid.data.dataset import ProfileSpec, Trial
+from sysid.data.preprocess import (PreprocessConfig, align_trials, detect_launch, detect_onset, noise_std, process_trial,
                               rate, rate_noise_std, theta_from_markers)
 
 FPS = 6000.0
@@ -169,7 +169,7 @@ def test_align_rejects_mixed_profiles():
     t = np.arange(600) / FPS
     a = process_trial(trial_of(motion(t)[0], t, pid="A"))
     b = process_trial(trial_of(motion(t)[0], t, pid="B"))
-    from sysid.dataset import DatasetError
+    from sysid.data.dataset import DatasetError
 
     with pytest.raises(DatasetError, match=r"trials of several profiles \(A, B\)"):
         align_trials([a, b])

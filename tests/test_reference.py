@@ -1,7 +1,7 @@
-"""The scipy reference (:mod:`sysid.reference`) and its agreement with the batched simulator.
+"""The scipy reference (:mod:`sysid.solver.reference`) and its agreement with the batched simulator.
 
 (a) The reference reproduces shared/PHYSICS.md's "Reference values" (0.05 rad/s, 0.1 ms).
-(b) :func:`sysid.simulator.simulate` at its default settings agrees with the reference on random
+(b) :func:`sysid.solver.simulator.simulate` at its default settings agrees with the reference on random
     profiles (seeded), one batched call per model and profile kind: same ``launched`` flag and
     public mode sequence, ``|d omega| < 0.05 rad/s``, ``|d t_launch| < 1e-4 s`` (and mode entry
     times, launch angle, rotor peak tension to 0.02 N).
@@ -11,7 +11,7 @@ every reachable state: rotor friction plus damping exceed the 3 N push), so the 
 and re-tension branches are exercised on a "slack-prone" variant (light, weakly damped rotor,
 ``f_max`` = 6 N), at a finer simulator step.
 Edge cases that once disagreed (slack at release, arming within a step, clip kinks) are kept as tests.
-(c) The reference's trajectory (``t_eval``, :func:`~sysid.reference.reference_trajectory`) agrees
+(c) The reference's trajectory (``t_eval``, :func:`~sysid.solver.reference.reference_trajectory`) agrees
     with the simulator's dense output (1e-5 rad, 1e-3 rad/s); bad ``t_eval``: one-line InputError.
 """
 
@@ -21,13 +21,13 @@ import numpy as np
 import pytest
 import torch
 
-from sysid import mechanics
-from sysid.profiles import Constant, Knots, PolyDecay
+from sysid.model import mechanics
+from sysid.model.profiles import Constant, Knots, PolyDecay
 from sysid._errors import InputError
-from sysid.reference import RefCommand, reference_trajectory, simulate_reference
-from sysid.rotor import RotorModel
-from sysid.simple import SimpleModel
-from sysid.simulator import simulate
+from sysid.solver.reference import RefCommand, reference_trajectory, simulate_reference
+from sysid.model.rotor import RotorModel
+from sysid.model.simple import SimpleModel
+from sysid.solver.simulator import simulate
 
 TOL_OMEGA = 0.05    # rad/s
 TOL_T = 1e-4        # s

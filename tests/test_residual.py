@@ -14,14 +14,14 @@ import pytest
 import torch
 import yaml
 
-from learned.data import TrialDataModule, collate_trials
-from learned.residual import HybridRotorModel, ResidualNet
-from learned.systems import ResidualSystem, interpolate_trajectory
+from learned.residual.data import TrialDataModule, collate_trials
+from learned.residual.network import HybridRotorModel, ResidualNet
+from learned.residual.system import ResidualSystem, interpolate_trajectory
 from sysid._errors import ConfigError
-from sysid.params import load_params
-from sysid.rig import V1_PROFILES, RigSettings, batch_profile, run_rig, write_dataset
-from sysid.rotor import RotorModel
-from sysid.simulator import simulate
+from sysid.model.params import load_params
+from sysid.synth.rig import V1_PROFILES, RigSettings, batch_profile, run_rig, write_dataset
+from sysid.model.rotor import RotorModel
+from sysid.solver.simulator import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 # fast, slow and knot profiles of the bundled set: p01, p05, p08, k01, k02, k09
@@ -171,8 +171,8 @@ def test_datamodule_splits_by_profile_and_estimates_offsets(tiny):
 
 def test_stratified_split_holds_out_one_profile_per_launch_speed_stratum(tiny):
     """Profiles sorted by recorded launch speed, cut into n_val strata, one held out from each."""
-    from sysid.dataset import load_dataset
-    from sysid.preprocess import process_trials
+    from sysid.data.dataset import load_dataset
+    from sysid.data.preprocess import process_trials
 
     root, _ = tiny
     kin, _ = process_trials(load_dataset(root).trials)
@@ -271,7 +271,7 @@ def test_default_config_validates_both_regimes_of_the_bundled_data():
     """configs/residual.yaml's split of datasets/virtual-rig-v2 holds out >= 2 profiles below 80 rad/s and >= 2 above."""
     import yaml
 
-    from learned.data import resolve_path
+    from learned.residual.data import resolve_path
 
     cfg = yaml.safe_load(resolve_path("configs/residual.yaml").read_text())
     data = {k: v for k, v in cfg["data"].items() if k in ("dataset", "split", "val_fraction", "split_seed")}
@@ -279,8 +279,8 @@ def test_default_config_validates_both_regimes_of_the_bundled_data():
     dm = TrialDataModule(physics=cfg["model"]["physics"], friction_law=cfg["model"].get("friction_law"), **data)
     dm.setup("fit")
     speed = {q: [] for q in dm.train_profiles_ + dm.val_profiles_}
-    from sysid.dataset import load_dataset
-    from sysid.preprocess import process_trials
+    from sysid.data.dataset import load_dataset
+    from sysid.data.preprocess import process_trials
 
     kin, _ = process_trials(load_dataset(resolve_path(data["dataset"])).trials)
     for k in kin:

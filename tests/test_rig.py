@@ -24,13 +24,13 @@ import torch
 
 import sysid
 from sysid._cli import run_cli
-from sysid.dataset import MANIFEST_COLUMNS, MARKER_COLUMNS, ProfileSpec, load_dataset
-from sysid.friction import friction_law, friction_law_names
-from sysid.preprocess import align_trials, process_trials
-from sysid.rig import (RIG_LAW, V1_PROFILES, V2_FILM, V2_PROFILES, LowSpeedFriction, RigSettings, batch_profile, compare_with_plain,
+from sysid.data.dataset import MANIFEST_COLUMNS, MARKER_COLUMNS, ProfileSpec, load_dataset
+from sysid.model.friction import friction_law, friction_law_names
+from sysid.data.preprocess import align_trials, process_trials
+from sysid.synth.rig import (RIG_LAW, V1_PROFILES, V2_FILM, V2_PROFILES, LowSpeedFriction, RigSettings, batch_profile, compare_with_plain,
                        parse_profiles, run_rig, write_dataset)
-from sysid.rotor import RotorModel
-from sysid.simulator import simulate
+from sysid.model.rotor import RotorModel
+from sysid.solver.simulator import simulate
 
 REPO = Path(__file__).resolve().parents[1]
 BUNDLE = REPO / "datasets" / "virtual-rig-v1"
@@ -299,7 +299,7 @@ def _run(main, argv, capsys):
     (["--profiles", "v2", "--seed", "1", "--out", "{d}", "--lam", "fast"], "error: --lam must be a number, got 'fast'"),
 ])
 def test_rig_cli_bad_input(tmp_path, capsys, argv, message):
-    from sysid.rig import main
+    from sysid.synth.rig import main
 
     argv = [a.replace("{d}", str(tmp_path / "out")) for a in argv]
     code, out, err = _run(main, argv, capsys)
@@ -308,7 +308,7 @@ def test_rig_cli_bad_input(tmp_path, capsys, argv, message):
 
 
 def test_rig_cli_refuses_a_foreign_dataset(tmp_path, capsys):
-    from sysid.rig import main
+    from sysid.synth.rig import main
 
     (tmp_path / "lab").mkdir()
     (tmp_path / "lab" / "manifest.csv").write_text(",".join(MANIFEST_COLUMNS) + ",notes\na,A,x.csv,6000,poly,3,1,1,,,lab\n")

@@ -1,4 +1,4 @@
-"""Direct single shooting (:mod:`sysid.shooting`, ``python -m sysid.shoot``) and the reachable set.
+"""Direct single shooting (:mod:`sysid.control.shooting`, ``python -m sysid.shoot``) and the reachable set.
 
 Real behaviour, not stored outputs: a reachable target is hit within 0.5 rad/s and 1 ms and the
 command-line simulator reproduces the result from the printed knots; an unreachable target comes
@@ -19,9 +19,9 @@ import torch
 
 import sysid
 from sysid._cli import run_cli
-from sysid.reachable import reachable_set
+from sysid.control.reachable import reachable_set
 from sysid.shoot import main
-from sysid.shooting import (ShootingProblem, build_library, evaluate_knots, solve_shooting, step_library,
+from sysid.control.shooting import (ShootingProblem, build_library, evaluate_knots, solve_shooting, step_library,
                             time_shift, torch_threads)
 
 REPO = Path(__file__).resolve().parents[1]

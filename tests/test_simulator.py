@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from sysid import Knots, PolyDecay, RotorModel, SimpleModel, SimulationError, load_params
-from sysid.simulator import simulate
+from sysid.solver.simulator import simulate
 
 P = load_params()
 

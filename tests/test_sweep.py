@@ -1,4 +1,4 @@
-"""``(t_d, n)`` sweeps (:mod:`sysid.sweep`): PHYSICS.md's ranges, one batched call, the CLI contract."""
+"""``(t_d, n)`` sweeps (:mod:`sysid.control.sweep`): PHYSICS.md's ranges, one batched call, the CLI contract."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 import sysid
-import sysid.sweep as sweep_mod
+import sysid.control.sweep as sweep_mod
 from sysid._cli import run_cli
-from sysid.sweep import CSV_COLUMNS, main, sweep_poly
+from sysid.control.sweep import CSV_COLUMNS, main, sweep_poly
 
 REPO = Path(__file__).resolve().parents[1]
 TD = np.linspace(0.01, 0.2, 8)   # a modest grid over PHYSICS.md's sweep ranges (corners included)

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from learned.table_format import (
+from learned.deploy.table_format import (
     ProfileTable,
     max_abs_delta_for_1lsb,
     parse_header,

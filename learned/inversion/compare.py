@@ -1,0 +1,284 @@
+"""``python -m learned.compare_inverse``: the inverse model against the shooting solver (issue 7, part 3).
+
+Usage::
+
+    python -m learned.compare_inverse --checkpoint CKPT --grid W_LO W_HI NW T_LO T_HI NT --out RUN_DIR
+        [--per-target M] [--force] [--no-progress]
+
+For every target of the ``NW x NT`` grid (rad/s x s), on the model the checkpoint was trained for:
+
+* the inverse model's knots (one batched forward pass, timed over repeats) and their simulated outcome;
+* the shooting solver's knots from its own seeds (*cold*), and again warm-started from the inverse
+  model's knots (``ShootingProblem(initial_knots=..., library_first=False)``: the library seeds
+  are used only for the targets the warm start does not solve). The seed library is simulated once
+  before either solve and its time is reported apart, so both solves are timed alike (``warm_speedup``,
+  the criterion, is this batched ratio with the library cached);
+* per target, one at a time (``--per-target M`` targets spread over the grid, default 25; 0: none):
+  cold and warm solve times with the seed library cached, and again with the in-process library
+  cache cleared before every solve (what a fresh process, e.g. one ``python -m sysid.shoot`` call,
+  pays: the cold solve simulates the library, a warm start only where it fails). Medians and ratios
+  are reported in ``warm_start.per_target``; they are not criteria.
+
+The **reachable set** is the shooting solver's: the targets its cold solve reaches (within 0.5 rad/s
+and 1 ms, full stroke). Statistics of the inverse model's errors are over those targets (a target
+whose knots do not launch counts as an infinite error). The reachability head is scored against the
+same verdicts (accuracy, false positives/negatives, Brier score).
+
+Writes ``RUN_DIR/report.json`` (``targets``, ``inverse``, ``shooting``, ``warm_start``,
+``reachability``, ``timing``, ``criteria``), ``RUN_DIR/targets.csv`` (one row per target) and
+``RUN_DIR/errors.png`` (error maps side by side), atomically; ``RUN_DIR`` must not exist unless
+``--force``. The summary (with the ratios) is printed. Bad input exits 2 with one line.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from sysid import InputError
+from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_target_grid, run_cli
+from sysid.control import shooting as _shooting
+from sysid.control.shooting import ShootingProblem, build_library, torch_threads
+
+from learned.inversion.data import grid_targets
+from learned.inversion.network import InversePolicy, load_inverse
+
+__all__ = ["main", "build_parser", "compare", "CRITERIA"]
+
+PROG = "python -m learned.compare_inverse"
+
+#: issue 7's acceptance thresholds over the reachable targets
+CRITERIA = {"median_abs_domega_rad_s": 1.0, "median_abs_dt_s": 2e-3, "p95_abs_domega_rad_s": 3.0,
+            "p95_abs_dt_s": 5e-3, "inference_time_per_target_s": 1e-3, "warm_speedup": 2.0}
+
+
+def _stats(dw: np.ndarray, dt: np.ndarray) -> dict[str, Any]:
+    if dw.size == 0:
+        return {"n": 0}
+    return {"n": int(dw.size), "median_abs_domega_rad_s": float(np.median(dw)), "median_abs_dt_s": float(np.median(dt)),
+            "p95_abs_domega_rad_s": float(np.percentile(dw, 95)), "p95_abs_dt_s": float(np.percentile(dt, 95)),
+            "max_abs_domega_rad_s": float(np.max(dw)), "max_abs_dt_s": float(np.max(dt))}
+
+
+def _abs_err(omega, t, launched, targets) -> tuple[np.ndarray, np.ndarray]:
+    dw = np.where(launched, np.abs(omega - targets[:, 0]), np.inf)
+    dt = np.where(launched, np.abs(t - targets[:, 1]), np.inf)
+    return np.nan_to_num(dw, nan=np.inf), np.nan_to_num(dt, nan=np.inf)
+
+
+def per_target_times(policy: InversePolicy, targets: np.ndarray, knots: np.ndarray, picks: np.ndarray) -> dict[str, Any]:
+    """Cold and warm solve times of the targets ``picks``, one at a time, library cached and cleared.
+
+    Every solve is timed from the construction of its :class:`ShootingProblem` to its result. "fresh"
+    clears the in-process seed-library cache before each solve (the library is cached again after).
+    """
+    kw = dict(knot_dt=policy.knot_dt, horizon=(policy.n_knots - 1) * policy.knot_dt)
+    times: dict[str, list[float]] = {f"{m}_{c}": [] for c in ("cached", "fresh") for m in ("cold", "warm")}
+    conv = {k: 0 for k in times}
+    libs = {k: 0 for k in times}
+    for fresh in (False, True):
+        for i in picks:
+            for mode in ("cold", "warm"):
+                extra = {} if mode == "cold" else {"initial_knots": knots[i], "library_first": False}
+                if fresh:
+                    _shooting._LIBRARY_CACHE.clear()
+                else:
+                    build_library(policy.model, policy.params, policy.knot_dt, policy.n_knots)
+                t0 = time.perf_counter()
+                r = ShootingProblem(policy.model, policy.params, targets[i], **kw, **extra).solve()
+                key = f"{mode}_{'fresh' if fresh else 'cached'}"
+                times[key].append(time.perf_counter() - t0)
+                conv[key] += int(r.converged[0])
+                libs[key] += int(r.library_time_s > 0)
+    build_library(policy.model, policy.params, policy.knot_dt, policy.n_knots)
+    out: dict[str, Any] = {"n": int(len(picks)), "indices": [int(i) for i in picks]}
+    for k, v in times.items():
+        out[k] = {"median_s": float(np.median(v)), "mean_s": float(np.mean(v)), "max_s": float(np.max(v)),
+                  "converged": conv[k], "library_built": libs[k]}
+    for c in ("cached", "fresh"):
+        out[f"speedup_{c}"] = out[f"cold_{c}"]["median_s"] / max(out[f"warm_{c}"]["median_s"], 1e-12)
+    return out
+
+
+def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True, repeats: int = 20,
+            per_target: int = 25) -> dict[str, Any]:
+    """Inverse model vs shooting solver over ``targets`` ``(N, 2)`` (see the module notes)."""
+    N = targets.shape[0]
+    theta_k = float(policy.params.extensor.theta_k)
+    with torch_threads(1):
+        # inverse model: batched forward pass, best of `repeats`
+        policy.predict(targets)
+        t_inf = math.inf
+        for _ in range(int(repeats)):
+            t0 = time.perf_counter()
+            pred = policy.predict(targets)
+            t_inf = min(t_inf, time.perf_counter() - t0)
+        knots_inv = pred["knots_N"]
+        out = policy.simulate(knots_inv)
+        full = out["launched"] & (np.nan_to_num(out["theta_launch_rad"], nan=-1.0) >= theta_k - 1e-9)
+        dw_inv, dt_inv = _abs_err(out["omega_launch_rad_s"], out["t_launch_s"], full, targets)
+        # shooting: library first (timed apart), then cold and warm solves
+        prob = lambda **kw: ShootingProblem(policy.model, policy.params, targets, knot_dt=policy.knot_dt,  # noqa: E731
+                                            horizon=(policy.n_knots - 1) * policy.knot_dt, **kw)
+        t0 = time.perf_counter()
+        build_library(policy.model, policy.params, policy.knot_dt, policy.n_knots)
+        t_lib = time.perf_counter() - t0
+        cold = prob().solve(progress=progress)
+        warm = prob(initial_knots=knots_inv, library_first=False).solve(progress=progress)
+        picks = np.unique(np.linspace(0, N - 1, min(int(per_target), N)).round().astype(int)) if per_target > 0 else []
+        one = per_target_times(policy, targets, knots_inv, np.asarray(picks, dtype=int)) if len(picks) else None
+    reach = cold.converged
+    dw_sh, dt_sh = _abs_err(cold.omega, cold.t_launch, cold.admissible & cold.launched, targets)
+    dw_wm, dt_wm = _abs_err(warm.omega, warm.t_launch, warm.admissible & warm.launched, targets)
+    p = pred["p_reachable"]
+    pr = p >= 0.5
+    inv_stats = _stats(dw_inv[reach], dt_inv[reach])
+    per_target_inf = t_inf / N
+    per_target_cold = cold.wall_time_s / N
+    speedup = cold.wall_time_s / max(warm.wall_time_s, 1e-12)
+    report = {
+        "model": policy.kind, "model_hash": policy.model_hash(), "n_targets": N,
+        "n_reachable": int(reach.sum()),
+        "inverse": {**inv_stats, "launched_full_stroke": int(full[reach].sum()),
+                    "within_shooting_tolerance": int(((dw_inv <= 0.5) & (dt_inv <= 1e-3))[reach].sum())},
+        "shooting": {**_stats(dw_sh[reach], dt_sh[reach]), "converged": int(reach.sum()),
+                     "solve_time_s": cold.wall_time_s, "time_per_target_s": per_target_cold},
+        "warm_start": {"solve_time_s": warm.wall_time_s, "converged": int(warm.converged.sum()),
+                       "converged_on_reachable": int(warm.converged[reach].sum()),
+                       "speedup": speedup, "library_used": bool(warm.info.get("library_size", 0) > 0),
+                       "iterations_max": int(warm.iterations.max()), "cold_iterations_max": int(cold.iterations.max()),
+                       # sequential batched simulations of each solve (its wall time), the final re-simulation apart
+                       "calls": {m: {k: r.info[f"n_{k}_calls"] for k in ("jacobian", "trial")} | {"passes": r.info["n_passes"]}
+                                 for m, r in (("cold", cold), ("warm", warm))},
+                       **{f"warm_{k}": v for k, v in _stats(dw_wm[reach], dt_wm[reach]).items()}},
+        "reachability": {"accuracy": float(np.mean(pr == reach)), "false_positives": int(np.sum(pr & ~reach)),
+                         "false_negatives": int(np.sum(~pr & reach)),
+                         "brier": float(np.mean((p - reach.astype(float)) ** 2))},
+        "timing": {"inference_batch_s": t_inf, "inference_time_per_target_s": per_target_inf,
+                   "shooting_time_per_target_s": per_target_cold, "library_time_s": t_lib,
+                   "ratio_shooting_over_inference": per_target_cold / max(per_target_inf, 1e-12)},
+    }
+    crit = {}
+    for key in ("median_abs_domega_rad_s", "median_abs_dt_s", "p95_abs_domega_rad_s", "p95_abs_dt_s"):
+        v = inv_stats.get(key, math.inf)
+        crit[key] = {"value": v, "limit": CRITERIA[key], "pass": bool(v <= CRITERIA[key])}
+    crit["inference_time_per_target_s"] = {"value": per_target_inf, "limit": CRITERIA["inference_time_per_target_s"],
+                                           "pass": bool(per_target_inf <= CRITERIA["inference_time_per_target_s"])}
+    crit["warm_speedup"] = {"value": speedup, "limit": CRITERIA["warm_speedup"], "pass": bool(speedup >= CRITERIA["warm_speedup"])}
+    report["criteria"] = crit
+    if one is not None:
+        report["warm_start"]["per_target"] = one
+    rows = []
+    for i in range(N):
+        rows.append({"omega_target_rad_s": targets[i, 0], "t_target_s": targets[i, 1], "reachable": bool(reach[i]),
+                     "p_reachable": float(p[i]), "inverse_omega_rad_s": float(out["omega_launch_rad_s"][i]),
+                     "inverse_t_s": float(out["t_launch_s"][i]), "inverse_abs_domega_rad_s": float(dw_inv[i]),
+                     "inverse_abs_dt_s": float(dt_inv[i]), "shooting_omega_rad_s": float(cold.omega[i]),
+                     "shooting_t_s": float(cold.t_launch[i]), "shooting_abs_domega_rad_s": float(dw_sh[i]),
+                     "shooting_abs_dt_s": float(dt_sh[i]), "warm_converged": bool(warm.converged[i])})
+    report["targets"] = rows
+    return report
+
+
+def targets_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return buf.getvalue()
+
+
+def errors_figure(report: dict, shape: tuple[int, int], extent: tuple[float, float, float, float]):
+    """Error maps (|d omega|, |d t|) of the inverse model and the shooting solver, side by side."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    nt, nw = shape
+    rows = report["targets"]
+    fig = Figure(figsize=(11, 8), dpi=100)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2, sharex=True, sharey=True)
+    reach = np.array([r["reachable"] for r in rows]).reshape(nt, nw)
+    for j, (src, name) in enumerate((("inverse", "inverse model"), ("shooting", "shooting solver"))):
+        for i, (key, unit, scale, vmax) in enumerate((("abs_domega_rad_s", "|Δω| [rad/s]", 1.0, 3.0),
+                                                        ("abs_dt_s", "|Δt| [ms]", 1e3, 5.0))):
+            v = np.array([r[f"{src}_{key}"] for r in rows]).reshape(nt, nw) * scale
+            v = np.where(reach, np.minimum(v, 10 * vmax), np.nan)
+            ax = axes[i, j]
+            im = ax.imshow(v, origin="lower", aspect="auto", extent=extent, vmin=0, vmax=vmax, cmap="viridis")
+            fig.colorbar(im, ax=ax, label=unit)
+            ax.set_title(f"{name}: {unit} (white: unreachable)", fontsize=10)
+            if i == 1:
+                ax.set_xlabel("target launch rate ω* [rad/s]")
+            if j == 0:
+                ax.set_ylabel("target launch time t* [s]")
+    fig.suptitle(f"inverse ({report['model']}) vs shooting over {report['n_reachable']} reachable targets")
+    fig.tight_layout()
+    return fig
+
+
+def build_parser() -> ArgumentParser:
+    ap = ArgumentParser(prog=PROG, description="Compare the inverse model's knots with the shooting solver's.")
+    ap.add_argument("--checkpoint", required=True, metavar="CKPT", help="checkpoint of python -m learned.train_inverse")
+    ap.add_argument("--grid", nargs=6, required=True, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
+                    help="NW target rates in [W_LO, W_HI] rad/s times NT launch times in [T_LO, T_HI] s")
+    ap.add_argument("--out", required=True, metavar="RUN_DIR", help="output folder (created; see --force)")
+    ap.add_argument("--per-target", type=int, default=25, metavar="M",
+                    help="also time M targets one at a time, cold vs warm, library cached and cleared (0: skip)")
+    ap.add_argument("--force", action="store_true", help="write into an existing RUN_DIR")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return ap
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    W, T = parse_target_grid(args.grid, max_targets=10_000, max_count=100)
+    w_lo, w_hi, nw, t_lo, t_hi, nt = W[0], W[-1], len(W), T[0], T[-1], len(T)
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise InputError(f"--out: {out} exists (use --force to write into it)")
+    policy = load_inverse(args.checkpoint)
+    targets = grid_targets((w_lo, w_hi, t_lo, t_hi), nw, nt)
+    if args.per_target < 0:
+        raise InputError(f"--per-target must be >= 0, got {args.per_target}")
+    report = compare(policy, targets, progress=not args.no_progress, per_target=args.per_target)
+    report["grid"] = {"omega_rad_s": [w_lo, w_hi, nw], "t_launch_s": [t_lo, t_hi, nt]}
+    report["checkpoint"] = str(args.checkpoint)
+    fig = errors_figure(report, (nt, nw), (w_lo, w_hi, t_lo, t_hi))
+    with AtomicOutputs() as files:
+        files.stage(out / "report.json", lambda p: p.write_text(json.dumps(json_ready(report), indent=1, sort_keys=True) + "\n"))
+        files.stage(out / "targets.csv", lambda p: p.write_text(targets_csv(report["targets"])))
+        files.stage(out / "errors.png", lambda p: fig.savefig(p, format="png"))
+    inv, tm, ws = report["inverse"], report["timing"], report["warm_start"]
+    print(f"{report['n_reachable']} of {report['n_targets']} targets reachable (shooting, cold)")
+    if inv.get("n"):
+        print(f"inverse model: median |dω| {inv['median_abs_domega_rad_s']:.3f} rad/s, |dt| {1e3 * inv['median_abs_dt_s']:.2f} ms; "
+              f"p95 {inv['p95_abs_domega_rad_s']:.3f} rad/s, {1e3 * inv['p95_abs_dt_s']:.2f} ms")
+    print(f"inference {1e3 * tm['inference_time_per_target_s']:.4f} ms per target (batched) vs shooting "
+          f"{1e3 * tm['shooting_time_per_target_s']:.1f} ms: ratio {tm['ratio_shooting_over_inference']:.0f}x")
+    print(f"warm-started shooting {ws['solve_time_s']:.1f} s vs cold {report['shooting']['solve_time_s']:.1f} s: "
+          f"{ws['speedup']:.2f}x faster (batched, library cached: the criterion)")
+    pt = ws.get("per_target")
+    if pt:
+        for c, what in (("cached", "library cached"), ("fresh", "library cache cleared before each solve")):
+            print(f"one at a time ({pt['n']} targets, {what}): median warm {pt[f'warm_{c}']['median_s']:.2f} s "
+                  f"vs cold {pt[f'cold_{c}']['median_s']:.2f} s: {pt[f'speedup_{c}']:.2f}x faster")
+    ra = report["reachability"]
+    print(f"reachability head: accuracy {ra['accuracy']:.3f}, {ra['false_positives']} false positives, "
+          f"{ra['false_negatives']} false negatives, Brier {ra['brier']:.3f}")
+    failed = [k for k, c in report["criteria"].items() if not c["pass"]]
+    print("criteria: " + ("all met" if not failed else "NOT met: " + ", ".join(failed)))
+    print(f"wrote {out / 'report.json'}, {out / 'targets.csv'}, {out / 'errors.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    run_cli(main)

@@ -1,0 +1,226 @@
+"""The inverse model: a launch target ``(omega*, t*)`` straight to force knots (issue 7, part 1).
+
+Two small networks act on the normalised target ``z = 2 (y - y_lo) / (y_hi - y_lo) - 1`` over the
+box ``omega in [omega_lo, omega_hi]`` [rad/s], ``t in [t_lo, t_hi]`` [s] (inputs outside the box
+extrapolate; the reachability head then says no):
+
+* :class:`InverseNet`: ``K`` knots (5 ms apart, the shooting solver's horizon: 41 knots over 0.2 s)
+  ``u = m + h tanh(MLP(z))`` with ``m, h`` the midpoint and half-width of the actuator box
+  ``[lo, hi]`` (``[-f_max, f_max]`` for the rotordynamics model). ``|tanh| <= 1`` in floating
+  point, so ``lo <= u <= hi`` holds by construction, for any weights and any input.
+* :class:`ReachNet`: the logit of "the shooting solver reaches this target" (full stroke, within
+  its tolerances), trained on the solver's own verdicts (:mod:`learned.inversion.data`).
+
+:class:`InversePolicy` is the trained pair with the model it was trained for (the rotordynamics
+physics, or the hybrid physics + residual network), read from a checkpoint by
+:func:`load_inverse` (``torch.load(weights_only=True)``; the checkpoint is self-contained: the
+parameter set and the residual network's weights are stored in it, not referenced by path).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from sysid import InputError
+from sysid.model.hybrid import AbstractHybridModel
+from sysid.model.params import CatapultParams
+from sysid.model.profiles import Knots
+from sysid.model.rotor import RotorModel
+from sysid.solver.simulator import simulate
+
+from learned._lightning import read_checkpoint
+from learned.residual.network import HybridRotorModel, ResidualNet
+
+__all__ = ["InverseNet", "ReachNet", "InversePolicy", "load_inverse", "make_model", "normalise_targets",
+           "DEFAULT_BOX"]
+
+#: default target box ``(omega_lo, omega_hi, t_lo, t_hi)`` [rad/s, s]: around the rotordynamics
+#: model's full-stroke reachable set (79.8-99.0 rad/s) up to the 0.2 s knot horizon
+DEFAULT_BOX = (76.0, 104.0, 0.04, 0.2)
+
+
+def normalise_targets(targets: torch.Tensor, box: Sequence[float]) -> torch.Tensor:
+    """``(B, 2)`` targets ``(omega [rad/s], t [s])`` mapped to ``[-1, 1]^2`` over ``box``."""
+    w_lo, w_hi, t_lo, t_hi = (float(v) for v in box)
+    lo = torch.tensor([w_lo, t_lo], dtype=targets.dtype, device=targets.device)
+    span = torch.tensor([w_hi - w_lo, t_hi - t_lo], dtype=targets.dtype, device=targets.device)
+    return 2.0 * (targets - lo) / span - 1.0
+
+
+def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    width = n_in
+    for h in hidden:
+        layers += [nn.Linear(width, int(h)), nn.SiLU()]
+        width = int(h)
+    layers.append(nn.Linear(width, n_out))
+    return nn.Sequential(*layers)
+
+
+def _check_box(box: Sequence[float]) -> tuple[float, float, float, float]:
+    b = tuple(float(v) for v in box)
+    if len(b) != 4 or not all(math.isfinite(v) for v in b) or not (b[0] < b[1] and 0 <= b[2] < b[3]):
+        raise ValueError(f"target box must be (omega_lo < omega_hi, 0 <= t_lo < t_hi), got {box!r}")
+    return b   # type: ignore[return-value]
+
+
+class InverseNet(nn.Module):
+    """Target ``(omega*, t*)`` → ``K`` force knots [N] within ``[lo, hi]`` by construction.
+
+    Parameters
+    ----------
+    n_knots : int
+        ``K`` (41: 0.2 s at 5 ms).
+    lo, hi : float
+        Actuator box [N] (``-f_max, f_max``).
+    box : 4 floats
+        Target normalisation box ``(omega_lo, omega_hi, t_lo, t_hi)`` [rad/s, s].
+    hidden : sequence of int
+        Hidden widths (SiLU).
+    """
+
+    def __init__(self, n_knots: int = 41, lo: float = -3.0, hi: float = 3.0, box: Sequence[float] = DEFAULT_BOX,
+                 hidden: Sequence[int] = (64, 64, 64)):
+        super().__init__()
+        if int(n_knots) < 2:
+            raise ValueError(f"InverseNet: n_knots must be >= 2, got {n_knots!r}")
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(f"InverseNet: need lo < hi, got [{lo}, {hi}]")
+        self.box = _check_box(box)
+        self.n_knots, self.lo, self.hi = int(n_knots), float(lo), float(hi)
+        self.mlp = _mlp(2, hidden, self.n_knots)
+
+    def forward(self, targets: torch.Tensor) -> torch.Tensor:
+        z = normalise_targets(targets, self.box).to(self.mlp[0].weight.dtype)
+        mid, half = 0.5 * (self.hi + self.lo), 0.5 * (self.hi - self.lo)
+        return (mid + half * torch.tanh(self.mlp(z))).to(targets.dtype)
+
+
+class ReachNet(nn.Module):
+    """Target ``(omega*, t*)`` → logit of "reachable by the shooting solver" (full stroke)."""
+
+    def __init__(self, box: Sequence[float] = DEFAULT_BOX, hidden: Sequence[int] = (32, 32)):
+        super().__init__()
+        self.box = _check_box(box)
+        self.mlp = _mlp(2, hidden, 1)
+
+    def forward(self, targets: torch.Tensor) -> torch.Tensor:
+        z = normalise_targets(targets, self.box).to(self.mlp[0].weight.dtype)
+        return self.mlp(z).squeeze(-1).to(targets.dtype)
+
+
+def make_model(residual: ResidualNet | None) -> AbstractHybridModel:
+    """The model the inverse is trained for: rotordynamics physics, or physics + residual network."""
+    if residual is None:
+        return RotorModel()
+    for q in residual.parameters():
+        q.requires_grad_(False)
+    return HybridRotorModel(residual)
+
+
+class InversePolicy:
+    """A trained inverse model and the model it was trained for (what :func:`load_inverse` returns).
+
+    Attributes
+    ----------
+    net : InverseNet
+    reach : ReachNet
+    model : AbstractHybridModel
+        :class:`~sysid.model.rotor.RotorModel` or :class:`~learned.residual.network.HybridRotorModel`.
+    params : CatapultParams
+    knot_dt : float
+        Knot interval [s].
+    n_knots : int
+    f_max : float
+        Actuator force limit [N].
+    kind : str
+        ``"physics"`` or ``"hybrid"``.
+    info : dict
+        Training metadata of the checkpoint (box, physics source, epoch).
+    """
+
+    def __init__(self, net: InverseNet, reach: ReachNet, model: AbstractHybridModel, params: CatapultParams,
+                 knot_dt: float, info: dict | None = None, digest: str = ""):
+        self.net, self.reach, self.model, self.params = net.eval(), reach.eval(), model, params
+        self.knot_dt = float(knot_dt)
+        self.n_knots = net.n_knots
+        self.f_max = float(params.actuator.f_max)
+        self.kind = "hybrid" if isinstance(model, HybridRotorModel) and model.net is not None else "physics"
+        self.info = dict(info or {})
+        self._digest = digest
+
+    def model_hash(self) -> str:
+        """16 hex digits identifying the weights and the parameter set."""
+        return self._digest[:16]
+
+    @torch.no_grad()
+    def predict(self, targets: Any) -> dict[str, np.ndarray]:
+        """Knots and reachability for targets ``(N, 2)`` = ``(omega [rad/s], t_launch [s])``.
+
+        Returns ``{"knots_N": (N, K), "p_reachable": (N,)}`` (numpy, float64); the knots lie in
+        ``[-f_max, f_max]`` by construction. ``p_reachable`` is 0 outside the training box (the
+        reachability head has seen no label there).
+        """
+        tg = torch.as_tensor(np.asarray(targets, dtype=float), dtype=torch.float64).reshape(-1, 2)
+        if not torch.isfinite(tg).all():
+            raise InputError("inverse: targets must be finite numbers")
+        knots = self.net(tg).clamp(-self.f_max, self.f_max)     # a no-op by construction; kept as a guard
+        # outside the target box the head was never trained: no claim of reachability there
+        w_lo, w_hi, t_lo, t_hi = self.reach.box
+        inside = (tg[:, 0] >= w_lo) & (tg[:, 0] <= w_hi) & (tg[:, 1] >= t_lo) & (tg[:, 1] <= t_hi)
+        p = torch.sigmoid(self.reach(tg)) * inside
+        return {"knots_N": knots.numpy(), "p_reachable": p.numpy()}
+
+    @torch.no_grad()
+    def simulate(self, knots: Any, *, dt: float = 1e-3, t_end: float = 0.5) -> dict[str, np.ndarray]:
+        """Launch outcome of knot vectors ``(N, K)`` with the model this policy was trained for."""
+        k = torch.as_tensor(np.asarray(knots, dtype=float), dtype=torch.float64).reshape(-1, self.n_knots)
+        r = simulate(self.model, self.params, Knots(k, self.knot_dt), dt=dt, t_end=t_end, throw=False)
+        return {"launched": r.launched.numpy(), "omega_launch_rad_s": r.omega_launch.numpy(),
+                "t_launch_s": r.t_launch.numpy(), "theta_launch_rad": r.theta_launch.numpy(),
+                "min_tension_N": r.min_tension.numpy(), "peak_tension_N": r.peak_tension.numpy()}
+
+
+def _sub_state(state: dict, prefix: str) -> dict:
+    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+
+
+def load_inverse(path: str | Path) -> InversePolicy:
+    """Read a checkpoint of :class:`learned.inversion.system.InverseSystem` (``weights_only=True``).
+
+    Raises :class:`~sysid.InputError` (one line naming the file) when it is missing, unreadable, or
+    not an inverse-model checkpoint.
+    """
+    p = Path(path)
+    ck = read_checkpoint(p)
+    hp, state = ck["hyper_parameters"], ck["state_dict"]
+    if "physics_params" not in hp or "n_knots" not in hp:
+        raise InputError(f"--checkpoint: {path} is not a checkpoint of the inverse model (learned.train_inverse)")
+    try:
+        params = CatapultParams.from_dict(hp["physics_params"], source=str(path))
+        box = tuple(hp["box"])
+        lo, hi = (float(v) for v in hp["bounds"])
+        net = InverseNet(int(hp["n_knots"]), lo, hi, box, tuple(hp["hidden"])).double()
+        net.load_state_dict(_sub_state(state, "net."))
+        reach = ReachNet(box, tuple(hp["reach_hidden"])).double()
+        reach.load_state_dict(_sub_state(state, "reach."))
+        residual = None
+        if hp.get("residual_config"):
+            residual = ResidualNet(**hp["residual_config"]).double()
+            residual.load_state_dict(_sub_state(state, "residual."))
+            residual.eval()
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"--checkpoint: {path}: does not match an inverse model ({first[:200]})") from None
+    h = hashlib.sha256(p.read_bytes())
+    info = {"box": list(box), "physics": hp.get("physics"), "hybrid": hp.get("hybrid"),
+            "epoch": ck.get("epoch"), "global_step": ck.get("global_step")}
+    return InversePolicy(net, reach, make_model(residual), params, float(hp["knot_dt"]), info, h.hexdigest())

@@ -1,0 +1,1 @@
+"""The resumable pipeline from a dataset to the firmware, and its report."""

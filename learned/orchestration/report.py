@@ -1,0 +1,300 @@
+"""``RUN_DIR/report.json`` and a self-contained ``RUN_DIR/report.html`` of a pipeline run (issue 9).
+
+The HTML embeds its figures as base64 PNG: dataset summary, fitted parameters with 95 %
+intervals, model-error regimes, training curves (the CSV logs of ``residual/`` and ``inverse*/``),
+the reachable set with the export grid, the table's coverage and the closed-loop results. Every
+figure is drawn from the stage folders' files; a missing piece (a skipped stage) becomes a note.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping, Optional, Sequence
+
+from sysid._cli import AtomicOutputs, json_ready
+
+__all__ = ["write_report", "build_report"]
+
+
+def _read_json(p: Path) -> Optional[dict]:
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _png(fig) -> str:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _fig_dataset(summary: dict) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    prof = summary.get("profiles", [])
+    ids = [p["profile_id"] for p in prof]
+    w = [p["omega_launch_mean_rad_s"] if p["omega_launch_mean_rad_s"] is not None else 0.0 for p in prof]
+    ax.bar(ids, w, color=["C0" if p["n_launched"] else "C3" for p in prof])
+    ax.axhline(80.0, color="k", ls=":", lw=0.8)
+    ax.set_ylabel("mean launch rate [rad/s]")
+    ax.set_title(f"dataset: {summary.get('n_trials')} trials, {summary.get('n_profiles')} profiles "
+                 f"(red: none launched)")
+    ax.tick_params(axis="x", rotation=90)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _fig_params(fit: dict) -> str:
+    plt = _plt()
+    est = fit.get("estimates") or {}
+    fig, ax = plt.subplots(figsize=(7, 0.5 + 0.6 * max(1, len(est))))
+    for i, (name, v) in enumerate(est.items()):
+        val = v.get("value")
+        lo, hi = (v.get("ci95") or [None, None])[:2] if isinstance(v.get("ci95"), (list, tuple)) else (None, None)
+        start = v.get("start")
+        if val is None:
+            continue
+        ref = start if start else val
+        ax.plot([val / ref], [i], "o", color="C0")
+        if lo is not None and hi is not None:
+            ax.plot([lo / ref, hi / ref], [i, i], "-", color="C0")
+    ax.set_yticks(range(len(est)))
+    ax.set_yticklabels(list(est))
+    ax.axvline(1.0, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("estimate / start value (95 % interval)")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _fig_regimes(ev: dict) -> Optional[str]:
+    rows = ev.get("profiles") if isinstance(ev, dict) else None
+    if not rows:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for k, (metric, lab) in enumerate((("max_angle_error_rad", "angle error [rad]"),
+                                       ("max_omega_error_rad_s", "rate error [rad/s]"))):
+        for model, mk in (("physics", "o"), ("hybrid", "s")):
+            xs, ys = [], []
+            for r in rows:
+                m = r.get(model) or {}
+                x = r.get("omega_launch_rad_s", r.get("launch_omega_rad_s"))
+                if isinstance(m, dict) and m.get(metric) is not None and x is not None:
+                    xs.append(x)
+                    ys.append(m[metric])
+            axes[k].semilogy(xs, ys, mk, mfc="none", label=model)
+        axes[k].axvline(80.0, color="k", ls=":", lw=0.8)
+        axes[k].set_xlabel("recorded launch rate [rad/s]")
+        axes[k].set_ylabel(lab)
+        axes[k].legend()
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _fig_curves(run_dir: Path, stages: Sequence[str]) -> Optional[str]:
+    import pandas as pd
+
+    found = []
+    for st in stages:
+        for p in sorted((run_dir / st).rglob("metrics.csv")):
+            try:
+                found.append((st, pd.read_csv(p)))
+            except (OSError, ValueError):
+                pass
+    if not found:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(found), figsize=(4.5 * len(found), 3.4), squeeze=False)
+    for ax, (st, df) in zip(axes[0], found):
+        for col in df.columns:
+            if "loss" in col and "step" not in col:
+                d = df[["epoch", col]].dropna() if "epoch" in df else df[[col]].dropna()
+                if len(d):
+                    ax.plot(d["epoch"] if "epoch" in d else range(len(d)), d[col], ".-", label=col)
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.set_title(st)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _fig_reachable(run_dir: Path, tables: Mapping[str, dict]) -> Optional[str]:
+    import pandas as pd
+
+    p = run_dir / "reachable" / "reachable.csv"
+    grid = _read_json(run_dir / "reachable" / "grid.json")
+    if not p.is_file():
+        return None
+    df = pd.read_csv(p)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.fill_between(1e3 * df["t_s"], df["omega_min_rad_s"], df["omega_max_rad_s"], color="C0", alpha=0.2,
+                    label="reachable (fitted model)")
+    if grid:
+        tg = grid.get("targets", [])
+        ax.plot([1e3 * t["t_launch_s"] for t in tg], [t["omega_rad_s"] for t in tg], "k+", ms=4, label="grid")
+    for (name, table), mk in zip(tables.items(), ("o", "s")):
+        pr = table.get("profiles", [])
+        ax.plot([1e3 * r["target_t_launch_s"] for r in pr], [r["target_omega_rad_s"] for r in pr], mk, mfc="none",
+                label=f"table: {name} ({len(pr)})")
+        lo = table.get("left_out", [])
+        pts = [(x.get("target_t_launch_s"), x.get("target_omega_rad_s")) for x in lo if isinstance(x, dict)]
+        pts = [(a, b) for a, b in pts if a is not None and b is not None]
+        if pts:
+            ax.plot([1e3 * a for a, _ in pts], [b for _, b in pts], "x", color="C3", label=f"left out: {name}")
+    ax.set_xlabel("launch time [ms]")
+    ax.set_ylabel("launch rate [rad/s]")
+    ax.legend(fontsize=7)
+    ax.set_title("reachable set and the table's coverage")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _fig_closed_loop(cl: dict) -> Optional[str]:
+    per = cl.get("targets") if isinstance(cl, dict) else None
+    if not per:
+        return None
+    from learned.deploy.closed_loop import closed_loop_figure
+
+    return _png(closed_loop_figure(per))
+
+
+def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, dataset: Path, config: Path,
+                 total_wall_s: float) -> dict:
+    """``report.json``'s content from the stage folders."""
+    run_dir = Path(run_dir)
+    rep: dict[str, Any] = {"dataset": str(dataset), "config": str(config), "settings": dict(settings),
+                           "total_wall_s": total_wall_s,
+                           "stages": [{"name": r.name, "status": r.status, "wall_time_s": r.wall_time_s,
+                                       "input_hash": r.record.get("input_hash"), "summary": r.record.get("summary")}
+                                      for r in results]}
+    rep["data"] = _read_json(run_dir / "data" / "summary.json")
+    if rep["data"]:
+        rep["data"] = {k: v for k, v in rep["data"].items() if k != "trials"}
+    fit = _read_json(run_dir / "fit" / "report.json") or {}
+    rep["fit"] = {k: fit.get(k) for k in ("converged", "cost", "estimates", "regime")} if fit else None
+    ev = _read_json(run_dir / "residual" / "evaluate" / "report.json") or {}
+    rep["residual"] = {"result": _read_json(run_dir / "residual" / "result.json"), "regimes": ev.get("regimes")}
+    rep["inverse"] = {st: _read_json(run_dir / st / "result.json") for st in ("inverse", "inverse_physics")}
+    rep["reachable"] = _read_json(run_dir / "reachable" / "summary.json")
+    if rep["reachable"]:
+        rep["reachable"] = {k: v for k, v in rep["reachable"].items() if k != "boundary"}
+    tables = {}
+    for name, st in (("hybrid", "export"), ("physics", "export_physics")):
+        t = _read_json(run_dir / st / "profiles.json")
+        if t:
+            tables[name] = t
+    rep["export"] = {n: {"n_profiles": len(t.get("profiles", [])), "n_left_out": len(t.get("left_out", [])),
+                         "model_hash": t.get("model_hash")} for n, t in tables.items()}
+    fw = next((r.record.get("summary") for r in results if r.name == "firmware"), None)
+    rep["firmware"] = fw
+    cl = _read_json(run_dir / "closed_loop" / "closed_loop.json") or {}
+    rep["closed_loop"] = cl.get("closed_loop") if cl else None
+    if cl.get("skipped"):
+        rep["closed_loop_note"] = cl.get("note")
+    rep["_figures_src"] = {"data": rep["data"], "fit": fit, "ev": ev, "tables": tables, "cl": cl}
+    return rep
+
+
+def _table(rows: Sequence[Sequence[Any]], head: Sequence[str]) -> str:
+    def cell(v):
+        if isinstance(v, float):
+            return f"{v:.4g}" if math.isfinite(v) else "—"
+        return html.escape("—" if v is None else str(v))
+    out = ["<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"]
+    out += ["<tr>" + "".join(f"<td>{cell(v)}</td>" for v in r) + "</tr>" for r in rows]
+    return "\n".join(out) + "</table>"
+
+
+def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
+    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>catapult pipeline report</title>",
+             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
+             "td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}</style></head><body>",
+             f"<h1>Pipeline report</h1><p>dataset <code>{html.escape(rep['dataset'])}</code>, config "
+             f"<code>{html.escape(rep['config'])}</code>, total {rep['total_wall_s']:.1f} s</p>",
+             "<h2>Stages</h2>",
+             _table([(s["name"], s["status"], s["wall_time_s"], (s["input_hash"] or "")[:12]) for s in rep["stages"]],
+                    ["stage", "status", "wall time [s]", "input hash"])]
+
+    def fig(key, title):
+        parts.append(f"<h2>{html.escape(title)}</h2>")
+        if figs.get(key):
+            parts.append(f"<img alt='{key}' src='data:image/png;base64,{figs[key]}'>")
+        else:
+            parts.append("<p><i>not available (stage skipped or produced no data)</i></p>")
+
+    fig("dataset", "Dataset")
+    fit = rep.get("fit") or {}
+    fig("params", "Fitted parameters (95 % intervals)")
+    if fit.get("estimates"):
+        parts.append(_table([(n, v.get("value"), *(v.get("ci95") or [None, None])[:2]) for n, v in fit["estimates"].items()],
+                            ["parameter", "estimate", "95 % lo", "95 % hi"]))
+    if fit.get("regime"):
+        parts.append(f"<p>regime: {html.escape(str((fit['regime'] or {}).get('summary', '')))}</p>")
+    fig("regimes", "Model error by regime (residual evaluation)")
+    fig("curves", "Training curves")
+    fig("reachable", "Reachable set and table coverage")
+    fig("closed_loop", "Closed loop on the virtual rig")
+    cl = rep.get("closed_loop")
+    if cl:
+        rows = []
+        for name, s in cl.items():
+            for part in ("all", "low", "high"):
+                m = s.get(part) or {}
+                rows.append((name, part, m.get("n_targets"), m.get("median_abs_domega_rad_s"), m.get("p95_abs_domega_rad_s"),
+                             m.get("median_abs_dt_s"), m.get("p95_abs_dt_s")))
+        parts.append(_table(rows, ["pipeline", "targets", "n", "median |dω| [rad/s]", "p95 |dω|", "median |dt| [s]",
+                                   "p95 |dt|"]))
+    elif rep.get("closed_loop_note"):
+        parts.append(f"<p>{html.escape(rep['closed_loop_note'])}</p>")
+    fw = rep.get("firmware")
+    parts.append("<h2>Firmware</h2><pre>" + html.escape(json.dumps(json_ready(fw), indent=1)) + "</pre>")
+    parts.append("</body></html>\n")
+    return "\n".join(parts)
+
+
+def write_report(run_dir, results, *, settings, dataset, config, total_wall_s) -> None:
+    """Write ``report.json`` and ``report.html`` into ``run_dir`` (atomically)."""
+    run_dir = Path(run_dir)
+    rep = build_report(run_dir, results, settings=settings, dataset=dataset, config=config, total_wall_s=total_wall_s)
+    src = rep.pop("_figures_src")
+    figs: dict[str, Optional[str]] = {}
+
+    def safe(key, fn, *a):
+        try:
+            figs[key] = fn(*a)
+        except Exception as exc:  # a figure must never sink the report; say why instead
+            figs[key] = None
+            rep.setdefault("figure_errors", {})[key] = f"{type(exc).__name__}: {exc}"
+    if src["data"]:
+        safe("dataset", _fig_dataset, src["data"])
+    if src["fit"]:
+        safe("params", _fig_params, src["fit"])
+    safe("regimes", _fig_regimes, src["ev"])
+    safe("curves", _fig_curves, run_dir, ["residual", "inverse", "inverse_physics"])
+    safe("reachable", _fig_reachable, run_dir, src["tables"])
+    safe("closed_loop", _fig_closed_loop, src["cl"])
+    text = json.dumps(json_ready(rep), indent=1, allow_nan=False) + "\n"
+    page = _html(rep, figs)
+    with AtomicOutputs() as ao:
+        ao.stage(run_dir / "report.json", lambda p: p.write_text(text), "report.json")
+        ao.stage(run_dir / "report.html", lambda p: p.write_text(page), "report.html")

@@ -1,0 +1,1 @@
+"""The residual network: the hybrid (physics + network) model, its data, training system and evaluation."""

@@ -1,0 +1,1 @@
+"""Launch control: polynomial sweeps, direct single shooting and the reachable set."""

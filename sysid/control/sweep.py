@@ -1,0 +1,378 @@
+"""Sweeps of the polynomial force decay over ``(t_d, n)``: the paper's Fig. 4 (a/b, d/e).
+
+A sweep simulates the eq. 7 command ``f0 (1 - (t/t_d)^n)`` (``f0 = F_bal`` for the simple
+model, ``f_max`` for the rotordynamics model, by default) on a rectangular grid of decay
+times ``t_d`` [s] and exponents ``n`` in ONE batched call of :func:`sysid.solver.simulator.simulate`
+(grids larger than ``chunk`` rows are split into batches of that size, with a progress bar),
+and reports the launch time and launch rate of every grid point and their ranges.
+
+Library: :func:`sweep_poly` -> :class:`SweepResult` (``.summary()``, ``.csv_text()``),
+:func:`sweep_figure`. Command line (a thin layer over these)::
+
+    python -m sysid.sweep [--config configs/catapult.yaml] --model {simple,rotor}
+        [--td-range LO HI] [--n-range LO HI] [--grid NT NN] [--f0 F] [--set key=value ...]
+        --out DIR
+
+writes ``DIR/sweep.csv`` (columns ``t_d_s, n, launched, t_launch_s, omega_launch_rad_s``;
+empty launch fields where the leg did not launch), ``DIR/sweep.png`` (heat maps of launch time
+and launch rate over ``t_d`` and ``n``) and ``DIR/summary.json`` (the ranges), atomically.
+Bad input exits with status 2 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+import torch
+
+from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
+from sysid._errors import InputError
+from sysid.model.hybrid import AbstractHybridModel
+from sysid.model.params import CatapultParams, default_config_path
+from sysid.model.profiles import PolyDecay
+from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
+
+__all__ = ["SweepResult", "sweep_poly", "sweep_figure", "main", "build_parser",
+           "DEFAULT_TD_RANGE", "DEFAULT_N_RANGE", "DEFAULT_GRID", "CSV_COLUMNS", "MAX_POINTS"]
+
+DEFAULT_TD_RANGE = (0.01, 0.2)   # s, the paper's Fig. 4 range (shared/PHYSICS.md, "Reference values")
+DEFAULT_N_RANGE = (0.5, 8.0)     # exponent range
+DEFAULT_GRID = (20, 16)          # (NT, NN) grid points
+MAX_POINTS = 1_000_000           # NT * NN limit of the command line
+DEFAULT_CHUNK = 8192             # rows per simulate() call (one call for every grid up to this size)
+CSV_COLUMNS = ("t_d_s", "n", "launched", "t_launch_s", "omega_launch_rad_s")
+PROG = "python -m sysid.sweep"
+
+
+@dataclass
+class SweepResult:
+    """Outcome of a ``(t_d, n)`` sweep on an ``NT x NN`` grid.
+
+    Attributes
+    ----------
+    model : str
+        ``"simple"`` or ``"rotor"``.
+    t_d : numpy.ndarray, shape ``(NT,)``
+        Decay times [s].
+    n : numpy.ndarray, shape ``(NN,)``
+        Exponents [-].
+    f0 : float
+        Initial command [N].
+    launched : numpy.ndarray of bool, shape ``(NT, NN)``
+        The leg launched before the simulation horizon.
+    t_launch, omega_launch, theta_launch : numpy.ndarray, shape ``(NT, NN)``
+        Launch time [s], launch rate [rad/s], launch angle [rad] (NaN where not launched).
+    theta_k : float
+        Spring-end angle [rad] (a launch at ``theta_k`` is a full stroke).
+    wall_time_s : float
+        Wall-clock time of the simulation [s].
+    """
+
+    model: str
+    t_d: np.ndarray
+    n: np.ndarray
+    f0: float
+    launched: np.ndarray
+    t_launch: np.ndarray
+    omega_launch: np.ndarray
+    theta_launch: np.ndarray
+    theta_k: float
+    wall_time_s: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def full_stroke(self) -> np.ndarray:
+        """``(NT, NN)`` bool: launched at the spring's end ``theta_k`` (to 1e-9 rad)."""
+        return self.launched & (np.nan_to_num(self.theta_launch, nan=-np.inf) >= self.theta_k - 1e-9)
+
+    def _range(self, values: np.ndarray) -> dict[str, Any]:
+        ok = self.launched & np.isfinite(values)
+        if not ok.any():
+            return {"min": None, "max": None, "spread": None, "argmin": None, "argmax": None}
+        v = np.where(ok, values, np.nan)
+        i_min = np.unravel_index(np.nanargmin(v), v.shape)
+        i_max = np.unravel_index(np.nanargmax(v), v.shape)
+        lo, hi = float(v[i_min]), float(v[i_max])
+        return {"min": lo, "max": hi, "spread": hi - lo,
+                "argmin": {"t_d_s": float(self.t_d[i_min[0]]), "n": float(self.n[i_min[1]])},
+                "argmax": {"t_d_s": float(self.t_d[i_max[0]]), "n": float(self.n[i_max[1]])}}
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready ranges: ``omega_launch_rad_s`` and ``t_launch_s`` each with ``min, max, spread``
+        and the grid points ``argmin``/``argmax`` where they occur; counts; grid; timing."""
+        return {
+            "model": self.model,
+            "f0_N": self.f0,
+            "grid": {"t_d_s": [float(self.t_d[0]), float(self.t_d[-1]), int(self.t_d.size)],
+                     "n": [float(self.n[0]), float(self.n[-1]), int(self.n.size)]},
+            "n_points": int(self.launched.size),
+            "n_launched": int(self.launched.sum()),
+            "n_full_stroke": int(self.full_stroke.sum()),
+            "omega_launch_rad_s": self._range(self.omega_launch),
+            "t_launch_s": self._range(self.t_launch),
+            "wall_time_s": self.wall_time_s,
+            **self.meta,
+        }
+
+    def rows(self):
+        """Yield ``(t_d, n, launched, t_launch, omega_launch)`` per grid point, ``t_d``-major."""
+        for i, td in enumerate(self.t_d):
+            for j, nn in enumerate(self.n):
+                yield (float(td), float(nn), bool(self.launched[i, j]), float(self.t_launch[i, j]),
+                       float(self.omega_launch[i, j]))
+
+    def csv_text(self) -> str:
+        """``sweep.csv`` content: header :data:`CSV_COLUMNS`, one row per grid point (``t_d``-major);
+        floats in ``repr`` form, empty launch fields where the leg did not launch."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(CSV_COLUMNS)
+        for td, nn, ok, tl, om in self.rows():
+            w.writerow([repr(td), repr(nn), "true" if ok else "false",
+                        repr(tl) if ok else "", repr(om) if ok else ""])
+        return buf.getvalue()
+
+
+def sweep_poly(model: AbstractHybridModel, params: CatapultParams, t_d: Sequence[float], n: Sequence[float], *,
+               f0: Optional[float] = None, dt: float = DEFAULT_DT, t_end: float = DEFAULT_T_END,
+               chunk: int = DEFAULT_CHUNK, progress: bool = False) -> SweepResult:
+    """Simulate the polynomial decay on the grid ``t_d x n`` (batched, no gradients).
+
+    Parameters
+    ----------
+    model
+        :class:`sysid.SimpleModel` or :class:`sysid.RotorModel`.
+    params
+        Parameter set.
+    t_d : sequence of float, shape ``(NT,)``
+        Decay times [s], each > 0.
+    n : sequence of float, shape ``(NN,)``
+        Exponents, each > 0.
+    f0
+        Initial command [N] (default: ``model.default_f0(params)``: ``F_bal`` for the simple
+        model, ``f_max`` for the rotordynamics model).
+    dt, t_end
+        Simulator step and horizon [s] (the :func:`sysid.solver.simulator.simulate` defaults).
+    chunk
+        Rows per ``simulate`` call; the grid is one call when ``NT * NN <= chunk``.
+    progress
+        Show a tqdm progress bar over the chunks (only when there is more than one).
+
+    Returns
+    -------
+    SweepResult
+    """
+    t_d = np.asarray(t_d, dtype=float).reshape(-1)
+    n = np.asarray(n, dtype=float).reshape(-1)
+    if t_d.size == 0 or n.size == 0:
+        raise InputError("sweep: the grid is empty")
+    if not (np.all(np.isfinite(t_d)) and np.all(t_d > 0)):
+        raise InputError("sweep: every t_d must be a positive number [s]")
+    if not (np.all(np.isfinite(n)) and np.all(n > 0)):
+        raise InputError("sweep: every n must be a positive number")
+    if f0 is None:
+        f0 = float(model.default_f0(params))
+    TD, NN = np.meshgrid(t_d, n, indexing="ij")
+    td_flat, n_flat = TD.reshape(-1), NN.reshape(-1)
+    total = td_flat.size
+    out = {k: np.full(total, np.nan) for k in ("t", "om", "th")}
+    launched = np.zeros(total, dtype=bool)
+    starts = list(range(0, total, max(int(chunk), 1)))
+    bar = None
+    if progress and len(starts) > 1:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total, desc=f"sweep {model.name}", unit="run", file=sys.stderr)
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        for s in starts:
+            e = min(s + chunk, total)
+            prof = PolyDecay(torch.full((e - s,), float(f0), dtype=torch.float64),
+                             torch.as_tensor(td_flat[s:e]), torch.as_tensor(n_flat[s:e]))
+            r = simulate(model, params, prof, dt=dt, t_end=t_end, throw=False)
+            launched[s:e] = r.launched.numpy()
+            out["t"][s:e] = r.t_launch.numpy()
+            out["om"][s:e] = r.omega_launch.numpy()
+            out["th"][s:e] = r.theta_launch.numpy()
+            if bar is not None:
+                bar.update(e - s)
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - t0
+    shape = TD.shape
+    return SweepResult(model=model.name, t_d=t_d, n=n, f0=float(f0), launched=launched.reshape(shape),
+                       t_launch=out["t"].reshape(shape), omega_launch=out["om"].reshape(shape),
+                       theta_launch=out["th"].reshape(shape), theta_k=float(params.extensor.theta_k),
+                       wall_time_s=wall)
+
+
+def _edges(v: np.ndarray) -> np.ndarray:
+    """Cell edges for ``pcolormesh`` around the centres ``v`` (shape ``(M,)`` -> ``(M + 1,)``)."""
+    if v.size == 1:
+        w = 0.05 * abs(v[0]) or 0.5
+        return np.array([v[0] - w, v[0] + w])
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+
+
+def sweep_figure(result: SweepResult, title: Optional[str] = None):
+    """Heat maps of launch time [ms] and launch rate [rad/s] over ``t_d`` [s] and ``n`` (Fig. 4 a/b, d/e).
+
+    Grid points without a launch are hatched grey; launches before the spring's end (``theta <
+    theta_k``) are marked with a dot. Returns a :class:`matplotlib.figure.Figure` (Agg canvas).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11.0, 4.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    xe, ye = _edges(result.t_d), _edges(result.n)
+    not_full = result.launched & ~result.full_stroke
+    for ax, data, label, cmap in ((axes[0], result.t_launch * 1e3, "launch time $t_{launch}$ [ms]", "viridis"),
+                                  (axes[1], result.omega_launch, r"launch rate $\omega_{launch}$ [rad/s]", "magma")):
+        ax.set_facecolor("0.85")
+        m = np.ma.masked_invalid(np.where(result.launched, data, np.nan))
+        mesh = ax.pcolormesh(xe, ye, m.T, cmap=cmap, shading="flat")
+        cb = fig.colorbar(mesh, ax=ax)
+        cb.set_label(label)
+        if not_full.any():
+            ii, jj = np.nonzero(not_full)
+            ax.plot(result.t_d[ii], result.n[jj], "w.", ms=3, label=r"launch before $\theta_k$")
+            ax.legend(loc="upper right", fontsize=8)
+        ax.set_xlabel("decay time $t_d$ [s]")
+        ax.set_ylabel("exponent $n$ [-]")
+        rng = result._range(data if "ms" not in label else result.t_launch)
+        if rng["min"] is not None:
+            unit, scale = ("ms", 1e3) if "ms" in label else ("rad/s", 1.0)
+            ax.set_title(f"{rng['min'] * scale:.3f} to {rng['max'] * scale:.3f} {unit}", fontsize=9)
+    if title is None:
+        title = (f"{result.model} model, $f_0$ = {result.f0:.3f} N: polynomial decay $f_0(1-(t/t_d)^n)$, "
+                 f"{result.t_d.size} x {result.n.size} grid")
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+# ----------------------------------------------------------------------------- command line
+def build_parser() -> ArgumentParser:
+    """The argument parser of ``python -m sysid.sweep``."""
+    from sysid import MODELS
+
+    ap = ArgumentParser(prog=PROG, description="Sweep the polynomial force decay over (t_d, n) in one batched "
+                                               "simulation; write sweep.csv, sweep.png and summary.json.")
+    ap.add_argument("--config", default=None, metavar="PATH",
+                    help=f"parameter file (default: {default_config_path()})")
+    ap.add_argument("--model", required=True, metavar="{" + ",".join(MODELS) + "}",
+                    help="hybrid model: 'simple' (ideal actuator) or 'rotor' (rotordynamics)")
+    ap.add_argument("--td-range", nargs=2, metavar=("LO", "HI"), default=None,
+                    help=f"decay-time range [s] (default {DEFAULT_TD_RANGE[0]} {DEFAULT_TD_RANGE[1]})")
+    ap.add_argument("--n-range", nargs=2, metavar=("LO", "HI"), default=None,
+                    help=f"exponent range (default {DEFAULT_N_RANGE[0]} {DEFAULT_N_RANGE[1]})")
+    ap.add_argument("--grid", nargs=2, metavar=("NT", "NN"), default=None,
+                    help=f"grid points in t_d and n (default {DEFAULT_GRID[0]} {DEFAULT_GRID[1]}), linearly spaced")
+    ap.add_argument("--f0", default=None, metavar="F",
+                    help="initial force [N] (default: the model's, F_bal for simple, f_max for rotor)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                    help="override a parameter by its dotted name, e.g. actuator.mass=0.02 (repeatable)")
+    ap.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def parse_range(pair: Optional[Sequence[str]], default: tuple[float, float], what: str, *,
+                positive: bool = True) -> tuple[float, float]:
+    """``(LO, HI)`` from two tokens: finite, ``LO <= HI`` and (``positive``) ``LO > 0``; InputError naming ``what``."""
+    if pair is None:
+        return default
+    lo = parse_float(pair[0], f"{what}: LO")
+    hi = parse_float(pair[1], f"{what}: HI")
+    if positive and lo <= 0:
+        raise InputError(f"{what}: LO must be > 0, got {pair[0]}")
+    if hi < lo:
+        raise InputError(f"{what}: HI must be >= LO, got {pair[0]} {pair[1]}")
+    return lo, hi
+
+
+def parse_count(text: str, what: str, *, lo: int = 1, hi: int = 100_000) -> int:
+    """``text`` as an integer in ``[lo, hi]``, or :class:`~sysid.InputError` naming ``what``."""
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be an integer, got {text!r}") from None
+    if not lo <= value <= hi:
+        raise InputError(f"{what} must be between {lo} and {hi}, got {text}")
+    return value
+
+
+def check_out_dir(text: str, opt: str = "--out") -> Path:
+    """The output folder ``text``: non-empty and not an existing file."""
+    if not text.strip():
+        raise InputError(f"{opt}: empty path")
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{opt}: {text!r} exists and is not a folder")
+    return p
+
+
+def _grid_values(lo: float, hi: float, count: int, what: str) -> np.ndarray:
+    if count > 1 and hi == lo:
+        raise InputError(f"{what}: LO and HI are equal; use a grid of 1 point or a wider range")
+    return np.linspace(lo, hi, count) if count > 1 else np.array([lo])
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``python -m sysid.sweep`` (see the module docstring)."""
+    from sysid import load_params, make_model
+    from sysid._cli import parse_overrides
+
+    args = build_parser().parse_args(argv)
+    model = make_model(args.model)
+    td_lo, td_hi = parse_range(args.td_range, DEFAULT_TD_RANGE, "--td-range")
+    n_lo, n_hi = parse_range(args.n_range, DEFAULT_N_RANGE, "--n-range")
+    if args.grid is None:
+        nt, nn = DEFAULT_GRID
+    else:
+        nt = parse_count(args.grid[0], "--grid: NT")
+        nn = parse_count(args.grid[1], "--grid: NN")
+    if nt * nn > MAX_POINTS:
+        raise InputError(f"--grid: NT * NN must be at most {MAX_POINTS}, got {nt * nn}")
+    td = _grid_values(td_lo, td_hi, nt, "--td-range")
+    n = _grid_values(n_lo, n_hi, nn, "--n-range")
+    f0 = None if args.f0 is None else parse_float(args.f0, "--f0")
+    overrides = parse_overrides(args.overrides)
+    out_dir = check_out_dir(args.out)
+    config = Path(args.config) if args.config is not None else default_config_path()
+    params = load_params(config)
+    if overrides:
+        params = params.with_overrides(overrides, source="--set")
+
+    result = sweep_poly(model, params, td, n, f0=f0, progress=not args.no_progress)
+    result.meta.update(config=str(config), overrides=overrides)
+    summary = result.summary()
+    fig = sweep_figure(result)
+    csv_text = result.csv_text()
+    json_text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
+    with AtomicOutputs() as out:
+        out.stage(out_dir / "sweep.csv", lambda tmp: tmp.write_text(csv_text), what="--out")
+        out.stage(out_dir / "sweep.png", lambda tmp: fig.savefig(tmp, format="png", dpi=120), what="--out")
+        out.stage(out_dir / "summary.json", lambda tmp: tmp.write_text(json_text), what="--out")
+    om, tl = summary["omega_launch_rad_s"], summary["t_launch_s"]
+    if om["min"] is None:
+        sys.stdout.write(f"{model.name}: no launch on the grid; wrote {out_dir}\n")
+    else:
+        sys.stdout.write(f"{model.name}: omega {om['min']:.3f}-{om['max']:.3f} rad/s (spread {om['spread']:.3f}), "
+                         f"t_launch {tl['min']:.5f}-{tl['max']:.5f} s, {summary['n_launched']}/{summary['n_points']} "
+                         f"launched; wrote {out_dir}/sweep.csv, sweep.png, summary.json\n")
+    return 0
+
+
+if __name__ == "__main__":
+    run_cli(main)

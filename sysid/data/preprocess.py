@@ -1,0 +1,608 @@
+"""From tracked markers to the leg's motion: theta(t), theta_dot(t), onset, launch, alignment, envelope.
+
+The pipeline for one trial (:func:`process_trial`, a :class:`~sysid.data.dataset.Trial` in, a
+:class:`Kinematics` out):
+
+1. **theta from markers** (:func:`theta_from_markers`): the signed angle at the pivot from the
+   base marker (on the femur axis) to the arm marker (on the leg axis), counter-clockwise
+   positive, unwrapped in time (shared/PHYSICS.md, "Recordings"). The femur is clamped, so the
+   pivot and base positions are taken as the per-trial median of their tracks (default
+   ``femur="median"``): the knee marker's frame-to-frame jitter then does not enter theta at all.
+   ``femur=N`` uses a centred running median over ``N`` frames instead (a femur that drifts), and
+   ``femur="frame"`` the raw per-frame positions.
+2. **theta_dot** (:func:`rate`): Savitzky-Golay differentiator (Savitzky & Golay 1964,
+   ``scipy.signal.savgol_filter``), a cubic fitted over a sliding window of ``savgol_window_s``
+   (default 4 ms: 25 frames at 6000 fps) and differentiated at the window centre. At 6000 fps
+   and ~1e-3 rad of angle noise per frame its noise is well under 1 rad/s, while it smooths a
+   launch kink only over +-2 ms.
+3. **motion onset** (:func:`detect_onset`): the rest angle is the median of the first
+   ``rest_window_s`` (the command starts at least ~5 ms into the recording); the onset is the
+   first time the smoothed angle exceeds the rest angle by ``max(onset_sigmas * noise,
+   onset_min_rad)`` and stays above it, linearly interpolated between frames. It lags the true
+   start of motion by the time needed to turn by that threshold (about 1-3 ms).
+4. **launch** (:func:`detect_launch`): the model's launch rule is the first deceleration
+   (theta_ddot <= 0) once the leg moves, so the data's launch is the first peak of theta_dot after
+   the onset after which theta_dot falls by ``launch_drop`` of the peak (and by
+   ``launch_drop_sigmas`` times the rate's noise, so that noise on a slow creep is no launch).
+   The launch instant, angle and rate are then refined by a hinge fit of the raw angle: a cubic
+   in time before and a quadratic after a common knot ``t_L``, continuous in theta and theta_dot
+   there (theta_ddot jumps: the spring's end, then the unloaded arm braking), fitted within
+   ``+-(launch_window_s + half a Savitzky-Golay window)`` of the smoothed peak, with ``t_L``
+   scanned on a 0.1-frame grid within half a window of it. This reads the rate just before the
+   kink instead of a smoothed peak (on the virtual rig: launch time within ~0.5 ms, rate within
+   ~3 rad/s at 1.1e-3 rad of angle noise).
+5. A trial whose leg never leaves its rest angle is ``stuck`` (a stuck release: valid data, not
+   an error); one that moves but does not decelerate before the recording ends is
+   ``no_launch``.
+
+Per profile (:func:`align_trials`): the launched trials are aligned on the time they cross the
+mid-stroke angle (halfway between rest and launch angle; precise to a few microseconds because the
+leg is fast there), with the time axis shifted so that 0 is their mean motion onset. On a common
+grid this gives the envelope of the trials (the paper's Fig. 6 c "Exp") and the inter-trial
+spread (:class:`Spread`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
+import pandas as pd
+from scipy.signal import savgol_filter
+
+from sysid.data.dataset import DatasetError, Trial
+
+__all__ = [
+    "PreprocessConfig",
+    "Kinematics",
+    "AlignedProfile",
+    "Spread",
+    "theta_from_markers",
+    "rate",
+    "noise_std",
+    "rate_noise_std",
+    "detect_onset",
+    "detect_launch",
+    "process_trial",
+    "process_trials",
+    "align_trials",
+    "STATUS",
+]
+
+#: Status of a processed trial.
+STATUS = ("launched", "stuck", "no_launch")
+
+
+@dataclass(frozen=True)
+class PreprocessConfig:
+    """Settings of the preprocessing pipeline (module notes).
+
+    Attributes
+    ----------
+    femur : str or int
+        How the femur's markers enter theta: ``"median"`` (default), ``"frame"``, or a running
+        median window in frames.
+    savgol_window_s : float
+        Savitzky-Golay window [s] (rounded to an odd number of frames).
+    savgol_polyorder : int
+        Savitzky-Golay polynomial order.
+    rest_window_s : float
+        Initial stretch [s] whose median angle is the rest angle.
+    onset_sigmas : float
+        Onset threshold in units of the angle noise.
+    onset_min_rad : float
+        Smallest onset threshold [rad].
+    onset_persist_frames : int
+        The angle must stay above the threshold this many frames.
+    launch_drop : float
+        Relative drop of theta_dot after a peak that makes it a launch (0.2: 20 %).
+    launch_drop_sigmas : float
+        The drop must also exceed this many standard deviations of the rate's noise
+        (:func:`rate_noise_std`), so that noise on a slow creep is no launch.
+    launch_min_rate_rad_s : float
+        Smallest peak rate [rad/s] that counts as motion to launch from.
+    launch_window_s : float
+        Half-width [s] of the hinge fit around a knot (module notes).
+    """
+
+    femur: Union[str, int] = "median"
+    savgol_window_s: float = 0.004
+    savgol_polyorder: int = 3
+    rest_window_s: float = 0.004
+    onset_sigmas: float = 8.0
+    onset_min_rad: float = 0.005
+    onset_persist_frames: int = 6
+    launch_drop: float = 0.2
+    launch_drop_sigmas: float = 8.0
+    launch_min_rate_rad_s: float = 1.0
+    launch_window_s: float = 0.002
+
+    def window_frames(self, fps: float) -> int:
+        """Savitzky-Golay window in frames at ``fps`` (odd, > polyorder)."""
+        w = int(round(self.savgol_window_s * fps))
+        w = max(w, self.savgol_polyorder + 2)
+        return w if w % 2 == 1 else w + 1
+
+
+@dataclass(frozen=True, eq=False)
+class Kinematics:
+    """The leg's motion in one trial.
+
+    Attributes
+    ----------
+    trial_id, profile_id : str
+    fps : float
+        Frame rate [1/s].
+    t_s : ndarray, shape (N,)
+        Camera time [s].
+    theta_rad : ndarray, shape (N,)
+        Leg angle [rad] (raw, unsmoothed).
+    theta_dot_rad_s : ndarray, shape (N,)
+        Savitzky-Golay rate [rad/s].
+    interpolated : ndarray of bool, shape (N,)
+        Frames the loader filled in.
+    theta_rest_rad : float
+        Rest angle before the command [rad].
+    noise_rad : float
+        Estimated angle noise (standard deviation per frame) [rad].
+    t_onset_s : float
+        Motion onset, camera time [s] (NaN for a stuck trial).
+    t_launch_s, omega_launch_rad_s, theta_launch_rad : float
+        Launch time [s] (camera time), rate [rad/s] and angle [rad]; NaN unless launched.
+    status : str
+        ``"launched"``, ``"stuck"`` (never left the rest angle) or ``"no_launch"`` (moving
+        at the end of the recording).
+    """
+
+    trial_id: str
+    profile_id: str
+    fps: float
+    t_s: np.ndarray
+    theta_rad: np.ndarray
+    theta_dot_rad_s: np.ndarray
+    interpolated: np.ndarray
+    theta_rest_rad: float
+    noise_rad: float
+    t_onset_s: float
+    t_launch_s: float
+    omega_launch_rad_s: float
+    theta_launch_rad: float
+    status: str
+
+    @property
+    def launched(self) -> bool:
+        return self.status == "launched"
+
+    def frame(self) -> pd.DataFrame:
+        """``t_s, theta_rad, theta_dot_rad_s, interpolated`` as a DataFrame."""
+        return pd.DataFrame({"t_s": self.t_s, "theta_rad": self.theta_rad, "theta_dot_rad_s": self.theta_dot_rad_s,
+                             "interpolated": self.interpolated})
+
+    def events(self) -> dict:
+        """Scalar results as a dict (for tables)."""
+        return {"trial_id": self.trial_id, "profile_id": self.profile_id, "status": self.status,
+                "theta_rest_rad": self.theta_rest_rad, "noise_rad": self.noise_rad, "t_onset_s": self.t_onset_s,
+                "t_launch_s": self.t_launch_s, "omega_launch_rad_s": self.omega_launch_rad_s,
+                "theta_launch_rad": self.theta_launch_rad}
+
+
+# ============================================================================ theta
+def _running_median(x: np.ndarray, window: int) -> np.ndarray:
+    return pd.Series(x).rolling(window, center=True, min_periods=1).median().to_numpy()
+
+
+def theta_from_markers(pivot: np.ndarray, base: np.ndarray, arm: np.ndarray, *,
+                       femur: Union[str, int] = "median") -> np.ndarray:
+    """Leg angle from the tracked markers.
+
+    Parameters
+    ----------
+    pivot, base, arm : ndarray, shape (N, 2)
+        Image-plane positions [mm] of the knee, the femur marker and the leg marker.
+    femur : {"median", "frame"} or int
+        ``"median"``: the femur is fixed, use the median pivot and base positions (robust to
+        pivot jitter); ``"frame"``: per-frame positions; an int: a centred running median over
+        that many frames.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``theta`` [rad]: the counter-clockwise angle at the pivot from the base marker to the arm
+        marker, ``atan2(u x v, u . v)`` with ``u = base - pivot``, ``v = arm - pivot``, unwrapped
+        in time (the first frame in ``(-pi, pi]``). Rotating or shifting the image frame does not
+        change it.
+    """
+    pivot, base, arm = (np.asarray(a, dtype=float) for a in (pivot, base, arm))
+    if femur == "median":
+        pv = np.median(pivot, axis=0)[None, :]
+        bs = np.median(base, axis=0)[None, :]
+    elif femur == "frame":
+        pv, bs = pivot, base
+    elif isinstance(femur, (int, np.integer)) and femur >= 1:
+        pv = np.stack([_running_median(pivot[:, k], int(femur)) for k in range(2)], axis=1)
+        bs = np.stack([_running_median(base[:, k], int(femur)) for k in range(2)], axis=1)
+    else:
+        raise ValueError(f"theta_from_markers: femur must be 'median', 'frame' or a window in frames, got {femur!r}")
+    u = bs - pv
+    v = arm - pv
+    cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    dot = u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1]
+    return np.unwrap(np.arctan2(cross, dot))
+
+
+def rate(theta: np.ndarray, fps: float, config: PreprocessConfig = PreprocessConfig()) -> np.ndarray:
+    """Savitzky-Golay derivative of ``theta`` [rad], shape ``(N,)``, sampled at ``fps`` [1/s] -> [rad/s]."""
+    w = config.window_frames(fps)
+    if len(theta) < w:
+        raise DatasetError(f"rate: {len(theta)} frames are fewer than the Savitzky-Golay window ({w})")
+    return savgol_filter(theta, w, config.savgol_polyorder, deriv=1, delta=1.0 / fps, mode="interp")
+
+
+def noise_std(theta: np.ndarray) -> float:
+    """Robust per-frame noise of ``theta`` [rad]: ``1.4826 MAD(second differences) / sqrt(6)``.
+
+    Second differences cancel the smooth motion (at 6000 fps ``theta_ddot dt^2`` is ~1e-4 rad), and
+    white noise of variance ``s^2`` gives second differences of variance ``6 s^2``.
+    """
+    d2 = np.diff(theta, 2)
+    if d2.size == 0:
+        return 0.0
+    mad = np.median(np.abs(d2 - np.median(d2)))
+    return float(1.4826 * mad / math.sqrt(6.0))
+
+
+def rate_noise_std(noise: float, fps: float, config: PreprocessConfig = PreprocessConfig()) -> float:
+    """Standard deviation [rad/s] of :func:`rate` for white angle noise ``noise`` [rad]: ``noise fps ||h||``,
+    ``h`` the Savitzky-Golay derivative coefficients (about 0.46 rad/s for 1.1e-3 rad at 6000 fps)."""
+    from scipy.signal import savgol_coeffs
+
+    h = savgol_coeffs(config.window_frames(fps), config.savgol_polyorder, deriv=1)
+    return float(noise * fps * np.linalg.norm(h))
+
+
+def _smooth(theta: np.ndarray, fps: float, config: PreprocessConfig) -> np.ndarray:
+    return savgol_filter(theta, config.window_frames(fps), config.savgol_polyorder, mode="interp")
+
+
+def detect_onset(t: np.ndarray, theta: np.ndarray, fps: float, noise: float,
+                 config: PreprocessConfig = PreprocessConfig()) -> tuple[float, int, float]:
+    """Motion onset.
+
+    Parameters
+    ----------
+    t, theta : ndarray, shape (N,)
+        Time [s] and angle [rad].
+    fps : float
+        Frame rate [1/s].
+    noise : float
+        Angle noise [rad] (:func:`noise_std`).
+
+    Returns
+    -------
+    t_onset : float
+        Onset time [s], NaN if the leg never moves.
+    i_onset : int
+        First frame at or after the onset (-1 if none).
+    theta_rest : float
+        Rest angle [rad].
+    """
+    n_rest = max(3, int(round(config.rest_window_s * fps)))
+    rest = float(np.median(theta[:n_rest]))
+    thr = max(config.onset_sigmas * noise, config.onset_min_rad)
+    sm = _smooth(theta, fps, config) - rest
+    above = sm > thr
+    k = config.onset_persist_frames
+    if k > 1 and above.size >= k:
+        run = np.convolve(above.astype(np.int32), np.ones(k, dtype=np.int32), mode="full")[k - 1:]
+        ok = run[: above.size] == np.minimum(k, above.size - np.arange(above.size))
+        cand = np.flatnonzero(above & ok)
+    else:
+        cand = np.flatnonzero(above)
+    cand = cand[cand >= n_rest // 2]
+    if cand.size == 0:
+        return math.nan, -1, rest
+    i = int(cand[0])
+    if i == 0:
+        return float(t[0]), 0, rest
+    a, b = sm[i - 1], sm[i]
+    frac = (thr - a) / (b - a) if b != a else 1.0
+    return float(t[i - 1] + min(max(frac, 0.0), 1.0) * (t[i] - t[i - 1])), i, rest
+
+
+def _hinge_fit(t: np.ndarray, theta: np.ndarray, t_grid: np.ndarray) -> tuple[float, float, float]:
+    """Best knot of ``theta ~ a + b s + (c1 s^2 + d1 s^3 if s < 0 else c2 s^2)``, ``s = t - t_L``.
+
+    Returns ``(t_L, a, b, mse)``: knot [s], angle [rad] and rate [rad/s] there, mean squared residual.
+    """
+    s = t[None, :] - t_grid[:, None]                       # (G, M)
+    ones = np.ones_like(s)
+    neg = np.where(s < 0, s * s, 0.0)
+    neg3 = np.where(s < 0, s * s * s, 0.0)
+    pos = np.where(s >= 0, s * s, 0.0)
+    A = np.stack([ones, s, neg, neg3, pos], axis=2)        # (G, M, 5)
+    AtA = np.einsum("gmi,gmj->gij", A, A)
+    Atb = np.einsum("gmi,m->gi", A, theta)
+    try:
+        coef = np.linalg.solve(AtA, Atb[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        coef = np.stack([np.linalg.lstsq(A[g], theta, rcond=None)[0] for g in range(len(t_grid))])
+    res = theta[None, :] - np.einsum("gmi,gi->gm", A, coef)
+    sse = np.einsum("gm,gm->g", res, res)
+    g = int(np.argmin(sse))
+    return float(t_grid[g]), float(coef[g, 0]), float(coef[g, 1]), float(sse[g] / s.shape[1])
+
+
+def detect_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset: int, fps: float,
+                  config: PreprocessConfig = PreprocessConfig(), noise: float = 0.0) -> tuple[float, float, float]:
+    """Launch from the data: ``(t_launch [s], omega [rad/s], theta [rad])``, NaN if none.
+
+    Parameters
+    ----------
+    t, theta, theta_dot : ndarray, shape (N,)
+        Time [s], angle [rad] and smoothed rate [rad/s].
+    i_onset : int
+        First frame of the motion (:func:`detect_onset`).
+    fps : float
+        Frame rate [1/s].
+    noise : float
+        Angle noise [rad] (:func:`noise_std`).
+
+    Notes
+    -----
+    The first peak of ``theta_dot`` after the onset after which it falls by ``launch_drop`` of
+    the peak and by ``launch_drop_sigmas`` times the rate's noise; then a hinge fit of the raw
+    angle within ``+-launch_window_s`` (module notes).
+    """
+    nan3 = (math.nan, math.nan, math.nan)
+    if i_onset < 0:
+        return nan3
+    w = theta_dot[i_onset:]
+    peak = np.maximum.accumulate(w)
+    margin = np.maximum(config.launch_drop * peak, config.launch_drop_sigmas * rate_noise_std(noise, fps, config))
+    fell = np.flatnonzero((w < peak - margin) & (peak >= config.launch_min_rate_rad_s))
+    if fell.size == 0:
+        return nan3
+    j = int(fell[0])
+    i_pk = i_onset + int(np.argmax(w[: j + 1]))
+    h = max(4, int(round(config.launch_window_s * fps)))
+    half = max(2, (config.window_frames(fps) - 1) // 2)       # the smoothed peak lies within half a window
+    lo, hi = max(0, i_pk - half - h), min(len(t), i_pk + half + h + 1)
+    if hi - lo < 10:
+        return float(t[i_pk]), float(theta_dot[i_pk]), float(theta[i_pk])
+    dt = 1.0 / fps
+    grid = t[i_pk] + dt * np.arange(-half, half + 1e-9, 0.1)
+    tt, th = t[lo:hi], theta[lo:hi]
+    t0 = tt[0]
+    t_l, a, b, _ = _hinge_fit(tt - t0, th, grid - t0)
+    return t_l + t0, b, a
+
+
+def process_trial(trial: Trial, config: PreprocessConfig = PreprocessConfig()) -> Kinematics:
+    """theta, theta_dot, onset and launch of one loaded trial.
+
+    Raises
+    ------
+    DatasetError
+        The trial is shorter than the differentiator's window.
+    """
+    fr = trial.frames
+    t = fr["t_s"].to_numpy()
+    if trial.source == "markers":
+        theta = theta_from_markers(trial.marker("pivot"), trial.marker("base"), trial.marker("arm"), femur=config.femur)
+    else:
+        theta = np.unwrap(fr["theta_rad"].to_numpy())
+    try:
+        omega = rate(theta, trial.fps, config)
+    except DatasetError as exc:
+        raise DatasetError(f"{trial.file}: {exc}") from None
+    noise = noise_std(theta)
+    t_on, i_on, rest = detect_onset(t, theta, trial.fps, noise, config)
+    if i_on < 0:
+        status = "stuck"
+        t_l = om_l = th_l = math.nan
+    else:
+        t_l, om_l, th_l = detect_launch(t, theta, omega, i_on, trial.fps, config, noise)
+        status = "launched" if math.isfinite(t_l) else "no_launch"
+    return Kinematics(trial_id=trial.trial_id, profile_id=trial.profile_id, fps=trial.fps, t_s=t, theta_rad=theta,
+                      theta_dot_rad_s=omega, interpolated=fr["interpolated"].to_numpy(), theta_rest_rad=rest,
+                      noise_rad=noise, t_onset_s=t_on, t_launch_s=t_l, omega_launch_rad_s=om_l, theta_launch_rad=th_l,
+                      status=status)
+
+
+def process_trials(trials: Sequence[Trial], config: PreprocessConfig = PreprocessConfig(), *,
+                   progress: bool = False) -> tuple[list[Kinematics], list[tuple[Trial, str]]]:
+    """:func:`process_trial` over many trials; returns the results and the ``(trial, why)`` that failed."""
+    items = trials
+    if progress:
+        from tqdm import tqdm
+
+        items = tqdm(trials, desc="preprocessing", unit="trial", leave=False, disable=None)
+    out, failed = [], []
+    for tr in items:
+        try:
+            out.append(process_trial(tr, config))
+        except DatasetError as exc:
+            failed.append((tr, str(exc)))
+    return out, failed
+
+
+# ============================================================================ alignment
+@dataclass(frozen=True)
+class Spread:
+    """Inter-trial spread of one profile (ranges across trials: max minus min).
+
+    Attributes
+    ----------
+    theta_rad : float
+        Largest range of theta over the launch phase [rad].
+    theta_dot_rad_s : float
+        Largest range of theta_dot over the launch phase [rad/s].
+    omega_launch_rad_s, theta_launch_rad, t_launch_s : float
+        Ranges of the launch rate [rad/s], angle [rad] and (aligned) time [s].
+    window_s : tuple of float
+        The launch phase ``(0, t_end)`` on the aligned time axis [s]: from the mean onset to the
+        earliest aligned launch less half a Savitzky-Golay window (the rate there is not yet
+        smoothed across the launch kink).
+    """
+
+    theta_rad: float
+    theta_dot_rad_s: float
+    omega_launch_rad_s: float
+    theta_launch_rad: float
+    t_launch_s: float
+    window_s: tuple[float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class AlignedProfile:
+    """The launched trials of one profile on a common time axis (0 = their mean motion onset).
+
+    Attributes
+    ----------
+    profile_id : str
+    trial_ids : tuple of str
+        The aligned (launched) trials.
+    excluded : tuple of (str, str)
+        ``(trial_id, status)`` of trials not aligned (stuck, no launch).
+    t_s : ndarray, shape (M,)
+        Aligned time [s].
+    theta_rad, theta_dot_rad_s : ndarray, shape (n, M)
+        Each aligned trial resampled on ``t_s`` (linear interpolation).
+    shift_s : ndarray, shape (n,)
+        Aligned time = camera time - ``shift_s``.
+    t_launch_s, omega_launch_rad_s, theta_launch_rad : ndarray, shape (n,)
+        Launch time on the aligned axis [s], rate [rad/s] and angle [rad].
+    t_onset_s : ndarray, shape (n,)
+        Onsets on the aligned axis [s] (mean 0).
+    savgol_half_window_s : float
+        Half of the differentiator window [s].
+    """
+
+    profile_id: str
+    trial_ids: tuple[str, ...]
+    excluded: tuple[tuple[str, str], ...]
+    t_s: np.ndarray
+    theta_rad: np.ndarray
+    theta_dot_rad_s: np.ndarray
+    shift_s: np.ndarray
+    t_launch_s: np.ndarray
+    omega_launch_rad_s: np.ndarray
+    theta_launch_rad: np.ndarray
+    t_onset_s: np.ndarray
+    savgol_half_window_s: float = 0.002
+
+    @property
+    def n_trials(self) -> int:
+        return len(self.trial_ids)
+
+    def envelope(self) -> pd.DataFrame:
+        """Envelope of the trials on the aligned axis (the paper's Fig. 6 c "Exp").
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``t_s`` and, for ``theta`` [rad] and ``theta_dot`` [rad/s], ``_min``, ``_max`` and
+            ``_mean`` across the trials; ``M`` rows.
+        """
+        th, om = self.theta_rad, self.theta_dot_rad_s
+        if self.n_trials == 0:
+            return pd.DataFrame(columns=["t_s", "theta_min", "theta_max", "theta_mean", "theta_dot_min",
+                                         "theta_dot_max", "theta_dot_mean"])
+        return pd.DataFrame({
+            "t_s": self.t_s,
+            "theta_min": th.min(axis=0), "theta_max": th.max(axis=0), "theta_mean": th.mean(axis=0),
+            "theta_dot_min": om.min(axis=0), "theta_dot_max": om.max(axis=0), "theta_dot_mean": om.mean(axis=0),
+        })
+
+    def spread(self) -> Spread:
+        """Inter-trial spread over the launch phase (:class:`Spread`); zeros for fewer than 2 trials."""
+        if self.n_trials < 2:
+            return Spread(0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0))
+        t_end = float(self.t_launch_s.min()) - self.savgol_half_window_s
+        sel = (self.t_s >= 0.0) & (self.t_s <= t_end)
+        if not sel.any():
+            sel = np.ones_like(self.t_s, dtype=bool)
+        th = self.theta_rad[:, sel]
+        om = self.theta_dot_rad_s[:, sel]
+        rng = lambda a: float(np.max(a) - np.min(a))  # noqa: E731
+        return Spread(theta_rad=float((th.max(0) - th.min(0)).max()), theta_dot_rad_s=float((om.max(0) - om.min(0)).max()),
+                      omega_launch_rad_s=rng(self.omega_launch_rad_s), theta_launch_rad=rng(self.theta_launch_rad),
+                      t_launch_s=rng(self.t_launch_s), window_s=(0.0, t_end))
+
+
+def _first_crossing(t: np.ndarray, y: np.ndarray, level: float, i0: int) -> float:
+    above = np.flatnonzero(y[i0:] >= level)
+    if above.size == 0:
+        return math.nan
+    i = i0 + int(above[0])
+    if i == 0:
+        return float(t[0])
+    a, b = y[i - 1], y[i]
+    frac = (level - a) / (b - a) if b != a else 1.0
+    return float(t[i - 1] + frac * (t[i] - t[i - 1]))
+
+
+def align_trials(kinematics: Sequence[Kinematics], config: PreprocessConfig = PreprocessConfig()) -> AlignedProfile:
+    """Align the launched trials of one profile (module notes).
+
+    Parameters
+    ----------
+    kinematics
+        Processed trials of one profile (all with the same ``fps``).
+
+    Returns
+    -------
+    AlignedProfile
+
+    Raises
+    ------
+    DatasetError
+        Trials of different profiles or frame rates.
+    """
+    kin = list(kinematics)
+    if not kin:
+        raise DatasetError("align_trials: no trials")
+    pids = {k.profile_id for k in kin}
+    if len(pids) > 1:
+        raise DatasetError(f"align_trials: trials of several profiles ({', '.join(sorted(pids))})")
+    fps = {k.fps for k in kin}
+    if len(fps) > 1:
+        raise DatasetError(f"align_trials: trials at different frame rates ({', '.join(f'{f:g}' for f in sorted(fps))})")
+    fps_v = kin[0].fps
+    half_w = 0.5 * (config.window_frames(fps_v) - 1) / fps_v
+    used = [k for k in kin if k.launched]
+    excluded = tuple((k.trial_id, k.status) for k in kin if not k.launched)
+    empty = np.zeros((0,))
+    if not used:
+        return AlignedProfile(kin[0].profile_id, (), excluded, empty, np.zeros((0, 0)), np.zeros((0, 0)), empty, empty,
+                              empty, empty, empty, half_w)
+    mids = [k.theta_rest_rad + 0.5 * (k.theta_launch_rad - k.theta_rest_rad) for k in used]
+    level = float(np.median(mids))
+    cross = []
+    for k in used:
+        sm = _smooth(k.theta_rad, k.fps, config)
+        i0 = int(np.searchsorted(k.t_s, k.t_onset_s))
+        c = _first_crossing(k.t_s, sm, level, max(0, i0 - 1))
+        cross.append(c if math.isfinite(c) else k.t_onset_s)
+    cross = np.asarray(cross)
+    onsets = np.asarray([k.t_onset_s for k in used])
+    shift = cross - float(np.mean(cross - onsets))
+    starts = [k.t_s[0] - s for k, s in zip(used, shift)]
+    ends = [k.t_s[-1] - s for k, s in zip(used, shift)]
+    lo, hi = max(starts), min(ends)
+    dt = 1.0 / fps_v
+    m = max(1, int(math.floor((hi - lo) / dt + 1e-9)) + 1)
+    grid = lo + dt * np.arange(m)
+    th = np.stack([np.interp(grid, k.t_s - s, k.theta_rad) for k, s in zip(used, shift)])
+    om = np.stack([np.interp(grid, k.t_s - s, k.theta_dot_rad_s) for k, s in zip(used, shift)])
+    return AlignedProfile(
+        profile_id=used[0].profile_id, trial_ids=tuple(k.trial_id for k in used), excluded=excluded, t_s=grid,
+        theta_rad=th, theta_dot_rad_s=om, shift_s=shift,
+        t_launch_s=np.asarray([k.t_launch_s for k in used]) - shift,
+        omega_launch_rad_s=np.asarray([k.omega_launch_rad_s for k in used]),
+        theta_launch_rad=np.asarray([k.theta_launch_rad for k in used]),
+        t_onset_s=onsets - shift, savgol_half_window_s=half_w,
+    )

@@ -1,0 +1,384 @@
+"""Typed physical parameter set of the catapult (shared/PHYSICS.md, "Parameters").
+
+The set is a frozen :class:`CatapultParams` made of one frozen dataclass per group
+(``leg``, ``flexor``, ``extensor``, ``actuator``, ``friction``, ``driver``), with exactly
+the group and key names of ``configs/catapult.yaml``. All values are SI units.
+
+Fields hold Python floats after loading. :meth:`CatapultParams.as_tensors` returns a copy
+whose numeric fields are torch tensors (scalars, or shape ``(batch,)`` for batched
+parameter sets), which is what the simulator consumes; gradients with respect to any
+physical parameter flow through such tensors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Union
+
+import torch
+import yaml
+
+from sysid._errors import ConfigError, finite_float
+
+__all__ = [
+    "Leg",
+    "Flexor",
+    "Extensor",
+    "Actuator",
+    "Friction",
+    "Driver",
+    "CatapultParams",
+    "load_params",
+    "default_config_path",
+    "FRICTION_LAWS",
+]
+
+Scalar = Union[float, torch.Tensor]
+FRICTION_LAWS = ("coulomb", "stribeck")  # built-in; see sysid.model.friction.register_friction_law
+
+
+def _f(unit: str, doc: str, check: str = "any") -> Any:
+    """A float field with its unit, description and sign check (``positive``/``nonneg``/``any``)."""
+    return field(metadata={"unit": unit, "doc": doc, "check": check})
+
+
+@dataclass(frozen=True)
+class Leg:
+    """Leg and projectile. ``I = arm_inertia + projectile_mass * projectile_radius**2``."""
+
+    projectile_mass: Scalar = _f("kg", "projectile (steel ball) mass", "positive")
+    projectile_radius: Scalar = _f("m", "projectile distance from the knee along the leg", "positive")
+    arm_inertia: Scalar = _f("kg m^2", "leg inertia about the knee", "positive")
+    theta0: Scalar = _f("rad", "flexed rest angle, a hard stop")
+    theta_max: Scalar = _f("rad", "mechanical extension limit")
+
+
+@dataclass(frozen=True)
+class Flexor:
+    """Flexor line: attachment F = (l_f, theta + gamma_f) on the leg, lump L = (l_t, phi_t)."""
+
+    l_f: Scalar = _f("m", "knee to flexor attachment F", "positive")
+    gamma_f: Scalar = _f("rad", "angle of F relative to the leg axis")
+    l_t: Scalar = _f("m", "knee to lump (point pulley) L", "positive")
+    phi_t: Scalar = _f("rad", "angle of L in the femur frame")
+    psi_a: Scalar = _f("rad", "direction of the line from L to the rotor")
+
+
+@dataclass(frozen=True)
+class Extensor:
+    """Extensor spring from E = (l_e, theta + gamma_e) on the leg to anchor A = (a_e, phi_a)."""
+
+    l_e: Scalar = _f("m", "knee to spring attachment E", "positive")
+    gamma_e: Scalar = _f("rad", "angle of E relative to the leg axis")
+    a_e: Scalar = _f("m", "knee to spring anchor A", "positive")
+    phi_a: Scalar = _f("rad", "angle of A in the femur frame")
+    k: Scalar = _f("N/m", "spring stiffness", "positive")
+    f_pl: Scalar = _f("N", "spring preload", "nonneg")
+    theta_k: Scalar = _f("rad", "leg angle at which the spring reaches its preload length")
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """Voice-coil rotor: mass m, viscous damping c, force limit f_max (|f_fc| <= f_max)."""
+
+    mass: Scalar = _f("kg", "rotor mass", "positive")
+    damping: Scalar = _f("N s/m", "viscous damping (back-EMF and mechanics)", "nonneg")
+    f_max: Scalar = _f("N", "actuator force limit", "positive")
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Rotor friction. ``law`` is ``coulomb`` (static/kinetic) or ``stribeck``."""
+
+    law: str = field(metadata={"unit": "", "doc": "friction law", "check": "law"})
+    coulomb: Scalar = _f("N", "kinetic (Coulomb) friction force", "nonneg")
+    static: Scalar = _f("N", "static (breakaway) friction force", "nonneg")
+    stribeck_velocity: Scalar = _f("m/s", "Stribeck velocity", "positive")
+
+
+@dataclass(frozen=True)
+class Driver:
+    """Motor driver and coil: used to convert newtons to PWM duty (export)."""
+
+    force_constant: Scalar = _f("N/A", "voice-coil force constant", "positive")
+    resistance: Scalar = _f("ohm", "coil resistance", "positive")
+    supply_voltage: Scalar = _f("V", "driver supply voltage", "positive")
+    pwm_hz: Scalar = _f("Hz", "PWM carrier frequency", "positive")
+
+
+_GROUPS: dict[str, type] = {
+    "leg": Leg,
+    "flexor": Flexor,
+    "extensor": Extensor,
+    "actuator": Actuator,
+    "friction": Friction,
+    "driver": Driver,
+}
+
+
+def _is_tensor(v: Any) -> bool:
+    return isinstance(v, torch.Tensor)
+
+
+def _float_value(v: Any) -> float:
+    return float(v.detach().max()) if _is_tensor(v) else float(v)
+
+
+@dataclass(frozen=True)
+class CatapultParams:
+    """The complete physical parameter set (SI units), one frozen dataclass per group.
+
+    Construct with :func:`load_params` or :meth:`from_dict`; both validate. Derived
+    quantities used by both hybrid models are properties here (leg inertia) or in
+    :mod:`sysid.model.mechanics` (balance force, geometry).
+    """
+
+    leg: Leg
+    flexor: Flexor
+    extensor: Extensor
+    actuator: Actuator
+    friction: Friction
+    driver: Driver
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "config") -> "CatapultParams":
+        """Build and validate from a nested mapping ``{group: {key: value}}``.
+
+        Raises
+        ------
+        ConfigError
+            One line naming ``source`` and the dotted key: unknown or missing key,
+            non-numeric or non-finite value, non-positive mass/stiffness/length,
+            unknown friction law, or geometry that cannot close.
+        """
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"{source}: expected a mapping of parameter groups, got {type(data).__name__}")
+        for g in data:
+            if g not in _GROUPS:
+                raise ConfigError(f"{source}: unknown parameter group '{g}' (expected one of {', '.join(_GROUPS)})")
+        groups = {}
+        for gname, gcls in _GROUPS.items():
+            if gname not in data:
+                raise ConfigError(f"{source}: missing parameter group '{gname}'")
+            gdata = data[gname]
+            if not isinstance(gdata, Mapping):
+                raise ConfigError(f"{source}: '{gname}' must be a mapping of keys to values")
+            names = [f.name for f in dataclasses.fields(gcls)]
+            for key in gdata:
+                if key not in names:
+                    raise ConfigError(f"{source}: unknown key '{gname}.{key}'")
+            kwargs = {}
+            for f in dataclasses.fields(gcls):
+                dotted = f"{gname}.{f.name}"
+                if f.name not in gdata:
+                    raise ConfigError(f"{source}: missing key '{dotted}'")
+                kwargs[f.name] = _coerce(gdata[f.name], f, dotted, source)
+            groups[gname] = gcls(**kwargs)
+        params = cls(**groups)
+        params.validate(source)
+        return params
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Nested plain-Python mapping (floats), the inverse of :meth:`from_dict`."""
+        out: dict[str, dict[str, Any]] = {}
+        for gname in _GROUPS:
+            grp = getattr(self, gname)
+            out[gname] = {
+                f.name: (getattr(grp, f.name) if f.name == "law" else _float_value(getattr(grp, f.name)))
+                for f in dataclasses.fields(grp)
+            }
+        return out
+
+    def with_overrides(self, overrides: Mapping[str, Any], source: str = "--set") -> "CatapultParams":
+        """Return a validated copy with dotted-name overrides, e.g. ``{"actuator.mass": 0.02}``."""
+        data = self.to_dict()
+        for dotted, value in overrides.items():
+            parts = dotted.split(".")
+            if len(parts) != 2 or parts[0] not in data or parts[1] not in data[parts[0]]:
+                raise ConfigError(f"{source}: unknown parameter '{dotted}'")
+            data[parts[0]][parts[1]] = value
+        return CatapultParams.from_dict(data, source=source)
+
+    def replace(self, **dotted: Any) -> "CatapultParams":
+        """Copy with fields replaced by dotted name (``replace(**{"actuator.mass": t})``).
+
+        Unlike :meth:`with_overrides` this accepts tensors (for gradients or batched
+        parameter sets) and does not re-validate.
+        """
+        groups = {g: getattr(self, g) for g in _GROUPS}
+        for name, value in dotted.items():
+            g, _, key = name.partition(".")
+            if g not in groups or key not in {f.name for f in dataclasses.fields(groups[g])}:
+                raise ConfigError(f"replace: unknown parameter '{name}'")
+            groups[g] = dataclasses.replace(groups[g], **{key: value})
+        return CatapultParams(**groups)
+
+    # ------------------------------------------------------------------ validation
+    def validate(self, source: str = "config") -> None:
+        """Check signs and geometry; raise :class:`ConfigError` naming the key."""
+        for gname in _GROUPS:
+            grp = getattr(self, gname)
+            for f in dataclasses.fields(grp):
+                v = getattr(grp, f.name)
+                check = f.metadata["check"]
+                if check == "law":
+                    continue
+                fv = _float_value(v) if not _is_tensor(v) else v.detach()
+                bad_pos = (fv <= 0) if check == "positive" else (fv < 0) if check == "nonneg" else False
+                if _is_tensor(bad_pos):
+                    bad_pos = bool(bad_pos.any())
+                if bad_pos:
+                    what = "positive" if check == "positive" else "non-negative"
+                    raise ConfigError(f"{source}: '{gname}.{f.name}' must be {what} ({f.metadata['unit']}), got {_float_value(v)!r}")
+        from sysid.model.friction import friction_law_names  # local import: friction is a leaf module
+
+        if self.friction.law not in friction_law_names():
+            raise ConfigError(
+                f"{source}: 'friction.law' must be one of {', '.join(friction_law_names())}, got {self.friction.law!r}"
+            )
+        if _float_value(self.friction.static) < _float_value(self.friction.coulomb) - 1e-15:
+            raise ConfigError(f"{source}: 'friction.static' must be >= 'friction.coulomb'")
+        lg, ex = self.leg, self.extensor
+        if not _float_value(lg.theta0) < _float_value(lg.theta_max):
+            raise ConfigError(f"{source}: 'leg.theta0' must be smaller than 'leg.theta_max'")
+        if not _float_value(lg.theta0) < _float_value(ex.theta_k):
+            raise ConfigError(f"{source}: 'extensor.theta_k' must be larger than 'leg.theta0' (spring preload length reached after release)")
+        from sysid import mechanics  # local import: mechanics depends on this module
+
+        mechanics.check_geometry(self, source)
+
+    # ------------------------------------------------------------------ derived values
+    # Derived constants are cached per instance (the instance is immutable; a simulation
+    # converts its parameters with as_tensors() once, so a cache never outlives one graph).
+    # A plain attribute cache (no functools.cached_property: its lock breaks torch.compile graphs).
+    def _cached(self, name: str, fn):
+        d = self.__dict__
+        if name not in d:
+            object.__setattr__(self, name, fn())
+        return d[name]
+
+    @property
+    def inertia(self) -> Scalar:
+        """Leg inertia about the knee, ``I = I_arm + m_p r_p^2`` [kg m^2]."""
+        return self._cached("_inertia", lambda: self.leg.arm_inertia + self.leg.projectile_mass * self.leg.projectile_radius**2)
+
+    @property
+    def spring_rest_length(self) -> Scalar:
+        """Spring length at its preload length, ``s(theta_k)`` [m]."""
+        from sysid.model import mechanics
+        return self._cached("_spring_rest", lambda: mechanics.spring_geometry(self.extensor.theta_k, self).length)
+
+    @property
+    def flexor_rest_length(self) -> Scalar:
+        """Flexor segment length at rest, ``d(theta0)`` [m]."""
+        from sysid.model import mechanics
+        return self._cached("_flexor_rest", lambda: mechanics.flexor_geometry(self.leg.theta0, self).length)
+
+    def _warm(self) -> "CatapultParams":
+        """Fill the derived-constant cache (before a compiled region reads it)."""
+        self.inertia, self.spring_rest_length, self.flexor_rest_length  # noqa: B018
+        return self
+
+    def as_tensors(self, dtype: torch.dtype = torch.float64, device: Union[str, torch.device, None] = None) -> "CatapultParams":
+        """Copy whose numeric fields are tensors of ``dtype`` on ``device``.
+
+        Fields that already are tensors are moved/cast (keeping their graph); floats become
+        0-d tensors. The friction law stays a string.
+        """
+        groups = {}
+        for gname in _GROUPS:
+            grp = getattr(self, gname)
+            kw = {}
+            for f in dataclasses.fields(grp):
+                v = getattr(grp, f.name)
+                if f.name == "law":
+                    kw[f.name] = v
+                elif _is_tensor(v):
+                    kw[f.name] = v.to(dtype=dtype, device=device)
+                else:
+                    kw[f.name] = torch.tensor(float(v), dtype=dtype, device=device)
+            groups[gname] = type(grp)(**kw)
+        return CatapultParams(**groups)._warm()
+
+    def index(self, idx: torch.Tensor) -> "CatapultParams":
+        """Rows ``idx`` of a batched parameter set (0-d fields are kept as they are)."""
+        if not self._batched():
+            return self
+        groups = {}
+        for gname in _GROUPS:
+            grp = getattr(self, gname)
+            kw = {}
+            for f in dataclasses.fields(grp):
+                v = getattr(grp, f.name)
+                kw[f.name] = v[idx] if (_is_tensor(v) and v.dim() > 0) else v
+            groups[gname] = type(grp)(**kw)
+        return CatapultParams(**groups)._warm()
+
+    def requires_grad(self) -> bool:
+        """Whether any numeric field is a tensor that requires grad."""
+        return any(_is_tensor(getattr(getattr(self, g), f.name)) and getattr(getattr(self, g), f.name).requires_grad
+                   for g in _GROUPS for f in dataclasses.fields(_GROUPS[g]) if f.name != "law")
+
+    def _batched(self) -> bool:
+        d = self.__dict__
+        if "_is_batched" not in d:
+            object.__setattr__(self, "_is_batched", any(
+                _is_tensor(getattr(getattr(self, g), f.name)) and getattr(getattr(self, g), f.name).dim() > 0
+                for g in _GROUPS for f in dataclasses.fields(_GROUPS[g])))
+        return d["_is_batched"]
+
+    @staticmethod
+    def names() -> list[str]:
+        """All dotted parameter names, in file order."""
+        return [f"{g}.{f.name}" for g, c in _GROUPS.items() for f in dataclasses.fields(c)]
+
+
+def _coerce(value: Any, f: dataclasses.Field, dotted: str, source: str) -> Any:
+    if f.metadata["check"] == "law":
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: '{dotted}' must be a string (a friction law name, e.g. {', '.join(FRICTION_LAWS)})")
+        return value.strip().lower()
+    if isinstance(value, bool):
+        raise ConfigError(f"{source}: '{dotted}' must be a number, got {value!r}")
+    return finite_float(value, f"{source}: '{dotted}'", ConfigError)
+
+
+def default_config_path() -> Path:
+    """``configs/catapult.yaml`` of this checkout."""
+    return Path(__file__).resolve().parents[2] / "configs" / "catapult.yaml"
+
+
+def load_params(path: Union[str, Path, None] = None, overrides: Mapping[str, Any] | None = None) -> CatapultParams:
+    """Load and validate a parameter file (default ``configs/catapult.yaml``).
+
+    Parameters
+    ----------
+    path
+        YAML file with the six groups of shared/PHYSICS.md.
+    overrides
+        Optional dotted-name overrides (``{"actuator.mass": 0.02}``), applied before validation.
+
+    Raises
+    ------
+    ConfigError
+        Missing/unreadable file, invalid YAML, or any validation failure (one line).
+    """
+    p = Path(path) if path is not None else default_config_path()
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config ({exc.strerror or exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        line = getattr(getattr(exc, "problem_mark", None), "line", None)
+        where = f" at line {line + 1}" if line is not None else ""
+        raise ConfigError(f"{p}: invalid YAML{where}") from None
+    params = CatapultParams.from_dict(data if data is not None else {}, source=str(p))
+    if overrides:
+        params = params.with_overrides(overrides, source=f"{p} --set")
+    return params

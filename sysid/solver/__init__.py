@@ -1,0 +1,1 @@
+"""Integration of the hybrid models: Runge-Kutta steps, the batched event simulator, the scipy reference."""

@@ -1,0 +1,1 @@
+"""Synthetic recordings: the virtual rig (every dataset it writes is labelled synthetic)."""
