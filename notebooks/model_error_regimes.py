@@ -67,7 +67,7 @@ from sysid.data.dataset import DatasetWarning, load_dataset
 from sysid.identify.trial_fit import DEFAULT_FIT, TrialFitter
 from sysid.model.friction import friction_law
 from sysid.model.params import default_config_path, load_params
-from sysid.synth.rig import batch_profile
+from sysid.model.profiles import batch_profile
 from sysid.model.rotor import RotorModel
 from sysid.solver.simulator import simulate
 

@@ -1,9 +1,110 @@
-"""``python -m sysid.rig``: the command-line entry point; the library is :mod:`sysid.synth.rig`."""
+"""``python -m sysid.rig``: write a virtual-rig dataset (the library is :mod:`sysid.synth`).
 
-from sysid._cli import run_cli
-from sysid.synth.rig import main
+Command line::
 
-__all__ = ["main"]
+    python -m sysid.rig --config configs/catapult.yaml --profiles SPEC --trials 5 --seed S --out DIR
+        [--format csv.gz|csv|parquet] [--kappa K] [--lam L]
+
+``SPEC`` is ``v1`` or ``v2`` (the 20 and 30 profiles of ``datasets/virtual-rig-v1``, ``-v2``), a
+YAML file (a list of ``{id, kind: poly, f0_N, t_d_s, n}`` / ``{id, kind: knots, knot_dt_s,
+knots_N: [...]}``), or an inline list ``poly:T_D:N[:F0],knots:F1;F2;...[@DT]``
+(:func:`sysid.synth.profile_sets.parse_profiles`). ``DIR`` receives ``manifest.csv``,
+``trials/<trial_id>.csv.gz``, ``README.md`` and ``truth.json`` (the rig's true parameters: no
+fitter or network may read it). All files are written atomically; the same command reproduces
+them byte for byte (fixed seed, fixed float formatting, gzip with ``mtime=0``) on a machine with
+the same library versions. ``--kappa`` and ``--lam`` set the film of the rig's friction law
+(:class:`sysid.model.friction.LowSpeedFriction`; ``datasets/virtual-rig-v2``: 2.5 and 14).
+
+Every input is checked before the simulation; an error is one line on stderr, exit status 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Optional
+
+from sysid._cli import ArgumentParser, parse_float, run_cli
+from sysid._errors import InputError
+from sysid.model.hybrid import FULL_STROKE_EPS
+from sysid.model.params import default_config_path, load_params
+from sysid.synth.profile_sets import parse_profiles
+from sysid.synth.rig import run_rig
+from sysid.synth.settings import RigSettings
+from sysid.synth.writer import TRIAL_FORMATS, check_destination, parquet_available, write_dataset
+
+__all__ = ["main", "build_parser"]
+
+PROG = "python -m sysid.rig"
+
+
+def build_parser() -> ArgumentParser:
+    """The argument parser of ``python -m sysid.rig``."""
+    ap = ArgumentParser(prog=PROG, description="Virtual rig: write synthetic camera-tracking trials as a dataset.")
+    ap.add_argument("--config", default=None, metavar="PATH", help=f"parameter file (default: {default_config_path()})")
+    ap.add_argument("--profiles", required=True, metavar="SPEC",
+                    help="v1, v2, a YAML list of profiles, or poly:T_D:N[:F0],knots:F1;F2;...[@DT]")
+    ap.add_argument("--trials", default="5", metavar="N", help="trials per profile (default 5)")
+    ap.add_argument("--seed", required=True, metavar="S", help="random seed (an integer >= 0)")
+    ap.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
+    ap.add_argument("--format", default="csv.gz", metavar="{csv.gz,csv,parquet}", help="trial table format")
+    ap.add_argument("--kappa", default=None, metavar="K",
+                    help="film drag in units of actuator.damping (default 5; datasets/virtual-rig-v2: 2.5)")
+    ap.add_argument("--lam", default=None, metavar="L",
+                    help="film thinning speed in units of friction.stribeck_velocity (default 3; v2: 14)")
+    return ap
+
+
+def _parse_int(text: str, what: str, lo: int) -> int:
+    try:
+        v = int(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be an integer, got {text!r}") from None
+    if v < lo:
+        raise InputError(f"{what} must be >= {lo}, got {text}")
+    return v
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``python -m sysid.rig`` (module notes): parse, check, simulate, write, summarise."""
+    args = build_parser().parse_args(argv)
+    trials = _parse_int(args.trials, "--trials", 1)
+    seed = _parse_int(args.seed, "--seed", 0)
+    if args.format not in TRIAL_FORMATS:
+        raise InputError(f"--format must be csv.gz, csv or parquet, got {args.format!r}")
+    if not args.out.strip():
+        raise InputError("--out: empty path")
+    profiles = parse_profiles(args.profiles, what="--profiles")
+    config = Path(args.config) if args.config is not None else default_config_path()
+    params = load_params(config)
+    out = Path(args.out)
+    check_destination(out, what="--out")  # refuse early, before simulating
+    if args.format == "parquet" and not parquet_available():
+        raise InputError("--format parquet needs pyarrow (pip install pyarrow)")
+    settings = RigSettings()
+    if args.kappa is not None or args.lam is not None:
+        kappa = parse_float(args.kappa, "--kappa") if args.kappa is not None else settings.kappa
+        lam = parse_float(args.lam, "--lam") if args.lam is not None else settings.lam
+        settings = dataclasses.replace(settings, kappa=kappa, lam=lam)   # one-line error for kappa < 0 or lam <= 0
+    run = run_rig(params, profiles, trials, seed, settings, progress=True)
+    parts = [PROG, "--config", str(args.config if args.config is not None else "configs/catapult.yaml"),
+             "--profiles", args.profiles, "--trials", str(trials), "--seed", str(seed), "--out", args.out]
+    if args.format != "csv.gz":
+        parts += ["--format", args.format]
+    if args.kappa is not None:
+        parts += ["--kappa", args.kappa]
+    if args.lam is not None:
+        parts += ["--lam", args.lam]
+    written = write_dataset(out, run, fmt=args.format, command=" ".join(parts), progress=True, what="--out")
+    theta_k = float(params.extensor.theta_k)
+    n_full = sum(1 for t in run.trials if t.result["launched"] and t.result["theta_launch_rad"] >= theta_k - FULL_STROKE_EPS)
+    size = sum(p.stat().st_size for p in written)
+    sys.stdout.write(f"wrote {out}: {len(run.trials)} trials of {len(profiles)} profiles ({n_full} full-stroke "
+                     f"launches, {len(run.trials) - n_full} stuck or fizzled), {size / 1e6:.2f} MB\n")
+    return 0
+
 
 if __name__ == "__main__":
     run_cli(main)

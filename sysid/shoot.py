@@ -45,6 +45,7 @@ import numpy as np
 
 from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, parse_target_grid, run_cli
 from sysid._errors import InputError
+from sysid.model.hybrid import FULL_STROKE_EPS
 from sysid.model.params import default_config_path
 from sysid.model.profiles import DEFAULT_KNOT_DT
 
@@ -276,7 +277,7 @@ def _run_map(problem, model, params, config, overrides, out_dir: Path, args, pro
     for name in ("simple", "rotor"):
         m = make_model(name)
         sweeps[f"{name} model"] = sweep_poly(m, params, td, nn)
-    fizzle = bool(args.allow_fizzle or (problem._th_lo < float(params.extensor.theta_k) - 1e-6).any())
+    fizzle = bool(args.allow_fizzle or (problem._th_lo < float(params.extensor.theta_k) - FULL_STROKE_EPS).any())
     if rs is not None:
         reach = rs.contains(problem.targets[:, 0], problem.targets[:, 1], fizzle=fizzle)
         n_reach = int(reach.sum())

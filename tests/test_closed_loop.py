@@ -107,7 +107,7 @@ def test_run_closed_loop_writes_both_pipelines(tmp_path, params, solved):
 
 @pytest.fixture(scope="module")
 def rig_dataset(tmp_path_factory):
-    from sysid.synth.rig import main as rig_main
+    from sysid.rig import main as rig_main
 
     out = tmp_path_factory.mktemp("rig") / "ds"
     assert rig_main(["--profiles", "knots:3;-3,poly:0.05:2", "--trials", "1", "--seed", "3", "--out", str(out)]) == 0

@@ -15,7 +15,7 @@ import torch
 from learned.residual.evaluate import main
 from sysid._cli import run_cli
 from sysid.model.params import load_params
-from sysid.synth.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
+from sysid.synth import V1_PROFILES, RigSettings, run_rig, write_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}

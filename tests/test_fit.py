@@ -25,7 +25,7 @@ import yaml
 from sysid._cli import run_cli
 from sysid.identify.trial_fit import DEFAULT_FIT, FitError, NotFittedError, TrialFitter, main
 from sysid.model.params import load_params
-from sysid.synth.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
+from sysid.synth import V1_PROFILES, RigSettings, run_rig, write_dataset
 
 # 10 profiles (fast and slow releases, poly and knots); 3 trials each
 OFF_PROFILES = [V1_PROFILES[i] for i in (0, 1, 3, 4, 10, 11, 12, 13, 14, 15)]
@@ -127,7 +127,7 @@ def test_cli_outputs(off_run):
     p = load_params(out / "params.yaml")
     rep = json.loads((out / "report.json").read_text())
     assert float(p.actuator.mass) == pytest.approx(rep["estimates"]["actuator.mass"]["value"])
-    assert p.friction.law == "stribeck"
+    assert p.friction.law.name == "stribeck"
     assert len(rep["profiles"]) == len(OFF_PROFILES)
     for pr in rep["profiles"]:
         assert set(pr) >= {"profile_id", "launch_omega_rad_s", "max_angle_error_rad", "max_omega_error_rad_s"}

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 import sysid
 from sysid import CatapultParams, ConfigError, load_params
+from sysid.model.friction import CoulombFriction, LowSpeedFriction, StribeckFriction
 from sysid.model.params import default_config_path
 
 # shared/PHYSICS.md, "Parameters": exactly these groups, keys (in this order) and values.
@@ -48,7 +49,7 @@ def test_loaded_params_match_physics_md(params):
     assert params.to_dict() == {g: {k: (v if isinstance(v, str) else float(v)) for k, v in keys.items()}
                                 for g, keys in PHYSICS_MD.items()}
     assert CatapultParams.names() == [f"{g}.{k}" for g, keys in PHYSICS_MD.items() for k in keys]
-    assert params.friction.law == "coulomb"
+    assert params.friction.law == CoulombFriction() and params.friction.law.name == "coulomb"
     assert isinstance(params.leg.theta0, float)
 
 
@@ -174,7 +175,7 @@ def test_load_params_from_a_written_file_and_overrides(tmp_path, params):
 # ----------------------------------------------------------------------------- round trips
 def test_with_overrides_round_trip(params):
     p2 = params.with_overrides({"actuator.mass": 0.03, "friction.law": "stribeck", "extensor.k": "3000"})
-    assert p2.actuator.mass == 0.03 and p2.friction.law == "stribeck" and p2.extensor.k == 3000.0
+    assert p2.actuator.mass == 0.03 and p2.friction.law == StribeckFriction() and p2.extensor.k == 3000.0
     assert p2.leg == params.leg and p2.flexor == params.flexor and p2.driver == params.driver
     assert params.actuator.mass == 0.015  # the original is untouched (frozen)
     back = p2.with_overrides({"actuator.mass": 0.015, "friction.law": "coulomb", "extensor.k": 2780.0})
@@ -212,10 +213,39 @@ def test_round_trips_over_valid_sets(mass, damping, k, coulomb, extra, law):
     p = base.with_overrides(overrides)
     for name, value in overrides.items():
         g, key = name.split(".")
-        assert getattr(getattr(p, g), key) == value
+        got = getattr(getattr(p, g), key)
+        assert (got.name if key == "law" else got) == value
     assert CatapultParams.from_dict(p.to_dict()) == p
     original = {name: getattr(getattr(base, name.split(".")[0]), name.split(".")[1]) for name in overrides}
     assert p.with_overrides(original) == base
+
+
+# ----------------------------------------------------------------------------- friction law objects
+def test_friction_law_is_an_object_resolved_from_its_name(params):
+    assert isinstance(params.friction.law, CoulombFriction) and str(params.friction.law) == "coulomb"
+    assert params.to_dict()["friction"]["law"] == "coulomb"                      # the file's spelling
+    s = params.with_overrides({"friction.law": " Stribeck"})
+    assert s.friction.law == StribeckFriction()
+    assert params.replace(**{"friction.law": "stribeck"}).friction.law == StribeckFriction()
+    film = LowSpeedFriction(kappa=2.5, lam=14.0)
+    for p in (params.with_friction_law(film), params.with_overrides({"friction.law": film}),
+              params.replace(**{"friction.law": film})):
+        assert p.friction.law is film and p.leg == params.leg
+    # an object law survives other overrides and tensor conversion; a batched set keeps it
+    p = params.with_friction_law(film).with_overrides({"actuator.mass": 0.02})
+    assert p.friction.law is film and p.as_tensors().friction.law is film
+    b = p.replace(**{"friction.static": torch.tensor([2.9, 3.0], dtype=torch.float64)})
+    assert b.index(torch.tensor([1])).friction.law is film and float(b.index(torch.tensor([1])).friction.static) == 3.0
+    with pytest.raises(ConfigError, match=r"with_friction_law: 'friction\.law' must be one of coulomb, stribeck, got 'film'"):
+        params.with_friction_law("film")
+    with pytest.raises(ConfigError, match=r"with_friction_law: 'friction\.law' must be a string .* or a friction law object"):
+        params.with_friction_law(3)
+    with pytest.raises(ConfigError, match=r"rig: 'friction\.law' must be one of"):
+        params.replace(**{"friction.law": "film"}).validate("rig")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        film.kappa = 1.0                                                        # type: ignore[misc]
+    with pytest.raises(sysid.InputError, match="kappa must be >= 0 and lam > 0"):
+        LowSpeedFriction(kappa=1.0, lam=0.0)
 
 
 # ----------------------------------------------------------------------------- tensors

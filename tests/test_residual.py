@@ -19,7 +19,8 @@ from learned.residual.network import HybridRotorModel, ResidualNet
 from learned.residual.system import ResidualSystem, interpolate_trajectory
 from sysid._errors import ConfigError
 from sysid.model.params import load_params
-from sysid.synth.rig import V1_PROFILES, RigSettings, batch_profile, run_rig, write_dataset
+from sysid.model.profiles import batch_profile
+from sysid.synth import V1_PROFILES, RigSettings, run_rig, write_dataset
 from sysid.model.rotor import RotorModel
 from sysid.solver.simulator import simulate
 
@@ -195,8 +196,8 @@ def test_cosine_schedule_and_bad_schedule(tiny, tmp_path):
         ResidualSystem(hidden=[4], lr_schedule="step")
     with pytest.raises(ConfigError, match="friction_law=bogus: 'friction.law' must be one of"):
         ResidualSystem(hidden=[4], friction_law="bogus")
-    assert ResidualSystem(hidden=[4], friction_law="stribeck").params.friction.law == "stribeck"
-    assert ResidualSystem(hidden=[4]).params.friction.law == "coulomb"
+    assert ResidualSystem(hidden=[4], friction_law="stribeck").params.friction.law.name == "stribeck"
+    assert ResidualSystem(hidden=[4]).params.friction.law.name == "coulomb"
     root, _ = tiny
     model = ResidualSystem(hidden=[4], lr=1e-3, lr_schedule="cosine")
     tr = _trainer(tmp_path, max_epochs=2, num_sanity_val_steps=0, limit_train_batches=1, limit_val_batches=0)

@@ -25,10 +25,11 @@ import torch
 import sysid
 from sysid._cli import run_cli
 from sysid.data.dataset import MANIFEST_COLUMNS, MARKER_COLUMNS, ProfileSpec, load_dataset
-from sysid.model.friction import friction_law, friction_law_names
+from sysid.model.friction import LAW_NAMES, LowSpeedFriction
+from sysid.model.profiles import batch_profile
 from sysid.data.preprocess import align_trials, process_trials
-from sysid.synth.rig import (RIG_LAW, V1_PROFILES, V2_FILM, V2_PROFILES, LowSpeedFriction, RigSettings, batch_profile, compare_with_plain,
-                       parse_profiles, run_rig, write_dataset)
+from sysid.synth import (RIG_LAW, V1_PROFILES, V2_FILM, V2_PROFILES, RigSettings, compare_with_plain, parse_profiles,
+                         run_rig, write_dataset)
 from sysid.model.rotor import RotorModel
 from sysid.solver.simulator import simulate
 
@@ -49,11 +50,11 @@ def by_id(*ids):
 
 
 # ============================================================================ friction law
-def test_rig_law_is_registered_and_physical(params):
-    assert RIG_LAW in friction_law_names()
-    p = params.replace(**{"friction.law": RIG_LAW})
-    law = friction_law(p)
-    assert isinstance(law, LowSpeedFriction)
+def test_rig_law_is_an_object_of_the_parameter_set_and_physical(params):
+    assert RIG_LAW == LowSpeedFriction.name and RIG_LAW not in LAW_NAMES       # never a parameter-file name
+    p = params.with_friction_law(RigSettings().law())
+    law = p.friction.law
+    assert law == LowSpeedFriction(kappa=5.0, lam=3.0) and str(law) == RIG_LAW and params.friction.law.name == "coulomb"
     v = np.linspace(-3.0, 3.0, 6001)
     F = law.kinetic(v, p)
     np.testing.assert_allclose(F, F[::-1], rtol=0, atol=1e-12)                      # even
@@ -299,7 +300,7 @@ def _run(main, argv, capsys):
     (["--profiles", "v2", "--seed", "1", "--out", "{d}", "--lam", "fast"], "error: --lam must be a number, got 'fast'"),
 ])
 def test_rig_cli_bad_input(tmp_path, capsys, argv, message):
-    from sysid.synth.rig import main
+    from sysid.rig import main
 
     argv = [a.replace("{d}", str(tmp_path / "out")) for a in argv]
     code, out, err = _run(main, argv, capsys)
@@ -308,7 +309,7 @@ def test_rig_cli_bad_input(tmp_path, capsys, argv, message):
 
 
 def test_rig_cli_refuses_a_foreign_dataset(tmp_path, capsys):
-    from sysid.synth.rig import main
+    from sysid.rig import main
 
     (tmp_path / "lab").mkdir()
     (tmp_path / "lab" / "manifest.csv").write_text(",".join(MANIFEST_COLUMNS) + ",notes\na,A,x.csv,6000,poly,3,1,1,,,lab\n")

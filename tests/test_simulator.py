@@ -66,3 +66,20 @@ def test_compiled_step_matches_eager():
     assert torch.allclose(a.omega_launch, b.omega_launch, atol=1e-9, equal_nan=True)
     assert torch.allclose(a.t_launch, b.t_launch, atol=1e-12, equal_nan=True)
     assert torch.equal(a.mode_log, b.mode_log)
+
+
+@pytest.mark.parametrize("model_cls", [SimpleModel, RotorModel])
+def test_resets_follow_the_guard_name_not_its_column(model_cls):
+    """The reset map selects by the fired guard's name: reordering the guard columns changes nothing."""
+    class Reordered(model_cls):
+        guard_specs = tuple(reversed(model_cls.guard_specs))
+
+    assert Reordered().guard_index("spring_end") == len(model_cls.guard_specs) - 1
+    q = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
+                     "actuator.mass": 0.005})                       # slack line, rotor stops and sticks
+    prof = _profiles(B=16, seed=9)
+    a, b = simulate(model_cls(), q, prof), simulate(Reordered(), q, prof)
+    assert a.launched.tolist() == b.launched.tolist()
+    torch.testing.assert_close(b.t_launch, a.t_launch, rtol=0, atol=1e-12, equal_nan=True)
+    torch.testing.assert_close(b.omega_launch, a.omega_launch, rtol=0, atol=1e-9, equal_nan=True)
+    assert [a.modes(i) == b.modes(i) for i in range(prof.batch)] == [True] * prof.batch

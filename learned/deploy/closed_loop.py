@@ -1,7 +1,7 @@
-"""Closed-loop check: replay exported profile tables on the virtual rig that made the dataset (issue 9).
+"""Closed-loop check: replay exported profile tables on the virtual rig that made the dataset.
 
 This is the only module of the project that reads a dataset's ``truth.json`` (the rig's true
-parameters and friction law, ``sysid/rig.py``); the fit and the training stages never do.
+parameters and friction law, :mod:`sysid.synth`); the fit and the training stages never do.
 
 What is replayed
 ----------------
@@ -17,10 +17,9 @@ profile as knots instead would force a step per tick for no change beyond one LS
 The rig
 -------
 :func:`load_truth` builds the rig's base parameter set (``truth.json: base_parameters``) with its
-friction law (``friction_law``: ``rig_low_speed`` with its ``kappa, lam``, via
-:class:`sysid.synth.rig.RigSettings` / :class:`sysid.synth.rig.LowSpeedFriction`, registered only while
-simulating with :func:`sysid.model.friction.temporary_friction_law`, as the rig does; any other
-registered law name, e.g. ``coulomb``, is used as is). Every profile is simulated on the base
+friction law object as ``friction.law`` (``friction_law``: ``rig_low_speed`` with its ``kappa, lam``
+becomes :class:`sysid.model.friction.LowSpeedFriction` ``(kappa, lam)``, as the rig simulates it; a
+parameter-file law name, e.g. ``coulomb``, becomes its object). Every profile is simulated on the base
 truth (no trial variation); ``variations > 0`` adds that many log-normal draws per profile of the
 rig's trial-to-trial variation (``settings.variation``), reported separately.
 
@@ -41,17 +40,16 @@ import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 import torch
 
 from sysid._cli import AtomicOutputs, json_ready
 from sysid._errors import InputError
-from sysid.model.friction import friction_law_names, temporary_friction_law
+from sysid.model.friction import LAW_NAMES, LowSpeedFriction
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import Knots
-from sysid.synth.rig import RIG_LAW, RigSettings
 from sysid.model.rotor import RotorModel
 from sysid.solver.simulator import DEFAULT_T_END, simulate
 
@@ -64,29 +62,26 @@ SPLIT_RAD_S = 80.0
 
 @dataclass(frozen=True)
 class Truth:
-    """The rig's truth: base parameters (with the rig's friction law name) and the law object.
+    """The rig's truth: base parameters, whose ``friction.law`` is the truth's law object.
 
     Attributes
     ----------
     params : CatapultParams
-        Base parameters, ``friction.law`` set to the truth's law.
-    law : AbstractFriction or None
-        The law to register while simulating (``rig_low_speed``), None for a built-in law.
+        Base parameters, ``friction.law`` the truth's law (e.g. ``LowSpeedFriction(kappa, lam)``).
     variation : dict
         ``{dotted name: relative std}`` of the rig's trial-to-trial variation.
     source : str
+        The ``truth.json`` read.
     """
 
     params: CatapultParams
-    law: Any
     variation: dict
     source: str
 
-    def context(self):
-        """``with truth.context():`` registers the rig's law while simulating."""
-        import contextlib
-
-        return temporary_friction_law(self.law) if self.law is not None else contextlib.nullcontext()
+    @property
+    def law(self):
+        """The truth's friction law object (``params.friction.law``)."""
+        return self.params.friction.law
 
 
 def load_truth(path: str | Path) -> Truth:
@@ -102,28 +97,22 @@ def load_truth(path: str | Path) -> Truth:
         raise InputError(f"truth: {p}: no 'base_parameters' mapping")
     law_doc = data.get("friction_law") or {"name": data["base_parameters"].get("friction", {}).get("law", "coulomb")}
     name = law_doc.get("name") if isinstance(law_doc, dict) else None
-    law = None
-    if name == RIG_LAW:
+    rig_law = LowSpeedFriction.name
+    if name == rig_law:
         try:
-            law = RigSettings(kappa=float(law_doc["kappa"]), lam=float(law_doc["lam"])).law()
+            law = LowSpeedFriction(kappa=float(law_doc["kappa"]), lam=float(law_doc["lam"]))
         except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(f"truth: {p}: friction_law: {RIG_LAW} needs numbers kappa and lam ({exc})") from None
-    elif name not in friction_law_names():
-        raise InputError(f"truth: {p}: friction_law.name {name!r} is unknown (known: {', '.join(friction_law_names())}, "
-                         f"{RIG_LAW})")
+            raise InputError(f"truth: {p}: friction_law: {rig_law} needs numbers kappa and lam ({exc})") from None
+    elif name in LAW_NAMES:
+        law = name
+    else:
+        raise InputError(f"truth: {p}: friction_law.name {name!r} is unknown (known: {', '.join(LAW_NAMES)}, "
+                         f"{rig_law})")
     base = json.loads(json.dumps(data["base_parameters"]))
-    base.setdefault("friction", {})["law"] = "coulomb"     # validated with a built-in law, then replaced
+    base.setdefault("friction", {})["law"] = law
     params = CatapultParams.from_dict(base, source=f"{p}: base_parameters")
-    with (temporary_friction_law(law) if law is not None else _null()):
-        params = params.replace(**{"friction.law": name})
     variation = (data.get("settings") or {}).get("variation") or {}
-    return Truth(params=params, law=law, variation=dict(variation), source=str(p))
-
-
-def _null():
-    import contextlib
-
-    return contextlib.nullcontext()
+    return Truth(params=params, variation=dict(variation), source=str(p))
 
 
 def load_table(path: str | Path) -> dict:
@@ -179,11 +168,10 @@ def _forces(table: Mapping) -> np.ndarray:
 
 def _simulate(truth: Truth, knots_N: np.ndarray, knot_dt: float, overrides: Optional[dict] = None,
               t_end: float = DEFAULT_T_END):
-    with truth.context():
-        p = truth.params if not overrides else truth.params.replace(
-            **{k: torch.as_tensor(v, dtype=torch.float64) for k, v in overrides.items()})
-        res = simulate(RotorModel(), p, Knots(torch.as_tensor(knots_N, dtype=torch.float64), knot_dt=knot_dt,
-                                              dtype=torch.float64), t_end=t_end, throw=False)
+    p = truth.params if not overrides else truth.params.replace(
+        **{k: torch.as_tensor(v, dtype=torch.float64) for k, v in overrides.items()})
+    res = simulate(RotorModel(), p, Knots(torch.as_tensor(knots_N, dtype=torch.float64), knot_dt=knot_dt,
+                                          dtype=torch.float64), t_end=t_end, throw=False)
     return (res.launched.cpu().numpy().astype(bool), res.omega_launch.detach().cpu().numpy(),
             res.t_launch.detach().cpu().numpy())
 
@@ -247,7 +235,7 @@ def _stats(rows: Sequence[dict]) -> dict:
 
 
 def summarize(rows: Sequence[dict], split_rad_s: float = SPLIT_RAD_S) -> dict:
-    """Metrics over all targets (top level, as issue 9's ``closed_loop.{physics,hybrid}`` names them),
+    """Metrics over all targets (top level, as the report's ``closed_loop.{physics,hybrid}`` names them),
     and again as ``all``, ``low`` (target omega below ``split_rad_s``) and ``high``."""
     overall = _stats(rows)
     return {**overall, "all": overall,

@@ -96,6 +96,7 @@ import numpy as np
 
 from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_float, parse_target_grid, run_cli
 from sysid._errors import InputError
+from sysid.model.hybrid import FULL_STROKE_EPS
 
 __all__ = [
     "Calibration", "calibrate", "quantise", "grid_targets", "shooting_source", "inverse_source", "model_hash",
@@ -114,7 +115,6 @@ PLAYER_FLASH_B = 4_096                     # player + Arduino core + Serial, upp
 PLAYER_RAM_B = 256                         # player + core RAM, upper estimate (FIRMWARE.md: ~203 B)
 OUTPUT_FILES = ("profiles.h", "profiles.csv", "profiles.json", "report.txt")
 MAX_TARGETS = 10_000
-THETA_EPS = 1e-9
 
 # knots_fn(targets (N, 2)) -> (knots_N (N, K), reachable (N,) bool, info dict)
 KnotsFn = Callable[[np.ndarray], tuple]
@@ -570,7 +570,7 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
         for j, i in enumerate(idx):
             if not la[j]:
                 reach[i], reasons[i] = False, "quantised profile does not launch"
-            elif not th[j] >= theta_k - THETA_EPS:
+            elif not th[j] >= theta_k - FULL_STROKE_EPS:
                 reach[i], reasons[i] = False, (f"quantised profile launches before the spring's end (theta "
                                                f"{th[j]:.4f} < theta_k {theta_k:g} rad)")
             elif abs(om[j] - targets[i, 0]) > tol_w or abs(tl[j] - targets[i, 1]) > tol_t:

@@ -46,6 +46,7 @@ from sysid import InputError
 from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_target_grid, run_cli
 from sysid.control import shooting as _shooting
 from sysid.control.shooting import ShootingProblem, build_library, torch_threads
+from sysid.model.hybrid import FULL_STROKE_EPS
 
 from learned.inversion.data import grid_targets
 from learned.inversion.network import InversePolicy, load_inverse
@@ -122,7 +123,7 @@ def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True
             t_inf = min(t_inf, time.perf_counter() - t0)
         knots_inv = pred["knots_N"]
         out = policy.simulate(knots_inv)
-        full = out["launched"] & (np.nan_to_num(out["theta_launch_rad"], nan=-1.0) >= theta_k - 1e-9)
+        full = out["launched"] & (np.nan_to_num(out["theta_launch_rad"], nan=-1.0) >= theta_k - FULL_STROKE_EPS)
         dw_inv, dt_inv = _abs_err(out["omega_launch_rad_s"], out["t_launch_s"], full, targets)
         # shooting: library first (timed apart), then cold and warm solves
         prob = lambda **kw: ShootingProblem(policy.model, policy.params, targets, knot_dt=policy.knot_dt,  # noqa: E731

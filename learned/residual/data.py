@@ -242,7 +242,7 @@ class TrialDataModule(L.LightningDataModule):
                 it["offset"] = given[it["trial_id"]]
         if not need:
             return
-        from sysid.synth.rig import batch_profile
+        from sysid.model.profiles import batch_profile
         from sysid.model.rotor import RotorModel
         from sysid.solver.simulator import simulate
 

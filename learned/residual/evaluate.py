@@ -51,7 +51,7 @@ from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, run_cli
 from sysid._errors import ConfigError, InputError
 from sysid.data.dataset import DatasetWarning, load_dataset
 from sysid.data.preprocess import process_trial
-from sysid.synth.rig import batch_profile
+from sysid.model.profiles import batch_profile
 from sysid.model.rotor import RotorModel
 from sysid.solver.simulator import simulate
 

@@ -37,7 +37,7 @@ from typing import Any
 import lightning as L
 import torch
 
-from sysid.synth.rig import batch_profile
+from sysid.model.profiles import batch_profile
 from sysid.solver.simulator import simulate
 
 from learned.residual.data import load_physics

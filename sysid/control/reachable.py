@@ -39,10 +39,10 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from sysid._errors import InputError
-from sysid.model.hybrid import AbstractHybridModel
+from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import DEFAULT_KNOT_DT
-from sysid.control.shooting import DEFAULT_HORIZON, THETA_EPS, Library, ShootingProblem, build_library, time_shift
+from sysid.control.shooting import DEFAULT_HORIZON, Library, ShootingProblem, build_library, time_shift
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END
 
 __all__ = ["ReachableSet", "reachable_set", "family_area", "reachable_figure", "BOUNDARY_T_SCALE"]
@@ -329,7 +329,7 @@ def reachable_set(model: AbstractHybridModel, params: CatapultParams, t_values: 
                       launched=np.concatenate([lib.launched, ev.launched.numpy()]),
                       spec=np.concatenate([lib.spec, np.full((xk.shape[0], lib.spec.shape[1]), np.nan)]),
                       wall_time_s=lib.wall_time_s)
-    full = lib.launched & (np.nan_to_num(lib.theta, nan=-np.inf) >= theta_k - THETA_EPS)
+    full = lib.launched & (np.nan_to_num(lib.theta, nan=-np.inf) >= theta_k - FULL_STROKE_EPS)
     t_grid = t_req
     if extend and full.any():
         t_grid = np.unique(np.concatenate([t_req, _extension(t_req, float(np.nanmin(lib.t[full])),
@@ -346,7 +346,7 @@ def reachable_set(model: AbstractHybridModel, params: CatapultParams, t_values: 
     targets: list[tuple[float, float]] = []
     scales: list[tuple[float, float]] = []
     theta_rng: list[tuple[float, float]] = []
-    full_rng = (theta_k - THETA_EPS, math.inf)
+    full_rng = (theta_k - FULL_STROKE_EPS, math.inf)
     fz_rng = (-math.inf, theta_k - 1e-6)
 
     def add(kind, j, side, x, aim, scale, rng):

@@ -70,7 +70,7 @@ import numpy as np
 import torch
 
 from sysid._errors import InputError
-from sysid.model.hybrid import AbstractHybridModel
+from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import DEFAULT_KNOT_DT, Knots
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
@@ -79,7 +79,7 @@ __all__ = [
     "ShootingProblem", "ShootingResult", "ShootingError", "solve_shooting", "step_library", "Library",
     "knot_bounds", "n_knots_for", "torch_threads", "build_library", "time_shift", "Evaluation", "evaluate_knots",
     "representative_targets", "targets_figure", "result_conv_grid",
-    "DEFAULT_HORIZON", "OMEGA_TOL", "T_TOL", "OMEGA_SCALE", "T_SCALE", "SMOOTH_WEIGHT", "THETA_EPS",
+    "DEFAULT_HORIZON", "OMEGA_TOL", "T_TOL", "OMEGA_SCALE", "T_SCALE", "SMOOTH_WEIGHT",
 ]
 
 DEFAULT_HORIZON = 0.2   # s: 41 knots at 5 ms
@@ -88,7 +88,6 @@ T_TOL = 1e-3            # s: ... and |t - t*| <= this
 OMEGA_SCALE = 1.0       # rad/s: cost unit of the launch-rate error
 T_SCALE = 1e-3          # s: cost unit of the launch-time error
 SMOOTH_WEIGHT = 1e-3    # weight of the knot-difference (smoothness) term
-THETA_EPS = 1e-9        # rad: a launch at theta >= theta_k - THETA_EPS is a full stroke
 
 
 class ShootingError(RuntimeError):
@@ -431,7 +430,7 @@ class ShootingResult:
     @property
     def full_stroke(self) -> np.ndarray:
         """Launched at the spring's end (``theta_launch >= theta_k``)."""
-        return self.launched & (np.nan_to_num(self.theta_launch, nan=-np.inf) >= self.theta_k - THETA_EPS)
+        return self.launched & (np.nan_to_num(self.theta_launch, nan=-np.inf) >= self.theta_k - FULL_STROKE_EPS)
 
     @property
     def time_per_target_s(self) -> float:
@@ -582,7 +581,7 @@ class ShootingProblem:
         if int(self.max_iter) < 0 or int(self.restarts) < 0:
             raise InputError("shooting: max_iter and restarts must be >= 0")
         theta_k = float(self.params.extensor.theta_k)
-        lo_default = theta_k - THETA_EPS if self.full_stroke else -math.inf
+        lo_default = theta_k - FULL_STROKE_EPS if self.full_stroke else -math.inf
         th_lo = lo_default if self.min_theta is None else self.min_theta
         th_hi = math.inf if self.max_theta is None else self.max_theta
         self._th_lo = np.broadcast_to(np.asarray(th_lo, dtype=float), (N,)).copy()

@@ -35,7 +35,7 @@ import torch
 
 from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
 from sysid._errors import InputError
-from sysid.model.hybrid import AbstractHybridModel
+from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
 from sysid.model.params import CatapultParams, default_config_path
 from sysid.model.profiles import PolyDecay
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
@@ -90,8 +90,8 @@ class SweepResult:
 
     @property
     def full_stroke(self) -> np.ndarray:
-        """``(NT, NN)`` bool: launched at the spring's end ``theta_k`` (to 1e-9 rad)."""
-        return self.launched & (np.nan_to_num(self.theta_launch, nan=-np.inf) >= self.theta_k - 1e-9)
+        """``(NT, NN)`` bool: launched at the spring's end ``theta_k`` (to ``FULL_STROKE_EPS``)."""
+        return self.launched & (np.nan_to_num(self.theta_launch, nan=-np.inf) >= self.theta_k - FULL_STROKE_EPS)
 
     def _range(self, values: np.ndarray) -> dict[str, Any]:
         ok = self.launched & np.isfinite(values)

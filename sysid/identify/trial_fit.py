@@ -345,7 +345,7 @@ class TrialFitter:
 
     def _simulate(self, specs, values: np.ndarray) -> _Rows:
         """One batched simulation: ``len(values)`` parameter sets x the trials' commands."""
-        from sysid.synth.rig import batch_profile
+        from sysid.model.profiles import batch_profile
 
         values = np.atleast_2d(values)
         prof = batch_profile(list(specs) * values.shape[0])

@@ -8,7 +8,9 @@ A hybrid model (shared/PHYSICS.md, "Hybrid states") is described by
   past ``theta_k``), so that integration steps across a guard stay accurate;
 * signed guards ``g(t, x, u, aux, p)``, one column each, that *fire* when they cross from
   ``< 0`` to ``>= 0`` while their mode is active (inactive entries are ``-1``);
-* a reset map ``transition(j, ...)`` applied when guard ``j`` fires.
+* a reset map ``transition(j, ...)`` applied when guard ``j`` fires; it selects each row's
+  reset by the fired guard's *name* (:meth:`AbstractHybridModel.fired`), so that the order of
+  ``guard_specs`` is free.
 
 The simulator (:mod:`sysid.solver.simulator`) integrates flows, locates guard crossings and applies
 transitions; it never looks inside a model. State rows are ``(batch, n_state)`` with
@@ -17,7 +19,9 @@ transitions; it never looks inside a model. State rows are ``(batch, n_state)`` 
 The launch rule (shared by the models, PHYSICS.md "Launch"): the projectile separates the
 first time ``theta_ddot <= 0`` once the leg moves (detection armed once
 ``theta_dot >= ARM_OMEGA``), which includes the spring's end at ``theta_k`` (``theta_ddot``
-jumps to ``<= 0``) and, in the rotordynamics model, a re-tension impact.
+jumps to ``<= 0``) and, in the rotordynamics model, a re-tension impact. A launch at
+``theta >= theta_k - FULL_STROKE_EPS`` is a *full stroke* (the spring's end, located to
+round-off); an earlier one (the leg braked mid-stroke) is a *fizzle*.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ __all__ = [
     "Guard",
     "AbstractHybridModel",
     "ARM_OMEGA",
+    "FULL_STROKE_EPS",
     "guard_spring_end",
     "guard_back_at_stop",
     "guard_decelerating",
@@ -44,6 +49,7 @@ __all__ = [
 ]
 
 ARM_OMEGA = 1e-3  # rad/s: the theta_ddot <= 0 launch test is armed once theta_dot reaches this
+FULL_STROKE_EPS = 1e-9  # rad: a launch at theta >= theta_k - FULL_STROKE_EPS is a full stroke
 
 
 class Aux(NamedTuple):
@@ -139,6 +145,18 @@ class AbstractHybridModel(ABC):
     def guard_names(self) -> tuple[str, ...]:
         return tuple(g.name for g in self.guard_specs)
 
+    def guard_index(self, name: str) -> int:
+        """Column of the guard called ``name`` in :attr:`guard_specs`."""
+        index = self.__dict__.get("_guard_index")
+        if index is None:
+            index = {g.name: k for k, g in enumerate(self.guard_specs)}
+            self.__dict__["_guard_index"] = index
+        return index[name]
+
+    def fired(self, j: torch.Tensor, name: str) -> torch.Tensor:
+        """Rows of ``j`` (fired guard columns, ``(rows,)``) where the guard ``name`` fired (bool)."""
+        return j == self.guard_index(name)
+
     def _active(self, j: int, mode: torch.Tensor) -> torch.Tensor:
         """Rows whose mode activates guard ``j`` (a lookup in a per-device table)."""
         cache = self.__dict__.setdefault("_active_tables", {})
@@ -166,6 +184,8 @@ class AbstractHybridModel(ABC):
     def transition(self, j: torch.Tensor, t: torch.Tensor, x: torch.Tensor, u: torch.Tensor, aux: Aux, p,
                    mode: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Reset for guard ``j`` (``(rows,)``): returns ``(new_mode, new_x, via_mode)``.
+
+        Implementations select a row's reset by the guard's name (``self.fired(j, "slack")``).
 
         ``via_mode`` is a mode passed through at the same instant (``-1`` if none), e.g.
         ``nospring_taut`` on the way from ``spring_taut`` to ``post``.

@@ -4,6 +4,12 @@ The set is a frozen :class:`CatapultParams` made of one frozen dataclass per gro
 (``leg``, ``flexor``, ``extensor``, ``actuator``, ``friction``, ``driver``), with exactly
 the group and key names of ``configs/catapult.yaml``. All values are SI units.
 
+``friction.law`` is a friction-law object (:mod:`sysid.model.friction`). A parameter file,
+an override mapping or :meth:`CatapultParams.replace` may give it by name (``coulomb``,
+``stribeck``): the name becomes its object when the group is built. A law with constants of
+its own (the virtual rig's :class:`~sysid.model.friction.LowSpeedFriction`) is passed as an
+object (:meth:`CatapultParams.with_friction_law`, or as an override's value).
+
 Fields hold Python floats after loading. :meth:`CatapultParams.as_tensors` returns a copy
 whose numeric fields are torch tensors (scalars, or shape ``(batch,)`` for batched
 parameter sets), which is what the simulator consumes; gradients with respect to any
@@ -22,6 +28,7 @@ import torch
 import yaml
 
 from sysid._errors import ConfigError, finite_float
+from sysid.model.friction import LAW_NAMES, AbstractFriction, law_from_name
 
 __all__ = [
     "Leg",
@@ -37,7 +44,7 @@ __all__ = [
 ]
 
 Scalar = Union[float, torch.Tensor]
-FRICTION_LAWS = ("coulomb", "stribeck")  # built-in; see sysid.model.friction.register_friction_law
+FRICTION_LAWS = LAW_NAMES  # the law names a parameter file may give
 
 
 def _f(unit: str, doc: str, check: str = "any") -> Any:
@@ -91,12 +98,22 @@ class Actuator:
 
 @dataclass(frozen=True)
 class Friction:
-    """Rotor friction. ``law`` is ``coulomb`` (static/kinetic) or ``stribeck``."""
+    """Rotor friction: the law object and the levels it reads.
 
-    law: str = field(metadata={"unit": "", "doc": "friction law", "check": "law"})
+    ``law`` is an :class:`~sysid.model.friction.AbstractFriction` (e.g. ``CoulombFriction()``:
+    static/kinetic, or ``StribeckFriction()``); a known name given instead (``"coulomb"``,
+    ``"stribeck"``) is turned into its object here. Any other value is kept as given, for
+    :meth:`CatapultParams.validate` to reject with the key's name.
+    """
+
+    law: AbstractFriction = field(metadata={"unit": "", "doc": "friction law", "check": "law"})
     coulomb: Scalar = _f("N", "kinetic (Coulomb) friction force", "nonneg")
     static: Scalar = _f("N", "static (breakaway) friction force", "nonneg")
     stribeck_velocity: Scalar = _f("m/s", "Stribeck velocity", "positive")
+
+    def __post_init__(self):
+        if isinstance(self.law, str) and self.law in LAW_NAMES:
+            object.__setattr__(self, "law", law_from_name(self.law))
 
 
 @dataclass(frozen=True)
@@ -188,14 +205,19 @@ class CatapultParams:
         for gname in _GROUPS:
             grp = getattr(self, gname)
             out[gname] = {
-                f.name: (getattr(grp, f.name) if f.name == "law" else _float_value(getattr(grp, f.name)))
+                f.name: (str(getattr(grp, f.name)) if f.name == "law" else _float_value(getattr(grp, f.name)))
                 for f in dataclasses.fields(grp)
             }
         return out
 
     def with_overrides(self, overrides: Mapping[str, Any], source: str = "--set") -> "CatapultParams":
-        """Return a validated copy with dotted-name overrides, e.g. ``{"actuator.mass": 0.02}``."""
+        """Return a validated copy with dotted-name overrides, e.g. ``{"actuator.mass": 0.02}``.
+
+        ``friction.law`` takes a name (``"stribeck"``) or a law object; without an override
+        the copy keeps this set's law object.
+        """
         data = self.to_dict()
+        data["friction"]["law"] = self.friction.law
         for dotted, value in overrides.items():
             parts = dotted.split(".")
             if len(parts) != 2 or parts[0] not in data or parts[1] not in data[parts[0]]:
@@ -207,7 +229,8 @@ class CatapultParams:
         """Copy with fields replaced by dotted name (``replace(**{"actuator.mass": t})``).
 
         Unlike :meth:`with_overrides` this accepts tensors (for gradients or batched
-        parameter sets) and does not re-validate.
+        parameter sets) and does not re-validate. ``friction.law`` takes a law object or a
+        name (:class:`Friction`).
         """
         groups = {g: getattr(self, g) for g in _GROUPS}
         for name, value in dotted.items():
@@ -216,6 +239,20 @@ class CatapultParams:
                 raise ConfigError(f"replace: unknown parameter '{name}'")
             groups[g] = dataclasses.replace(groups[g], **{key: value})
         return CatapultParams(**groups)
+
+    def with_friction_law(self, law: Union[AbstractFriction, str]) -> "CatapultParams":
+        """Copy with ``friction.law`` replaced by ``law`` (a law object or a name), checked.
+
+        Tensor fields are kept as they are (batched or differentiable sets stay so).
+
+        Raises
+        ------
+        ConfigError
+            ``law`` is neither a law object nor a known name.
+        """
+        out = self.replace(**{"friction.law": law})
+        _check_law(out.friction.law, "with_friction_law")
+        return out
 
     # ------------------------------------------------------------------ validation
     def validate(self, source: str = "config") -> None:
@@ -234,12 +271,7 @@ class CatapultParams:
                 if bad_pos:
                     what = "positive" if check == "positive" else "non-negative"
                     raise ConfigError(f"{source}: '{gname}.{f.name}' must be {what} ({f.metadata['unit']}), got {_float_value(v)!r}")
-        from sysid.model.friction import friction_law_names  # local import: friction is a leaf module
-
-        if self.friction.law not in friction_law_names():
-            raise ConfigError(
-                f"{source}: 'friction.law' must be one of {', '.join(friction_law_names())}, got {self.friction.law!r}"
-            )
+        _check_law(self.friction.law, source)
         if _float_value(self.friction.static) < _float_value(self.friction.coulomb) - 1e-15:
             raise ConfigError(f"{source}: 'friction.static' must be >= 'friction.coulomb'")
         lg, ex = self.leg, self.extensor
@@ -247,7 +279,7 @@ class CatapultParams:
             raise ConfigError(f"{source}: 'leg.theta0' must be smaller than 'leg.theta_max'")
         if not _float_value(lg.theta0) < _float_value(ex.theta_k):
             raise ConfigError(f"{source}: 'extensor.theta_k' must be larger than 'leg.theta0' (spring preload length reached after release)")
-        from sysid import mechanics  # local import: mechanics depends on this module
+        from sysid.model import mechanics  # local import: mechanics depends on this module
 
         mechanics.check_geometry(self, source)
 
@@ -287,7 +319,7 @@ class CatapultParams:
         """Copy whose numeric fields are tensors of ``dtype`` on ``device``.
 
         Fields that already are tensors are moved/cast (keeping their graph); floats become
-        0-d tensors. The friction law stays a string.
+        0-d tensors. The friction law object is shared.
         """
         groups = {}
         for gname in _GROUPS:
@@ -337,8 +369,20 @@ class CatapultParams:
         return [f"{g}.{f.name}" for g, c in _GROUPS.items() for f in dataclasses.fields(c)]
 
 
+def _check_law(law: Any, source: str) -> None:
+    """Raise a one-line :class:`ConfigError` unless ``law`` is a friction-law object."""
+    if isinstance(law, AbstractFriction):
+        return
+    if isinstance(law, str):
+        raise ConfigError(f"{source}: 'friction.law' must be one of {', '.join(LAW_NAMES)}, got {law!r}")
+    raise ConfigError(f"{source}: 'friction.law' must be a string (a friction law name, e.g. {', '.join(LAW_NAMES)}) "
+                      f"or a friction law object, got {type(law).__name__}")
+
+
 def _coerce(value: Any, f: dataclasses.Field, dotted: str, source: str) -> Any:
     if f.metadata["check"] == "law":
+        if isinstance(value, AbstractFriction):
+            return value
         if not isinstance(value, str):
             raise ConfigError(f"{source}: '{dotted}' must be a string (a friction law name, e.g. {', '.join(FRICTION_LAWS)})")
         return value.strip().lower()

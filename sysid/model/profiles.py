@@ -14,6 +14,9 @@ rotordynamics model, ``>= 0`` for the simple model) and report the clipping.
   interpolated, held at the last knot after the horizon ``(K - 1) knot_dt``.
 * :class:`Constant`: ``f`` for all ``t``.
 * :class:`MixedProfile`: rows of polynomial decays and rows of knots in one batch.
+
+:func:`batch_profile` builds the one profile object of a list of manifest profile specs
+(:class:`sysid.data.dataset.ProfileSpec`).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import torch
 
 from sysid._errors import InputError
 
-__all__ = ["AbstractProfile", "PolyDecay", "Knots", "Constant", "MixedProfile", "DEFAULT_KNOT_DT"]
+__all__ = ["AbstractProfile", "PolyDecay", "Knots", "Constant", "MixedProfile", "DEFAULT_KNOT_DT", "batch_profile"]
 
 DEFAULT_KNOT_DT = 0.005
 Num = Union[float, Sequence[float], torch.Tensor]
@@ -328,3 +331,45 @@ class MixedProfile(AbstractProfile):
 
     def index(self, idx):
         return MixedProfile(self.poly.index(idx), self.knots.index(idx), self.is_poly[idx])
+
+
+def batch_profile(specs: Sequence, dtype=torch.float64) -> AbstractProfile:
+    """One profile object with a row per spec: ``PolyDecay``, ``Knots`` or a :class:`MixedProfile`.
+
+    Parameters
+    ----------
+    specs
+        Profile specs with the fields of :class:`sysid.data.dataset.ProfileSpec`: ``kind``
+        (``"poly"`` or ``"knots"``), ``f0_N, t_d_s, n`` (poly) or ``knot_dt_s, knots_N`` (knots).
+    dtype
+        Tensor dtype of the profile.
+
+    Knot rows of different lengths are padded with their last value (held anyway); all knot
+    rows must share one ``knot_dt_s``.
+
+    Raises
+    ------
+    InputError
+        No specs, or knot rows with different ``knot_dt_s``.
+    """
+    if not specs:
+        raise InputError("batch_profile: no profiles")
+    is_poly = torch.tensor([s.kind == "poly" for s in specs])
+    knot_dts = {s.knot_dt_s for s in specs if s.kind == "knots"}
+    if len(knot_dts) > 1:
+        raise InputError(f"profiles: all knot profiles of one run must share knot_dt_s (got {sorted(knot_dts)})")
+    f0 = [s.f0_N if s.kind == "poly" else 0.0 for s in specs]
+    td = [s.t_d_s if s.kind == "poly" else 1.0 for s in specs]
+    n = [s.n if s.kind == "poly" else 1.0 for s in specs]
+    poly = PolyDecay(f0, td, n, dtype=dtype)
+    if bool(is_poly.all()):
+        return poly
+    K = max(len(s.knots_N) for s in specs if s.kind == "knots")
+    rows = []
+    for s in specs:
+        v = list(s.knots_N) if s.kind == "knots" else [0.0]
+        rows.append(v + [v[-1]] * (K - len(v)))
+    knots = Knots(torch.tensor(rows, dtype=dtype), knot_dt=knot_dts.pop(), dtype=dtype)
+    if not bool(is_poly.any()):
+        return knots
+    return MixedProfile(poly, knots, is_poly)

@@ -54,7 +54,6 @@ import math
 import torch
 
 from sysid.model import mechanics
-from sysid.model.friction import friction_law
 from sysid.model.hybrid import (Aux, AbstractHybridModel, Guard, guard_armed, guard_back_at_stop, guard_decelerating,
                      guard_spring_end, hold_force, stop_reset)
 
@@ -83,7 +82,7 @@ def line_tension(theta, theta_dot, x_dot, u, p, tau=None, geo=None, sigma=1.0):
         geo = mechanics.flexor_geometry(theta, p)
     r, r1 = geo.d1, geo.d2
     inertia, m, c = p.inertia, p.actuator.mass, p.actuator.damping
-    q = u + sigma * friction_law(p).kinetic(x_dot, p) + c * x_dot              # Q = f_fc + F + c x_dot
+    q = u + sigma * p.friction.law.kinetic(x_dot, p) + c * x_dot              # Q = f_fc + F + c x_dot
     om2 = theta_dot * theta_dot
     tension = (q + m * r * tau / inertia + m * r1 * om2) / (1.0 + m * r * r / inertia)
     acc = (tau - r * tension) / inertia
@@ -112,7 +111,7 @@ class RotorModel(AbstractHybridModel):
         Guard("retension", _SLACK_MODES, lambda t, x, u, a, p, m: -mechanics.line_gap(x[:, 0], x[:, 2], p)),
         # the sliding rotor stops: -x_dot (sliding toward the lump) or +x_dot (sliding back)
         Guard("rotor_stop", (_FWD, _BACK), lambda t, x, u, a, p, m: torch.where(m == _BACK, x[:, 3], -x[:, 3])),
-        Guard("rotor_unstick", (_STUCK,), lambda t, x, u, a, p, m: u.abs() - friction_law(p).static(p)),
+        Guard("rotor_unstick", (_STUCK,), lambda t, x, u, a, p, m: u.abs() - p.friction.law.static(p)),
         Guard("armed", (_TAUT_UNARMED,), lambda t, x, u, a, p, m: guard_armed(x)),
         # before arming the leg may come to rest with the rotor (x_dot through 0)
         Guard("comes_to_rest", (_TAUT_UNARMED, _TAUT_BACK),
@@ -124,7 +123,7 @@ class RotorModel(AbstractHybridModel):
 
     def release_level(self, x, p):
         # the rotor breaks free once the holding tension exceeds command + static friction
-        return hold_force(x, p) - friction_law(p).static(p)
+        return hold_force(x, p) - p.friction.law.static(p)
 
     def initial_state(self, p, batch, dtype, device):
         th0 = torch.as_tensor(p.leg.theta0, dtype=dtype, device=device).expand(batch)
@@ -153,7 +152,7 @@ class RotorModel(AbstractHybridModel):
             # slack: free leg, free rotor sliding in direction sigma (0: stuck)
             sigma = torch.where(mode == self.FWD, 1.0, torch.where(mode == self.BACK, -1.0, 0.0)).to(th.dtype)
             acc_s = tau / p.inertia
-            f_rotor = -u - sigma * friction_law(p).kinetic(v, p) - p.actuator.damping * v
+            f_rotor = -u - sigma * p.friction.law.kinetic(v, p) - p.actuator.damping * v
             xacc_s = torch.where(mode == self.STUCK, zero, f_rotor / p.actuator.mass)
             acc = torch.where(taut, acc_t, torch.where(slack, acc_s, zero))
             xacc = torch.where(taut, xacc_t, torch.where(slack, xacc_s, zero))
@@ -168,45 +167,50 @@ class RotorModel(AbstractHybridModel):
 
     def transition(self, j, t, x, u, aux, p, mode):
         full = lambda m: torch.full_like(mode, m)  # noqa: E731
+        fired = lambda name: self.fired(j, name)  # noqa: E731
         post, none = full(self.POST), full(-1)
         slack = self.is_slack(mode)
         th, om, xr, v = x.unbind(1)
-        static = friction_law(p).static(p)
+        static = p.friction.law.static(p)
         slide_dir = torch.where(u < 0, full(self.FWD), full(self.BACK))         # -f_fc pushes toward +x
-        # rotor stops (j=5): stick if the command cannot break it free, else reverse
+        # the sliding rotor stops: stick if the command cannot break it free, else reverse
         stopped = torch.where(u.abs() <= static, full(self.STUCK), slide_dir)
-        # slack entry (j=3): direction of the rotor's current motion; at rest (slack at the release
+        # slack entry: direction of the rotor's current motion; at rest (slack at the release
         # instant) it follows the line forward: a stuck rotor would hold the line taut
         into_slack = torch.where(v < 0, full(self.BACK), full(self.FWD))
+        at_stop, to_slack, retension = fired("back_at_stop"), fired("slack"), fired("retension")
+        rotor_stop, unstick, armed, at_rest = fired("rotor_stop"), fired("rotor_unstick"), fired("armed"), fired("comes_to_rest")
+        spring_end = fired("spring_end")
+        # spring_end, decelerating, retension: launch (post)
         new_mode = post
-        new_mode = torch.where(j == 2, full(self.PRE), new_mode)
-        new_mode = torch.where(j == 3, into_slack, new_mode)
-        new_mode = torch.where(j == 5, stopped, new_mode)
-        new_mode = torch.where(j == 6, slide_dir, new_mode)
-        new_mode = torch.where(j == 7, full(self.TAUT), new_mode)
-        # leg and rotor at rest mid-stroke (j=8): held by static friction (pre, at this theta) unless
+        new_mode = torch.where(at_stop, full(self.PRE), new_mode)
+        new_mode = torch.where(to_slack, into_slack, new_mode)
+        new_mode = torch.where(rotor_stop, stopped, new_mode)
+        new_mode = torch.where(unstick, slide_dir, new_mode)
+        new_mode = torch.where(armed, full(self.TAUT), new_mode)
+        # leg and rotor at rest mid-stroke: held by static friction (pre, at this theta) unless
         # the command exceeds the holding tension plus static friction: then it keeps moving back
         held = (u - hold_force(x, p)).abs() <= static
         turn = torch.where(mode == self.TAUT_BACK, full(self.TAUT_UNARMED), full(self.TAUT_BACK))
-        new_mode = torch.where(j == 8, torch.where(held, full(self.PRE), turn), new_mode)
-        via = torch.where((j == 0) & slack, full(self.FREE), torch.where(j == 0, full(self.NOSPRING_TAUT), none))
+        new_mode = torch.where(at_rest, torch.where(held, full(self.PRE), turn), new_mode)
+        via = torch.where(spring_end & slack, full(self.FREE), torch.where(spring_end, full(self.NOSPRING_TAUT), none))
         # resets
         r = mechanics.moment_arm(th, p)
         m, inertia = p.actuator.mass, p.inertia
         om_plus = (inertia * om + m * r * v) / (inertia + m * r * r)             # inelastic line impact
         x_imp = torch.stack([th, om_plus, xr, r * om_plus], dim=1)
         x_stopped = torch.stack([th, om, xr, torch.zeros_like(v)], dim=1)
-        new_x = torch.where((j == 3)[:, None], self.project(x, torch.full_like(mode, self.TAUT), p), x)
-        new_x = torch.where((j == 2)[:, None], stop_reset(x, p), new_x)
-        new_x = torch.where((j == 4)[:, None], x_imp, new_x)
-        new_x = torch.where(((j == 5) | (j == 6))[:, None], x_stopped, new_x)
+        new_x = torch.where(to_slack[:, None], self.project(x, torch.full_like(mode, self.TAUT), p), x)
+        new_x = torch.where(at_stop[:, None], stop_reset(x, p), new_x)
+        new_x = torch.where(retension[:, None], x_imp, new_x)
+        new_x = torch.where((rotor_stop | unstick)[:, None], x_stopped, new_x)
         x_rest = torch.stack([th, torch.zeros_like(om), xr, torch.zeros_like(v)], dim=1)
-        new_x = torch.where((j == 8)[:, None], x_rest, new_x)
+        new_x = torch.where(at_rest[:, None], x_rest, new_x)
         return new_mode, new_x, via
 
     def max_step(self, x, mode, p):
         """Slack rows: ``h <= 0.5 m / (c + max|F'|)``, the free rotor's time constant (explicit RK accuracy)."""
-        slope = p.actuator.damping + friction_law(p).max_slope(p)
+        slope = p.actuator.damping + p.friction.law.max_slope(p)
         tau_r = p.actuator.mass / torch.as_tensor(slope, dtype=x.dtype, device=x.device).clamp(min=1e-300)
         lim = (0.5 * tau_r).expand(x.shape[0])
         return torch.where(self.is_slack(mode), lim, torch.full_like(lim, math.inf))

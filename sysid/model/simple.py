@@ -84,10 +84,12 @@ class SimpleModel(AbstractHybridModel):
         return (mode == self.SPRING) | (mode == self.SPRING_UNARMED)
 
     def transition(self, j, t, x, u, aux, p, mode):
+        # spring_end and decelerating launch (post); spring_end passes through free
         post = torch.full_like(mode, self.POST)
         none = torch.full_like(mode, -1)
-        new_mode = torch.where(j == 2, torch.full_like(mode, self.PRE), post)
-        new_mode = torch.where(j == 3, torch.full_like(mode, self.SPRING), new_mode)
-        via = torch.where(j == 0, torch.full_like(mode, self.FREE), none)
-        new_x = torch.where((j == 2)[:, None], stop_reset(x, p), x)
+        at_stop = self.fired(j, "back_at_stop")
+        new_mode = torch.where(at_stop, torch.full_like(mode, self.PRE), post)
+        new_mode = torch.where(self.fired(j, "armed"), torch.full_like(mode, self.SPRING), new_mode)
+        via = torch.where(self.fired(j, "spring_end"), torch.full_like(mode, self.FREE), none)
+        new_x = torch.where(at_stop[:, None], stop_reset(x, p), x)
         return new_mode, new_x, via

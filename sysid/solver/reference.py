@@ -3,8 +3,8 @@
 :func:`simulate_reference` integrates ONE trajectory of the ``simple`` or ``rotor`` hybrid
 model with :func:`scipy.integrate.solve_ivp` (adaptive, tight tolerances) and terminal event
 functions, segment by segment through the hybrid states of PHYSICS.md ("Hybrid states"). It
-shares only geometry and friction laws with the batched torch simulator
-(:mod:`sysid.model.mechanics`, :mod:`sysid.model.friction`); the flows, guards, resets and the
+shares only geometry and the friction-law objects (``p.friction.law``) with the batched torch
+simulator (:mod:`sysid.model.mechanics`, :mod:`sysid.model.friction`); the flows, guards, resets and the
 release search are written here again, in plain floats, so that the two can check each
 other (``tests/test_reference.py``).
 
@@ -48,7 +48,6 @@ from scipy.optimize import brentq
 
 from sysid.model import mechanics
 from sysid._errors import InputError, SimulationError
-from sysid.model.friction import friction_law
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import Constant, Knots, PolyDecay
 
@@ -116,7 +115,7 @@ class _Model:
         if name not in _PUBLIC:
             raise InputError(f"simulate_reference: unknown model '{name}' (expected simple or rotor)")
         self.name, self.p, self.cmd = name, p, command
-        self.law = friction_law(p)
+        self.law = p.friction.law
         self.I, self.m, self.c = float(p.inertia), float(p.actuator.mass), float(p.actuator.damping)
         self.static = float(self.law.static(p))
         self.th0, self.thk = float(p.leg.theta0), float(p.extensor.theta_k)

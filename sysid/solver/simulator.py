@@ -45,7 +45,7 @@ _S_TOL = 1e-9
 _SLOPE_DS = 1e-5
 
 
-@dataclass
+@dataclass(frozen=True)
 class Trajectory:
     """Dense output: one column per loop iteration, rows are the batch.
 
@@ -78,7 +78,7 @@ class Trajectory:
         return out
 
 
-@dataclass
+@dataclass(frozen=True)
 class SimResult:
     """Per-trajectory outcome of :func:`simulate` (tensors of shape ``(B,)``).
 

@@ -1,0 +1,204 @@
+"""Writing a rig run as a dataset folder (``datasets/README.md``), atomically and byte for byte.
+
+The folder receives ``manifest.csv``, ``trials/<trial_id>.<ext>``, ``README.md`` and
+``truth.json`` (the rig's true parameters: no fitter or network may read it). Reproducibility:
+fixed float formatting (:data:`FLOAT_FORMATS`), gzip with ``mtime=0``, JSON with fixed indent.
+"""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import io
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from sysid._cli import AtomicOutputs
+from sysid._errors import InputError
+from sysid.data.dataset import MANIFEST, MANIFEST_COLUMNS, MARKER_COLUMNS, TIME_COLUMN
+from sysid.synth.rig import RigRun
+
+__all__ = ["FLOAT_FORMATS", "TRIAL_FORMATS", "trial_csv", "manifest_csv", "readme_text", "write_dataset",
+           "check_destination", "parquet_available"]
+
+FLOAT_FORMATS = {TIME_COLUMN: "%.7f", **{c: "%.4f" for c in MARKER_COLUMNS}}
+TRIAL_FORMATS = ("csv.gz", "csv", "parquet")
+
+
+def trial_csv(table: pd.DataFrame) -> str:
+    """CSV text of a trial table with the format's fixed float formatting (empty cell for NaN)."""
+    cols = []
+    for c in table.columns:
+        v = table[c].to_numpy()
+        s = np.char.mod(FLOAT_FORMATS[c], v).astype(object)
+        s[np.isnan(v)] = ""
+        cols.append(s)
+    lines = [",".join(table.columns)]
+    lines.extend(",".join(r) for r in zip(*cols))
+    return "\n".join(lines) + "\n"
+
+
+def _gzip(text: str) -> bytes:
+    return gzip.compress(text.encode("ascii"), compresslevel=9, mtime=0)
+
+
+def parquet_available() -> bool:
+    """Whether the ``parquet`` trial format can be written (pyarrow is installed)."""
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _parquet_bytes(text: str) -> bytes:
+    if not parquet_available():
+        raise InputError("the parquet format needs pyarrow (pip install pyarrow)")
+    df = pd.read_csv(io.StringIO(text))
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    return buf.getvalue()
+
+
+def manifest_csv(run: RigRun, files: Sequence[str]) -> str:
+    """The manifest text of a rig run (``notes`` marks every row synthetic)."""
+    buf = io.StringIO()
+    import csv
+
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([*MANIFEST_COLUMNS, "notes"])
+    note = f"synthetic: virtual rig (python -m sysid.rig, seed {run.seed}); not a recording"
+    for tr, f in zip(run.trials, files):
+        mf = tr.spec.manifest_fields()
+        w.writerow([tr.trial_id, tr.profile_id, f, _fps_text(run), tr.spec.kind,
+                    mf["f0_N"], mf["t_d_s"], mf["n"], mf["knot_dt_s"], mf["knots_N"], note])
+    return buf.getvalue()
+
+
+def _fps_text(run: RigRun) -> str:
+    return f"{run.truth['settings']['fps']:g}"
+
+
+def readme_text(run: RigRun, command: str) -> str:
+    """The dataset's README: how it was made and how to regenerate it (no true parameter values)."""
+    n_prof = len({t.profile_id for t in run.trials})
+    return f"""# Virtual-rig dataset (synthetic)
+
+Synthetic camera-tracking recordings of the grasshopper-leg catapult, made by the virtual rig
+(`sysid/rig.py`), **not** recordings of the lab's catapult. {n_prof} force profiles x
+{run.truth['trials_per_profile']} trials = {len(run.trials)} trials, in the dataset format of
+`datasets/README.md` (`manifest.csv` + one `trials/<trial_id>.<ext>` table per trial, 6000 fps,
+markers in mm in a rotated and offset image frame).
+
+How it was made: every trial was simulated (one batched run of the rotordynamics model) with the
+parameters of the config file, but with the rig's own rotor friction (a low-speed effect that the
+plain model does not have), small trial-to-trial variations of the parameters, an unsynchronised
+trigger (the command starts 5-25 ms after the first frame), marker noise (~0.05 mm) and tracking
+dropouts (empty cells). After the launch the unloaded arm is continued kinematically (it
+decelerates uniformly to rest at theta_max): a rig approximation. Trials that never launch
+(stuck releases) are part of the data.
+
+`truth.json` holds the rig's true parameters and per-trial values. It is there to score
+identification methods against: **no fitter or network may read it.**
+
+Regenerate (byte for byte, with the same library versions):
+
+    {command}
+"""
+
+
+def write_dataset(out: Path, run: RigRun, *, fmt: str = "csv.gz", command: str = "", progress: bool = False,
+                  what: str = "out") -> list[Path]:
+    """Write a rig run as a dataset folder, atomically (all files or none).
+
+    Parameters
+    ----------
+    out
+        Dataset folder (created if missing).
+    run
+        :func:`sysid.synth.rig.run_rig`'s result.
+    fmt
+        Trial table format: ``csv.gz`` (default), ``csv`` or ``parquet``.
+    command
+        The command line recorded in ``README.md``.
+    progress
+        tqdm progress bar over the trial tables.
+    what
+        How error messages name ``out`` (a command line passes its option's name).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The written files. Trial tables of an earlier rig run in ``out/trials`` that the new
+        manifest does not list are removed.
+
+    Raises
+    ------
+    InputError
+        Unknown ``fmt``, or ``out`` refused (:func:`check_destination`) or not writable.
+    """
+    if fmt not in TRIAL_FORMATS:
+        raise InputError(f"fmt must be csv.gz, csv or parquet, got {fmt!r}")
+    out = Path(out)
+    old = check_destination(out, what)
+    files = [f"trials/{tr.trial_id}.{fmt}" for tr in run.trials]
+    items = list(zip(run.trials, files))
+    if progress:
+        from tqdm import tqdm
+
+        items = tqdm(items, desc="writing trials", unit="trial", leave=False, file=sys.stderr, disable=None)
+    with AtomicOutputs() as ao:
+        for tr, f in items:
+            text = trial_csv(tr.table)
+            if fmt == "csv.gz":
+                data = _gzip(text)
+            elif fmt == "parquet":
+                data = _parquet_bytes(text)
+            else:
+                data = text.encode("ascii")
+            ao.stage(out / f, lambda tmp, d=data: tmp.write_bytes(d), what=what)
+        man = manifest_csv(run, files)
+        ao.stage(out / MANIFEST, lambda tmp: tmp.write_text(man), what=what)
+        truth = json.dumps(run.truth, indent=1, allow_nan=True) + "\n"
+        ao.stage(out / "truth.json", lambda tmp: tmp.write_text(truth), what=what)
+        readme = readme_text(run, command)
+        ao.stage(out / "README.md", lambda tmp: tmp.write_text(readme), what=what)
+    written = [out / f for f in files] + [out / MANIFEST, out / "truth.json", out / "README.md"]
+    keep = {p.resolve() for p in written}
+    for p in old:
+        if p.resolve() not in keep and p.is_file():
+            p.unlink()
+    return written
+
+
+def check_destination(out: Path, what: str = "out") -> list[Path]:
+    """Trial tables listed by an earlier rig manifest in ``out``; refuses to mix with other data.
+
+    Raises
+    ------
+    InputError
+        ``out`` is not a directory, holds ``trials/`` without a manifest, an unreadable
+        manifest, or a dataset the rig did not make (one line, ``out`` named by ``what``).
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{what}: {str(out)!r} is not a directory")
+    man = out / MANIFEST
+    if not man.is_file():
+        if out.is_dir() and (out / "trials").is_dir() and any((out / "trials").iterdir()):
+            raise InputError(f"{what}: {str(out)!r} holds trials/ but no manifest.csv (refusing to mix datasets)")
+        return []
+    try:
+        df = pd.read_csv(man, dtype=str, keep_default_na=False)
+    except Exception:  # noqa: BLE001
+        raise InputError(f"{what}: {str(man)!r} is not a readable manifest (refusing to overwrite)") from None
+    notes = df["notes"] if "notes" in df.columns else pd.Series([], dtype=str)
+    if len(df) and not notes.str.contains("virtual rig").all():
+        raise InputError(f"{what}: {str(out)!r} holds a dataset that the virtual rig did not make (refusing to overwrite)")
+    return [out / f for f in df.get("file", pd.Series([], dtype=str)).tolist() if f and ".." not in f]
+
