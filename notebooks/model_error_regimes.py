@@ -65,7 +65,6 @@ from learned.train import cli_main
 from sysid.model import mechanics
 from sysid.data.dataset import DatasetWarning, load_dataset
 from sysid.identify.trial_fit import DEFAULT_FIT, TrialFitter
-from sysid.model.friction import friction_law
 from sysid.model.params import default_config_path, load_params
 from sysid.model.profiles import batch_profile
 from sysid.model.rotor import RotorModel
@@ -336,7 +335,7 @@ th = torch.full_like(v, float(pf.leg.theta0) + 0.05)
 r_arm = mechanics.flexor_geometry(th, pf.as_tensors(dtype=torch.float64)).d1
 x = torch.stack([th, v / r_arm, torch.zeros_like(v), v], dim=1)
 excess = np.sign(v.numpy()) * (S_c + (S_s - S_c) * np.exp(-(v.numpy() / v_s) ** 2) - F_c)
-own_law = friction_law(pf)                     # the friction law of the physics the residual corrects
+own_law = pf.friction.law                     # the friction law of the physics the residual corrects
 own_excess = np.sign(v.numpy()) * (np.asarray(own_law.kinetic(np.abs(v.numpy()), pf), dtype=float) - F_c)
 fig, ax = plt.subplots(1, 3, figsize=(16, 4.2))
 r_grid = {}
@@ -346,7 +345,7 @@ with torch.no_grad():
         r_grid[u] = r
         for a in ax[:2]:
             line, = a.plot(v.numpy(), r, label=f"r_nn, u = {u:+.0f} N")
-            if pf.friction.law != "coulomb" and u == 0.0:
+            if pf.friction.law.name != "coulomb" and u == 0.0:
                 a.plot(v.numpy(), own_excess + r, ":", c=line.get_color(), lw=2,
                        label=f"{pf.friction.law} law - F_c + r_nn, u = 0 N")
     trh, mv = sim["hybrid"]["traj"], sim["hybrid"]["moving"]

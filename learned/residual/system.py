@@ -47,7 +47,7 @@ __all__ = ["ResidualSystem", "interpolate_trajectory", "profile_to"]
 
 
 def profile_to(profile, device: torch.device):
-    """Copy of a profile (:func:`sysid.synth.rig.batch_profile`) with its tensors on ``device``."""
+    """Copy of a profile (:func:`sysid.model.profiles.batch_profile`) with its tensors on ``device``."""
     if device.type == "cpu":
         return profile
     out = copy.copy(profile)
