@@ -37,7 +37,7 @@ from typing import Any
 import lightning as L
 import torch
 
-from sysid.synth.rig import batch_profile
+from sysid.model.profiles import batch_profile
 from sysid.solver.simulator import simulate
 
 from learned.residual.data import load_physics
@@ -47,7 +47,7 @@ __all__ = ["ResidualSystem", "interpolate_trajectory", "profile_to"]
 
 
 def profile_to(profile, device: torch.device):
-    """Copy of a profile (:func:`sysid.synth.rig.batch_profile`) with its tensors on ``device``."""
+    """Copy of a profile (:func:`sysid.model.profiles.batch_profile`) with its tensors on ``device``."""
     if device.type == "cpu":
         return profile
     out = copy.copy(profile)
