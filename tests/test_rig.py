@@ -252,7 +252,37 @@ def test_bundled_dataset_regenerates_byte_for_byte(params, tmp_path, version):
     files = sorted(p.relative_to(bundle) for p in bundle.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(tmp_path / version) for p in (tmp_path / version).rglob("*") if p.is_file())
     for f in files:
-        assert (bundle / f).read_bytes() == (tmp_path / version / f).read_bytes(), f
+        a, b = (bundle / f).read_bytes(), (tmp_path / version / f).read_bytes()
+        if f.suffix == ".json":
+            # the generator's truth holds full-precision floats whose last digit depends on the CPU and
+            # the numpy build (exp, log of the per-trial draws): equal to a relative 1e-12
+            _assert_same_numbers(json.loads(a), json.loads(b), str(f))
+        else:
+            assert a == b, f                       # recordings, manifest, README: byte for byte
+
+
+def _assert_same_numbers(a, b, where: str) -> None:
+    """``a == b`` for JSON values, floats to a relative 1e-12 (everything else exactly)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and sorted(a) == sorted(b), where
+        for k in a:
+            _assert_same_numbers(a[k], b[k], f"{where}/{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same_numbers(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) or isinstance(b, float):
+        assert isinstance(a, (int, float)) and isinstance(b, (int, float)), where
+        assert a == pytest.approx(b, rel=1e-12, abs=1e-300), where
+    else:
+        assert a == b, where
+
+
+def test_same_numbers_check_can_fail():
+    _assert_same_numbers({"a": [1.0, 2]}, {"a": [1.0 + 1e-15, 2]}, "x")
+    for other in ({"a": [1.0 + 1e-9, 2]}, {"a": [1.0, 3]}, {"b": [1.0, 2]}, {"a": [1.0]}):
+        with pytest.raises(AssertionError):
+            _assert_same_numbers({"a": [1.0, 2]}, other, "x")
 
 
 def test_bundled_v2_dataset_has_the_papers_failing_regime():
