@@ -37,14 +37,13 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
-import numpy as np
-
 from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
 from sysid._errors import InputError
 from sysid.identify.actuator import (EMPS_REFERENCE, PARAM_UNITS, ActuatorIdentifier, ActuatorRecord, Butterworth,
-                          SavitzkyGolay, load_record)
+                                     SavitzkyGolay, load_record)
+from sysid.plotting.actuator import fit_figure
 
-__all__ = ["main", "build_parser", "build_report", "fit_figure", "PROG"]
+__all__ = ["main", "build_parser", "build_report", "PROG"]
 
 PROG = "python -m sysid.fit_actuator"
 
@@ -201,47 +200,6 @@ def build_report(est: ActuatorIdentifier, record: ActuatorRecord, record_path: s
         "reference": _reference(est, fit_errors, cross) if record.layout == "emps" else None,
     }
     return report
-
-
-# ----------------------------------------------------------------------------- figure
-def fit_figure(est: ActuatorIdentifier, record: ActuatorRecord, validate: Optional[ActuatorRecord] = None):
-    """Measured against predicted force, and measured against simulated position (a Figure).
-
-    Parameters
-    ----------
-    est : ActuatorIdentifier
-        Fitted.
-    record : ActuatorRecord
-        The estimation record (top row).
-    validate : ActuatorRecord, optional
-        The cross-test record (bottom row).
-    """
-    from matplotlib.figure import Figure
-
-    rows = [("fit", record)] + ([("cross-test", validate)] if validate is not None else [])
-    fig = Figure(figsize=(12, 3.6 * len(rows)), layout="constrained")
-    axes = fig.subplots(len(rows), 2, squeeze=False)
-    for (label, rec), (ax_f, ax_x) in zip(rows, axes):
-        t, y, pred = est.predict_force(rec)
-        sim = est.simulate(rec)
-        ax_f.plot(t, y, lw=0.8, label="measured (decimated)")
-        ax_f.plot(t, pred, lw=0.8, label="IDIM prediction")
-        if sim.closed_loop:
-            ax_f.plot(sim.t, sim.force, lw=0.6, alpha=0.6, label="closed-loop simulation")
-        err = np.linalg.norm(y - pred) / np.linalg.norm(y)
-        ax_f.set(title=f"{label}: force, {rec.name} (relative error {100 * err:.2f} %)", xlabel="t [s]",
-                 ylabel="force [N]")
-        ax_f.legend(fontsize=8, loc="upper right")
-        how = "closed loop" if sim.closed_loop else "driven by the recorded force"
-        ax_x.plot(rec.t, rec.position, lw=0.8, label="measured")
-        ax_x.plot(sim.t, sim.position, lw=0.8, ls="--", label=f"simulated ({how})")
-        ax_x.set(title=f"{label}: position, {rec.name}", xlabel="t [s]", ylabel="position [m]")
-        ax_e = ax_x.twinx()
-        ax_e.plot(rec.t, 1e3 * (rec.position - sim.position), lw=0.5, color="0.5", label="measured - simulated")
-        ax_e.set_ylabel("position error [mm]", color="0.4")
-        lines = ax_x.get_lines() + ax_e.get_lines()
-        ax_x.legend(lines, [ln.get_label() for ln in lines], fontsize=8, loc="upper right")
-    return fig
 
 
 # ----------------------------------------------------------------------------- main
