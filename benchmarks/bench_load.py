@@ -6,7 +6,7 @@ Builds a 500-trial dataset in a temporary folder from the bundled ``datasets/vir
 * ``pandas.read_csv`` of the same 500 files (the floor: parsing alone),
 * :func:`sysid.data.dataset.load_dataset` (parsing + validation + gap interpolation),
 * :func:`sysid.data.preprocess.process_trials` (theta, Savitzky-Golay rate, onset, launch),
-* :func:`sysid.data.preprocess.align_trials` per profile (alignment, envelope, spread),
+* :func:`sysid.data.alignment.align_trials` per profile (alignment, envelope, spread),
 
 best of ``--repeat`` runs each, and prints trials/s. Run: ``python benchmarks/bench_load.py``.
 """
@@ -26,7 +26,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from sysid.data.dataset import load_dataset  # noqa: E402
-from sysid.data.preprocess import align_trials, process_trials  # noqa: E402
+from sysid.data.alignment import align_trials  # noqa: E402
+from sysid.data.preprocess import process_trials  # noqa: E402
 
 BUNDLE = REPO / "datasets" / "virtual-rig-v1"
 

@@ -1,4 +1,4 @@
-"""The dataset format and its loader (sysid.dataset): every bad input gets its exact one-line error.
+"""The dataset format and its loader (sysid.data): every bad input gets its exact one-line error.
 
 Tables are made here from a known leg angle, so that what the loader returns can be checked
 against it; the rig's own round trip is in tests/test_rig.py.
@@ -17,8 +17,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sysid.data.dataset import (MARKER_COLUMNS, DatasetError, DatasetWarning, Limits, ProfileSpec, load_dataset, load_trial,
-                           read_table)
+from sysid.data.dataset import DatasetWarning, load_dataset, load_trial
+from sysid.data.format import MARKER_COLUMNS, DatasetError, ProfileSpec
+from sysid.data.table import read_table
+from sysid.data.validation import Limits
 
 FPS = 6000.0
 HEADER = "t_s," + ",".join(MARKER_COLUMNS)

@@ -1,4 +1,4 @@
-"""Preprocessing (sysid.preprocess) against motions with known answers."""
+"""Preprocessing and alignment (sysid.data.preprocess, sysid.data.alignment) against motions with known answers."""
 
 from __future__ import annotations
 
@@ -11,9 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sysid.data.dataset import ProfileSpec, Trial
-from sysid.data.preprocess import (PreprocessConfig, align_trials, detect_launch, detect_onset, noise_std, process_trial,
-                              rate, rate_noise_std, theta_from_markers)
+from sysid.data.alignment import align_trials
+from sysid.data.dataset import Trial
+from sysid.data.format import ProfileSpec
+from sysid.data.preprocess import (PreprocessConfig, detect_launch, detect_onset, noise_std, process_trial, rate,
+                                   rate_noise_std, theta_from_markers)
 
 FPS = 6000.0
 T_REL, T_L, TH0, ACC, DEC, TH_MAX = 0.02, 0.05, 0.25, 1200.0, 12000.0, 2.35
@@ -169,7 +171,7 @@ def test_align_rejects_mixed_profiles():
     t = np.arange(600) / FPS
     a = process_trial(trial_of(motion(t)[0], t, pid="A"))
     b = process_trial(trial_of(motion(t)[0], t, pid="B"))
-    from sysid.data.dataset import DatasetError
+    from sysid.data.format import DatasetError
 
     with pytest.raises(DatasetError, match=r"trials of several profiles \(A, B\)"):
         align_trials([a, b])

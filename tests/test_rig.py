@@ -24,9 +24,11 @@ import torch
 
 import sysid
 from sysid._cli import run_cli
-from sysid.data.dataset import MANIFEST_COLUMNS, MARKER_COLUMNS, ProfileSpec, load_dataset
+from sysid.data.dataset import load_dataset
+from sysid.data.format import MANIFEST_COLUMNS, MARKER_COLUMNS, ProfileSpec
 from sysid.model.friction import friction_law, friction_law_names
-from sysid.data.preprocess import align_trials, process_trials
+from sysid.data.alignment import align_trials
+from sysid.data.preprocess import process_trials
 from sysid.synth.rig import (RIG_LAW, V1_PROFILES, V2_FILM, V2_PROFILES, LowSpeedFriction, RigSettings, batch_profile, compare_with_plain,
                        parse_profiles, run_rig, write_dataset)
 from sysid.model.rotor import RotorModel

@@ -430,7 +430,7 @@ def load_settings(path: str | os.PathLike | None, preset: Optional[str] = None) 
 # ============================================================================ stage bodies
 def _dataset_files(root: Path) -> list[tuple[str, Path]]:
     """The manifest and every trial table it lists (never ``truth.json``)."""
-    from sysid.data.dataset import MANIFEST, read_manifest
+    from sysid.data.format import MANIFEST, read_manifest
 
     man = read_manifest(root)
     items = [(f"dataset/{MANIFEST}", root / MANIFEST)]
@@ -805,7 +805,7 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m learned.pipeline`` (module notes)."""
-    from sysid.data.dataset import MANIFEST
+    from sysid.data.format import MANIFEST
     from sysid.model.params import default_config_path, load_params
 
     args = build_parser().parse_args(argv)

@@ -75,7 +75,7 @@ import yaml
 
 from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
 from sysid._errors import InputError
-from sysid.data.dataset import MANIFEST, MANIFEST_COLUMNS, MARKER_COLUMNS, TIME_COLUMN, ProfileSpec, DatasetError
+from sysid.data.format import MANIFEST, MANIFEST_COLUMNS, MARKER_COLUMNS, TIME_COLUMN, ProfileSpec, DatasetError
 from sysid.model.friction import AbstractFriction, register_friction_law, temporary_friction_law
 from sysid.model.params import CatapultParams, default_config_path, load_params
 from sysid.model.profiles import AbstractProfile, Knots, MixedProfile, PolyDecay
