@@ -2,13 +2,14 @@
 
 A filter turns a sampled position into the filtered position, velocity and acceleration without
 phase shift (:class:`Butterworth`: ``sosfiltfilt`` then central differences; :class:`SavitzkyGolay`:
-the local polynomial and its derivatives). Both have the same interface, ``differentiate(x, dt)
--> (q, qd, qdd)`` and ``describe() -> dict``. :func:`decimate` is the parallel low-pass and
+the local polynomial and its derivatives). Both have the interface of :class:`AbstractPositionFilter`,
+``differentiate(x, dt) -> (q, qd, qdd)`` and ``describe() -> dict``. :func:`decimate` is the parallel low-pass and
 down-sampling applied to every regressor column and to the force alike.
 """
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,11 +17,36 @@ from scipy import signal
 
 from sysid._errors import InputError, finite_float
 
-__all__ = ["Butterworth", "SavitzkyGolay", "decimate", "decimation_stages"]
+__all__ = ["AbstractPositionFilter", "Butterworth", "SavitzkyGolay", "decimate", "decimation_stages"]
+
+
+class AbstractPositionFilter(abc.ABC):
+    """The interface of a zero-phase position filter and differentiator."""
+
+    @abc.abstractmethod
+    def describe(self) -> dict:
+        """The filter as a JSON-ready dict (``kind``, its settings, ``zero_phase``, ``derivatives``)."""
+
+    @abc.abstractmethod
+    def differentiate(self, x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Filtered position [m], velocity [m/s] and acceleration [m/s^2], each shape (n,).
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            Position [m] sampled every ``dt``.
+        dt : float
+            Sampling step [s].
+
+        Raises
+        ------
+        InputError
+            The record is too short for the filter, or the filter does not fit its sampling rate.
+        """
 
 
 @dataclass(frozen=True)
-class Butterworth:
+class Butterworth(AbstractPositionFilter):
     """Zero-phase Butterworth low-pass of the position, then central differences.
 
     ``q = sosfiltfilt(butter(order, cutoff_hz), x)``, ``qd = gradient(q) / dt``, ``qdd =
@@ -49,20 +75,12 @@ class Butterworth:
             raise InputError(f"filter order must be an integer from 1 to 10, got {self.order!r}")
 
     def describe(self) -> dict:
-        """The filter as a JSON-ready dict."""
+        """The filter as a JSON-ready dict (:meth:`AbstractPositionFilter.describe`)."""
         return {"kind": "butterworth", "cutoff_hz": self.cutoff_hz, "order": int(self.order), "zero_phase": True,
                 "derivatives": "central differences (numpy.gradient) of the filtered position"}
 
     def differentiate(self, x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Filtered position [m], velocity [m/s] and acceleration [m/s^2], each shape (n,).
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,)
-            Position [m] sampled every ``dt``.
-        dt : float
-            Sampling step [s].
-        """
+        """Butterworth-filtered position and its central differences (:meth:`AbstractPositionFilter.differentiate`)."""
         nyquist = 0.5 / dt
         if self.cutoff_hz >= nyquist:
             raise InputError(f"filter cutoff {self.cutoff_hz:g} Hz is not below the Nyquist frequency "
@@ -78,7 +96,7 @@ class Butterworth:
 
 
 @dataclass(frozen=True)
-class SavitzkyGolay:
+class SavitzkyGolay(AbstractPositionFilter):
     """Savitzky-Golay smoothing and differentiation of the position (Savitzky & Golay 1964).
 
     A polynomial of degree ``polyorder`` is fitted by least squares over a centred window of
@@ -116,20 +134,12 @@ class SavitzkyGolay:
         return max(w, self.polyorder + 2 + (self.polyorder % 2))
 
     def describe(self) -> dict:
-        """The filter as a JSON-ready dict."""
+        """The filter as a JSON-ready dict (:meth:`AbstractPositionFilter.describe`)."""
         return {"kind": "savitzky_golay", "window_s": self.window_s, "polyorder": int(self.polyorder),
                 "zero_phase": True, "derivatives": "analytic derivatives of the local polynomial"}
 
     def differentiate(self, x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Smoothed position [m], velocity [m/s] and acceleration [m/s^2], each shape (n,).
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,)
-            Position [m] sampled every ``dt``.
-        dt : float
-            Sampling step [s].
-        """
+        """Savitzky-Golay position and its analytic derivatives (:meth:`AbstractPositionFilter.differentiate`)."""
         w = self.window(dt)
         if x.size < w:
             raise InputError(f"record too short for the Savitzky-Golay window: {x.size} samples, need {w}")
