@@ -40,7 +40,7 @@ from typing import Optional, Sequence
 from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
 from sysid._errors import InputError
 from sysid.identify.actuator import (EMPS_REFERENCE, PARAM_UNITS, ActuatorIdentifier, ActuatorRecord, Butterworth,
-                                     SavitzkyGolay, load_record)
+                                     ColumnsError, SavitzkyGolay, load_record)
 from sysid.plotting.actuator import fit_figure
 
 __all__ = ["main", "build_parser", "build_report", "PROG"]
@@ -102,6 +102,15 @@ def _out_dir(text: str, force: bool) -> Path:
         if not force:
             raise InputError(f"--out: {text!r} already exists (use --force to write into it)")
     return p
+
+
+def _load(path: str, columns: Optional[str]) -> ActuatorRecord:
+    """:func:`load_record`, its advice on missing columns given as this command's flag."""
+    try:
+        return load_record(path, columns)
+    except ColumnsError as exc:
+        raise InputError(f"{exc.problem}; name the time, force and position {exc.what} with --columns "
+                         "TIME,FORCE,POSITION") from None
 
 
 def _estimator(args) -> ActuatorIdentifier:
@@ -209,8 +218,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out_dir = _out_dir(args.out, args.force)
     est = _estimator(args)
     path = args.csv if args.csv is not None else args.mat
-    record = load_record(path, args.columns)
-    validate = load_record(args.validate, args.columns) if args.validate is not None else None
+    record = _load(path, args.columns)
+    validate = _load(args.validate, args.columns) if args.validate is not None else None
 
     est.fit(record)
     report = build_report(est, record, path, validate, args.validate)

@@ -34,13 +34,14 @@ from sysid import InputError
 from sysid import fit_actuator
 from sysid._cli import run_cli
 from sysid.identify.actuator import (EMPS_REFERENCE, MIN_SAMPLES, ActuatorIdentifier, ActuatorRecord, Butterworth,
-                               NotFittedError, SavitzkyGolay, load_record, parameter_names, simulate_actuator)
+                                     ColumnsError, NotFittedError, SavitzkyGolay, load_record, parameter_names,
+                                     simulate_actuator)
 
 REPO = Path(__file__).resolve().parents[1]
 EMPS_DIR = REPO / "datasets" / "emps"
 EMPS = EMPS_DIR / "DATA_EMPS.mat"
 PULSES = EMPS_DIR / "DATA_EMPS_PULSES.mat"
-TOL = 0.02  # relative tolerance of the issue: 2 %
+TOL = 0.02  # relative tolerance against the published values: 2 %
 
 
 # =============================================================================================
@@ -473,6 +474,16 @@ def test_file_errors(tmp_path):
         load_record(tmp_path / "other.mat", columns="time,f,y")
 
 
+def test_missing_columns_advise_the_argument_not_a_flag(tmp_path):
+    """The library's message names load_record's ``columns`` argument; the command turns it into ``--columns``."""
+    path = _write_csv(tmp_path / "bad.csv", "t_s,force_N,pos", _rows())
+    with pytest.raises(ColumnsError) as exc:
+        load_record(path)
+    assert str(exc.value) == ("bad.csv: no column 'position_m' (the file has: t_s, force_N, pos); name the time, "
+                              "force and position columns with the columns argument (TIME,FORCE,POSITION)")
+    assert exc.value.problem == "bad.csv: no column 'position_m' (the file has: t_s, force_N, pos)"
+    assert "--" not in str(exc.value)
+
 def test_record_checks():
     t = np.arange(20) / 1000
     with pytest.raises(InputError, match="r: position is not finite .* at sample 3"):
@@ -533,7 +544,7 @@ def _run(args, cwd):
 
 
 def test_cli_subprocess_contract(tmp_path):
-    """The issue's command on the EMPS .mat (exit 0), and one bad input (exit 2, one line, no files)."""
+    """The documented command on the EMPS .mat (exit 0), and one bad input (exit 2, one line, no files)."""
     bad = _write_csv(tmp_path / "bad.csv", "t_s,force_N,pos", _rows())
     cases = {"ok": ["--csv", str(EMPS), "--out", "run"], "missing_column": ["--csv", str(bad), "--out", "run"]}
     dirs = {k: tmp_path / k for k in cases}

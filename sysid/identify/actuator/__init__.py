@@ -80,7 +80,7 @@ the measured force in the least-squares sense, with no differentiation of measur
 The package, along the data flow (the public names are importable from here):
 
 * :mod:`~sysid.identify.actuator.records`: :class:`ActuatorRecord`, :class:`EMPSController`,
-  :func:`load_record` (``.csv`` / ``.mat`` readers and their checks);
+  :func:`load_record` (``.csv`` / ``.mat`` readers and their checks, :class:`ColumnsError`);
 * :mod:`~sysid.identify.actuator.filters`: the position filters :class:`Butterworth`,
   :class:`SavitzkyGolay` and the parallel decimation;
 * :mod:`~sysid.identify.actuator.basis`: :func:`parameter_names`, :data:`PARAM_UNITS`, the
@@ -118,11 +118,12 @@ from sysid.identify.actuator.basis import PARAM_UNITS, parameter_names
 from sysid.identify.actuator.filters import Butterworth, SavitzkyGolay
 from sysid.identify.actuator.identifier import ActuatorIdentifier
 from sysid.identify.actuator.plant import ActuatorSimulation, simulate_actuator
-from sysid.identify.actuator.records import DEFAULT_COLUMNS, MIN_SAMPLES, ActuatorRecord, EMPSController, load_record
+from sysid.identify.actuator.records import (DEFAULT_COLUMNS, MIN_SAMPLES, ActuatorRecord, ColumnsError, EMPSController,
+                                             load_record)
 from sysid.identify.actuator.reference import EMPS_REFERENCE, relative_error
 
 __all__ = [
-    "ActuatorRecord", "EMPSController", "ActuatorIdentifier", "ActuatorSimulation", "Butterworth",
+    "ActuatorRecord", "ColumnsError", "EMPSController", "ActuatorIdentifier", "ActuatorSimulation", "Butterworth",
     "SavitzkyGolay", "NotFittedError", "load_record", "simulate_actuator", "relative_error",
     "parameter_names", "PARAM_UNITS", "EMPS_REFERENCE", "DEFAULT_COLUMNS", "MIN_SAMPLES",
 ]

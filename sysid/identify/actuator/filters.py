@@ -84,7 +84,7 @@ class Butterworth(AbstractPositionFilter):
         nyquist = 0.5 / dt
         if self.cutoff_hz >= nyquist:
             raise InputError(f"filter cutoff {self.cutoff_hz:g} Hz is not below the Nyquist frequency "
-                             f"{nyquist:g} Hz of the record (choose a lower --cutoff)")
+                             f"{nyquist:g} Hz of the record (choose a lower cutoff)")
         sos = signal.butter(int(self.order), self.cutoff_hz / nyquist, output="sos")
         padlen = 3 * (2 * len(sos) + 1)
         if x.size <= padlen:

@@ -19,11 +19,35 @@ from scipy import io as sio
 
 from sysid._errors import InputError, finite_float
 
-__all__ = ["ActuatorRecord", "EMPSController", "load_record", "DEFAULT_COLUMNS", "MIN_SAMPLES", "UNIFORM_TOL"]
+__all__ = ["ActuatorRecord", "EMPSController", "ColumnsError", "load_record", "DEFAULT_COLUMNS", "MIN_SAMPLES", "UNIFORM_TOL"]
 
 DEFAULT_COLUMNS = ("t_s", "force_N", "position_m")  # CSV columns: time [s], force [N], position [m]
 MIN_SAMPLES = 10                                    # a record has at least this many samples
 UNIFORM_TOL = 0.01                                  # sampling steps may differ from the median by 1 %
+
+
+
+class ColumnsError(InputError):
+    """A record file lacks the time, force or position column (or ``.mat`` variable) it is read by.
+
+    The message ends in the advice to name them with the ``columns`` argument of
+    :func:`load_record`; a command line can give its own advice from :attr:`problem`.
+
+    Parameters
+    ----------
+    problem : str
+        What is missing, naming the file and what it has.
+    what : {"columns", "variables"}
+        What the file holds: CSV columns or ``.mat`` variables.
+    """
+
+    def __init__(self, problem: str, what: str) -> None:
+        self.problem, self.what = problem, what
+        super().__init__(f"{problem}; name the time, force and position {what} with the columns argument "
+                         "(TIME,FORCE,POSITION)")
+
+    def __reduce__(self):
+        return type(self), (self.problem, self.what)
 
 
 @dataclass(frozen=True)
@@ -222,9 +246,11 @@ def load_record(path: Union[str, Path], columns: Union[None, str, Sequence[str]]
 
     Raises
     ------
+    ColumnsError
+        A missing time, force or position column or variable.
     InputError
-        Unreadable file, missing column or variable, non-numeric or non-finite value (with its
-        line), time not strictly increasing or not uniform, fewer than :data:`MIN_SAMPLES` rows.
+        Unreadable file, non-numeric or non-finite value (with its line), time not strictly
+        increasing or not uniform, fewer than :data:`MIN_SAMPLES` rows.
     """
     p = Path(path)
     if not p.is_file():
@@ -248,8 +274,7 @@ def _load_csv(p: Path, cols: tuple[str, str, str]) -> ActuatorRecord:
     missing = [c for c in cols if c not in df.columns]
     if missing:
         have = ", ".join(df.columns) if len(df.columns) else "none"
-        raise InputError(f"{where}: no column {missing[0]!r} (the file has: {have}); name the time, force and "
-                         f"position columns with --columns TIME,FORCE,POSITION")
+        raise ColumnsError(f"{where}: no column {missing[0]!r} (the file has: {have})", "columns")
     data = {}
     for c in cols:
         raw = df[c].str.strip()
@@ -314,7 +339,6 @@ def _load_mat(p: Path, columns) -> ActuatorRecord:
                               pulses=pulses, name=where, layout="emps")
     cols = _parse_columns(columns)
     if columns is None and not all(k in raw for k in cols):
-        raise InputError(f"{where}: neither the EMPS variables (t, qm, vir, gtau) nor {', '.join(cols)} "
-                         f"(the file has: {', '.join(names) or 'none'}); name the time, force and position "
-                         f"variables with --columns TIME,FORCE,POSITION")
+        raise ColumnsError(f"{where}: neither the EMPS variables (t, qm, vir, gtau) nor {', '.join(cols)} "
+                           f"(the file has: {', '.join(names) or 'none'})", "variables")
     return ActuatorRecord(t=get(cols[0]), force=get(cols[1]), position=get(cols[2]), name=where, layout="mat")
