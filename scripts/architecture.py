@@ -94,13 +94,26 @@ def _is_package(path: Path) -> bool:
     return path.name == "__init__.py"
 
 
+def _runtime_nodes(tree: ast.AST):
+    """Every node of ``tree`` except those under ``if TYPE_CHECKING:`` (imports for annotations only)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
+                stack.extend(child.orelse)
+                continue
+            stack.append(child)
+
+
 def imports_of(path: Path) -> set[str]:
-    """Absolute names of the project modules that ``path`` imports (anywhere in the file)."""
+    """Absolute names of the project modules that ``path`` imports at run time (anywhere in the file)."""
     mod = module_name(path)
     package = mod if _is_package(path) else mod.rpartition(".")[0]
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _runtime_nodes(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 found.add(alias.name)

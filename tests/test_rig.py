@@ -24,10 +24,12 @@ import torch
 
 import sysid
 from sysid._cli import run_cli
-from sysid.data.dataset import MANIFEST_COLUMNS, MARKER_COLUMNS, ProfileSpec, load_dataset
+from sysid.data.dataset import load_dataset
+from sysid.data.format import MANIFEST_COLUMNS, MARKER_COLUMNS, ProfileSpec
 from sysid.model.friction import LAW_NAMES, LowSpeedFriction
 from sysid.model.profiles import batch_profile
-from sysid.data.preprocess import align_trials, process_trials
+from sysid.data.alignment import align_trials
+from sysid.data.preprocess import process_trials
 from sysid.synth import (RIG_LAW, V1_PROFILES, V2_FILM, V2_PROFILES, RigSettings, compare_with_plain, parse_profiles,
                          run_rig, write_dataset)
 from sysid.model.rotor import RotorModel

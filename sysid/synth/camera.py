@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from sysid.data.dataset import MARKER_COLUMNS, TIME_COLUMN
+from sysid.data.format import MARKER_COLUMNS, TIME_COLUMN
 from sysid.synth.settings import RigSettings
 
 __all__ = ["dense_theta", "theta_at", "marker_table"]

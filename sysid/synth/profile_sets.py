@@ -16,7 +16,7 @@ import yaml
 
 from sysid._cli import parse_float
 from sysid._errors import InputError
-from sysid.data.dataset import DatasetError, ProfileSpec
+from sysid.data.format import DatasetError, ProfileSpec
 
 __all__ = ["RigProfile", "V1_PROFILES", "V2_PROFILES", "parse_profiles"]
 

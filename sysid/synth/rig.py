@@ -66,7 +66,7 @@ import pandas as pd
 import torch
 
 from sysid._errors import InputError
-from sysid.data.dataset import ProfileSpec
+from sysid.data.format import ProfileSpec
 from sysid.model.friction import LowSpeedFriction
 from sysid.model.hybrid import FULL_STROKE_EPS
 from sysid.model.params import CatapultParams

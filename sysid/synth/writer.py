@@ -20,7 +20,7 @@ import pandas as pd
 
 from sysid._cli import AtomicOutputs
 from sysid._errors import InputError
-from sysid.data.dataset import MANIFEST, MANIFEST_COLUMNS, MARKER_COLUMNS, TIME_COLUMN
+from sysid.data.format import MANIFEST, MANIFEST_COLUMNS, MARKER_COLUMNS, TIME_COLUMN
 from sysid.synth.rig import RigRun
 
 __all__ = ["FLOAT_FORMATS", "TRIAL_FORMATS", "trial_csv", "manifest_csv", "readme_text", "write_dataset",
