@@ -131,7 +131,7 @@ class Baseline:
                 continue
             th, _ = sample(td.t - o)
             _, om = sample(td.t_w - o)
-            blocks.append(np.concatenate([(td.theta - th) / self.f.angle_scale, (td.omega - om) / self.f.rate_scale]))
+            blocks.append(np.concatenate([(td.theta - th) / self.f.angle_scale, (td.omega_w - om) / self.f.rate_scale]))
         if keep:
             self._blocks = (key, off.copy(), blocks)
         return np.concatenate(blocks + [[self._penalty(vals)]])

@@ -1,9 +1,62 @@
-"""``python -m learned.evaluate``: the command-line entry point; the library is :mod:`learned.residual.evaluate`."""
+"""``python -m learned.evaluate``: physics-only against hybrid model, per profile.
 
-from sysid._cli import run_cli
-from learned.residual.evaluate import main
+Usage::
 
-__all__ = ["main"]
+    python -m learned.evaluate --checkpoint CKPT --dataset DIR --out RUN_DIR [--force]
+
+This module parses the arguments and calls the library,
+:func:`learned.residual.evaluate.evaluate_checkpoint` (the method and the report are described
+there), then :meth:`~learned.residual.evaluate.EvaluationReport.write`: ``RUN_DIR/report.json``
+and ``RUN_DIR/errors.png``, together. ``RUN_DIR`` must be new or empty unless ``--force``; the
+dataset folder is never written. Bad input: one line on stderr, exit status 2.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+
+from sysid._cli import ArgumentParser, check_run_folder, flag_names, run_cli
+from sysid._errors import InputError
+
+from learned.residual.evaluate import evaluate_checkpoint
+
+__all__ = ["build_parser", "main"]
+
+#: Library parameter names -> the flags that set them (for error messages).
+FLAGS = {"dataset": "--dataset", "out_dir": "--out", "checkpoint": "--checkpoint"}
+
+
+def build_parser() -> ArgumentParser:
+    """The argument parser of ``python -m learned.evaluate``."""
+    ap = ArgumentParser(prog="python -m learned.evaluate",
+                        description="Per-profile Fig. 6 errors of the physics-only and the hybrid model.")
+    ap.add_argument("--checkpoint", required=True, help="a checkpoint written by python -m learned.train")
+    ap.add_argument("--dataset", required=True, help="dataset folder (manifest.csv)")
+    ap.add_argument("--out", required=True, help="run folder for report.json and errors.png")
+    ap.add_argument("--force", action="store_true", help="overwrite an existing run folder's files")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m learned.evaluate`` (module notes)."""
+    args = build_parser().parse_args(argv)
+    if "OMP_NUM_THREADS" not in os.environ:
+        torch.set_num_threads(1)
+    out, dataset_dir = Path(args.out), Path(args.dataset)
+    if not dataset_dir.is_dir():
+        raise InputError(f"--dataset: {args.dataset} is not a folder")
+    with flag_names(FLAGS):
+        check_run_folder(out, dataset_dir, force=args.force, tool="evaluation")
+        rep = evaluate_checkpoint(args.checkpoint, dataset_dir)
+        rep.write(out, force=args.force)
+    sys.stdout.write(f"wrote {out}: {rep.summary()}\n")
+    return 0
+
 
 if __name__ == "__main__":
     run_cli(main)

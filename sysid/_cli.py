@@ -258,3 +258,45 @@ def json_ready(obj):
     if isinstance(obj, np.bool_):
         return bool(obj)
     return obj
+
+
+def check_run_folder(out: PathLike, dataset: Optional[PathLike] = None, *, force: bool = False, tool: str = "tool",
+                     out_name: str = "--out", force_name: str = "--force") -> None:
+    """Refuse a run folder inside ``dataset``, or one that exists and is not empty unless ``force``.
+
+    ``out_name`` and ``force_name`` word the one-line :class:`~sysid.InputError` (a command's
+    flags, or a library function's parameters).
+    """
+    out = Path(out)
+    if dataset is not None:
+        d = Path(dataset).resolve()
+        if out.resolve() == d or d in out.resolve().parents:
+            raise InputError(f"{out_name}: {out} is inside the dataset folder; the {tool} never writes into the dataset")
+    if out.exists() and not force and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"{out_name}: {out} exists; choose a new folder or pass {force_name}")
+
+
+class flag_names:
+    """Context manager: a library error that starts with a parameter's name gets the command's flag instead.
+
+    Library functions name their parameters in errors (``fit: parameter 'x' does not exist``);
+    inside ``with flag_names({"fit": "--fit"}):`` a :class:`~sysid.ConfigError` or
+    :class:`~sysid.InputError` whose message starts with ``fit:`` or ``fit `` is re-raised as
+    ``--fit: parameter 'x' does not exist`` (same type, same traceback).
+    """
+
+    def __init__(self, flags: "dict[str, str]"):
+        self.flags = dict(flags)
+
+    def __enter__(self) -> "flag_names":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc is None or not isinstance(exc, (ConfigError, InputError)) or not exc.args:
+            return False
+        msg = str(exc.args[0])
+        for name, flag in self.flags.items():
+            if msg.startswith(name) and msg[len(name):len(name) + 1] in (":", " ", ""):
+                exc.args = (flag + msg[len(name):],) + tuple(exc.args[1:])
+                break
+        return False

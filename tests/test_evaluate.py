@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from learned.residual.evaluate import main
+from learned.evaluate import main
 from sysid._cli import run_cli
 from sysid.model.params import load_params
 from sysid.synth.rig import V1_PROFILES, RigSettings, run_rig, write_dataset

@@ -23,7 +23,8 @@ import pytest
 import yaml
 
 from sysid._cli import run_cli
-from sysid.identify.trial_fit import DEFAULT_FIT, FitError, NotFittedError, TrialFitter, main
+from sysid.fit import main
+from sysid.identify.trial_fit import DEFAULT_FIT, FitError, NotFittedError, TrialFitter
 from sysid.model.params import load_params
 from sysid.synth.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
 
@@ -171,7 +172,7 @@ def test_not_fitted_and_bad_hyperparameters(params):
         TrialFitter(params, ["actuator.nope"])
     with pytest.raises(FitError, match="outside"):
         TrialFitter(params, bounds={"actuator.mass": (0.02, 0.03)})
-    with pytest.raises(FitError, match="--friction"):
+    with pytest.raises(FitError, match="^friction must be coulomb or stribeck, got 'viscous'$"):
         TrialFitter(params, friction="viscous")
 
 

@@ -500,7 +500,7 @@ def _stage_data(dataset: Path):
 
 def _stage_fit(dataset: Path, config: Path):
     def run(ctx: StageContext) -> dict:
-        from sysid.identify import trial_fit as sfit
+        from sysid import fit as sfit
         s = ctx.settings
         argv = ["--dataset", str(dataset), "--config", str(config), "--out", str(ctx.out), "--force",
                 "--starts", str(s["starts"])]
@@ -542,7 +542,7 @@ def _trainer_args(ctx: StageContext, epochs: int, seed: int) -> list[str]:
 
 def _stage_residual(dataset: Path, seed: int):
     def run(ctx: StageContext) -> dict:
-        from learned.residual import evaluate as lev
+        from learned import evaluate as lev
         from learned.train import cli_main
 
         fit = ctx.dep("fit")

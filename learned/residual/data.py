@@ -1,10 +1,11 @@
-"""Recorded trials as a :class:`lightning.LightningDataModule` (issue 6, part 2).
+"""Recorded trials as a :class:`lightning.LightningDataModule`.
 
 :class:`TrialDataModule` loads a dataset folder (``datasets/README.md`` format) in
-:meth:`~TrialDataModule.setup`, preprocesses every trial (:func:`sysid.data.preprocess.process_trial`:
-theta from the markers, Savitzky-Golay theta_dot, onset and launch) and keeps, per launched trial,
-its frames from ``pre_onset_s`` before the onset to ``launch_margin_s`` after the launch,
-decimated to about ``sample_hz``:
+:meth:`~TrialDataModule.setup` and prepares its trials with the trial fit's own preparation,
+:func:`sysid.data.trials.prepare_trials` (theta from the markers, Savitzky-Golay theta_dot, onset
+and launch; the same skip rule for a bad trial: skipped and named in ``skipped_``). Per launched
+trial it keeps its frames from ``pre_onset_s`` before the onset to ``launch_margin_s`` after the
+launch, decimated to about ``sample_hz``:
 
 * ``t`` camera time [s], ``theta`` the recorded angle rest-corrected to ``theta0`` [rad]
   (``theta - theta_rest + theta0``), ``omega`` the recorded rate [rad/s];
@@ -12,8 +13,8 @@ decimated to about ``sample_hz``:
   Savitzky-Golay window smooths the launch kink), padded batches carry zeros beyond each trial;
 * ``offset`` the trigger offset [s] (camera time of the command start): read from a
   ``sysid.fit`` ``report.json`` (``offsets_s``) when ``fit_report`` is given, otherwise the
-  detected onset minus the time at which the physics model (``physics``) turns by the same
-  threshold (the initialisation of :class:`sysid.identify.trial_fit.TrialFitter`).
+  start-up estimate of :func:`sysid.data.trials.prepare_trials` with the physics model
+  (``physics``): the initialisation of :class:`sysid.identify.trial_fit.TrialFitter`.
 
 Train and validation are split by **profile** (never by trial), seeded.
 """
@@ -22,6 +23,8 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,10 +34,12 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from sysid.data.dataset import load_dataset
+from sysid.data.preprocess import PreprocessConfig
+from sysid.data.trials import PreparedTrial, TrialWindow, prepare_trials
 from sysid.model.params import default_config_path, load_params
-from sysid.data.preprocess import PreprocessConfig, process_trial
 
-__all__ = ["DEFAULT_DATASET", "TrialDataModule", "TrialSpecs", "load_physics", "resolve_path"]
+__all__ = ["DEFAULT_DATASET", "TrialDataModule", "TrialSpecs", "load_physics", "read_fit_offsets", "resolve_path",
+           "trial_item"]
 
 _ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATASET = "datasets/virtual-rig-v2"
@@ -93,6 +98,32 @@ def collate_trials(items: list[dict]) -> dict[str, Any]:
     return out
 
 
+def trial_item(trial: PreparedTrial, *, full: bool = False) -> dict[str, Any]:
+    """A prepared trial as the dict :func:`collate_trials` batches.
+
+    ``full=False``: the decimated window (training); ``full=True``: every frame of it (scoring).
+    Keys: ``trial_id``, ``profile_id``, ``spec``, ``t``, ``theta``, ``omega``, ``mask_omega``
+    (``(M,)`` arrays [s], [rad], [rad/s], bool), ``offset`` [s], ``t_launch`` [s], ``omega_launch`` [rad/s].
+    """
+    if full:
+        t, theta, omega, mask = trial.t_full, trial.theta_full, trial.omega_full, trial.rate_mask_full
+    else:
+        t, theta, omega, mask = trial.t, trial.theta, trial.omega, trial.rate_mask
+    return {"trial_id": trial.trial_id, "profile_id": trial.profile_id, "spec": trial.spec,
+            "t_launch": trial.t_launch, "omega_launch": trial.omega_launch,
+            "t": np.asarray(t, dtype=np.float64), "theta": np.asarray(theta, dtype=np.float64),
+            "omega": np.asarray(omega, dtype=np.float64), "mask_omega": np.asarray(mask, dtype=bool),
+            "offset": float(trial.offset)}
+
+
+def read_fit_offsets(fit_report: str | Path | None) -> Mapping[str, float]:
+    """``{trial_id: offset [s]}`` of a ``sysid.fit`` ``report.json`` (``offsets_s``); ``{}`` for None."""
+    if not fit_report:
+        return {}
+    rep = json.loads(resolve_path(fit_report).read_text())
+    return {str(k): float(v) for k, v in (rep.get("offsets_s") or {}).items() if v is not None}
+
+
 def load_physics(physics: str | Path | None, friction_law: str | None = None):
     """The parameter set of ``physics`` (None: the project's config), with ``friction.law`` replaced.
 
@@ -139,6 +170,18 @@ class TrialDataModule(L.LightningDataModule):
         Frames are decimated to about this rate [1/s].
     pre_onset_s, launch_margin_s, rate_guard_s : float
         Window before the onset, after the launch, and the rate mask's stop before the launch [s].
+
+    Attributes (after :meth:`setup`)
+    --------------------------------
+    trials_ : PreparedTrials
+        The prepared dataset (:func:`sysid.data.trials.prepare_trials`), offsets included.
+    skipped_ : list of dict
+        ``{"trial_id", "why"}`` of the trials left out (also warned about, once).
+    train_items_, val_items_ : list of dict
+        The split's trials (:func:`trial_item`).
+    train_profiles_, val_profiles_ : list of str
+    offsets_ : dict
+        ``{trial_id: trigger offset [s]}``.
     """
 
     def __init__(self, dataset: str = DEFAULT_DATASET, physics: str | None = None, fit_report: str | None = None,
@@ -175,37 +218,23 @@ class TrialDataModule(L.LightningDataModule):
         if not (root / "manifest.csv").is_file():
             raise FileNotFoundError(f"--data.dataset: {self.dataset} has no manifest.csv (a dataset folder is expected)")
         params = load_physics(self.physics, self.friction_law)
-        theta0 = float(params.leg.theta0)
-        ds = load_dataset(root)
-        items, self.skipped_ = [], []
-        for tr in ds.trials:
-            if tr.profile is None:
-                self.skipped_.append((tr.trial_id, "no command"))
-                continue
-            k = process_trial(tr, self.preprocess)
-            if not k.launched:
-                self.skipped_.append((tr.trial_id, k.status))
-                continue
-            step = max(1, round(k.fps / self.sample_hz))
-            t = k.t_s
-            win = (t >= k.t_onset_s - self.pre_onset_s) & (t <= k.t_launch_s + self.launch_margin_s)
-            idx = np.flatnonzero(win)[::step]
-            if idx.size < 5:
-                self.skipped_.append((tr.trial_id, "too few frames"))
-                continue
-            items.append({"trial_id": tr.trial_id, "profile_id": tr.profile_id, "spec": tr.profile, "kin": k,
-                          "t_launch": float(k.t_launch_s), "omega_launch": float(k.omega_launch_rad_s),
-                          "t": t[idx].astype(np.float64),
-                          "theta": (k.theta_rad[idx] - k.theta_rest_rad + theta0).astype(np.float64),
-                          "omega": k.theta_dot_rad_s[idx].astype(np.float64),
-                          "mask_omega": t[idx] <= k.t_launch_s - self.rate_guard_s})
-        if not items:
-            raise ValueError(f"--data.dataset: {root}: no launched trial to train on")
-        self._offsets(items, params)
+        window = TrialWindow(sample_hz=self.sample_hz, pre_onset_s=self.pre_onset_s,
+                             launch_margin_s=self.launch_margin_s, rate_guard_s=self.rate_guard_s)
+        prepared = prepare_trials(load_dataset(root), params, window, preprocess=self.preprocess,
+                                  offsets=read_fit_offsets(self.fit_report))
+        self.trials_, self.skipped_ = prepared, prepared.skipped_dicts()
+        if not prepared.trials:
+            raise ValueError(f"--data.dataset: {root}: no launched trial to train on "
+                             f"({len(prepared.skipped)} skipped: {prepared.first_skip_reason()})")
+        if prepared.skipped:
+            names = "; ".join(f"{s.trial_id}: {s.why}" for s in prepared.skipped[:3])
+            more = f"; and {len(prepared.skipped) - 3} more" if len(prepared.skipped) > 3 else ""
+            warnings.warn(f"TrialDataModule: {len(prepared.skipped)} of {len(prepared.skipped) + len(prepared)} "
+                          f"trials skipped ({names}{more})", stacklevel=2)
+        items = [trial_item(p) for p in prepared.trials]
         launch = {}
         for it in items:
-            launch.setdefault(it["profile_id"], []).append(float(it["kin"].omega_launch_rad_s))
-            del it["kin"]
+            launch.setdefault(it["profile_id"], []).append(float(it["omega_launch"]))
         profiles = sorted({it["profile_id"] for it in items})
         if self.val_profiles:
             unknown = [p for p in self.val_profiles if p not in profiles]
@@ -229,45 +258,6 @@ class TrialDataModule(L.LightningDataModule):
         self.train_items_ = [it for it in items if it["profile_id"] not in val]
         self.val_items_ = [it for it in items if it["profile_id"] in val]
         self.offsets_ = {it["trial_id"]: it["offset"] for it in items}
-
-    def _offsets(self, items: list[dict], params) -> None:
-        """Trigger offsets: the fit report's, else onset minus the physics model's time to the same threshold."""
-        given: dict[str, float] = {}
-        if self.fit_report:
-            rep = json.loads(resolve_path(self.fit_report).read_text())
-            given = {str(k): float(v) for k, v in (rep.get("offsets_s") or {}).items() if v is not None}
-        need = [it for it in items if it["trial_id"] not in given]
-        for it in items:
-            if it["trial_id"] in given:
-                it["offset"] = given[it["trial_id"]]
-        if not need:
-            return
-        from sysid.synth.rig import batch_profile
-        from sysid.model.rotor import RotorModel
-        from sysid.solver.simulator import simulate
-
-        theta0 = float(params.leg.theta0)
-        t_end = max(it["kin"].t_launch_s - it["kin"].t_onset_s for it in need) + 0.15
-        with torch.no_grad():
-            res = simulate(RotorModel(), params, batch_profile([it["spec"] for it in need]), dense=True,
-                           t_end=t_end, throw=False)
-        tr = res.trajectory
-        for i, it in enumerate(need):
-            k = it["kin"]
-            thr = max(self.preprocess.onset_sigmas * k.noise_rad, self.preprocess.onset_min_rad)
-            v = tr.valid[i]
-            ts, th = tr.t[i][v].numpy(), tr.x[i][v, 0].numpy()
-            above = np.flatnonzero(th - theta0 > thr)
-            if above.size == 0:
-                t_sim = 0.0
-            else:   # linear interpolation of the crossing between dense points
-                j = int(above[0])
-                if j == 0:
-                    t_sim = float(ts[0])
-                else:
-                    a, b = th[j - 1] - theta0 - thr, th[j] - theta0 - thr
-                    t_sim = float(ts[j - 1] + (ts[j] - ts[j - 1]) * (-a / (b - a) if b != a else 1.0))
-            it["offset"] = float(k.t_onset_s - t_sim)
 
     # ------------------------------------------------------------------ loaders
     def _loader(self, items: list[dict], shuffle: bool) -> DataLoader:

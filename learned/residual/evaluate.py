@@ -1,13 +1,15 @@
-"""``python -m learned.evaluate``: physics-only against hybrid model, per profile (issue 6, part 3).
+"""Evaluation of a residual checkpoint: physics-only against hybrid model, per profile.
 
-Usage::
-
-    python -m learned.evaluate --checkpoint CKPT --dataset DIR --out RUN_DIR [--force]
+The library of ``python -m learned.evaluate`` (:mod:`learned.evaluate` parses the arguments):
+:func:`evaluate_checkpoint` (or :func:`evaluate` on a loaded system) returns an
+:class:`EvaluationReport`, whose :meth:`~EvaluationReport.write` writes the run folder.
 
 The checkpoint (written by ``python -m learned.train``) is read with
 ``torch.load(weights_only=True)``: the :class:`~learned.residual.system.ResidualSystem` is rebuilt from its
 saved hyper-parameters and ``state_dict`` (nothing else is unpickled). Every launched trial of the
-dataset (any folder in the ``datasets/README.md`` format) is simulated once with the physics-only
+dataset (any folder in the ``datasets/README.md`` format; prepared by
+:func:`sysid.data.trials.prepare_trials`, the trial fit's preparation: a bad trial is skipped and
+named in ``skipped_trials``) is simulated once with the physics-only
 model (:class:`sysid.model.rotor.RotorModel`) and once with the hybrid model (one batched simulation
 each), from the command start; the trigger offset of a trial is the data module's (the onset-based
 estimate, or the training run's ``fit_report`` when the dataset is the training one), refined per
@@ -28,38 +30,40 @@ profile's recorded launch rates) and ``high``, the medians
 over the **held-out** profiles (``val``/``test``) of the per-profile errors for ``physics`` and
 ``hybrid`` and their ratio (hybrid / physics); ``regimes_all_profiles`` the same over every profile.
 
-Outputs, written together (atomic): ``RUN_DIR/report.json`` and ``RUN_DIR/errors.png`` (per-profile
-errors against launch speed, physics against hybrid). ``RUN_DIR`` must be new or empty unless
-``--force``; the dataset folder is never written. Bad input: one line on stderr, exit status 2.
+Outputs, written together (atomic): ``OUT/report.json`` and ``OUT/errors.png`` (per-profile
+errors against launch speed, physics against hybrid). ``OUT`` must be new or empty unless
+``force``, and outside the dataset. Errors are one line naming the parameter (``dataset: ...``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
-import os
-import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, run_cli
+from sysid._cli import AtomicOutputs, check_run_folder, json_ready
 from sysid._errors import ConfigError, InputError
 from sysid.data.dataset import DatasetWarning, load_dataset
-from sysid.data.preprocess import process_trial
-from sysid.synth.rig import batch_profile
+from sysid.data.trials import TrialWindow, prepare_trials
 from sysid.model.rotor import RotorModel
+from sysid.solver.dense import sample_trajectory
 from sysid.solver.simulator import simulate
+from sysid.synth.rig import batch_profile
 
 from learned._lightning import read_checkpoint
-from learned.residual.data import TrialDataModule, collate_trials, resolve_path
-from learned.residual.system import ResidualSystem, interpolate_trajectory
+from learned.residual.data import TrialDataModule, collate_trials, read_fit_offsets, resolve_path, trial_item
+from learned.residual.system import ResidualSystem
 
-__all__ = ["REGIME_SPLIT_RAD_S", "evaluate", "load_checkpoint", "main"]
+__all__ = ["EvaluationReport", "REGIME_SPLIT_RAD_S", "evaluate", "evaluate_checkpoint", "load_checkpoint",
+           "plot_errors"]
 
 REGIME_SPLIT_RAD_S = 80.0
 _METRICS = ("max_angle_error_rad", "max_omega_error_rad_s", "max_launch_omega_error_rad_s", "max_launch_time_error_s")
@@ -110,48 +114,22 @@ def _same_folder(a: str | Path | None, b: Path) -> bool:
 def _load_trials(root: Path, system: ResidualSystem, dm_hp: dict, trained_here: bool) -> tuple[list[dict], list[dict], dict]:
     """Launched trials at full frame rate with their offsets; ``(items, skipped, split)``."""
     kw = {k: dm_hp[k] for k in _DM_KEYS if k in dm_hp}
-    pre_onset = float(kw.get("pre_onset_s", 0.005))
-    guard = float(kw.get("rate_guard_s", 0.002))
+    window = TrialWindow(sample_hz=float(kw.get("sample_hz", 1000.0)), pre_onset_s=float(kw.get("pre_onset_s", 0.005)),
+                         rate_guard_s=float(kw.get("rate_guard_s", 0.002)))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DatasetWarning)
         ds = load_dataset(root)
-    theta0 = system.theta0
-    items: list[dict] = []
-    skipped: list[dict] = []
-    prep = TrialDataModule().preprocess
-    for tr in ds.trials:
-        if tr.profile is None:
-            skipped.append({"trial_id": tr.trial_id, "why": "no command in the manifest"})
-            continue
-        try:
-            k = process_trial(tr, prep)
-        except InputError as exc:
-            skipped.append({"trial_id": tr.trial_id, "why": str(exc)})
-            continue
-        if not k.launched:
-            skipped.append({"trial_id": tr.trial_id, "why": f"status {k.status}"})
-            continue
-        t = k.t_s
-        idx = np.flatnonzero((t >= k.t_onset_s - pre_onset) & (t <= k.t_launch_s))
-        if idx.size < 5:
-            skipped.append({"trial_id": tr.trial_id, "why": "too few frames between onset and launch"})
-            continue
-        items.append({"trial_id": tr.trial_id, "profile_id": tr.profile_id, "spec": tr.profile, "kin": k,
-                      "t": t[idx].astype(np.float64),
-                      "theta": (k.theta_rad[idx] - k.theta_rest_rad + theta0).astype(np.float64),
-                      "omega": k.theta_dot_rad_s[idx].astype(np.float64),
-                      "mask_omega": t[idx] <= k.t_launch_s - guard,
-                      "omega_launch": float(k.omega_launch_rad_s), "t_launch": float(k.t_launch_s)})
-    if not items:
-        why = skipped[0]["why"] if skipped else f"{len(ds.rejected)} rejected by the loader"
-        raise InputError(f"--dataset: {root}: no usable (launched) trial to evaluate ({len(skipped)} skipped: {why})")
     # trigger offsets: the data module's rule (fit report of the training run only on its own dataset)
-    dm = TrialDataModule(dataset=str(root), physics=system.hparams.physics,
-                         fit_report=kw.get("fit_report") if trained_here else None,
-                         pre_onset_s=pre_onset, rate_guard_s=guard)
-    if dm.fit_report and not resolve_path(dm.fit_report).is_file():
-        dm.fit_report = None
-    dm._offsets(items, system.params)
+    report = kw.get("fit_report") if trained_here else None
+    if report and not resolve_path(report).is_file():
+        report = None
+    prepared = prepare_trials(ds, system.params, window, preprocess=TrialDataModule().preprocess,
+                              offsets=read_fit_offsets(report))
+    skipped = prepared.skipped_dicts()
+    if not prepared.trials:
+        raise InputError(f"dataset: {root}: no usable (launched) trial to evaluate ({len(skipped)} skipped: "
+                         f"{prepared.first_skip_reason()})")
+    items = [trial_item(p, full=True) for p in prepared.trials]
     # the training run's profile split, rebuilt on its own dataset
     profiles = sorted({it["profile_id"] for it in items})
     split = {p: "test" for p in profiles}
@@ -159,7 +137,9 @@ def _load_trials(root: Path, system: ResidualSystem, dm_hp: dict, trained_here: 
         try:
             tdm = TrialDataModule(**{**{k: v for k, v in kw.items() if k != "batch_size"}, "dataset": str(root),
                                      "physics": system.hparams.physics})
-            tdm.setup("fit")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")          # its skipped trials are this report's
+                tdm.setup("fit")
             split = {p: ("val" if p in tdm.val_profiles_ else "train") for p in profiles}
         except (ValueError, FileNotFoundError, TypeError):
             pass   # cannot rebuild the split: every profile counts as unseen
@@ -178,7 +158,7 @@ def _trial_errors(system: ResidualSystem, model, batch: dict) -> tuple[np.ndarra
                        max_events=hp.max_events, throw=False)
         tr = res.trajectory
         shift = system.align_offsets(tr, tq, batch)
-        th, om = interpolate_trajectory(tr, tq - shift[:, None], system.theta0)
+        th, om = sample_trajectory(tr, tq - shift[:, None], system.theta0)
     mt, mo = batch["mask_theta"] > 0, batch["mask_omega"] > 0
     e_th = (batch["theta"] - th).abs()
     e_om = (batch["omega"] - om).abs()
@@ -222,11 +202,16 @@ def _regimes(profiles: list[dict]) -> dict:
     return out
 
 
-def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> dict:
-    """The report (module notes) of ``system`` on the dataset folder ``dataset``."""
+def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> "EvaluationReport":
+    """The report (module notes) of ``system`` on the dataset folder ``dataset``.
+
+    ``dm_hp`` are the training data module's hyper-parameters (:func:`load_checkpoint`): its
+    window, its fit report and its profile split. Raises :class:`~sysid.InputError` (one line,
+    naming ``dataset``) for a folder without a manifest or without a usable launched trial.
+    """
     root = Path(dataset)
     if not (root / "manifest.csv").is_file():
-        raise InputError(f"--dataset: {dataset} has no manifest.csv (a dataset folder is expected)")
+        raise InputError(f"dataset: {dataset} has no manifest.csv (a dataset folder is expected)")
     trained_here = _same_folder(dm_hp.get("dataset"), root)
     items, skipped, split = _load_trials(root, system, dm_hp, trained_here)
     batch = collate_trials(items)
@@ -255,7 +240,7 @@ def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> dict:
                             for name, m in (("physics", "p"), ("hybrid", "h"))}})
     profiles.sort(key=lambda p: p["launch_omega_rad_s"])
     held = [p for p in profiles if p["split"] != "train"]
-    return {
+    return EvaluationReport({
         "dataset": str(dataset),
         "trained_on_this_dataset": trained_here,
         "n_trials": len(items),
@@ -274,7 +259,77 @@ def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> dict:
                               "launch_time_error_s": float(inf["launch_time_error"][i])}
                        for name, a, w, inf in (("physics", a_p, w_p, info_p), ("hybrid", a_h, w_h, info_h))}}
                    for i, it in enumerate(items)],
-    }
+    }, dataset_dir=root)
+
+
+def evaluate_checkpoint(checkpoint: str | Path, dataset: str | Path) -> "EvaluationReport":
+    """:func:`evaluate` of the checkpoint file ``checkpoint`` (read by :func:`load_checkpoint`), which the report names."""
+    system, dm_hp = load_checkpoint(checkpoint)
+    return evaluate(system, dm_hp, dataset).with_checkpoint(checkpoint)
+
+
+@dataclass(frozen=True, eq=False)
+class EvaluationReport(Mapping):
+    """The evaluation's report (module notes), read like the dict ``report.json`` holds.
+
+    Attributes
+    ----------
+    data : dict
+        ``dataset``, ``trained_on_this_dataset``, ``n_trials``, ``skipped_trials``,
+        ``held_out_profiles``, ``metric``, ``profiles``, ``regimes``, ``regimes_all_profiles``,
+        ``trials`` and, from :func:`evaluate_checkpoint`, ``checkpoint``.
+    dataset_dir : Path
+        The evaluated dataset folder (never written).
+    """
+
+    data: dict
+    dataset_dir: Path
+
+    def __getitem__(self, key: str) -> Any:
+        return self.data[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.data)
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def to_dict(self) -> dict:
+        """A copy of :attr:`data`."""
+        return dict(self.data)
+
+    def with_checkpoint(self, checkpoint: str | Path) -> "EvaluationReport":
+        """A copy that names the evaluated checkpoint file."""
+        return dataclasses.replace(self, data={**self.data, "checkpoint": str(checkpoint)})
+
+    def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:
+        """Write ``report.json`` and ``errors.png`` into ``out_dir`` together; returns the files.
+
+        Raises :class:`~sysid.InputError` when ``out_dir`` lies inside the dataset, or exists and
+        is not empty unless ``force``.
+        """
+        out = Path(out_dir)
+        check_run_folder(out, self.dataset_dir, force=force, tool="evaluation", out_name="out_dir",
+                         force_name="force=True")
+        text = json.dumps(json_ready(self.data), indent=2, allow_nan=False) + "\n"
+        with AtomicOutputs() as ao:
+            ao.stage(out / "report.json", lambda p: p.write_text(text), "report.json")
+            ao.stage(out / "errors.png", lambda p: plot_errors(self.data, p), "errors.png")
+        return [out / "report.json", out / "errors.png"]
+
+    def summary(self) -> str:
+        """One line: profiles, trials, and per regime the held-out medians of both models."""
+        parts = []
+        for name in ("low", "high"):
+            r = self.data["regimes"][name]
+            if r["n_profiles"]:
+                lw = {m: r[m]["max_launch_omega_error_rad_s"] for m in ("physics", "hybrid")}
+                parts.append(f"{name} ({r['n_profiles']} held-out profiles): median max angle error physics "
+                             f"{r['physics']['max_angle_error_rad']:.4g} rad, hybrid {r['hybrid']['max_angle_error_rad']:.4g} rad"
+                             + (f", launch rate physics {lw['physics']:.3g} rad/s, hybrid {lw['hybrid']:.3g} rad/s"
+                                if None not in lw.values() else ""))
+        return (f"{len(self.data['profiles'])} profiles, {self.data['n_trials']} trials; "
+                + ("; ".join(parts) or "no held-out profile"))
 
 
 # ---------------------------------------------------------------------------- outputs
@@ -310,51 +365,3 @@ def plot_errors(report: dict, path) -> None:
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=110)
     plt.close(fig)
-
-
-def build_parser() -> ArgumentParser:
-    ap = ArgumentParser(prog="python -m learned.evaluate",
-                        description="Per-profile Fig. 6 errors of the physics-only and the hybrid model.")
-    ap.add_argument("--checkpoint", required=True, help="a checkpoint written by python -m learned.train")
-    ap.add_argument("--dataset", required=True, help="dataset folder (manifest.csv)")
-    ap.add_argument("--out", required=True, help="run folder for report.json and errors.png")
-    ap.add_argument("--force", action="store_true", help="overwrite an existing run folder's files")
-    return ap
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m learned.evaluate`` (module notes)."""
-    args = build_parser().parse_args(argv)
-    if "OMP_NUM_THREADS" not in os.environ:
-        torch.set_num_threads(1)
-    out = Path(args.out)
-    dataset_dir = Path(args.dataset)
-    if not dataset_dir.is_dir():
-        raise InputError(f"--dataset: {args.dataset} is not a folder")
-    if out.resolve() == dataset_dir.resolve() or dataset_dir.resolve() in out.resolve().parents:
-        raise InputError(f"--out: {out} is inside the dataset folder; the evaluation never writes into the dataset")
-    if out.exists() and not args.force and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(f"--out: {out} exists; choose a new folder or pass --force")
-    system, dm_hp = load_checkpoint(args.checkpoint)
-    rep = evaluate(system, dm_hp, dataset_dir)
-    rep["checkpoint"] = str(args.checkpoint)
-    text = json.dumps(json_ready(rep), indent=2, allow_nan=False) + "\n"
-    with AtomicOutputs() as ao:
-        ao.stage(out / "report.json", lambda p: p.write_text(text), "report.json")
-        ao.stage(out / "errors.png", lambda p: plot_errors(rep, p), "errors.png")
-    parts = []
-    for name in ("low", "high"):
-        r = rep["regimes"][name]
-        if r["n_profiles"]:
-            lw = {m: r[m]["max_launch_omega_error_rad_s"] for m in ("physics", "hybrid")}
-            parts.append(f"{name} ({r['n_profiles']} held-out profiles): median max angle error physics "
-                         f"{r['physics']['max_angle_error_rad']:.4g} rad, hybrid {r['hybrid']['max_angle_error_rad']:.4g} rad"
-                         + (f", launch rate physics {lw['physics']:.3g} rad/s, hybrid {lw['hybrid']:.3g} rad/s"
-                            if None not in lw.values() else ""))
-    sys.stdout.write(f"wrote {out}: {len(rep['profiles'])} profiles, {rep['n_trials']} trials; "
-                     + ("; ".join(parts) or "no held-out profile") + "\n")
-    return 0
-
-
-if __name__ == "__main__":
-    run_cli(main)
