@@ -165,15 +165,45 @@ def test_low_speed_regime_is_named(tmp_path):
 
 
 def test_not_fitted_and_bad_hyperparameters(params):
+    import sysid
+
     f = TrialFitter(params)
     with pytest.raises(NotFittedError, match="after fit"):
         f.params_
+    assert NotFittedError is sysid.NotFittedError                 # one class, caught as the package's
+    for base in (sysid.NotFittedError, AttributeError, ValueError):
+        with pytest.raises(base):
+            f.offsets_
+    assert not hasattr(f, "report_")
     with pytest.raises(FitError, match="'actuator.nope' does not exist"):
         TrialFitter(params, ["actuator.nope"])
     with pytest.raises(FitError, match="outside"):
         TrialFitter(params, bounds={"actuator.mass": (0.02, 0.03)})
     with pytest.raises(FitError, match="^friction must be coulomb or stribeck, got 'viscous'$"):
         TrialFitter(params, friction="viscous")
+
+
+def test_library_entry_point_names_parameters(off_run, params, tmp_path):
+    """fit_dataset / FitOutcome.write: errors name the parameters, not the command's flags."""
+    from sysid.identify import FitOptions, fit_dataset
+
+    with pytest.raises(FitError, match="^fit: parameter 'x' does not exist"):
+        fit_dataset(off_run["data"], params, FitOptions(fit=("x",)))
+    with pytest.raises(FitError, match="^bounds: actuator.mass: need 0 < lo < hi"):
+        fit_dataset(off_run["data"], params, FitOptions(bounds={"actuator.mass": (2.0, 1.0)}))
+    with pytest.raises(ValueError, match="^dataset_dir: .* is not a folder"):
+        fit_dataset(tmp_path / "none", params)
+    from sysid.identify import FitOutcome
+
+    used = tmp_path / "used"
+    used.mkdir()
+    (used / "x").write_text("x")
+    outcome = FitOutcome(TrialFitter(params), {}, off_run["data"])
+    with pytest.raises(ValueError, match="^out_dir: .* exists; choose a new folder or pass force=True$"):
+        outcome.write(used)
+    with pytest.raises(ValueError, match="^out_dir: .* is inside the dataset folder"):
+        outcome.write(off_run["data"] / "run")
+    assert sorted(p.name for p in used.iterdir()) == ["x"]
 
 
 def _bad_cli(argv, capsys) -> str:
@@ -192,6 +222,13 @@ def test_cli_bad_input(tmp_path, capsys):
     base = ["--dataset", str(data), "--out", str(tmp_path / "run")]
     assert "'actuator.nope' does not exist" in _bad_cli(base + ["--fit", "actuator.mass,actuator.nope"], capsys)
     assert "outside" in _bad_cli(base + ["--bounds", "actuator.mass=0.1:0.2"], capsys)
+    # the library names its parameters, the command its flags
+    assert "error: --fit: parameter 'actuator.nope'" in _bad_cli(base + ["--fit", "actuator.nope"], capsys)
+    assert "error: --friction must be coulomb or stribeck" in _bad_cli(base + ["--friction", "viscous"], capsys)
+    assert "error: --bounds: 'leg.arm_inertia' is not a fitted parameter" in _bad_cli(
+        base + ["--bounds", "leg.arm_inertia=1e-6:1"], capsys)
+    assert "error: --exclude-below 1000: every profile is excluded" in _bad_cli(base + ["--exclude-below", "1000"], capsys)
+    assert not (tmp_path / "run").exists()
     # every trial rejected by the loader
     for f in (data / "trials").iterdir():
         f.write_bytes(b"")

@@ -133,6 +133,9 @@ class TrialFitter:
     offsets_, offsets_std_ : dict
         ``{trial_id: command start in camera time [s]}`` of every scored trial, and the standard
         errors of the fitted trials' offsets [s].
+    offsets_start_ : dict
+        The fitted trials' start-up offsets [s] (:func:`sysid.data.trials.onset_offsets` at the
+        start parameters), where the optimiser started.
     trials_ : PreparedTrials
         The prepared dataset, with the fitted offsets.
     scored_ : tuple of PreparedTrial
@@ -313,6 +316,7 @@ class TrialFitter:
         lo_p, hi_p = self._zbounds()
         rows0 = self._simulate(specs, self._start)
         off_init = onset_offsets(data, rows0, 0, self._t_end, self.preprocess)
+        self._off_start = {td.trial_id: float(o) for td, o in zip(data, off_init)}
         # first align the offsets alone at the start parameters
         off_init = self._fit_offsets_only(data, rows0, 0, off_init)
         lo = np.concatenate([lo_p, np.full(n_t, -self.offset_range_s / _MS)])
@@ -406,6 +410,7 @@ class TrialFitter:
             off_all[len(data):] = self._fit_offsets_only(excluded, rows, len(data), off_ex0)
         self.offsets_ = {td.kin.trial_id: float(o) for td, o in zip(all_data, off_all)}
         self.offsets_std_ = {td.kin.trial_id: float(s) for td, s in zip(data, so)}
+        self.offsets_start_ = dict(self._off_start)
         self.cost_, self.nfev_ = float(res.cost), int(res.nfev)
         at_bound = [n for n, z, a, b in zip(self.fit_names, res.x[:n_p], *self._zbounds()) if z <= a + 1e-6 or z >= b - 1e-6]
         self.converged_ = bool(res.status > 0) and not at_bound
