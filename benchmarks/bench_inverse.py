@@ -47,7 +47,8 @@ import numpy as np
 from learned.inversion.compare import compare
 from learned.inversion.data import grid_targets
 from learned.inversion.network import InversePolicy, load_inverse
-from sysid.control.shooting import ShootingProblem, torch_threads
+from sysid._threads import torch_threads
+from sysid.control.shooting import ShootingProblem
 
 
 def _median_time(fn, repeats: int = 5) -> float:

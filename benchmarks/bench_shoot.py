@@ -37,7 +37,9 @@ from scipy.optimize import minimize
 
 from sysid import RotorModel, load_params
 from sysid.solver.reference import RefCommand, simulate_reference
-from sysid.control.shooting import SMOOTH_WEIGHT, ShootingProblem, build_library, torch_threads
+from sysid._threads import torch_threads
+from sysid.control.seeds import build_library
+from sysid.control.shooting import SMOOTH_WEIGHT, ShootingProblem
 
 OMEGAS = (82.0, 86.0, 90.0, 94.0, 98.0)
 TIMES = (0.06, 0.09, 0.12, 0.15, 0.18)

@@ -181,7 +181,9 @@ def _text_summary(row: dict) -> str:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.shoot`` (see the module docstring)."""
     from sysid import load_params, make_model
-    from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem, n_knots_for, torch_threads
+    from sysid._threads import torch_threads
+    from sysid.control.evaluation import n_knots_for
+    from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem
     from sysid._cli import parse_overrides
     from sysid.control.sweep import check_out_dir
 
@@ -256,7 +258,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 def _run_map(problem, model, params, config, overrides, out_dir: Path, args, progress: bool) -> int:
     """``--grid``: solve the map, search the reachable set, sweep the families, write everything."""
     from sysid.control.reachable import family_area, reachable_figure, reachable_set
-    from sysid.control.shooting import targets_figure
+    from sysid.plotting.shooting import targets_figure
     from sysid.control.sweep import DEFAULT_N_RANGE, DEFAULT_TD_RANGE, sweep_poly
 
     t0 = time.perf_counter()

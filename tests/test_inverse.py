@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 from learned.inversion.network import InverseNet, ReachNet, load_inverse
 from learned.residual.network import HybridRotorModel, ResidualNet
 from sysid import RotorModel, load_params
-from sysid.control.shooting import ShootingProblem, _library_key
+from sysid.control.seeds import _library_key
+from sysid.control.shooting import ShootingProblem
 
 ROOT = Path(__file__).resolve().parents[1]
 BOX = (88.0, 104.0, 0.08, 0.14)  # a small box across the top of the reachable set (79.8-99 rad/s)

@@ -21,8 +21,10 @@ import sysid
 from sysid._cli import run_cli
 from sysid.control.reachable import reachable_set
 from sysid.shoot import main
-from sysid.control.shooting import (ShootingProblem, build_library, evaluate_knots, solve_shooting, step_library,
-                            time_shift, torch_threads)
+from sysid._threads import torch_threads
+from sysid.control.evaluation import evaluate_knots
+from sysid.control.seeds import build_library, step_library, time_shift
+from sysid.control.shooting import ShootingProblem, solve_shooting
 
 REPO = Path(__file__).resolve().parents[1]
 K = 41

@@ -58,7 +58,7 @@ Which targets are kept
 A target is left out (``profiles.json`` ``left_out``, ``report.txt``, with a reason) when the
 source says it is unreachable (shooting: not converged; inverse: ``p_reachable < 0.5``; with
 ``--refine`` the refinement did not converge), or when its QUANTISED knots, re-simulated with the
-model (:func:`sysid.control.shooting.evaluate_knots`, the same simulator settings as ``python -m
+model (:func:`sysid.control.evaluation.evaluate_knots`, the same simulator settings as ``python -m
 sysid.simulate``), do not launch at full stroke (``theta_launch >= theta_k``) or miss the target
 by more than ``--tol-omega`` [rad/s] or ``--tol-t`` [s]. The table holds the kept targets only;
 a profile's ``index`` is its row in the table. Targets must satisfy ``t_launch* <= (K - 1) *
@@ -494,7 +494,7 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
     import torch
 
     from sysid.model.profiles import DEFAULT_KNOT_DT
-    from sysid.control.shooting import evaluate_knots, knot_bounds
+    from sysid.control.evaluation import evaluate_knots, knot_bounds
 
     from learned.deploy import table_format
     t_start = time.perf_counter()
@@ -688,7 +688,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from sysid import load_params, make_model
     from sysid.model.params import default_config_path
     from sysid.model.profiles import DEFAULT_KNOT_DT
-    from sysid.control.shooting import torch_threads
+    from sysid._threads import torch_threads
 
     args = build_parser().parse_args(argv)
     W, T = _parse_grid(args.grid if args.grid is not None else [str(v) for v in DEFAULT_GRID])

@@ -44,8 +44,9 @@ import numpy as np
 
 from sysid import InputError
 from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_target_grid, run_cli
-from sysid.control import shooting as _shooting
-from sysid.control.shooting import ShootingProblem, build_library, torch_threads
+from sysid._threads import torch_threads
+from sysid.control.seeds import build_library, clear_library_cache
+from sysid.control.shooting import ShootingProblem
 
 from learned.inversion.data import grid_targets
 from learned.inversion.network import InversePolicy, load_inverse
@@ -88,7 +89,7 @@ def per_target_times(policy: InversePolicy, targets: np.ndarray, knots: np.ndarr
             for mode in ("cold", "warm"):
                 extra = {} if mode == "cold" else {"initial_knots": knots[i], "library_first": False}
                 if fresh:
-                    _shooting._LIBRARY_CACHE.clear()
+                    clear_library_cache()
                 else:
                     build_library(policy.model, policy.params, policy.knot_dt, policy.n_knots)
                 t0 = time.perf_counter()

@@ -38,7 +38,8 @@ from torch.utils.data import DataLoader, RandomSampler, TensorDataset
 from sysid.model.hybrid import AbstractHybridModel
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import DEFAULT_KNOT_DT
-from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem, torch_threads
+from sysid._threads import torch_threads
+from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem
 
 from learned.inversion.network import DEFAULT_BOX
 

@@ -44,7 +44,8 @@ import torch
 
 from sysid.model.params import CatapultParams, default_config_path, load_params
 from sysid.model.profiles import Knots
-from sysid.control.shooting import DEFAULT_HORIZON, THETA_EPS, n_knots_for
+from sysid.control.evaluation import n_knots_for
+from sysid.control.shooting import DEFAULT_HORIZON, THETA_EPS
 from sysid.solver.simulator import simulate
 
 from learned.residual.data import resolve_path

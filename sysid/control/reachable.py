@@ -7,9 +7,9 @@ gives with a full stroke (launch at the spring's end ``theta_k``), and optionall
 
 Method (batched; see :mod:`sysid.control.shooting` for the Levenberg-Marquardt iteration):
 
-1. seeds: the step-profile library (:func:`sysid.control.shooting.build_library`, one batched
+1. seeds: the step-profile library (:func:`sysid.control.seeds.build_library`, one batched
    simulation) gives, near every ``t_j``, the outcomes of lowest and highest ``omega``; each is
-   shifted in time so that its launch moves to ``t_j`` (:func:`sysid.control.shooting.time_shift`);
+   shifted in time so that its launch moves to ``t_j`` (:func:`sysid.control.seeds.time_shift`);
 2. boundary solves: shooting toward a target 5 rad/s beyond the seed (``omega* = omega_seed -+
    5``) with the launch time pinned (cost unit 0.02 ms instead of 1 ms) and no smoothness
    term, so that the closest reachable point is the extreme ``omega`` at ``t_j``;
@@ -42,7 +42,8 @@ from sysid._errors import InputError
 from sysid.model.hybrid import AbstractHybridModel
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import DEFAULT_KNOT_DT
-from sysid.control.shooting import DEFAULT_HORIZON, THETA_EPS, Library, ShootingProblem, build_library, time_shift
+from sysid.control.seeds import Library, build_library, time_shift
+from sysid.control.shooting import DEFAULT_HORIZON, THETA_EPS, ShootingProblem
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END
 
 __all__ = ["ReachableSet", "reachable_set", "family_area", "reachable_figure", "BOUNDARY_T_SCALE"]

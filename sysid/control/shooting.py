@@ -11,74 +11,59 @@ linearly interpolated and held after the horizon (:class:`sysid.model.profiles.K
 are the actuator limits (``-f_max, f_max`` for the rotordynamics model, ``0, f_max`` for the
 simple model); ``s_omega = 1 rad/s`` and ``s_t = 1 ms`` make the cost dimensionless and
 ``f_ref = (hi - lo) / 2``. ``omega(u)``, ``t(u)`` and ``theta_launch(u)`` come from the batched
-differentiable simulator (:func:`sysid.solver.simulator.simulate`); their exact gradients (event
-times included, by the implicit function theorem) are taken with autograd. A target is
-*converged* when ``|omega - omega*| <= 0.5 rad/s`` and ``|t - t*| <= 1 ms`` with an admissible
-launch angle. The full-stroke requirement (the default) is ``theta_launch >= theta_k``: the
-launch happens at the spring's end; allowing the "fizzle" branch (a leg braked mid-stroke,
+differentiable simulator with their exact gradients (:func:`sysid.control.evaluation.evaluate_knots`).
+A target is *converged* when ``|omega - omega*| <= 0.5 rad/s`` and ``|t - t*| <= 1 ms`` with an
+admissible launch angle. The full-stroke requirement (the default) is ``theta_launch >= theta_k``:
+the launch happens at the spring's end; allowing the "fizzle" branch (a leg braked mid-stroke,
 which launches early at ``theta < theta_k``) drops it (shared/PHYSICS.md, "The reachable set").
 
-Solver: a batched, box-constrained Levenberg-Marquardt (Gauss-Newton) iteration over all
-targets at once. The cost is separable over targets, so every target keeps its own damping
-``mu``, accepts or rejects its own steps and drops out once converged. The step solves
-``(J^T J + S^T S + mu I) delta = -g`` on the free knots (a knot at a bound whose gradient points
-outward is held: the projected Newton method of Bertsekas 1982), then clips to the box. Nielsen's damping update (Madsen, Nielsen &
-Tingleff, *Methods for non-linear least squares problems*, 2004, sec. 3.2). Rejected trials
-(no launch, inadmissible angle, higher cost) only raise ``mu``.
-
-The simulator's cost is per time step, nearly not per row (measured on one thread: 1 row 0.08 s,
-225 rows 0.17 s, 1125 rows 0.20 s without gradients; 0.27 s, 0.50 s, 0.78 s with them), so the
-wall time is the number of sequential batched simulations, the gradient ones above all. Hence:
-
-* each iteration simulates, in ONE batch without gradients, the trial steps of every remaining
-  start at several dampings (``mu`` times :attr:`ShootingProblem._MU_FACTORS`) and keeps the
-  lowest accepted cost (a parallel line search over the damping);
-* after an accepted step whose gain ratio is at least ``_SECANT_RHO`` the Jacobian is updated by
-  Broyden's rank-one secant formula instead of a gradient simulation; a poorer step, or a failed
-  step from a secant Jacobian, gets the exact Jacobian (``d omega/du`` and ``d t/du``, from one
-  backward pass over a doubled batch) in one batched simulation of the rows that go on;
-* when several starts share a target, they all stop once one reaches the inner tolerance;
-* a warm start (``library_first=False``) that stopped, or is still outside the tolerance after
-  ``_PATIENCE`` slow iterations, is replaced in the same pass by its nearest library seed (its
-  own closest point is kept as an attempt), so one bad start does not add a restart pass.
+Solver: the batched, box-constrained Levenberg-Marquardt iteration of
+:mod:`sysid.control.levenberg_marquardt` over all starts of all targets at once, with the residuals
+``r = ((omega - omega*) / s_omega, (t - t*) / s_t)`` and the smoothness term as its quadratic
+penalty (``P = S^T S``, ``S`` the scaled knot differences); an inadmissible launch (none, or at an
+angle outside the range) has an infinite cost. A start stops once within ``inner_tol`` times the
+tolerances (when several starts share a target, they all stop once one does), or once within
+the tolerances and no longer improving. The simulator's cost is per time step, nearly not per
+row (on one thread: 1 row 0.08 s, 225 rows 0.17 s, 1125 rows 0.20 s without gradients; 0.27 s,
+0.50 s, 0.78 s with them), so the wall time is the number of sequential batched simulations: the
+iteration evaluates all its trial steps in one call and takes secant Jacobians where it can. A
+warm start (``library_first=False``) that stopped, or is still outside the tolerance after
+``_PATIENCE`` slow iterations, is replaced in the same pass by its nearest library seed (its own
+closest point is kept as an attempt), so one bad start does not add a restart pass.
 
 Convergence is judged on simulated outcomes only, and the returned outcomes come from a final
 re-simulation of the returned knots.
 
-Initial guesses come from a library of step profiles (:func:`step_library`): ``+f_max`` until
-a switch time, a drop to a "dip" level (from just below the release level to ``-f_max``), then
-a ramp to a final level; the two ends of the reachable set are members of it (the release just
-below the release level then ``+f_max``; the steepest drop to ``-f_max``). The library is
-simulated once (one batched call, cached) and each target starts from its nearest library
-outcome. Targets that fail are restarted from further, diverse library seeds and from the
-solutions of converged neighbouring targets shifted in time (continuation), all batched.
+Initial guesses come from the step-profile library of :mod:`sysid.control.seeds`, simulated once
+(cached); each target starts from its nearest library outcome. Targets that fail are restarted
+from further, diverse library seeds and from the solutions of converged neighbouring targets
+shifted in time (continuation), all batched.
 
 Public API: :class:`ShootingProblem` (``.solve() -> ShootingResult``), :func:`solve_shooting`,
-:class:`ShootingResult`, :func:`step_library`, :class:`ShootingError`.
+:class:`ShootingResult`, :class:`ShootingError`. Figures: :mod:`sysid.plotting.shooting`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
-import sys
 import time
 from dataclasses import dataclass, field
-from typing import Any, Optional, Sequence
+from typing import Any, Optional
 
 import numpy as np
 import torch
 
 from sysid._errors import InputError
+from sysid.control.evaluation import Evaluation, evaluate_knots, knot_bounds, n_knots_for
+from sysid.control.levenberg_marquardt import LMEvaluation, LMOptions, levenberg_marquardt
+from sysid.control.seeds import Library, build_library, continuation_seeds, library_cached, nearest_seeds
 from sysid.model.hybrid import AbstractHybridModel
 from sysid.model.params import CatapultParams
-from sysid.model.profiles import DEFAULT_KNOT_DT, Knots
-from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
+from sysid.model.profiles import DEFAULT_KNOT_DT
+from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END
 
 __all__ = [
-    "ShootingProblem", "ShootingResult", "ShootingError", "solve_shooting", "step_library", "Library",
-    "knot_bounds", "n_knots_for", "torch_threads", "build_library", "time_shift", "Evaluation", "evaluate_knots",
-    "representative_targets", "targets_figure", "result_conv_grid",
+    "ShootingProblem", "ShootingResult", "ShootingError", "solve_shooting",
     "DEFAULT_HORIZON", "OMEGA_TOL", "T_TOL", "OMEGA_SCALE", "T_SCALE", "SMOOTH_WEIGHT", "THETA_EPS",
 ]
 
@@ -93,260 +78,6 @@ THETA_EPS = 1e-9        # rad: a launch at theta >= theta_k - THETA_EPS is a ful
 
 class ShootingError(RuntimeError):
     """Raised by :meth:`ShootingProblem.solve` with ``throw=True`` when a target did not converge."""
-
-
-# ----------------------------------------------------------------------------- helpers
-@contextlib.contextmanager
-def torch_threads(n: Optional[int]):
-    """Run the block with ``torch.set_num_threads(n)`` (restored after; ``None``: unchanged).
-
-    The batched simulator's tensors are small (``B x 4``); on a loaded 2-core machine intra-op
-    threads spin on each other (measured: a 2430-row simulation took 0.7 s on one thread and
-    20-34 s on two while another process ran), so the command-line tools default to one.
-    """
-    if n is None:
-        yield
-        return
-    old = torch.get_num_threads()
-    torch.set_num_threads(int(n))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
-
-
-def n_knots_for(horizon: float, knot_dt: float) -> int:
-    """Number of knots ``K = horizon / knot_dt + 1`` (``horizon`` must be a multiple of ``knot_dt``)."""
-    if not (math.isfinite(knot_dt) and knot_dt > 0):
-        raise InputError(f"shooting: knot_dt must be a positive number [s], got {knot_dt!r}")
-    if not (math.isfinite(horizon) and horizon >= 0):
-        raise InputError(f"shooting: horizon must be a non-negative number [s], got {horizon!r}")
-    q = horizon / knot_dt
-    k = int(round(q))
-    if abs(q - k) > 1e-6 * max(1.0, q):
-        raise InputError(f"shooting: the horizon {horizon:g} s must be a multiple of the knot interval {knot_dt:g} s")
-    return k + 1
-
-
-def knot_bounds(model: AbstractHybridModel, params: CatapultParams) -> tuple[float, float]:
-    """Box ``(lo, hi)`` [N] of the knots: the model's clipping range intersected with ``[-f_max, f_max]``."""
-    lo, hi = (float(torch.as_tensor(v).detach().reshape(-1)[0]) for v in model.command_limits(params))
-    f_max = float(params.actuator.f_max)
-    return max(lo, -f_max), min(hi, f_max)
-
-
-def time_shift(knots: np.ndarray, shift: np.ndarray, knot_dt: float, fill: Optional[float] = None) -> np.ndarray:
-    """Knot profiles delayed by ``shift`` [s]: ``u'(t) = u(t - shift)``, ends held.
-
-    Parameters
-    ----------
-    knots : numpy.ndarray, shape ``(B, K)``
-        Knot values [N].
-    shift : numpy.ndarray, shape ``(B,)``
-        Delays [s] (negative: earlier).
-    knot_dt : float
-        Knot interval [s].
-    fill : float, optional
-        Value before the delayed start [N] (default: the first knot's); the upper bound keeps the
-        leg held, so that a delayed profile is the same profile released later.
-
-    Returns
-    -------
-    numpy.ndarray, shape ``(B, K)``
-    """
-    knots = np.atleast_2d(np.asarray(knots, dtype=float))
-    B, K = knots.shape
-    tk = np.arange(K) * knot_dt
-    shift = np.broadcast_to(np.asarray(shift, dtype=float), (B,))
-    out = []
-    for row, s in zip(knots, shift):
-        if fill is not None and s > 0:
-            # prepend the fill value one knot interval before the start: u = fill for t <= s - knot_dt
-            tt = np.concatenate([[-knot_dt], tk])
-            vv = np.concatenate([[fill], row])
-            out.append(np.interp(tk - s, tt, vv, left=fill))
-        else:
-            out.append(np.interp(tk - s, tk, row))
-    return np.stack(out)
-
-
-@dataclass
-class Evaluation:
-    """Launch outcome of a batch of knot vectors (tensors of shape ``(B,)`` unless noted).
-
-    ``omega`` [rad/s], ``t`` [s], ``theta`` [rad] (NaN where not launched), ``launched`` (bool),
-    ``peak_tension``/``min_tension`` [N]; ``J_omega``, ``J_t`` ``(B, K)``: exact gradients
-    ``d omega / du`` [rad/s/N] and ``d t / du`` [s/N] (``None`` unless requested; zero rows
-    where not launched).
-    """
-
-    omega: torch.Tensor
-    t: torch.Tensor
-    theta: torch.Tensor
-    launched: torch.Tensor
-    peak_tension: torch.Tensor
-    min_tension: torch.Tensor
-    J_omega: Optional[torch.Tensor] = None
-    J_t: Optional[torch.Tensor] = None
-
-
-def evaluate_knots(model: AbstractHybridModel, params: CatapultParams, knots: torch.Tensor, knot_dt: float, *,
-                   jacobian: bool = False, dt: float = DEFAULT_DT, t_end: float = DEFAULT_T_END) -> Evaluation:
-    """Simulate ``B`` knot vectors in one batch; optionally the exact Jacobians of launch rate and time.
-
-    Parameters
-    ----------
-    model, params
-        Hybrid model and parameter set.
-    knots : torch.Tensor, shape ``(B, K)``
-        Knot values [N] (float64).
-    knot_dt
-        Knot interval [s].
-    jacobian
-        Also return ``J_omega`` and ``J_t``: the batch is simulated twice over (``2B`` rows) with
-        the graph and one backward pass of ``sum(omega[:B]) + sum(t[B:])`` gives both (rows are
-        independent, so the gradient of a row sum is every row's gradient).
-    dt, t_end
-        Simulator step and horizon [s].
-
-    Returns
-    -------
-    Evaluation
-    """
-    knots = knots.detach().to(torch.float64)
-    if not jacobian:
-        with torch.no_grad():
-            r = simulate(model, params, Knots(knots, knot_dt), dt=dt, t_end=t_end, throw=False)
-        return Evaluation(r.omega_launch, r.t_launch, r.theta_launch, r.launched, r.peak_tension, r.min_tension)
-    # Each knot vector is simulated twice in one batch (two leaves): one backward pass of
-    # sum(omega of copy 1) + sum(t of copy 2) gives both Jacobians (rows are independent). This is
-    # cheaper than two backward passes over one copy (the simulator's cost is per step, not per row).
-    B = knots.shape[0]
-    v_om = knots.clone().requires_grad_(True)
-    v_t = knots.clone().requires_grad_(True)
-    r = simulate(model, params, Knots(torch.cat([v_om, v_t]), knot_dt), dt=dt, t_end=t_end, throw=False)
-    ok = r.launched[:B] & r.launched[B:]
-    zero = torch.zeros((), dtype=knots.dtype)
-    total = torch.where(ok, r.omega_launch[:B], zero).sum() + torch.where(ok, r.t_launch[B:], zero).sum()
-    grads = [None, None]
-    if total.requires_grad:
-        grads = list(torch.autograd.grad(total, [v_om, v_t], allow_unused=True))
-    jac = [torch.zeros_like(knots) if g is None else torch.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
-           for g in grads]
-    d = lambda x: x[:B].detach()  # noqa: E731
-    return Evaluation(d(r.omega_launch), d(r.t_launch), d(r.theta_launch), ok, d(r.peak_tension),
-                      d(r.min_tension), jac[0], jac[1])
-
-
-# ----------------------------------------------------------------------------- seed library
-@dataclass
-class Library:
-    """Step-profile library and its simulated outcomes.
-
-    Attributes
-    ----------
-    knots : numpy.ndarray, shape ``(M, K)``
-        Knot values [N].
-    omega, t, theta : numpy.ndarray, shape ``(M,)``
-        Launch rate [rad/s], time [s], angle [rad] (NaN where not launched).
-    launched : numpy.ndarray of bool, shape ``(M,)``
-    spec : numpy.ndarray, shape ``(M, 4)``
-        ``(t_switch [s], dip [N], final [N], ramp [s])`` of each profile.
-    wall_time_s : float
-        Time spent simulating it [s].
-    """
-
-    knots: np.ndarray
-    omega: np.ndarray
-    t: np.ndarray
-    theta: np.ndarray
-    launched: np.ndarray
-    spec: np.ndarray
-    wall_time_s: float
-
-
-def step_library(lo: float, hi: float, release_level: float, knot_dt: float, n_knots: int, *,
-                 n_switch: Optional[int] = None) -> tuple[np.ndarray, np.ndarray]:
-    """Knot vectors of the step-profile family used for initial guesses.
-
-    Each profile is sampled at the knot times from the continuous function: ``hi`` until the
-    switch time ``t_s``; a linear drop over one knot interval to the dip level ``a``; then a
-    linear ramp over ``tau`` to the final level ``L``, held. Switch times run over
-    ``[0, horizon]`` in half-knot steps (``n_switch`` values), so that release times cover the
-    horizon continuously; ``a`` runs from just below the release level to ``lo``, ``L`` from
-    ``hi`` to ``lo``, ``tau`` over 1, 4 and 8 knot intervals.
-
-    Parameters
-    ----------
-    lo, hi
-        Knot bounds [N].
-    release_level
-        Command level below which the held leg releases [N] (clipped into ``[lo, hi]``).
-    knot_dt
-        Knot interval [s].
-    n_knots
-        ``K``.
-    n_switch
-        Number of switch times (default ``2 (K - 1) + 1``).
-
-    Returns
-    -------
-    knots : numpy.ndarray, shape ``(M, K)``
-    spec : numpy.ndarray, shape ``(M, 4)``
-        ``(t_switch [s], dip [N], final [N], ramp [s])``.
-    """
-    horizon = (n_knots - 1) * knot_dt
-    if n_switch is None:
-        n_switch = 2 * (n_knots - 1) + 1
-    rel = min(max(release_level, lo), hi)
-    span = hi - lo
-    dips = sorted({rel - 0.02 * span, rel - 0.15 * span, 0.5 * (rel + lo), lo}, reverse=True)
-    dips = [min(max(a, lo), hi) for a in dips]
-    finals = list(np.linspace(hi, lo, 5))
-    ramps = [knot_dt, 4 * knot_dt, 8 * knot_dt]
-    tk = np.arange(n_knots) * knot_dt
-    rows, spec = [], []
-    # from -knot_dt: the first knot already at the dip (release at t = 0)
-    for ts in np.concatenate([[-knot_dt], np.linspace(0.0, horizon, max(n_switch, 1))]):
-        t1 = ts + knot_dt
-        for a in dips:
-            for L in finals:
-                for tau in ramps:
-                    g = np.where(tk <= ts, hi,
-                                 np.where(tk <= t1, hi + (a - hi) * (tk - ts) / knot_dt,
-                                          a + (L - a) * np.clip((tk - t1) / tau, 0.0, 1.0)))
-                    rows.append(g)
-                    spec.append((ts, a, L, tau))
-    return np.clip(np.array(rows), lo, hi), np.array(spec)
-
-
-_LIBRARY_CACHE: dict[Any, Library] = {}
-
-
-def _library_key(model, params, knot_dt, n_knots, dt, t_end):
-    # a model with learned parts (learned.residual.network.HybridRotorModel) shares the physics model's name:
-    # its ``fingerprint()`` (a digest of its weights) keeps the two libraries apart
-    fp = model.fingerprint() if callable(getattr(model, "fingerprint", None)) else None
-    return (model.name, fp, repr(params.to_dict()), getattr(model, "limit_force", None), knot_dt, n_knots, dt, t_end)
-
-
-def build_library(model: AbstractHybridModel, params: CatapultParams, knot_dt: float, n_knots: int, *,
-                  dt: float = DEFAULT_DT, t_end: float = DEFAULT_T_END, cache: bool = True) -> Library:
-    """Simulate :func:`step_library` in one batched call (cached per model, parameters and grid)."""
-    key = _library_key(model, params, knot_dt, n_knots, dt, t_end)
-    if cache and key in _LIBRARY_CACHE:
-        return _LIBRARY_CACHE[key]
-    lo, hi = knot_bounds(model, params)
-    x_rest = model.initial_state(params.as_tensors(), 1, torch.float64, None)
-    level = float(torch.as_tensor(model.release_level(x_rest, params.as_tensors())).reshape(-1)[0])
-    knots, spec = step_library(lo, hi, level, knot_dt, n_knots)
-    t0 = time.perf_counter()
-    ev = evaluate_knots(model, params, torch.as_tensor(knots), knot_dt, dt=dt, t_end=t_end)
-    lib = Library(knots=knots, omega=ev.omega.numpy(), t=ev.t.numpy(), theta=ev.theta.numpy(),
-                  launched=ev.launched.numpy(), spec=spec, wall_time_s=time.perf_counter() - t0)
-    if cache:
-        _LIBRARY_CACHE[key] = lib
-    return lib
 
 
 # ----------------------------------------------------------------------------- results
@@ -624,7 +355,7 @@ class ShootingProblem:
         return build_library(self.model, self.params, self.knot_dt, self.n_knots, dt=self.dt, t_end=self.t_end)
 
     def seeds(self, lib: Library, idx: np.ndarray, count: int, skip: int = 0, sep: float = 1.0) -> np.ndarray:
-        """Library rows for targets ``idx``: the nearest admissible outcomes, greedily diverse.
+        """Library rows for targets ``idx``: :func:`sysid.control.seeds.nearest_seeds` in this problem's units.
 
         Returns an ``(len(idx), count)`` int array of library indices (``-1`` where too few);
         the first ``skip`` picks of each target are left out (already tried).
@@ -632,35 +363,13 @@ class ShootingProblem:
         idx = np.asarray(idx)
         M = lib.launched.size
         ok = self.admissible(np.broadcast_to(lib.launched, (len(idx), M)), np.broadcast_to(lib.theta, (len(idx), M)), idx)
-        cand = np.nonzero(ok.any(axis=0))[0]
-        out = np.full((len(idx), count), -1, dtype=int)
-        if cand.size == 0 or count == 0:
-            return out
-        tg = self.targets[idx]
-        d_om = (lib.omega[cand][None, :] - tg[:, :1]) / self._s_om[idx, None]
-        d_t = (lib.t[cand][None, :] - tg[:, 1:]) / self._s_t[idx, None]
-        d = np.where(ok[:, cand], d_om**2 + d_t**2, np.inf)
-        top = min(cand.size, 64 + 8 * (count + skip))
-        order = np.argsort(d, axis=1)[:, :top]
-        for r in range(len(idx)):
-            chosen: list[int] = []
-            for c in order[r]:
-                j = cand[c]
-                if not np.isfinite(d[r, c]):
-                    break
-                if all((lib.omega[j] - lib.omega[k]) ** 2 + ((lib.t[j] - lib.t[k]) / T_SCALE) ** 2 > sep**2
-                       for k in chosen):
-                    chosen.append(j)
-                if len(chosen) >= skip + count:
-                    break
-            picks = chosen[skip:skip + count]
-            out[r, :len(picks)] = picks
-        return out
+        return nearest_seeds(lib, self.targets[idx], ok, self._s_om[idx], self._s_t[idx], count, skip=skip, sep=sep,
+                             sep_t_unit=T_SCALE)
 
     # ------------------------------------------------------------------ the solver
     def iterate(self, x0: np.ndarray, tgt_idx: np.ndarray, progress: bool = False,
                 desc: str = "shooting", fallback=None) -> dict[str, Any]:
-        """Batched box-constrained Levenberg-Marquardt from the starts ``x0``.
+        """Batched box-constrained Levenberg-Marquardt from the starts ``x0`` (one pass).
 
         Parameters
         ----------
@@ -696,18 +405,13 @@ class ShootingProblem:
             D[idx, idx], D[idx, idx + 1] = -1.0, 1.0
         S = ws * D                                                           # smoothness residual rs = S u
         StS = S.T @ S
-        lo, hi = self.lo, self.hi
         inner_om = self.inner_tol * self.omega_tol
         inner_t = self.inner_tol * self.t_tol
 
-        def residuals(ev: Evaluation, rows: torch.Tensor):
+        def evaluate(x: torch.Tensor, rows: torch.Tensor, jacobian: bool) -> LMEvaluation:
+            ev = self.evaluate(x, jacobian=jacobian)
             r_om = (ev.omega - tg[rows, 0]) / s_om[rows]
             r_t = (ev.t - tg[rows, 1]) / s_t[rows]
-            return r_om, r_t
-
-        def full_eval(x: torch.Tensor, rows: torch.Tensor, jacobian: bool = True):
-            ev = self.evaluate(x, jacobian=jacobian)
-            r_om, r_t = residuals(ev, rows)
             rs = x @ S.T
             cost = 0.5 * (r_om**2 + r_t**2 + (rs**2).sum(1))
             adm = torch.as_tensor(self.admissible(ev.launched.numpy(), ev.theta.numpy(), tgt_idx[rows.numpy()]))
@@ -715,26 +419,15 @@ class ShootingProblem:
             J = None
             if jacobian:
                 J = torch.stack([ev.J_omega / s_om[rows, None], ev.J_t / s_t[rows, None]], dim=1)  # (R, 2, K)
-            return ev, torch.stack([r_om, r_t], 1), J, cost
-
-        x = torch.as_tensor(x0, dtype=torch.float64).clamp(lo, hi)
-        all_rows = torch.arange(R)
-        ev, res, J, cost = full_eval(x, all_rows)
-        n_sim, n_jac_calls = 2 * R, 1
-        om, tl, th = ev.omega.clone(), ev.t.clone(), ev.theta.clone()
-        launched = ev.launched.clone()
-        pk, mn = ev.peak_tension.clone(), ev.min_tension.clone()
-        H = J.transpose(1, 2) @ J + StS
-        mu = 1e-3 * torch.diagonal(H, dim1=1, dim2=2).amax(1).clamp(min=1e-6)
-        nu = torch.full((R,), 2.0, dtype=torch.float64)
-        nit = torch.zeros(R, dtype=torch.long)
-        stall = torch.zeros(R, dtype=torch.long)
+            outputs = {"omega": ev.omega, "t": ev.t, "theta": ev.theta, "launched": ev.launched,
+                       "peak": ev.peak_tension, "min": ev.min_tension}
+            return LMEvaluation(torch.stack([r_om, r_t], 1), J, cost, outputs)
 
         tgt_t = torch.as_tensor(tgt_idx)
         shared = bool(np.unique(tgt_idx).size < R)      # several starts of one target (restarts)
 
-        def is_done():
-            e_om, e_t = (om - tg[:, 0]).abs(), (tl - tg[:, 1]).abs()
+        def finished(out: dict, cost: torch.Tensor, stall: torch.Tensor) -> torch.Tensor:
+            e_om, e_t = (out["omega"] - tg[:, 0]).abs(), (out["t"] - tg[:, 1]).abs()
             close = (e_om <= inner_om) & (e_t <= inner_t) & torch.isfinite(cost)
             if shared:
                 # a start of a target reached the inner tolerance: its other starts stop too
@@ -743,152 +436,26 @@ class ShootingProblem:
                 close = close | hit[tgt_t]
             # within tolerance and no longer improving (e.g. a target on the boundary): stop early
             settled = (e_om <= self.omega_tol) & (e_t <= self.t_tol) & (stall >= 2)
-            return close | settled | (mu > 1e10) | (stall >= 6) | ~torch.isfinite(cost)
+            return close | settled
 
-        def in_tol():
-            return ((om - tg[:, 0]).abs() <= self.omega_tol) & ((tl - tg[:, 1]).abs() <= self.t_tol) & torch.isfinite(cost)
+        def satisfied(out: dict, cost: torch.Tensor) -> torch.Tensor:
+            return (((out["omega"] - tg[:, 0]).abs() <= self.omega_tol) & ((out["t"] - tg[:, 1]).abs() <= self.t_tol)
+                    & torch.isfinite(cost))
 
-        done = is_done()
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=int(self.max_iter), desc=desc, unit="it", file=sys.stderr, leave=False)
-        exact = torch.ones(R, dtype=torch.bool)          # J[r] is the exact Jacobian at x[r] (else a secant update)
-        # fallback: a start still outside the tolerance after `_PATIENCE` slow iterations (or one that stopped
-        # there) is replaced, in this pass, by ``fallback(targets)`` (its abandoned state is returned too)
-        replaced = torch.zeros(R, dtype=torch.bool)
-        last_gain = torch.full((R,), math.inf, dtype=torch.float64)
-        abandoned: list[dict] = []
-        n_trial_calls = 0
-        fac = torch.as_tensor(self._MU_FACTORS, dtype=torch.float64)
-        T = int(fac.numel())
-        def refresh(need: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
-            """Exact Jacobians of the rows ``need``; hopeless starts swapped for their fallback (one call)."""
-            nonlocal n_sim, n_jac_calls
-            swap = torch.zeros(0, dtype=torch.long)
-            if fallback is not None:
-                slow = (nit >= self._PATIENCE) & (last_gain < 0.5)
-                cand = (~replaced & ~in_tol() & (done | slow)).nonzero().squeeze(1)
-                if cand.numel():
-                    x_fb = fallback(tgt_idx[cand.numpy()])          # (n, K), NaN rows: no fallback
-                    has = torch.as_tensor(np.all(np.isfinite(x_fb), axis=1))
-                    swap = cand[has]
-                    if swap.numel():
-                        abandoned.append({"x": x[swap].clone(), "omega": om[swap].clone(), "t": tl[swap].clone(),
-                                          "theta": th[swap].clone(), "launched": launched[swap].clone(),
-                                          "cost": cost[swap].clone(), "nit": nit[swap].clone(), "peak": pk[swap].clone(),
-                                          "min": mn[swap].clone(), "tgt": torch.as_tensor(tgt_idx[swap.numpy()])})
-                        x[swap] = torch.as_tensor(x_fb[has.numpy()], dtype=torch.float64).clamp(lo, hi)
-                        replaced[swap] = True
-                        need = need[~torch.isin(need, swap)]
-            if need.numel() or swap.numel():
-                rows_j = torch.cat([need, swap])
-                ev_j, res_j, J_new, cost_j = full_eval(x[rows_j], rows_j)
-                J[rows_j] = J_new
-                exact[rows_j] = True
-                n_sim += 2 * int(rows_j.numel())
-                n_jac_calls += 1
-                if swap.numel():
-                    q = slice(need.numel(), None)
-                    res[swap], cost[swap] = res_j[q], cost_j[q]
-                    om[swap], tl[swap], th[swap], launched[swap] = ev_j.omega[q], ev_j.t[q], ev_j.theta[q], ev_j.launched[q]
-                    pk[swap], mn[swap] = ev_j.peak_tension[q], ev_j.min_tension[q]
-                    Hs = J_new[q].transpose(1, 2) @ J_new[q] + StS
-                    mu[swap] = 1e-3 * torch.diagonal(Hs, dim1=1, dim2=2).amax(1).clamp(min=1e-6)
-                    nu[swap], nit[swap], stall[swap] = 2.0, 0, 0
-                    last_gain[swap] = math.inf
-                    done = is_done()
-            return done
-
-        if fallback is not None:
-            done = refresh(torch.zeros(0, dtype=torch.long), done)
-        for _ in range(int(self.max_iter)):
-            act = (~done).nonzero().squeeze(1)
-            if act.numel() == 0:
-                break
-            A_ = act.numel()
-            xa, Ja, ra = x[act], J[act], res[act]
-            g = (Ja.transpose(1, 2) @ ra.unsqueeze(2)).squeeze(2) + xa @ StS    # J^T r + S^T S u
-            Ha = Ja.transpose(1, 2) @ Ja + StS
-            at_lo = (xa <= lo + 1e-12) & (g > 0)
-            at_hi = (xa >= hi - 1e-12) & (g < 0)
-            free = ~(at_lo | at_hi)
-            ff = free.unsqueeze(2) & free.unsqueeze(1)
-            eye = torch.eye(K, dtype=torch.float64)
-            mu_c = mu[act, None] * fac[None, :]                                  # (A, T) damping of each trial
-            Hf = torch.where(ff, Ha, torch.zeros_like(Ha)).unsqueeze(1)          # (A, 1, K, K)
-            diag = torch.where(free.unsqueeze(1), mu_c.unsqueeze(2), torch.ones(A_, T, K, dtype=torch.float64))
-            b = torch.where(free, -g, torch.zeros_like(g))
-            # the (A, T, K, K) systems in chunks of rows: a 10,000-target grid would need ~0.8 GB at once
-            delta = torch.empty(A_, T, K, dtype=torch.float64)
-            for c0 in range(0, A_, self._SOLVE_ROWS):
-                c = slice(c0, min(A_, c0 + self._SOLVE_ROWS))
-                Am = Hf[c] + eye * diag[c].unsqueeze(3)
-                delta[c] = torch.linalg.solve(Am, b[c, None, :, None].expand(Am.shape[0], T, K, 1)).squeeze(3)
-            xn = (xa.unsqueeze(1) + delta).clamp(lo, hi)
-            step = xn - xa.unsqueeze(1)
-            pred = -((g.unsqueeze(1) * step).sum(2)
-                     + 0.5 * (step.unsqueeze(2) @ Ha.unsqueeze(1) @ step.unsqueeze(3)).squeeze(3).squeeze(2))
-            # all trial points of all active rows in ONE simulation without gradients (the simulator's cost is
-            # per time step, nearly not per row); the Jacobian only where iterating goes on
-            rows_t = act.repeat_interleave(T)
-            ev_n, res_n, _, cost_n = full_eval(xn.reshape(A_ * T, K), rows_t, jacobian=False)
-            n_sim += A_ * T
-            n_trial_calls += 1
-            cost_n = cost_n.reshape(A_, T)
-            c_old = cost[act]
-            ok_t = torch.isfinite(cost_n) & (cost_n < c_old[:, None])
-            pick = torch.where(ok_t, cost_n, torch.full_like(cost_n, math.inf)).argmin(1)   # the best accepted trial
-            accept = ok_t.any(1)
-            ar = torch.arange(A_)
-            flat = ar * T + pick
-            cost_p = cost_n[ar, pick]
-            rho = (c_old - cost_p) / pred[ar, pick].clamp(min=1e-300)
-            # Nielsen's damping update from the chosen trial; a rejection raises mu beyond the largest trial's
-            mu_acc = mu_c[ar, pick] * torch.clamp(1.0 - (2.0 * rho - 1.0) ** 3, min=1.0 / 3.0)
-            mu_rej = mu_c[:, -1] * nu[act]
-            # a rejection with a secant Jacobian first refreshes the Jacobian (mu kept)
-            stale = ~accept & ~exact[act]
-            mu[act] = torch.where(accept, mu_acc, torch.where(stale, mu[act], mu_rej))
-            nu[act] = torch.where(accept | stale, torch.full_like(nu[act], 2.0), 2.0 * nu[act])
-            rel_gain = (c_old - cost_p) / c_old.clamp(min=1e-300)
-            last_gain[act] = torch.where(accept, rel_gain, torch.where(stale, last_gain[act], torch.zeros_like(rel_gain)))
-            stall[act] = torch.where(accept & (rel_gain > self.stall_tol), torch.zeros_like(stall[act]),
-                                     torch.where(stale, stall[act], stall[act] + 1))
-            nit[act] += 1
-            sel = act[accept]
-            if sel.numel():
-                a = flat[accept]
-                s_acc = step.reshape(A_ * T, K)[a]
-                y_acc = res_n[a] - ra[accept]
-                x[sel] = xn.reshape(A_ * T, K)[a]
-                res[sel], cost[sel] = res_n[a], cost_n.reshape(-1)[a]
-                om[sel], tl[sel], th[sel], launched[sel] = ev_n.omega[a], ev_n.t[a], ev_n.theta[a], ev_n.launched[a]
-                pk[sel], mn[sel] = ev_n.peak_tension[a], ev_n.min_tension[a]
-                # Broyden's (rank-one, least-change) secant update of the accepted rows' Jacobians
-                Js = J[sel]
-                corr = (y_acc - (Js @ s_acc.unsqueeze(2)).squeeze(2)) / (s_acc * s_acc).sum(1, keepdim=True).clamp(min=1e-300)
-                J[sel] = Js + corr.unsqueeze(2) * s_acc.unsqueeze(1)
-                exact[sel] = False
-            done = is_done()
-            # exact Jacobians where iterating goes on and the linear model was poor (or a secant step failed)
-            good = torch.zeros(R, dtype=torch.bool)
-            good[act] = accept & (rho >= self._SECANT_RHO) & self.secant
-            need = act[(~done[act]) & ((accept & ~good[act]) | stale)]
-            done = refresh(need, done)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(active=int((~done).sum()))
-        if bar is not None:
-            bar.close()
-        out = {"x": x, "omega": om, "t": tl, "theta": th, "launched": launched, "cost": cost, "nit": nit,
-               "peak": pk, "min": mn, "tgt": torch.as_tensor(tgt_idx)}
-        for ab in abandoned:
-            out = {k: torch.cat([v, ab[k]]) for k, v in out.items()}
+        fb = None if fallback is None else (lambda rows: fallback(tgt_idx[rows]))
+        opts = LMOptions(max_iter=int(self.max_iter), stall_tol=self.stall_tol, max_stall=6, secant=self.secant,
+                         mu_factors=tuple(self._MU_FACTORS), secant_rho=self._SECANT_RHO, patience=self._PATIENCE,
+                         solve_rows=self._SOLVE_ROWS)
+        lm = levenberg_marquardt(x0, evaluate, StS, self.lo, self.hi, opts, finished=finished, satisfied=satisfied,
+                                 fallback=fb, progress=progress, desc=desc)
+        o = lm.outputs
+        out = {"x": lm.x, "omega": o["omega"], "t": o["t"], "theta": o["theta"], "launched": o["launched"],
+               "cost": lm.cost, "nit": lm.nit, "peak": o["peak"], "min": o["min"]}
         out = {k: v.numpy() for k, v in out.items()}
-        return {**out, "n_sim": n_sim, "replaced_targets": tgt_idx[replaced.numpy()],
-                "n_jacobian_calls": n_jac_calls, "n_trial_calls": n_trial_calls}
+        out["tgt"] = tgt_idx[lm.rows]
+        # the Jacobian simulations double their batch (one copy per output: evaluate_knots)
+        return {**out, "n_sim": 2 * lm.n_jacobian_rows + lm.n_trial_rows, "replaced_targets": tgt_idx[lm.replaced],
+                "n_jacobian_calls": lm.n_jacobian_calls, "n_trial_calls": lm.n_trial_calls}
 
     def _score(self, idx: np.ndarray, omega: np.ndarray, t: np.ndarray, adm: np.ndarray) -> np.ndarray:
         """Dimensionless distance to the targets ``idx`` (inf where inadmissible)."""
@@ -916,7 +483,7 @@ class ShootingProblem:
         """
         t_start = time.perf_counter()
         N, K = self.n_targets, self.n_knots
-        was_cached = _library_key(self.model, self.params, self.knot_dt, K, self.dt, self.t_end) in _LIBRARY_CACHE
+        was_cached = library_cached(self.model, self.params, self.knot_dt, K, dt=self.dt, t_end=self.t_end)
         warm_only = self.initial_knots is not None and not self.library_first
         lib_box: dict[str, Library] = {}
 
@@ -1045,22 +612,9 @@ class ShootingProblem:
 
     def _neighbour_seeds(self, fail: np.ndarray, best: dict, count: int = 2) -> tuple[list, list]:
         """Knots of the ``count`` nearest converged targets, shifted in time by the target-time difference."""
-        N = self.n_targets
-        ok = self._converged(np.arange(N), best["omega"], best["t"], np.isfinite(best["score"]))
-        src = np.nonzero(ok)[0]
-        if src.size == 0 or fail.size == 0:
-            return [], []
-        tg = self.targets
-        d = ((tg[fail, None, 0] - tg[None, src, 0]) / OMEGA_SCALE) ** 2 + \
-            ((tg[fail, None, 1] - tg[None, src, 1]) / T_SCALE) ** 2
-        order = np.argsort(d, axis=1)[:, :count]
-        xs, ids = [], []
-        for c in range(order.shape[1]):
-            s = src[order[:, c]]
-            shift = tg[fail, 1] - tg[s, 1]
-            xs.append(np.clip(time_shift(best["x"][s], shift, self.knot_dt, fill=self.hi), self.lo, self.hi))
-            ids.append(fail)
-        return xs, ids
+        ok = self._converged(np.arange(self.n_targets), best["omega"], best["t"], np.isfinite(best["score"]))
+        return continuation_seeds(self.targets, best["x"], ok, fail, self.knot_dt, self.lo, self.hi, count=count,
+                                  omega_unit=OMEGA_SCALE, t_unit=T_SCALE)
 
 
 def solve_shooting(model: AbstractHybridModel, params: CatapultParams, targets, *, progress: bool = False,
@@ -1071,139 +625,3 @@ def solve_shooting(model: AbstractHybridModel, params: CatapultParams, targets, 
     """
     return ShootingProblem(model, params, targets, **kwargs).solve(progress=progress, throw=throw)
 
-
-# ----------------------------------------------------------------------------- figures
-def representative_targets(result: ShootingResult, count: int = 3) -> list[int]:
-    """Indices of ``count`` converged targets spanning the launch rates (lowest, middle, highest
-    ``omega*``), each taken near the middle of the target launch times."""
-    conv = np.nonzero(result.converged)[0]
-    if conv.size == 0:
-        return []
-    tg = result.targets[conv]
-    t_mid = np.median(np.unique(tg[:, 1]))
-    oms = np.unique(tg[:, 0])
-    picks: list[int] = []
-    for q in np.linspace(0.0, 1.0, count):
-        w = oms[int(round(q * (oms.size - 1)))]
-        same = conv[tg[:, 0] == w]
-        i = same[np.argmin(np.abs(result.targets[same, 1] - t_mid))]
-        if i not in picks:
-            picks.append(int(i))
-    return picks
-
-
-def targets_figure(result: ShootingResult, model: AbstractHybridModel, params: CatapultParams, *,
-                   representative: Optional[Sequence[int]] = None, dt: float = DEFAULT_DT,
-                   t_end: float = DEFAULT_T_END, title: Optional[str] = None):
-    """``targets.png`` (the paper's Fig. 5): achieved against target launch rate (a) and time (b),
-    and (c) commanded and delivered force, ``theta`` and ``theta_dot`` of representative targets.
-
-    Parameters
-    ----------
-    result
-        A target map (:class:`ShootingResult`).
-    model, params
-        What was solved (the representative knots are re-simulated densely).
-    representative
-        Target indices for panel (c) (default :func:`representative_targets`).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from sysid.plotting.launch import command_curve
-
-    fig = Figure(figsize=(13.0, 8.0), layout="constrained")
-    FigureCanvasAgg(fig)
-    gs = fig.add_gridspec(2, 3)
-    ax_w, ax_t, ax_e = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[0, 2])
-    ax_f, ax_th, ax_om = fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[1, 2])
-    c = result.converged
-    tg = result.targets
-    # (a) omega achieved vs target, coloured by target time
-    for ax, k, scale, unit, name in ((ax_w, 0, 1.0, "rad/s", r"\omega_{launch}"), (ax_t, 1, 1e3, "ms", "t_{launch}")):
-        ach = (result.omega if k == 0 else result.t_launch) * scale
-        other = tg[:, 1 - k] * (1e3 if k == 0 else 1.0)
-        sc = ax.scatter(tg[c, k] * scale, ach[c], c=other[c], s=14, cmap="viridis", label="converged")
-        ax.scatter(tg[~c, k] * scale, ach[~c], c="none", edgecolors="C3", s=16, lw=0.8, marker="o",
-                   label="not reached (closest point)")
-        lim = [np.nanmin(tg[:, k]) * scale, np.nanmax(tg[:, k]) * scale]
-        ax.plot(lim, lim, "k--", lw=0.8)
-        cb = fig.colorbar(sc, ax=ax)
-        cb.set_label("target launch time [ms]" if k == 0 else r"target $\omega$ [rad/s]")
-        ax.set_xlabel(f"target ${name}$ [{unit}]")
-        ax.set_ylabel(f"achieved ${name}$ [{unit}]")
-        ax.legend(fontsize=7.5, loc="upper left")
-        ax.grid(alpha=0.3)
-    ax_w.set_title("(a) launch rate", fontsize=9)
-    ax_t.set_title("(b) launch time", fontsize=9)
-    # distance map over the target grid
-    W, T = np.unique(tg[:, 0]), np.unique(tg[:, 1])
-    if W.size * T.size == tg.shape[0] and W.size > 1 and T.size > 1:
-        grid = np.full((W.size, T.size), np.nan)
-        iw, it = np.searchsorted(W, tg[:, 0]), np.searchsorted(T, tg[:, 1])
-        grid[iw, it] = result.distance
-        from sysid.control.sweep import _edges
-
-        mesh = ax_e.pcolormesh(_edges(T * 1e3), _edges(W), np.log10(np.maximum(grid, 1e-4)), cmap="magma_r",
-                               shading="flat")
-        cb = fig.colorbar(mesh, ax=ax_e)
-        cb.set_label(r"log$_{10}$ distance to target (1 rad/s $\equiv$ 1 ms)")
-        ax_e.contour(T * 1e3, W, result_conv_grid(result, W, T), levels=[0.5], colors="C0", linewidths=1.0)
-        ax_e.set_xlabel("target launch time [ms]")
-        ax_e.set_ylabel(r"target $\omega$ [rad/s]")
-        ax_e.set_title("distance of the closest point found (blue: converged region)", fontsize=9)
-    else:
-        ax_e.hist(np.log10(np.maximum(result.distance, 1e-4)), bins=30, color="C0")
-        ax_e.set_xlabel(r"log$_{10}$ distance to target")
-        ax_e.set_ylabel("targets")
-    # (c) representative profiles
-    reps = list(representative) if representative is not None else representative_targets(result)
-    if reps:
-        knots = torch.as_tensor(result.knots[reps])
-        prof = Knots(knots, result.knot_dt)
-        with torch.no_grad():
-            sim = simulate(model, params, prof, dt=dt, t_end=t_end, dense=True, throw=False)
-        t_hi = float(np.nanmax(result.t_launch[reps])) * 1.1
-        td = np.linspace(0.0, t_hi, 1500)
-        for q, i in enumerate(reps):
-            col = f"C{q}"
-            tr = sim.trajectory.row(q)
-            lab = (f"target ({tg[i, 0]:.1f} rad/s, {tg[i, 1] * 1e3:.0f} ms)")
-            _, cmd = command_curve(model, params, prof, td, q)
-            ax_f.plot(td * 1e3, cmd, color=col, lw=1.3, label=f"commanded, {lab}")
-            moving = (tr["state"] != "pre") & (tr["state"] != "post")
-            ax_f.plot(tr["t"][moving] * 1e3, tr["delivered"][moving], color=col, lw=1.0, ls="--")
-            keep = tr["t"] <= t_hi
-            ax_th.plot(tr["t"][keep] * 1e3, tr["theta"][keep], color=col, lw=1.3, label=lab)
-            ax_om.plot(tr["t"][keep] * 1e3, tr["theta_dot"][keep], color=col, lw=1.3, label=lab)
-            ax_om.plot([result.t_launch[i] * 1e3], [result.omega[i]], "o", color=col, ms=4)
-        ax_f.plot([], [], "k--", lw=1.0, label="delivered (line tension), dashed")
-        ax_f.axhline(0.0, color="0.4", lw=0.6)
-        ax_f.set_ylabel("flexor force [N]")
-        ax_f.legend(fontsize=6.5, loc="lower left")
-        ax_th.axhline(float(params.extensor.theta_k), color="0.4", ls=":", lw=0.8)
-        ax_th.set_ylabel(r"$\theta$ [rad]")
-        ax_om.set_ylabel(r"$\dot\theta$ [rad/s]")
-        ax_om.legend(fontsize=6.5, loc="upper left")
-        for ax in (ax_f, ax_th, ax_om):
-            ax.set_xlabel("t [ms] (command start at 0)")
-            ax.grid(alpha=0.3)
-        ax_f.set_title("(c) forces of three representative targets", fontsize=9)
-        ax_th.set_title(r"(c) leg angle (dotted: $\theta_k$)", fontsize=9)
-        ax_om.set_title("(c) leg rate (dots: launch)", fontsize=9)
-    n_c = int(c.sum())
-    fig.suptitle(title or (f"{model.name} model, direct single shooting: {n_c}/{c.size} targets within "
-                           f"{result.tolerances[0]:g} rad/s and {result.tolerances[1] * 1e3:g} ms, "
-                           f"{result.wall_time_s:.1f} s"), fontsize=10)
-    return fig
-
-
-def result_conv_grid(result: ShootingResult, W: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """Converged flags of a full target grid as a ``(len(W), len(T))`` float array."""
-    g = np.zeros((W.size, T.size))
-    g[np.searchsorted(W, result.targets[:, 0]), np.searchsorted(T, result.targets[:, 1])] = result.converged
-    return g
