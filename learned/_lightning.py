@@ -1,32 +1,26 @@
-"""Shared plumbing of the project's LightningCLI commands and checkpoint reading.
+"""Shared plumbing of the project's LightningCLI commands.
 
 * :func:`run_training_cli`: the common shape of ``python -m learned.train`` and
   ``python -m learned.train_inverse``: a :class:`lightning.pytorch.cli.LightningCLI` over one
   LightningModule and one LightningDataModule, the project's YAML as the default config file,
   a ``--ckpt_path`` option to resume, a CSV logger under ``--trainer.default_root_dir`` when the
   config says ``logger: true``, one intra-op thread (the simulator's tensors are small), then ``fit``.
-* :func:`read_checkpoint`: ``torch.load(path, weights_only=True)`` with one-line
-  :class:`~sysid.InputError`s naming the file (missing, unreadable, not a Lightning checkpoint).
+
+Checkpoints are read by :mod:`learned.residual.checkpoint`.
 """
 
 from __future__ import annotations
 
 import os
-import pickle
 import sys
-import zipfile
 from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
 
 import torch
 from lightning.pytorch.cli import LightningCLI
 
-from sysid import InputError
+from learned._paths import resolve_path
 
-from learned.residual.data import resolve_path
-
-__all__ = ["run_training_cli", "read_checkpoint"]
+__all__ = ["run_training_cli"]
 
 
 class _CLI(LightningCLI):
@@ -61,19 +55,3 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
               save_config_kwargs={"overwrite": True})
     cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=cli.config.get("ckpt_path"))
     return cli
-
-
-def read_checkpoint(path: str | Path, option: str = "--checkpoint") -> dict[str, Any]:
-    """A Lightning checkpoint read with ``weights_only=True`` (``state_dict`` and ``hyper_parameters`` dicts)."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{option}: {path} does not exist (or is not a file)")
-    try:
-        ck = torch.load(p, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError,
-            AttributeError, TypeError, KeyError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"{option}: {path} is not a checkpoint readable with weights_only=True ({msg[:160]})") from None
-    if not isinstance(ck, dict) or not isinstance(ck.get("state_dict"), dict) or not isinstance(ck.get("hyper_parameters"), dict):
-        raise InputError(f"{option}: {path} is not a Lightning checkpoint (no state_dict / hyper_parameters)")
-    return ck

@@ -1,4 +1,4 @@
-"""``python -m learned.inverse``: force knots for a launch target from a trained inverse model (issue 7).
+"""``python -m learned.inverse``: force knots for a launch target from a trained inverse model.
 
 Usage::
 
@@ -17,17 +17,14 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 from typing import Optional, Sequence
-
-import numpy as np
 
 from sysid import InputError
 from sysid._cli import ArgumentParser, json_ready, parse_float, run_cli
 
 from learned.inversion.network import load_inverse
 
-__all__ = ["main", "build_parser", "query"]
+__all__ = ["main", "build_parser"]
 
 PROG = "python -m learned.inverse"
 
@@ -41,29 +38,6 @@ def build_parser() -> ArgumentParser:
     return ap
 
 
-def query(policy, omega: float, t_launch: float) -> dict:
-    """Knots, reachability and simulated outcome for one target (the CLI's JSON object)."""
-    t0 = time.perf_counter()
-    pred = policy.predict(np.array([[omega, t_launch]]))
-    t_inf = time.perf_counter() - t0
-    knots = pred["knots_N"][0]
-    out = policy.simulate(knots[None, :])
-    launched = bool(out["launched"][0])
-    w, t = float(out["omega_launch_rad_s"][0]), float(out["t_launch_s"][0])
-    return {
-        "target": {"omega_rad_s": omega, "t_launch_s": t_launch},
-        "knots_N": [float(v) for v in knots], "knot_dt_s": policy.knot_dt,
-        "predicted_reachable": bool(pred["p_reachable"][0] >= 0.5), "p_reachable": float(pred["p_reachable"][0]),
-        "outcome": {"launched": launched, "omega_launch_rad_s": w if launched else None,
-                    "t_launch_s": t if launched else None,
-                    "theta_launch_rad": float(out["theta_launch_rad"][0]) if launched else None,
-                    "error_omega_rad_s": w - omega if launched else None,
-                    "error_t_s": t - t_launch if launched else None},
-        "model": policy.kind, "f_max_N": policy.f_max, "inference_time_s": t_inf,
-        "model_hash": policy.model_hash(),
-    }
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     omega = parse_float(args.target[0], "--target: OMEGA")
@@ -72,8 +46,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise InputError(f"--target: OMEGA must be > 0 rad/s, got {omega:g}")
     if t_launch <= 0:
         raise InputError(f"--target: T_LAUNCH must be > 0 s, got {t_launch:g}")
-    policy = load_inverse(args.checkpoint)
-    res = query(policy, omega, t_launch)
+    try:
+        policy = load_inverse(args.checkpoint)
+    except InputError as exc:
+        raise InputError(f"--checkpoint: {exc}") from None
+    res = policy.query(omega, t_launch)
     if args.json:
         sys.stdout.write(json.dumps(json_ready(res)) + "\n")
         return 0

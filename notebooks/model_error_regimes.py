@@ -60,7 +60,8 @@ import torch
 import yaml
 
 from learned.residual.data import resolve_path
-from learned.residual.evaluate import evaluate, load_checkpoint
+from learned.residual.checkpoint import load_checkpoint
+from learned.residual.evaluate import evaluate
 from learned.train import cli_main
 from sysid.model import mechanics
 from sysid.data.dataset import DatasetWarning, load_dataset

@@ -1,4 +1,4 @@
-"""The inverse model (issue 7): bounds by construction, training improves it, checkpoints, reachability, CLIs."""
+"""The inverse model: bounds by construction, training improves it, checkpoints, reachability, CLIs."""
 
 from __future__ import annotations
 
@@ -115,7 +115,9 @@ def test_hybrid_checkpoint_carries_the_residual(tmp_path):
     with torch.no_grad():
         rs.net.head.bias.fill_(0.3)                                 # a non-zero residual
     res_ck = tmp_path / "residual.ckpt"
-    torch.save({"state_dict": rs.state_dict(), "hyper_parameters": dict(rs.hparams)}, res_ck)
+    ck = {"state_dict": rs.state_dict(), "hyper_parameters": dict(rs.hparams)}
+    rs.on_save_checkpoint(ck)                                        # what Lightning adds: the parameter set
+    torch.save(ck, res_ck)
     sys_ = InverseSystem(hybrid=str(res_ck), box=list(BOX), hidden=[8], reach_hidden=[4])
     inv_ck = tmp_path / "inverse.ckpt"
     torch.save({"state_dict": sys_.state_dict(), "hyper_parameters": dict(sys_.hparams)}, inv_ck)

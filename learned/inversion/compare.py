@@ -1,11 +1,6 @@
-"""``python -m learned.compare_inverse``: the inverse model against the shooting solver (issue 7, part 3).
+"""The inverse model against the shooting solver, over a grid of targets.
 
-Usage::
-
-    python -m learned.compare_inverse --checkpoint CKPT --grid W_LO W_HI NW T_LO T_HI NT --out RUN_DIR
-        [--per-target M] [--force] [--no-progress]
-
-For every target of the ``NW x NT`` grid (rad/s x s), on the model the checkpoint was trained for:
+For every target, on the model the checkpoint was trained for (:func:`compare`):
 
 * the inverse model's knots (one batched forward pass, timed over repeats) and their simulated outcome;
 * the shooting solver's knots from its own seeds (*cold*), and again warm-started from the inverse
@@ -13,21 +8,22 @@ For every target of the ``NW x NT`` grid (rad/s x s), on the model the checkpoin
   are used only for the targets the warm start does not solve). The seed library is simulated once
   before either solve and its time is reported apart, so both solves are timed alike (``warm_speedup``,
   the criterion, is this batched ratio with the library cached);
-* per target, one at a time (``--per-target M`` targets spread over the grid, default 25; 0: none):
-  cold and warm solve times with the seed library cached, and again with the in-process library
-  cache cleared before every solve (what a fresh process, e.g. one ``python -m sysid.shoot`` call,
-  pays: the cold solve simulates the library, a warm start only where it fails). Medians and ratios
-  are reported in ``warm_start.per_target``; they are not criteria.
+* per target, one at a time (``per_target`` targets spread over the grid; 0: none,
+  :func:`per_target_times`): cold and warm solve times with the seed library cached, and again with
+  the in-process library cache cleared before every solve (what a fresh process, e.g. one
+  ``python -m sysid.shoot`` call, pays: the cold solve simulates the library, a warm start only where
+  it fails). Medians and ratios are reported in ``warm_start.per_target``; they are not criteria.
 
 The **reachable set** is the shooting solver's: the targets its cold solve reaches (within 0.5 rad/s
 and 1 ms, full stroke). Statistics of the inverse model's errors are over those targets (a target
 whose knots do not launch counts as an infinite error). The reachability head is scored against the
-same verdicts (accuracy, false positives/negatives, Brier score).
+same verdicts (accuracy, false positives/negatives, Brier score); :data:`CRITERIA` are the acceptance
+thresholds over the reachable targets.
 
-Writes ``RUN_DIR/report.json`` (``targets``, ``inverse``, ``shooting``, ``warm_start``,
-``reachability``, ``timing``, ``criteria``), ``RUN_DIR/targets.csv`` (one row per target) and
-``RUN_DIR/errors.png`` (error maps side by side), atomically; ``RUN_DIR`` must not exist unless
-``--force``. The summary (with the ratios) is printed. Bad input exits 2 with one line.
+The report (``targets``, ``inverse``, ``shooting``, ``warm_start``, ``reachability``, ``timing``,
+``criteria``) is a JSON-ready dict; :func:`write_comparison` writes ``report.json``, ``targets.csv``
+(one row per target, :func:`targets_csv`) and ``errors.png`` (error maps side by side,
+:func:`errors_figure`) atomically. The command is ``python -m learned.compare_inverse``.
 """
 
 from __future__ import annotations
@@ -38,24 +34,20 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any
 
 import numpy as np
 
-from sysid import InputError
-from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_target_grid, run_cli
+from sysid._cli import AtomicOutputs, json_ready
 from sysid._threads import torch_threads
 from sysid.control.seeds import build_library, clear_library_cache
 from sysid.control.shooting import ShootingProblem
 
-from learned.inversion.data import grid_targets
-from learned.inversion.network import InversePolicy, load_inverse
+from learned.inversion.network import InversePolicy
 
-__all__ = ["main", "build_parser", "compare", "CRITERIA"]
+__all__ = ["CRITERIA", "compare", "errors_figure", "per_target_times", "targets_csv", "write_comparison"]
 
-PROG = "python -m learned.compare_inverse"
-
-#: issue 7's acceptance thresholds over the reachable targets
+#: acceptance thresholds over the reachable targets
 CRITERIA = {"median_abs_domega_rad_s": 1.0, "median_abs_dt_s": 2e-3, "p95_abs_domega_rad_s": 3.0,
             "p95_abs_dt_s": 5e-3, "inference_time_per_target_s": 1e-3, "warm_speedup": 2.0}
 
@@ -226,60 +218,15 @@ def errors_figure(report: dict, shape: tuple[int, int], extent: tuple[float, flo
     return fig
 
 
-def build_parser() -> ArgumentParser:
-    ap = ArgumentParser(prog=PROG, description="Compare the inverse model's knots with the shooting solver's.")
-    ap.add_argument("--checkpoint", required=True, metavar="CKPT", help="checkpoint of python -m learned.train_inverse")
-    ap.add_argument("--grid", nargs=6, required=True, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
-                    help="NW target rates in [W_LO, W_HI] rad/s times NT launch times in [T_LO, T_HI] s")
-    ap.add_argument("--out", required=True, metavar="RUN_DIR", help="output folder (created; see --force)")
-    ap.add_argument("--per-target", type=int, default=25, metavar="M",
-                    help="also time M targets one at a time, cold vs warm, library cached and cleared (0: skip)")
-    ap.add_argument("--force", action="store_true", help="write into an existing RUN_DIR")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
-    return ap
+def write_comparison(report: dict, out: Path, shape: tuple[int, int], extent: tuple[float, float, float, float]) -> list[Path]:
+    """Write ``report.json``, ``targets.csv`` and ``errors.png`` into ``out``, all or none (atomic).
 
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
-    W, T = parse_target_grid(args.grid, max_targets=10_000, max_count=100)
-    w_lo, w_hi, nw, t_lo, t_hi, nt = W[0], W[-1], len(W), T[0], T[-1], len(T)
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise InputError(f"--out: {out} exists (use --force to write into it)")
-    policy = load_inverse(args.checkpoint)
-    targets = grid_targets((w_lo, w_hi, t_lo, t_hi), nw, nt)
-    if args.per_target < 0:
-        raise InputError(f"--per-target must be >= 0, got {args.per_target}")
-    report = compare(policy, targets, progress=not args.no_progress, per_target=args.per_target)
-    report["grid"] = {"omega_rad_s": [w_lo, w_hi, nw], "t_launch_s": [t_lo, t_hi, nt]}
-    report["checkpoint"] = str(args.checkpoint)
-    fig = errors_figure(report, (nt, nw), (w_lo, w_hi, t_lo, t_hi))
+    ``shape`` is the grid's ``(n_t, n_omega)``, ``extent`` ``(omega_lo, omega_hi, t_lo, t_hi)``
+    (:func:`errors_figure`). Returns the three paths.
+    """
+    fig = errors_figure(report, shape, extent)
     with AtomicOutputs() as files:
         files.stage(out / "report.json", lambda p: p.write_text(json.dumps(json_ready(report), indent=1, sort_keys=True) + "\n"))
         files.stage(out / "targets.csv", lambda p: p.write_text(targets_csv(report["targets"])))
         files.stage(out / "errors.png", lambda p: fig.savefig(p, format="png"))
-    inv, tm, ws = report["inverse"], report["timing"], report["warm_start"]
-    print(f"{report['n_reachable']} of {report['n_targets']} targets reachable (shooting, cold)")
-    if inv.get("n"):
-        print(f"inverse model: median |dω| {inv['median_abs_domega_rad_s']:.3f} rad/s, |dt| {1e3 * inv['median_abs_dt_s']:.2f} ms; "
-              f"p95 {inv['p95_abs_domega_rad_s']:.3f} rad/s, {1e3 * inv['p95_abs_dt_s']:.2f} ms")
-    print(f"inference {1e3 * tm['inference_time_per_target_s']:.4f} ms per target (batched) vs shooting "
-          f"{1e3 * tm['shooting_time_per_target_s']:.1f} ms: ratio {tm['ratio_shooting_over_inference']:.0f}x")
-    print(f"warm-started shooting {ws['solve_time_s']:.1f} s vs cold {report['shooting']['solve_time_s']:.1f} s: "
-          f"{ws['speedup']:.2f}x faster (batched, library cached: the criterion)")
-    pt = ws.get("per_target")
-    if pt:
-        for c, what in (("cached", "library cached"), ("fresh", "library cache cleared before each solve")):
-            print(f"one at a time ({pt['n']} targets, {what}): median warm {pt[f'warm_{c}']['median_s']:.2f} s "
-                  f"vs cold {pt[f'cold_{c}']['median_s']:.2f} s: {pt[f'speedup_{c}']:.2f}x faster")
-    ra = report["reachability"]
-    print(f"reachability head: accuracy {ra['accuracy']:.3f}, {ra['false_positives']} false positives, "
-          f"{ra['false_negatives']} false negatives, Brier {ra['brier']:.3f}")
-    failed = [k for k, c in report["criteria"].items() if not c["pass"]]
-    print("criteria: " + ("all met" if not failed else "NOT met: " + ", ".join(failed)))
-    print(f"wrote {out / 'report.json'}, {out / 'targets.csv'}, {out / 'errors.png'}")
-    return 0
-
-
-if __name__ == "__main__":
-    run_cli(main)
+    return [out / "report.json", out / "targets.csv", out / "errors.png"]

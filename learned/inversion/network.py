@@ -1,4 +1,4 @@
-"""The inverse model: a launch target ``(omega*, t*)`` straight to force knots (issue 7, part 1).
+"""The inverse model: a launch target ``(omega*, t*)`` straight to force knots.
 
 Two small networks act on the normalised target ``z = 2 (y - y_lo) / (y_hi - y_lo) - 1`` over the
 box ``omega in [omega_lo, omega_hi]`` [rad/s], ``t in [t_lo, t_hi]`` [s] (inputs outside the box
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -36,10 +37,10 @@ from sysid.model.profiles import Knots
 from sysid.model.rotor import RotorModel
 from sysid.solver.simulator import simulate
 
-from learned._lightning import read_checkpoint
+from learned.residual.checkpoint import read_checkpoint
 from learned.residual.network import HybridRotorModel, ResidualNet
 
-__all__ = ["InverseNet", "ReachNet", "InversePolicy", "load_inverse", "make_model", "normalise_targets",
+__all__ = ["InverseNet", "ReachNet", "InversePolicy", "load_inverse", "hybrid_model", "normalise_targets",
            "DEFAULT_BOX"]
 
 #: default target box ``(omega_lo, omega_hi, t_lo, t_hi)`` [rad/s, s]: around the rotordynamics
@@ -117,8 +118,8 @@ class ReachNet(nn.Module):
         return self.mlp(z).squeeze(-1).to(targets.dtype)
 
 
-def make_model(residual: ResidualNet | None) -> AbstractHybridModel:
-    """The model the inverse is trained for: rotordynamics physics, or physics + residual network."""
+def hybrid_model(residual: ResidualNet | None) -> AbstractHybridModel:
+    """The model the inverse is trained for: rotordynamics physics, or physics + the (frozen) residual network."""
     if residual is None:
         return RotorModel()
     for q in residual.parameters():
@@ -188,6 +189,32 @@ class InversePolicy:
                 "t_launch_s": r.t_launch.numpy(), "theta_launch_rad": r.theta_launch.numpy(),
                 "min_tension_N": r.min_tension.numpy(), "peak_tension_N": r.peak_tension.numpy()}
 
+    def query(self, omega: float, t_launch: float) -> dict[str, Any]:
+        """Knots, reachability and simulated outcome for one target (the ``python -m learned.inverse`` JSON object).
+
+        ``omega`` [rad/s], ``t_launch`` [s] from the command start; ``inference_time_s`` is the
+        forward pass's wall time [s].
+        """
+        t0 = time.perf_counter()
+        pred = self.predict(np.array([[omega, t_launch]]))
+        t_inf = time.perf_counter() - t0
+        knots = pred["knots_N"][0]
+        out = self.simulate(knots[None, :])
+        launched = bool(out["launched"][0])
+        w, t = float(out["omega_launch_rad_s"][0]), float(out["t_launch_s"][0])
+        return {
+            "target": {"omega_rad_s": omega, "t_launch_s": t_launch},
+            "knots_N": [float(v) for v in knots], "knot_dt_s": self.knot_dt,
+            "predicted_reachable": bool(pred["p_reachable"][0] >= 0.5), "p_reachable": float(pred["p_reachable"][0]),
+            "outcome": {"launched": launched, "omega_launch_rad_s": w if launched else None,
+                        "t_launch_s": t if launched else None,
+                        "theta_launch_rad": float(out["theta_launch_rad"][0]) if launched else None,
+                        "error_omega_rad_s": w - omega if launched else None,
+                        "error_t_s": t - t_launch if launched else None},
+            "model": self.kind, "f_max_N": self.f_max, "inference_time_s": t_inf,
+            "model_hash": self.model_hash(),
+        }
+
 
 def _sub_state(state: dict, prefix: str) -> dict:
     return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
@@ -196,14 +223,15 @@ def _sub_state(state: dict, prefix: str) -> dict:
 def load_inverse(path: str | Path) -> InversePolicy:
     """Read a checkpoint of :class:`learned.inversion.system.InverseSystem` (``weights_only=True``).
 
-    Raises :class:`~sysid.InputError` (one line naming the file) when it is missing, unreadable, or
-    not an inverse-model checkpoint.
+    The parameter set and the residual network's weights come from the checkpoint itself (it names
+    no file it depends on). Raises :class:`~sysid.InputError` (one line naming the file) when it is
+    missing, unreadable, or not an inverse-model checkpoint.
     """
     p = Path(path)
     ck = read_checkpoint(p)
     hp, state = ck["hyper_parameters"], ck["state_dict"]
     if "physics_params" not in hp or "n_knots" not in hp:
-        raise InputError(f"--checkpoint: {path} is not a checkpoint of the inverse model (learned.train_inverse)")
+        raise InputError(f"{path} is not a checkpoint of the inverse model (learned.train_inverse)")
     try:
         params = CatapultParams.from_dict(hp["physics_params"], source=str(path))
         box = tuple(hp["box"])
@@ -219,8 +247,8 @@ def load_inverse(path: str | Path) -> InversePolicy:
             residual.eval()
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"--checkpoint: {path}: does not match an inverse model ({first[:200]})") from None
+        raise InputError(f"{path}: does not match an inverse model ({first[:200]})") from None
     h = hashlib.sha256(p.read_bytes())
     info = {"box": list(box), "physics": hp.get("physics"), "hybrid": hp.get("hybrid"),
             "epoch": ck.get("epoch"), "global_step": ck.get("global_step")}
-    return InversePolicy(net, reach, make_model(residual), params, float(hp["knot_dt"]), info, h.hexdigest())
+    return InversePolicy(net, reach, hybrid_model(residual), params, float(hp["knot_dt"]), info, h.hexdigest())

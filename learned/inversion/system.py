@@ -1,4 +1,4 @@
-"""Amortised training of the inverse model through the differentiable hybrid model (issue 7, part 1).
+"""Amortised training of the inverse model through the differentiable hybrid model.
 
 :class:`InverseSystem` holds an :class:`~learned.inversion.network.InverseNet` (target → knots), a
 :class:`~learned.inversion.network.ReachNet` (target → reachable?) and the model they serve: the
@@ -20,7 +20,7 @@ Training (one Lightning ``fit``):
               + w_fb mean_not_ok[ 1 + rho(rms(u - u_nearest) / 0.3 N) + rho((theta_k - theta_L) / 0.1 rad) ]
               + w_s mean[ (u_{i+1} - u_i)^2 / f_ref^2 ]
 
-   with ``rho(z) = 2 (sqrt(1 + z^2) - 1)`` (soft L1), ``s_omega = 1 rad/s``, ``s_t = 1 ms`` (the
+   with ``rho = soft_l1`` (:func:`learned.losses.soft_l1`), ``s_omega = 1 rad/s``, ``s_t = 1 ms`` (the
    shooting solver's units), ``ok`` = launched at full stroke (``theta >= theta_k``; not the fizzle
    branch), ``u_nearest`` the knots of the nearest exact pair: a target whose predicted knots do not
    launch at full stroke gets a supervised pull back (its constant 1 only counts it in the loss), a
@@ -42,42 +42,39 @@ from typing import Any, Optional
 import lightning as L
 import torch
 
-from sysid.model.params import CatapultParams, default_config_path, load_params
+from sysid.model.params import CatapultParams
 from sysid.model.profiles import Knots
 from sysid.control.evaluation import n_knots_for
 from sysid.control.shooting import DEFAULT_HORIZON, THETA_EPS
 from sysid.solver.simulator import simulate
 
-from learned.residual.data import resolve_path
-from learned.inversion.network import DEFAULT_BOX, InverseNet, ReachNet, make_model
+from learned._paths import resolve_path
+from learned.inversion.network import DEFAULT_BOX, InverseNet, ReachNet, hybrid_model
+from learned.losses import soft_l1
+from learned.physics import load_physics
 from learned.residual.network import ResidualNet
 
-__all__ = ["InverseSystem", "load_physics", "FALLBACK_SCALE_N"]
+__all__ = ["InverseSystem", "physics_and_residual", "FALLBACK_SCALE_N"]
 
 FALLBACK_SCALE_N = 0.3   # N: unit of the pull towards the nearest exact pair (rms over the knots)
 
 
-def load_physics(physics: Optional[str], hybrid: Optional[str]) -> tuple[CatapultParams, Optional[ResidualNet]]:
-    """Parameter set and (optional) residual network for ``--model.physics`` / ``--model.hybrid``.
+def physics_and_residual(physics: Optional[str], hybrid: Optional[str]) -> tuple[CatapultParams, Optional[ResidualNet]]:
+    """Parameter set and (optional) residual network of the model the inverse is trained for.
 
-    The physics file wins when both are given; without it a residual checkpoint brings its own
-    (the physics it was trained to correct), else ``configs/catapult.yaml``.
+    ``physics`` is a parameter file, ``hybrid`` a ``learned.train`` checkpoint. The physics file
+    wins when both are given; without it a residual checkpoint brings its own (the parameter set
+    stored in it: the physics it was trained to correct), else ``configs/catapult.yaml``.
     """
     residual, params = None, None
     if hybrid:
-        from learned.residual.evaluate import load_checkpoint
+        from learned.residual.checkpoint import load_checkpoint
 
         system, _ = load_checkpoint(resolve_path(hybrid))
         residual, params = system.net, system.params
-    if physics:
-        params = load_params(resolve_path(physics))
-    elif params is None:
-        params = load_params(default_config_path())
+    if physics or params is None:
+        params = load_physics(physics)
     return params, residual
-
-
-def _soft_l1(z: torch.Tensor) -> torch.Tensor:
-    return 2.0 * (torch.sqrt(1.0 + z * z) - 1.0)
 
 
 def _sanitise(g: torch.Tensor) -> torch.Tensor:
@@ -129,7 +126,7 @@ class InverseSystem(L.LightningModule):
         if int(warm_steps) < 0 or int(reach_steps) < 0:
             raise ValueError("InverseSystem: warm_steps and reach_steps must be >= 0")
         self.save_hyperparameters()
-        self.params, residual = load_physics(physics, hybrid)
+        self.params, residual = physics_and_residual(physics, hybrid)
         n_knots = n_knots_for(horizon, knot_dt)
         self.f_max = float(self.params.actuator.f_max)
         lo, hi = -self.f_max, self.f_max
@@ -142,7 +139,7 @@ class InverseSystem(L.LightningModule):
         self.reach = ReachNet(box, reach_hidden).double()
         if residual is not None:
             self.residual = residual
-        self.model = make_model(residual)
+        self.model = hybrid_model(residual)
         self.register_buffer("warm_done", torch.zeros((), dtype=torch.bool))
         self._p = self.params.as_tensors(dtype=torch.float64)
         self.theta_k = float(self.params.extensor.theta_k)
@@ -176,14 +173,14 @@ class InverseSystem(L.LightningModule):
         # escapes a hard target's error by dropping it into the fizzle branch)
         e_w = torch.where(ok, omega - targets[:, 0], zero) / self.hparams.omega_scale
         e_t = torch.where(ok, t - targets[:, 1], zero) / self.hparams.t_scale
-        task = torch.where(ok, _soft_l1(e_w) + _soft_l1(e_t), zero)
+        task = torch.where(ok, soft_l1(e_w) + soft_l1(e_t), zero)
         # soft L1 keeps the pull's gradient bounded like a task row's: with gradient clipping, an
         # unbounded penalty of one row would set the direction of the whole batch's step
         rms = torch.sqrt(((knots - fallback) ** 2).mean(-1) + 1e-12) / FALLBACK_SCALE_N
-        fb = torch.where(ok, zero, 1.0 + _soft_l1(rms))
+        fb = torch.where(ok, zero, 1.0 + soft_l1(rms))
         # a fizzle also gets the gradient of its launch angle (event-time IFT): back to a full stroke
         short = torch.where(launched & ~ok, (self.theta_k - torch.nan_to_num(theta, nan=self.theta_k)) / 0.1, zero)
-        fb = fb + torch.where(launched & ~ok, _soft_l1(short), zero)
+        fb = fb + torch.where(launched & ~ok, soft_l1(short), zero)
         smooth = ((knots[:, 1:] - knots[:, :-1]) ** 2).mean() / self.f_max**2
         B = targets.shape[0]
         loss = task.sum() / B + self.hparams.fallback_weight * fb.sum() / B + self.hparams.smooth_weight * smooth

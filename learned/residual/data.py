@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 import lightning as L
@@ -31,22 +30,14 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from sysid.data.dataset import load_dataset
-from sysid.model.params import default_config_path, load_params
 from sysid.data.preprocess import PreprocessConfig, process_trial
+
+from learned._paths import resolve_path
+from learned.physics import load_physics
 
 __all__ = ["DEFAULT_DATASET", "TrialDataModule", "TrialSpecs", "load_physics", "resolve_path"]
 
-_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATASET = "datasets/virtual-rig-v2"
-
-
-def resolve_path(path: str | Path) -> Path:
-    """``path`` as given if it exists, else relative to the repository root (for the defaults)."""
-    p = Path(path)
-    if p.exists() or p.is_absolute():
-        return p
-    q = _ROOT / p
-    return q if q.exists() else p
 
 
 class TrialSpecs:
@@ -91,18 +82,6 @@ def collate_trials(items: list[dict]) -> dict[str, Any]:
     out["profile_id"] = [it["profile_id"] for it in items]
     out["specs"] = TrialSpecs([it["spec"] for it in items])
     return out
-
-
-def load_physics(physics: str | Path | None, friction_law: str | None = None):
-    """The parameter set of ``physics`` (None: the project's config), with ``friction.law`` replaced.
-
-    Raises :class:`~sysid.model.params.ConfigError` (one line) for an unknown law.
-    """
-    params = load_params(resolve_path(physics) if physics else default_config_path())
-    if friction_law is not None:
-        params = params.replace(**{"friction.law": str(friction_law)})
-        params.validate(f"friction_law={friction_law}")
-    return params
 
 
 class TrialDataModule(L.LightningDataModule):

@@ -48,53 +48,23 @@ import numpy as np
 import torch
 
 from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, run_cli
-from sysid._errors import ConfigError, InputError
+from sysid._errors import InputError
 from sysid.data.dataset import DatasetWarning, load_dataset
 from sysid.data.preprocess import process_trial
 from sysid.synth.rig import batch_profile
 from sysid.model.rotor import RotorModel
 from sysid.solver.simulator import simulate
 
-from learned._lightning import read_checkpoint
+from learned.residual.checkpoint import load_checkpoint
 from learned.residual.data import TrialDataModule, collate_trials, resolve_path
 from learned.residual.system import ResidualSystem, interpolate_trajectory
 
-__all__ = ["REGIME_SPLIT_RAD_S", "evaluate", "load_checkpoint", "main"]
+__all__ = ["REGIME_SPLIT_RAD_S", "evaluate", "main"]
 
 REGIME_SPLIT_RAD_S = 80.0
 _METRICS = ("max_angle_error_rad", "max_omega_error_rad_s", "max_launch_omega_error_rad_s", "max_launch_time_error_s")
 _DM_KEYS = ("pre_onset_s", "rate_guard_s", "sample_hz", "launch_margin_s", "split_seed", "split", "val_fraction",
             "val_profiles", "fit_report", "physics", "friction_law", "dataset", "batch_size")
-
-
-# ---------------------------------------------------------------------------- checkpoint
-def load_checkpoint(path: str | Path) -> tuple[ResidualSystem, dict]:
-    """``(system, datamodule_hparams)`` from a Lightning checkpoint, read with ``weights_only=True``.
-
-    Raises :class:`~sysid.InputError` (one line) when the file is missing, is not a checkpoint of
-    :class:`~learned.residual.system.ResidualSystem`, or its physics file cannot be read.
-    """
-    ck = read_checkpoint(path)
-    hp = {k: v for k, v in ck["hyper_parameters"].items() if not str(k).startswith("_")}
-    try:
-        system = ResidualSystem(**hp)
-    except TypeError as exc:
-        raise InputError(f"--checkpoint: {path}: hyper-parameters are not those of a ResidualSystem ({exc})") from None
-    except (ConfigError, InputError) as exc:
-        raise InputError(f"--checkpoint: {path}: its physics file cannot be used ({exc})") from None
-    except FileNotFoundError as exc:
-        raise InputError(f"--checkpoint: {path}: its physics file is missing ({exc})") from None
-    except ValueError as exc:
-        raise InputError(f"--checkpoint: {path}: bad hyper-parameters ({exc})") from None
-    try:
-        system.load_state_dict(ck["state_dict"])
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()
-        raise InputError(f"--checkpoint: {path}: state_dict does not match its hyper-parameters "
-                         f"({' '.join(first[:2])[:200]})") from None
-    system.eval()
-    dm_hp = ck.get("datamodule_hyper_parameters")
-    return system, dict(dm_hp) if isinstance(dm_hp, dict) else {}
 
 
 # ---------------------------------------------------------------------------- data

@@ -1,4 +1,4 @@
-"""The residual network and the hybrid (physics + network) rotordynamics model (issue 6, part 1).
+"""The residual network and the hybrid (physics + network) rotordynamics model.
 
 :class:`ResidualNet` maps the normalised state features ``(theta, theta_dot, x_dot, u)`` (never
 time, never a trial's identity) to a bounded residual force on the rotor [N]::

@@ -1,4 +1,4 @@
-"""The residual network's training system (issue 6, part 2).
+"""The residual network's training system.
 
 :class:`ResidualSystem` wraps a :class:`learned.residual.network.ResidualNet` (a plain ``nn.Module``) in
 a LightningModule. Every step simulates the batch's trials from their command start with the
@@ -11,8 +11,8 @@ camera times shifted by the trials' trigger offsets, and minimises::
          + output_penalty mean(r_nn^2) / (1 N)^2          (over the simulated moving states)
          + launch_weight mean_trials rho((omega_launch - omega_launch_sim) / rate_scale)
 
-with the robust ``rho(z) = 2 (sqrt(1 + z^2) - 1)`` (``soft_l1``, as in :mod:`sysid.identify.trial_fit`: a trial whose
-simulated launch comes far too early must not dominate the gradient), or ``rho(z) = z^2``.
+with the robust ``rho = soft_l1`` (:func:`learned.losses.soft_l1`, as in :mod:`sysid.identify.trial_fit`: a trial
+whose simulated launch comes far too early must not dominate the gradient), or ``rho(z) = z^2``.
 The last term (off by default) scores each trial's recorded launch rate (the hinge fit of
 :mod:`sysid.data.preprocess`) against the simulated launch event's (differentiable through the event
 time); the rate mask stops ``rate_guard_s`` before the launch, so without it the launch speed is
@@ -24,8 +24,13 @@ gives an initial estimate, and every step re-aligns each trial within ``+-offset
 extra simulation; the chosen shift is not differentiated through: variable projection), as
 :mod:`sysid.identify.trial_fit` fits offsets jointly with the parameters. The network never sees time or the trial.
 
-The physical parameters stay fixed (those of ``physics``: a ``sysid.fit`` ``params.yaml`` or the
-project's config); the network is float64, like the simulator.
+The physical parameters stay fixed (those of ``physics``: a ``sysid.fit`` ``params.yaml``, the
+project's config, or a parameter set's content); the network is float64, like the simulator.
+
+Checkpoints are self-contained: :meth:`ResidualSystem.on_save_checkpoint` stores the parameter set's
+content (``CatapultParams.to_dict()``, after the ``friction_law`` override) under
+:data:`PHYSICS_KEY`, and :func:`learned.residual.checkpoint.load_checkpoint` rebuilds the system from
+it, never from the file whose path the hyper-parameters keep as provenance.
 """
 
 from __future__ import annotations
@@ -40,10 +45,14 @@ import torch
 from sysid.synth.rig import batch_profile
 from sysid.solver.simulator import simulate
 
-from learned.residual.data import load_physics
+from learned.losses import soft_l1
+from learned.physics import load_physics
 from learned.residual.network import HybridRotorModel, ResidualNet
 
-__all__ = ["ResidualSystem", "interpolate_trajectory", "profile_to"]
+__all__ = ["PHYSICS_KEY", "ResidualSystem", "interpolate_trajectory", "profile_to"]
+
+#: checkpoint key of the parameter set's content (a plain ``{group: {key: value}}`` dict)
+PHYSICS_KEY = "physics_params"
 
 
 def profile_to(profile, device: torch.device):
@@ -98,9 +107,10 @@ class ResidualSystem(L.LightningModule):
 
     Parameters
     ----------
-    physics : str or None
+    physics : str, dict or None
         Parameter file of the physics the network corrects (a ``sysid.fit`` ``params.yaml`` or
-        ``configs/catapult.yaml``); None: the project's config.
+        ``configs/catapult.yaml``), or the parameter set's content (``CatapultParams.to_dict()``,
+        what a checkpoint stores); None: the project's config.
     friction_law : str or None
         Replace the parameter file's ``friction.law`` (``coulomb`` or ``stribeck``, with the file's
         own ``static`` and ``stribeck_velocity``); None: keep it. Linked to ``--data.friction_law``.
@@ -129,7 +139,7 @@ class ResidualSystem(L.LightningModule):
         Weight of the launch-rate term (0: off, the default), relative to the mean per-frame loss.
     """
 
-    def __init__(self, physics: str | None = None, hidden: list[int] = [32, 32], f_scale: float = 3.0,  # noqa: B006
+    def __init__(self, physics: str | dict | None = None, hidden: list[int] = [32, 32], f_scale: float = 3.0,  # noqa: B006
                  v_gate: float = 1.0, v_rest: float = 0.01, lr: float = 3e-3, weight_decay: float = 1e-4,
                  output_penalty: float = 1e-3, angle_scale: float = 0.05, rate_scale: float = 5.0,
                  dt: float = 1e-3, max_events: int = 32, loss: str = "soft_l1",
@@ -164,6 +174,10 @@ class ResidualSystem(L.LightningModule):
             self._p_cache[key] = self.params.as_tensors(dtype=torch.float64, device=device)
         return self._p_cache[key]
 
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        """Store the parameter set's content (plain types, readable with ``weights_only=True``)."""
+        checkpoint[PHYSICS_KEY] = self.params.to_dict()
+
     # ------------------------------------------------------------------ forward
     def simulate_batch(self, batch: dict, *, dense: bool = True):
         """Hybrid simulation of the batch's trials: ``(SimResult, tq)`` with ``tq = t - offset`` ``(B, M)``."""
@@ -178,7 +192,7 @@ class ResidualSystem(L.LightningModule):
     def _rho(self, z: torch.Tensor) -> torch.Tensor:
         if self.hparams.loss == "linear":
             return z * z
-        return 2.0 * (torch.sqrt(1.0 + z * z) - 1.0)                          # soft_l1
+        return soft_l1(z)
 
     def _errors(self, tr, tq, batch):
         th_sim, om_sim = interpolate_trajectory(tr, tq, self.theta0)
