@@ -257,7 +257,9 @@ def test_cli_trains_checkpoints_and_resumes(tiny, tmp_path):
     assert ck["epoch"] == 0 and ck["hyper_parameters"]["hidden"] == [8]
     assert ck["hyper_parameters"]["physics"] == str(physics)
     assert ck["datamodule_hyper_parameters"]["physics"] == str(physics)      # linked to --data.physics
-    assert ck["physics_params"] == fitted.to_dict()          # the parameter set itself: the checkpoint stands alone
+    # the parameter set itself (after the config's friction_law override): the checkpoint stands alone
+    law = ck["hyper_parameters"]["friction_law"]
+    assert ck["physics_params"] == fitted.replace(**{"friction.law": law or fitted.friction.law}).to_dict()
     model = ResidualSystem(**{k: v for k, v in ck["hyper_parameters"].items() if not k.startswith("_")})
     model.load_state_dict(ck["state_dict"])
     assert list(out.rglob("config.yaml")) and list(out.rglob("metrics.csv"))

@@ -1,4 +1,4 @@
-"""Training data of the inverse model: the shooting solver's verdicts over a target grid (issue 7).
+"""Training data of the inverse model: the shooting solver's verdicts over a target grid.
 
 :func:`shooting_table` solves a grid of targets ``(omega*, t*)`` over the target box with the
 batched shooting solver (:class:`sysid.control.shooting.ShootingProblem`, full stroke) on the model the
