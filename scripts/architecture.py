@@ -36,7 +36,7 @@ PARTS: dict[str, str] = {
     "sysid.control": "sweeps, Levenberg-Marquardt, shooting, reachable set",
     "sysid.plotting": "figures",
     "sysid.cli": "python -m sysid.<command>",
-    "learned.core": "learned/__init__, Lightning plumbing, shared losses and physics loading",
+    "learned.core": "Lightning plumbing, paths, the shared losses and physics loading",
     "learned.residual": "residual network, hybrid model, training, evaluation",
     "learned.inversion": "inverse model: data, network, training, comparison",
     "learned.deploy": "table format, firmware model, export, closed loop",
@@ -54,8 +54,8 @@ ALLOWED: dict[str, set[str]] = {
     "sysid.data": {"sysid.core", "sysid.model", "sysid.solver"},
     "sysid.synth": {"sysid.core", "sysid.model", "sysid.solver", "sysid.data"},
     "sysid.identify": {"sysid.core", "sysid.model", "sysid.solver", "sysid.data", "sysid.plotting"},
-    "sysid.control": {"sysid.core", "sysid.model", "sysid.solver", "sysid.plotting"},
-    "sysid.plotting": {"sysid.core", "sysid.model", "sysid.solver", "sysid.data"},
+    "sysid.control": {"sysid.core", "sysid.model", "sysid.solver"},
+    "sysid.plotting": {"sysid.core", "sysid.model", "sysid.solver", "sysid.data", "sysid.control"},
     "sysid.cli": set(_SYSID_LIB),
     "learned.core": set(_SYSID_LIB),
     "learned.residual": set(_SYSID_LIB) | {"learned.core"},
@@ -85,9 +85,22 @@ def part_of(module: str) -> str:
     sub = f"{top}.{pieces[1]}"
     if sub in PARTS:
         return sub
-    if pieces[1].startswith("_") or len(pieces) > 2:
-        return f"{top}.core"
-    return f"{top}.cli"                                  # a module at the top of the package: a command
+    if pieces[1].startswith("_") or len(pieces) > 2 or module not in _commands():
+        return f"{top}.core"                             # plumbing at the top of the package
+    return f"{top}.cli"                                  # a command: `python -m <module>`
+
+
+_COMMANDS: set[str] = set()
+
+
+def _commands() -> set[str]:
+    """The modules at the top of each package that run as ``python -m`` (they have a ``__main__`` block)."""
+    if not _COMMANDS:
+        for pkg in PACKAGES:
+            for path in (ROOT / pkg).glob("*.py"):
+                if 'if __name__ == "__main__"' in path.read_text(encoding="utf-8"):
+                    _COMMANDS.add(module_name(path))
+    return _COMMANDS
 
 
 def _is_package(path: Path) -> bool:

@@ -1,4 +1,4 @@
-"""The inverse model (issue 7): bounds by construction, training improves it, checkpoints, reachability, CLIs."""
+"""The inverse model: bounds by construction, training improves it, checkpoints, reachability, CLIs."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 from learned.inversion.network import InverseNet, ReachNet, load_inverse
 from learned.residual.network import HybridRotorModel, ResidualNet
 from sysid import RotorModel, load_params
-from sysid.control.shooting import ShootingProblem, _library_key
+from sysid.control.seeds import _library_key
+from sysid.control.shooting import ShootingProblem
 
 ROOT = Path(__file__).resolve().parents[1]
 BOX = (88.0, 104.0, 0.08, 0.14)  # a small box across the top of the reachable set (79.8-99 rad/s)
@@ -114,7 +115,9 @@ def test_hybrid_checkpoint_carries_the_residual(tmp_path):
     with torch.no_grad():
         rs.net.head.bias.fill_(0.3)                                 # a non-zero residual
     res_ck = tmp_path / "residual.ckpt"
-    torch.save({"state_dict": rs.state_dict(), "hyper_parameters": dict(rs.hparams)}, res_ck)
+    ck = {"state_dict": rs.state_dict(), "hyper_parameters": dict(rs.hparams)}
+    rs.on_save_checkpoint(ck)                                        # what Lightning adds: the parameter set
+    torch.save(ck, res_ck)
     sys_ = InverseSystem(hybrid=str(res_ck), box=list(BOX), hidden=[8], reach_hidden=[4])
     inv_ck = tmp_path / "inverse.ckpt"
     torch.save({"state_dict": sys_.state_dict(), "hyper_parameters": dict(sys_.hparams)}, inv_ck)

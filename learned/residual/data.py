@@ -36,22 +36,14 @@ from torch.utils.data import DataLoader, Dataset
 from sysid.data.dataset import load_dataset
 from sysid.data.preprocess import PreprocessConfig
 from sysid.data.trials import PreparedTrial, TrialWindow, prepare_trials
-from sysid.model.params import default_config_path, load_params
+
+from learned._paths import resolve_path
+from learned.physics import load_physics
 
 __all__ = ["DEFAULT_DATASET", "TrialDataModule", "TrialSpecs", "load_physics", "read_fit_offsets", "resolve_path",
            "trial_item"]
 
-_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATASET = "datasets/virtual-rig-v2"
-
-
-def resolve_path(path: str | Path) -> Path:
-    """``path`` as given if it exists, else relative to the repository root (for the defaults)."""
-    p = Path(path)
-    if p.exists() or p.is_absolute():
-        return p
-    q = _ROOT / p
-    return q if q.exists() else p
 
 
 class TrialSpecs:
@@ -122,18 +114,6 @@ def read_fit_offsets(fit_report: str | Path | None) -> Mapping[str, float]:
         return {}
     rep = json.loads(resolve_path(fit_report).read_text())
     return {str(k): float(v) for k, v in (rep.get("offsets_s") or {}).items() if v is not None}
-
-
-def load_physics(physics: str | Path | None, friction_law: str | None = None):
-    """The parameter set of ``physics`` (None: the project's config), with ``friction.law`` replaced.
-
-    Raises :class:`~sysid.model.params.ConfigError` (one line) for an unknown law.
-    """
-    params = load_params(resolve_path(physics) if physics else default_config_path())
-    if friction_law is not None:
-        params = params.replace(**{"friction.law": str(friction_law)})
-        params.validate(f"friction_law={friction_law}")
-    return params
 
 
 class TrialDataModule(L.LightningDataModule):
