@@ -24,7 +24,8 @@ from learned.residual.system import PHYSICS_KEY, ResidualSystem
 from sysid import InputError
 from sysid.model.params import load_params
 from sysid.solver.simulator import simulate
-from sysid.synth.rig import V1_PROFILES, batch_profile
+from sysid.model.profiles import batch_profile
+from sysid.synth import V1_PROFILES
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -26,7 +26,7 @@ from sysid.data.dataset import DatasetError, load_dataset
 from sysid.data.trials import TrialWindow, prepare_trials, summarize_dataset
 from sysid.identify.trial_fit import TrialFitter
 from sysid.model.params import load_params
-from sysid.synth.rig import V1_PROFILES, RigSettings, run_rig, write_dataset
+from sysid.synth import V1_PROFILES, RigSettings, run_rig, write_dataset
 
 STUCK = "p02_t2"               # its table is cut to the rest before the command
 REFUSED = "k02_t1"             # process_trial raises a DatasetError for it
