@@ -12,7 +12,9 @@ traceback and no partial output files. This module provides the pieces:
   and argparse errors into that one line and exit status 2;
 * :class:`AtomicOutputs`: stages output files as temporary files in their target folders and
   moves them into place together (``os.replace``) only once all of them were written;
-* small parsers for numbers that name the option in their error (:func:`parse_float`).
+* small parsers that name the option in their error: numbers (:func:`parse_float`), counts
+  (:func:`parse_count`), ranges (:func:`parse_range`), target grids (:func:`parse_target_grid`),
+  ``--set`` overrides (:func:`parse_overrides`) and output folders (:func:`check_out_dir`).
 
 Example
 -------
@@ -38,7 +40,8 @@ import numpy as np
 
 from sysid._errors import ConfigError, InputError, SimulationError, finite_float
 
-__all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "parse_target_grid", "AtomicOutputs", "USAGE_ERROR"]
+__all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "parse_count", "parse_range", "parse_target_grid",
+           "parse_overrides", "check_out_dir", "AtomicOutputs", "json_ready", "USAGE_ERROR"]
 
 USAGE_ERROR = 2  # exit status of every bad-input failure
 
@@ -141,9 +144,53 @@ def parse_target_grid(items: Sequence[str], max_targets: int = 10_000,
         raise InputError("--grid: T_LO == T_HI needs NT = 1")
     if nw * nt > max_targets:
         raise InputError(f"--grid: NW * NT must be at most {max_targets}, got {nw * nt}")
-    W = np.linspace(w_lo, w_hi, nw) if nw > 1 else np.array([w_lo])
-    T = np.linspace(t_lo, t_hi, nt) if nt > 1 else np.array([t_lo])
-    return W, T
+    from sysid.control.targets import TargetGrid  # local import: keeps this module free of the physics
+
+    grid = TargetGrid(w_lo, w_hi, nw, t_lo, t_hi, nt)
+    return grid.omega, grid.t
+
+
+def parse_count(text: str, what: str, *, lo: int = 1, hi: int = 100_000) -> int:
+    """``text`` as an integer in ``[lo, hi]``, or :class:`~sysid.InputError` naming ``what``.
+
+    >>> parse_count("4", "--grid: NT")
+    4
+    """
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be an integer, got {text!r}") from None
+    if not lo <= value <= hi:
+        raise InputError(f"{what} must be between {lo} and {hi}, got {text}")
+    return value
+
+
+def parse_range(pair: Optional[Sequence[str]], default: tuple[float, float], what: str, *,
+                positive: bool = True) -> tuple[float, float]:
+    """``(LO, HI)`` from two tokens (``default`` when ``pair`` is None).
+
+    Both finite, ``LO <= HI`` and (``positive``) ``LO > 0``; otherwise :class:`~sysid.InputError`
+    naming ``what``.
+    """
+    if pair is None:
+        return default
+    lo = parse_float(pair[0], f"{what}: LO")
+    hi = parse_float(pair[1], f"{what}: HI")
+    if positive and lo <= 0:
+        raise InputError(f"{what}: LO must be > 0, got {pair[0]}")
+    if hi < lo:
+        raise InputError(f"{what}: HI must be >= LO, got {pair[0]} {pair[1]}")
+    return lo, hi
+
+
+def check_out_dir(text: str, opt: str = "--out") -> Path:
+    """The output folder ``text``: non-empty and not an existing file (:class:`~sysid.InputError` naming ``opt``)."""
+    if not text.strip():
+        raise InputError(f"{opt}: empty path")
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{opt}: {text!r} exists and is not a folder")
+    return p
 
 
 PathLike = Union[str, "os.PathLike[str]"]

@@ -19,7 +19,8 @@ times from ``T_LO`` to ``T_HI`` s, one batched solve) writes to ``DIR``: ``targe
 achieved, error, converged, reachable, knots), ``targets.png`` (Fig. 5 a/b/c), ``reachable.csv``
 and ``reachable.png`` (the reachable set, :func:`sysid.control.reachable.reachable_set`, against the
 ``(t_d, n)`` families of the simple and rotordynamics models, :func:`sysid.control.sweep.sweep_poly`) and
-``summary.json`` (success rate over the reachable targets, timings, boundary). ``--reachable``
+``summary.json`` (success rate over the reachable targets, timings, boundary); the library function
+is :func:`sysid.control.target_map.solve_target_map`. ``--reachable``
 chooses where the reachable set is searched: at the map's launch times and beyond, over the whole
 range of launch times (``extend``, default), at the map's launch times only (``grid``), or not at
 all (``off``: no ``reachable.*`` files, no success rate).
@@ -32,23 +33,22 @@ is not a multiple of the knot interval) exits with status 2 and one line on stde
 
 from __future__ import annotations
 
-import csv
-import io
 import json
-import math
 import sys
-import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, parse_target_grid, run_cli
+from sysid._cli import (ArgumentParser, AtomicOutputs, check_out_dir, parse_count, parse_float, parse_overrides,
+                        parse_target_grid, run_cli)
 from sysid._errors import InputError
+from sysid.control.target_map import REACHABLE_MODES, solve_target_map
+from sysid.control.targets import grid_targets
 from sysid.model.params import default_config_path
 from sysid.model.profiles import DEFAULT_KNOT_DT
 
-__all__ = ["main", "build_parser", "targets_csv", "MAX_TARGETS"]
+__all__ = ["main", "build_parser", "MAX_TARGETS"]
 
 PROG = "python -m sysid.shoot"
 MAX_TARGETS = 10_000
@@ -83,7 +83,7 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--restarts", default=None, metavar="N", help="further starts per failed target (default 4)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                     help="override a parameter by its dotted name, e.g. actuator.f_max=4 (repeatable)")
-    ap.add_argument("--reachable", default="extend", choices=("extend", "grid", "off"),
+    ap.add_argument("--reachable", default="extend", choices=REACHABLE_MODES,
                     help="--grid: search the reachable set at the map's launch times and beyond, over its whole "
                          "time range (extend, default), at the map's launch times only (grid), or not at all (off)")
     ap.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -96,8 +96,6 @@ def build_parser() -> ArgumentParser:
 
 # ----------------------------------------------------------------------------- parsing
 def _count(text: str, what: str, hi: int) -> int:
-    from sysid.control.sweep import parse_count
-
     return parse_count(text, what, lo=1, hi=hi)
 
 
@@ -113,8 +111,7 @@ def _parse_target(items: Sequence[str]) -> tuple[float, float]:
 
 def _parse_grid(items: Sequence[str]) -> np.ndarray:
     W, T = parse_target_grid(items, MAX_TARGETS)
-    WW, TT = np.meshgrid(W, T, indexing="ij")
-    return np.stack([WW.ravel(), TT.ravel()], axis=1)
+    return grid_targets(W, T)
 
 
 def _plot_path(text: str) -> Path:
@@ -132,37 +129,6 @@ def _plot_path(text: str) -> Path:
 
 
 # ----------------------------------------------------------------------------- outputs
-def targets_csv(result, reachable: Optional[np.ndarray] = None) -> str:
-    """``targets.csv``: one row per target (``repr`` floats, empty where not launched).
-
-    Columns: ``target_omega_rad_s, target_t_launch_s, omega_launch_rad_s, t_launch_s,
-    theta_launch_rad, error_omega_rad_s, error_t_s, distance, converged, reachable, full_stroke,
-    peak_tension_N, min_tension_N, iterations, attempts, knot_00_N ... knot_{K-1}_N``.
-    """
-    K = result.knots.shape[1]
-    width = max(2, len(str(K - 1)))
-    cols = ["target_omega_rad_s", "target_t_launch_s", "omega_launch_rad_s", "t_launch_s", "theta_launch_rad",
-            "error_omega_rad_s", "error_t_s", "distance", "converged", "reachable", "full_stroke", "peak_tension_N",
-            "min_tension_N", "iterations", "attempts"] + [f"knot_{k:0{width}d}_N" for k in range(K)]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(cols)
-
-    def f(v):
-        v = float(v)
-        return repr(v) if math.isfinite(v) else ""
-
-    full = result.full_stroke
-    for i in range(result.n_targets):
-        reach = "" if reachable is None else ("true" if reachable[i] else "false")
-        w.writerow([f(result.targets[i, 0]), f(result.targets[i, 1]), f(result.omega[i]), f(result.t_launch[i]),
-                    f(result.theta_launch[i]), f(result.error_omega[i]), f(result.error_t[i]), f(result.distance[i]),
-                    "true" if result.converged[i] else "false", reach, "true" if full[i] else "false",
-                    f(result.peak_tension[i]), f(result.min_tension[i]), int(result.iterations[i]),
-                    int(result.attempts[i])] + [repr(float(v)) for v in result.knots[i]])
-    return buf.getvalue()
-
-
 def _text_summary(row: dict) -> str:
     tg, ach, err = row["target"], row["achieved"], row["error"]
     status = "converged" if row["converged"] else "NOT reached (closest point found)"
@@ -182,8 +148,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.shoot`` (see the module docstring)."""
     from sysid import load_params, make_model
     from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem, n_knots_for, torch_threads
-    from sysid._cli import parse_overrides
-    from sysid.control.sweep import check_out_dir
 
     args = build_parser().parse_args(argv)
     model = make_model(args.model)
@@ -205,8 +169,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.max_iter is not None:
         kw["max_iter"] = _count(args.max_iter, "--max-iter", 10_000)
     if args.restarts is not None:
-        from sysid.control.sweep import parse_count
-
         kw["restarts"] = parse_count(args.restarts, "--restarts", lo=0, hi=100)
     threads = _count(args.threads, "--threads", 256)
     overrides = parse_overrides(args.overrides)
@@ -250,89 +212,30 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                               what="--plot")
             sys.stdout.write(json.dumps(row, allow_nan=False) + "\n" if args.json else _text_summary(row))
             return 0
-        return _run_map(problem, model, params, config, overrides, out_dir, args, progress)
-
-
-def _run_map(problem, model, params, config, overrides, out_dir: Path, args, progress: bool) -> int:
-    """``--grid``: solve the map, search the reachable set, sweep the families, write everything."""
-    from sysid.control.reachable import family_area, reachable_figure, reachable_set
-    from sysid.control.shooting import targets_figure
-    from sysid.control.sweep import DEFAULT_N_RANGE, DEFAULT_TD_RANGE, sweep_poly
-
-    t0 = time.perf_counter()
-    result = problem.solve(progress=progress)
-    t_map = time.perf_counter() - t0
-    t_grid = np.unique(problem.targets[:, 1])
-    rs = None
-    if args.reachable != "off":
-        rs = reachable_set(model, params, t_grid, knot_dt=problem.knot_dt, horizon=problem.horizon,
-                           extend=(args.reachable == "extend"), extra_knots=result.knots[result.converged],
-                           progress=progress)
-    sweeps = {}
-    td = np.linspace(*DEFAULT_TD_RANGE, 20)
-    nn = np.linspace(*DEFAULT_N_RANGE, 16)
-    from sysid import make_model
-
-    for name in ("simple", "rotor"):
-        m = make_model(name)
-        sweeps[f"{name} model"] = sweep_poly(m, params, td, nn)
-    fizzle = bool(args.allow_fizzle or (problem._th_lo < float(params.extensor.theta_k) - 1e-6).any())
-    if rs is not None:
-        reach = rs.contains(problem.targets[:, 0], problem.targets[:, 1], fizzle=fizzle)
-        n_reach = int(reach.sum())
-        outside_conv = int((result.converged & ~reach).sum())
-        n_reach_conv = int((result.converged & reach).sum())
-    else:
-        reach, n_reach, outside_conv, n_reach_conv = None, None, None, None
-    wall = time.perf_counter() - t0
-    summary = {
-        "model": model.name, "config": str(config), "overrides": overrides,
-        "grid": {"omega_rad_s": [float(problem.targets[:, 0].min()), float(problem.targets[:, 0].max()),
-                                 int(np.unique(problem.targets[:, 0]).size)],
-                 "t_launch_s": [float(t_grid.min()), float(t_grid.max()), int(t_grid.size)]},
-        "n_targets": result.n_targets,
-        "n_converged": int(result.converged.sum()),
-        "n_reachable": n_reach,
-        "n_reachable_converged": n_reach_conv,
-        "success_rate_reachable": (n_reach_conv / n_reach) if n_reach else None,
-        "n_converged_outside_boundary": outside_conv,
-        "tolerance": {"omega_rad_s": result.tolerances[0], "t_s": result.tolerances[1]},
-        "full_stroke_required": not args.allow_fizzle,
-        "map_wall_time_s": t_map,
-        "time_per_target_s": t_map / max(result.n_targets, 1),
-        "median_iterations": float(np.median(result.iterations)),
-        "n_simulations": result.n_simulations,
-        "reachable": rs.summary() if rs is not None else None,
-        "sweeps": {k: v.summary() for k, v in sweeps.items()},
-        "areas_rad": {**({"reachable_full_stroke": rs.area(), "reachable_up_to_horizon": rs.area(problem.horizon)}
-                         if rs is not None else {}),
-                      **{k: family_area(v.t_launch, v.omega_launch) for k, v in sweeps.items()}},
-        "total_wall_time_s": wall,
-    }
-    csv_text = targets_csv(result, reach)
-    fig_t = targets_figure(result, model, params)
-    fig_r = reachable_figure(rs, sweeps, result) if rs is not None else None
-    json_text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
-    with AtomicOutputs() as out:
-        out.stage(out_dir / "targets.csv", lambda tmp: tmp.write_text(csv_text), what="--out")
-        out.stage(out_dir / "targets.png", lambda tmp: fig_t.savefig(tmp, format="png", dpi=110), what="--out")
-        if rs is not None:
-            out.stage(out_dir / "reachable.csv", lambda tmp: tmp.write_text(rs.csv_text()), what="--out")
-            out.stage(out_dir / "reachable.png", lambda tmp: fig_r.savefig(tmp, format="png", dpi=110), what="--out")
-        out.stage(out_dir / "summary.json", lambda tmp: tmp.write_text(json_text), what="--out")
+        tm = solve_target_map(problem, reachable=args.reachable, progress=progress)
+        summary = tm.summary({"config": str(config), "overrides": overrides})
+        tm.write(out_dir, summary, what="--out")
     if args.json:
         sys.stdout.write(json.dumps({k: v for k, v in summary.items() if k not in ("sweeps",)}, allow_nan=False) + "\n")
     else:
-        rate = summary["success_rate_reachable"]
-        text = (f"{summary['n_converged']}/{result.n_targets} targets converged; map {t_map:.1f} s "
-                f"({summary['time_per_target_s']:.3f} s per target), total {wall:.1f} s")
-        if rs is not None:
-            rsum = summary["reachable"]
-            text += (f"; {n_reach_conv}/{n_reach} of the reachable ones ({(rate or 0) * 100:.1f} %); reachable omega "
-                     f"{rsum['omega_min_rad_s']:.3f}-{rsum['omega_max_rad_s']:.3f} rad/s, t_launch "
-                     f"{rs.t_fastest:.4f}-{rs.t_latest:.4f} s")
-        sys.stdout.write(text + f"; wrote {', '.join(sorted(p.name for p in out_dir.iterdir() if p.suffix in ('.csv', '.png', '.json')))} in {out_dir}\n")
+        sys.stdout.write(_map_text(tm, summary, out_dir))
     return 0
+
+
+def _map_text(tm, summary: dict, out_dir: Path) -> str:
+    """The one-line report of ``--grid`` on stdout."""
+    rate, t_map, n = summary["success_rate_reachable"], summary["map_wall_time_s"], summary["n_targets"]
+    text = (f"{summary['n_converged']}/{n} targets converged; map {t_map:.1f} s "
+            f"({summary['time_per_target_s']:.3f} s per target), total {summary['total_wall_time_s']:.1f} s")
+    rs = tm.reachable_set
+    if rs is not None:
+        rsum = summary["reachable"]
+        text += (f"; {summary['n_reachable_converged']}/{summary['n_reachable']} of the reachable ones "
+                 f"({(rate or 0) * 100:.1f} %); reachable omega "
+                 f"{rsum['omega_min_rad_s']:.3f}-{rsum['omega_max_rad_s']:.3f} rad/s, t_launch "
+                 f"{rs.t_fastest:.4f}-{rs.t_latest:.4f} s")
+    names = ", ".join(sorted(p.name for p in out_dir.iterdir() if p.suffix in (".csv", ".png", ".json")))
+    return text + f"; wrote {names} in {out_dir}\n"
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ import pytest
 import sysid
 import sysid.control.sweep as sweep_mod
 from sysid._cli import run_cli
-from sysid.control.sweep import CSV_COLUMNS, main, sweep_poly
+from sysid.control.sweep import CSV_COLUMNS, sweep_poly
+from sysid.sweep import main
 
 REPO = Path(__file__).resolve().parents[1]
 TD = np.linspace(0.01, 0.2, 8)   # a modest grid over PHYSICS.md's sweep ranges (corners included)

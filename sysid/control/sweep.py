@@ -6,8 +6,8 @@ times ``t_d`` [s] and exponents ``n`` in ONE batched call of :func:`sysid.solver
 (grids larger than ``chunk`` rows are split into batches of that size, with a progress bar),
 and reports the launch time and launch rate of every grid point and their ranges.
 
-Library: :func:`sweep_poly` -> :class:`SweepResult` (``.summary()``, ``.csv_text()``),
-:func:`sweep_figure`. Command line (a thin layer over these)::
+Public API: :func:`sweep_poly` -> :class:`SweepResult` (``.summary()``, ``.csv_text()``),
+:func:`sweep_figure`. The command line over these is :mod:`sysid.sweep`::
 
     python -m sysid.sweep [--config configs/catapult.yaml] --model {simple,rotor}
         [--td-range LO HI] [--n-range LO HI] [--grid NT NN] [--f0 F] [--set key=value ...]
@@ -23,33 +23,28 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import numpy as np
 import torch
 
-from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
 from sysid._errors import InputError
 from sysid.model.hybrid import AbstractHybridModel
-from sysid.model.params import CatapultParams, default_config_path
+from sysid.model.params import CatapultParams
 from sysid.model.profiles import PolyDecay
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
 
-__all__ = ["SweepResult", "sweep_poly", "sweep_figure", "main", "build_parser",
-           "DEFAULT_TD_RANGE", "DEFAULT_N_RANGE", "DEFAULT_GRID", "CSV_COLUMNS", "MAX_POINTS"]
+__all__ = ["SweepResult", "sweep_poly", "sweep_figure", "DEFAULT_TD_RANGE", "DEFAULT_N_RANGE", "DEFAULT_GRID",
+           "CSV_COLUMNS"]
 
 DEFAULT_TD_RANGE = (0.01, 0.2)   # s, the paper's Fig. 4 range (shared/PHYSICS.md, "Reference values")
 DEFAULT_N_RANGE = (0.5, 8.0)     # exponent range
 DEFAULT_GRID = (20, 16)          # (NT, NN) grid points
-MAX_POINTS = 1_000_000           # NT * NN limit of the command line
 DEFAULT_CHUNK = 8192             # rows per simulate() call (one call for every grid up to this size)
 CSV_COLUMNS = ("t_d_s", "n", "launched", "t_launch_s", "omega_launch_rad_s")
-PROG = "python -m sysid.sweep"
 
 
 @dataclass
@@ -259,120 +254,3 @@ def sweep_figure(result: SweepResult, title: Optional[str] = None):
                  f"{result.t_d.size} x {result.n.size} grid")
     fig.suptitle(title, fontsize=10)
     return fig
-
-
-# ----------------------------------------------------------------------------- command line
-def build_parser() -> ArgumentParser:
-    """The argument parser of ``python -m sysid.sweep``."""
-    from sysid import MODELS
-
-    ap = ArgumentParser(prog=PROG, description="Sweep the polynomial force decay over (t_d, n) in one batched "
-                                               "simulation; write sweep.csv, sweep.png and summary.json.")
-    ap.add_argument("--config", default=None, metavar="PATH",
-                    help=f"parameter file (default: {default_config_path()})")
-    ap.add_argument("--model", required=True, metavar="{" + ",".join(MODELS) + "}",
-                    help="hybrid model: 'simple' (ideal actuator) or 'rotor' (rotordynamics)")
-    ap.add_argument("--td-range", nargs=2, metavar=("LO", "HI"), default=None,
-                    help=f"decay-time range [s] (default {DEFAULT_TD_RANGE[0]} {DEFAULT_TD_RANGE[1]})")
-    ap.add_argument("--n-range", nargs=2, metavar=("LO", "HI"), default=None,
-                    help=f"exponent range (default {DEFAULT_N_RANGE[0]} {DEFAULT_N_RANGE[1]})")
-    ap.add_argument("--grid", nargs=2, metavar=("NT", "NN"), default=None,
-                    help=f"grid points in t_d and n (default {DEFAULT_GRID[0]} {DEFAULT_GRID[1]}), linearly spaced")
-    ap.add_argument("--f0", default=None, metavar="F",
-                    help="initial force [N] (default: the model's, F_bal for simple, f_max for rotor)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-                    help="override a parameter by its dotted name, e.g. actuator.mass=0.02 (repeatable)")
-    ap.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return ap
-
-
-def parse_range(pair: Optional[Sequence[str]], default: tuple[float, float], what: str, *,
-                positive: bool = True) -> tuple[float, float]:
-    """``(LO, HI)`` from two tokens: finite, ``LO <= HI`` and (``positive``) ``LO > 0``; InputError naming ``what``."""
-    if pair is None:
-        return default
-    lo = parse_float(pair[0], f"{what}: LO")
-    hi = parse_float(pair[1], f"{what}: HI")
-    if positive and lo <= 0:
-        raise InputError(f"{what}: LO must be > 0, got {pair[0]}")
-    if hi < lo:
-        raise InputError(f"{what}: HI must be >= LO, got {pair[0]} {pair[1]}")
-    return lo, hi
-
-
-def parse_count(text: str, what: str, *, lo: int = 1, hi: int = 100_000) -> int:
-    """``text`` as an integer in ``[lo, hi]``, or :class:`~sysid.InputError` naming ``what``."""
-    try:
-        value = int(text)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be an integer, got {text!r}") from None
-    if not lo <= value <= hi:
-        raise InputError(f"{what} must be between {lo} and {hi}, got {text}")
-    return value
-
-
-def check_out_dir(text: str, opt: str = "--out") -> Path:
-    """The output folder ``text``: non-empty and not an existing file."""
-    if not text.strip():
-        raise InputError(f"{opt}: empty path")
-    p = Path(text)
-    if p.exists() and not p.is_dir():
-        raise InputError(f"{opt}: {text!r} exists and is not a folder")
-    return p
-
-
-def _grid_values(lo: float, hi: float, count: int, what: str) -> np.ndarray:
-    if count > 1 and hi == lo:
-        raise InputError(f"{what}: LO and HI are equal; use a grid of 1 point or a wider range")
-    return np.linspace(lo, hi, count) if count > 1 else np.array([lo])
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Entry point of ``python -m sysid.sweep`` (see the module docstring)."""
-    from sysid import load_params, make_model
-    from sysid._cli import parse_overrides
-
-    args = build_parser().parse_args(argv)
-    model = make_model(args.model)
-    td_lo, td_hi = parse_range(args.td_range, DEFAULT_TD_RANGE, "--td-range")
-    n_lo, n_hi = parse_range(args.n_range, DEFAULT_N_RANGE, "--n-range")
-    if args.grid is None:
-        nt, nn = DEFAULT_GRID
-    else:
-        nt = parse_count(args.grid[0], "--grid: NT")
-        nn = parse_count(args.grid[1], "--grid: NN")
-    if nt * nn > MAX_POINTS:
-        raise InputError(f"--grid: NT * NN must be at most {MAX_POINTS}, got {nt * nn}")
-    td = _grid_values(td_lo, td_hi, nt, "--td-range")
-    n = _grid_values(n_lo, n_hi, nn, "--n-range")
-    f0 = None if args.f0 is None else parse_float(args.f0, "--f0")
-    overrides = parse_overrides(args.overrides)
-    out_dir = check_out_dir(args.out)
-    config = Path(args.config) if args.config is not None else default_config_path()
-    params = load_params(config)
-    if overrides:
-        params = params.with_overrides(overrides, source="--set")
-
-    result = sweep_poly(model, params, td, n, f0=f0, progress=not args.no_progress)
-    result.meta.update(config=str(config), overrides=overrides)
-    summary = result.summary()
-    fig = sweep_figure(result)
-    csv_text = result.csv_text()
-    json_text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
-    with AtomicOutputs() as out:
-        out.stage(out_dir / "sweep.csv", lambda tmp: tmp.write_text(csv_text), what="--out")
-        out.stage(out_dir / "sweep.png", lambda tmp: fig.savefig(tmp, format="png", dpi=120), what="--out")
-        out.stage(out_dir / "summary.json", lambda tmp: tmp.write_text(json_text), what="--out")
-    om, tl = summary["omega_launch_rad_s"], summary["t_launch_s"]
-    if om["min"] is None:
-        sys.stdout.write(f"{model.name}: no launch on the grid; wrote {out_dir}\n")
-    else:
-        sys.stdout.write(f"{model.name}: omega {om['min']:.3f}-{om['max']:.3f} rad/s (spread {om['spread']:.3f}), "
-                         f"t_launch {tl['min']:.5f}-{tl['max']:.5f} s, {summary['n_launched']}/{summary['n_points']} "
-                         f"launched; wrote {out_dir}/sweep.csv, sweep.png, summary.json\n")
-    return 0
-
-
-if __name__ == "__main__":
-    run_cli(main)
