@@ -1,9 +1,154 @@
-"""``python -m learned.export``: the command-line entry point; the library is :mod:`learned.deploy.export`."""
+"""``python -m learned.export``: export launch profiles for the Arduino player.
 
-from sysid._cli import run_cli
-from learned.deploy.export import main
+Usage::
 
-__all__ = ["main"]
+    python -m learned.export (--checkpoint CKPT | --shoot-grid) [--config configs/catapult.yaml] [--model rotor]
+        [--grid W_LO W_HI NW T_LO T_HI NT] [--refine] [--pwm-hz 62500] [--supply-v V]
+        [--tol-omega 1.5] [--tol-t 0.003] [--out DIR] [--force] [--no-progress]
+
+For a grid of targets ``(omega* [rad/s], t_launch* [s])`` (default ``--grid 80 98 15 0.06 0.19 15``,
+inside the rotordynamics model's full-stroke reachable set, 79.8-99.0 rad/s from 0.06 s on) the
+force knots [N] come from
+
+* the shooting solver alone (``--shoot-grid``: :func:`learned.deploy.sources.shooting_source`,
+  source ``"shooting"``), or
+* the inverse model (``--checkpoint``: :func:`learned.inversion.network.load_inverse` and
+  :func:`learned.deploy.sources.inverse_source`, source ``"inverse"``), optionally refined by the
+  shooting solver warm-started from its knots (``--refine``, source ``"inverse+shooting"``).
+
+The table is built and checked by :func:`learned.deploy.export.export_table` (which targets are
+kept, the safety checks and ``model_hash`` are described there; the calibration in
+:mod:`learned.deploy.calibration`) and written to ``DIR`` (default ``out/export``):
+``profiles.h``, ``profiles.csv``, ``profiles.json`` and ``report.txt``, atomically and
+byte-identical when the command is run twice. An existing ``DIR`` needs ``--force``.
+``--tol-omega`` [rad/s] and ``--tol-t`` [s] are the largest misses of a kept, quantised profile.
+
+Bad input exits with status 2 and one line on stderr (``error: ...``) and writes no files.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from sysid._cli import ArgumentParser, parse_float, parse_target_grid, run_cli
+from sysid._errors import InputError
+
+from learned.deploy.export import DEFAULT_GRID, DEFAULT_TOLERANCES, MAX_TARGETS, OUTPUT_FILES, export_table
+from learned.deploy.sources import inverse_source, shooting_source
+
+__all__ = ["main", "build_parser"]
+
+PROG = "python -m learned.export"
+
+
+def build_parser() -> ArgumentParser:
+    """The argument parser of ``python -m learned.export``."""
+    ap = ArgumentParser(prog=PROG, description="Export launch profiles (signed PWM duty counts) for the Arduino "
+                                               "player: C header, CSV, JSON and a budget report.")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", default=None, metavar="CKPT", help="inverse-model checkpoint (learned.inverse_net)")
+    src.add_argument("--shoot-grid", action="store_true", help="solve every target with the shooting solver")
+    ap.add_argument("--config", default=None, metavar="PATH",
+                    help="parameter file (default: configs/catapult.yaml; with --checkpoint: the checkpoint's)")
+    ap.add_argument("--model", default=None, metavar="{simple,rotor}",
+                    help="hybrid model of --shoot-grid (default rotor; with --checkpoint: the checkpoint's)")
+    ap.add_argument("--grid", nargs=6, default=None, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
+                    help="targets: NW rates in [W_LO, W_HI] rad/s times NT launch times in [T_LO, T_HI] s "
+                         "(default 80 98 15 0.06 0.19 15)")
+    ap.add_argument("--refine", action="store_true", help="--checkpoint: refine with the shooting solver")
+    ap.add_argument("--pwm-hz", default=None, metavar="HZ", help="PWM frequency [Hz] (default: driver.pwm_hz)")
+    ap.add_argument("--supply-v", default=None, metavar="V", help="driver supply [V] (default: driver.supply_voltage)")
+    ap.add_argument("--tol-omega", default=None, metavar="RAD_S",
+                    help=f"keep a quantised profile within this of the target rate (default {DEFAULT_TOLERANCES[0]})")
+    ap.add_argument("--tol-t", default=None, metavar="S",
+                    help=f"... and within this of the target time [s] (default {DEFAULT_TOLERANCES[1]})")
+    ap.add_argument("--out", default="out/export", metavar="DIR", help="output folder (default out/export)")
+    ap.add_argument("--force", action="store_true", help="replace the files of an existing --out folder")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return ap
+
+
+def _parse_grid(items: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    return parse_target_grid(items, MAX_TARGETS)
+
+
+def _load_inverse(path: Path):
+    try:
+        from learned.inversion.network import load_inverse
+    except ImportError as exc:
+        raise InputError(f"--checkpoint: the inverse model (learned.inverse_net) is not available ({exc})") from None
+    return load_inverse(path)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``python -m learned.export`` (see the module docstring)."""
+    from sysid import load_params, make_model
+    from sysid.control.shooting import torch_threads
+    from sysid.model.params import default_config_path
+    from sysid.model.profiles import DEFAULT_KNOT_DT
+
+    args = build_parser().parse_args(argv)
+    W, T = _parse_grid(args.grid if args.grid is not None else [str(v) for v in DEFAULT_GRID])
+    pwm_hz = None if args.pwm_hz is None else parse_float(args.pwm_hz, "--pwm-hz")
+    supply_v = None if args.supply_v is None else parse_float(args.supply_v, "--supply-v")
+    if pwm_hz is not None and pwm_hz <= 0:
+        raise InputError(f"--pwm-hz must be > 0, got {args.pwm_hz}")
+    if supply_v is not None and supply_v <= 0:
+        raise InputError(f"--supply-v must be > 0, got {args.supply_v}")
+    tol_w = DEFAULT_TOLERANCES[0] if args.tol_omega is None else parse_float(args.tol_omega, "--tol-omega")
+    tol_t = DEFAULT_TOLERANCES[1] if args.tol_t is None else parse_float(args.tol_t, "--tol-t")
+    if tol_w <= 0 or tol_t <= 0:
+        raise InputError("--tol-omega and --tol-t must be > 0")
+    if args.refine and args.checkpoint is None:
+        raise InputError("--refine applies to --checkpoint only")
+    if not args.out.strip():
+        raise InputError("--out: empty path")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out: {args.out!r} exists and is not a folder")
+    if out.exists() and not args.force:
+        raise InputError(f"--out: {args.out!r} exists (use --force to replace its files)")
+    progress = not args.no_progress
+    ckpt = None
+    if args.checkpoint is not None:
+        ckpt = Path(args.checkpoint)
+        if not ckpt.is_file():
+            raise InputError(f"--checkpoint: no such file {args.checkpoint!r}")
+    t0 = time.perf_counter()
+    with torch_threads(1):
+        if ckpt is None:
+            model = make_model(args.model or "rotor")
+            params = load_params(Path(args.config) if args.config is not None else default_config_path())
+            kind, knot_dt, n_knots = "shooting", DEFAULT_KNOT_DT, 41
+            fn = shooting_source(model, params, knot_dt=knot_dt, n_knots=n_knots, progress=progress)
+        else:
+            policy = _load_inverse(ckpt)
+            model = policy.model
+            if args.model is not None and args.model != model.name:
+                raise InputError(f"--model {args.model}: the checkpoint's model is {model.name!r}")
+            params = policy.params if args.config is None else load_params(Path(args.config))
+            knot_dt, n_knots = float(policy.knot_dt), int(policy.n_knots)
+            kind = "inverse+shooting" if args.refine else "inverse"
+            fn = inverse_source(policy, refine=args.refine, model=model, params=params, progress=progress)
+        res = export_table(kind, fn, model, params, W, T, pwm_hz=pwm_hz, supply_v=supply_v,
+                           tolerances=(tol_w, tol_t), progress=progress, knot_dt=knot_dt, n_knots=n_knots,
+                           checkpoint=ckpt)
+        res.write(out, force=args.force, what="--out")
+    doc = res.doc
+    wall = time.perf_counter() - t0
+    b = doc["budget"]
+    sys.stdout.write(f"{len(doc['profiles'])}/{doc['n_targets']} targets exported ({len(doc['left_out'])} left out), "
+                     f"source {kind}, {doc['bits']}-bit counts (count_max {doc['count_max']}, "
+                     f"{doc['newtons_per_count']:.6g} N/count), table {b['table_bytes']} B, flash "
+                     f"{b['flash_total_bytes']}/{b['flash_bytes']} B; model_hash {doc['model_hash']}; "
+                     f"{wall:.1f} s; wrote {', '.join(OUTPUT_FILES)} in {out}\n")
+    return 0
+
 
 if __name__ == "__main__":
     run_cli(main)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -12,10 +13,14 @@ import numpy as np
 import pytest
 import torch
 
+from learned.deploy import calibration as lc
 from learned.deploy import export as ex
+from learned.deploy import sources as ls
 from learned.deploy import table_format as tf
+from learned.export import main as export_main
 from sysid import InputError, RotorModel, SimpleModel
 from sysid._cli import run_cli
+from sysid.control.targets import grid_targets
 from sysid.model.profiles import Knots
 from sysid.solver.simulator import simulate
 
@@ -26,8 +31,8 @@ GRID_T = np.array([0.08, 0.15])
 @pytest.fixture(scope="module")
 def solved(params):
     """Shooting solution of the 2 x 2 grid: (targets (4, 2), knots (4, 41), converged (4,))."""
-    fn = ex.shooting_source(RotorModel(), params, knot_dt=0.005, n_knots=41, progress=False)
-    targets = ex.grid_targets(GRID_W, GRID_T)
+    fn = ls.shooting_source(RotorModel(), params, knot_dt=0.005, n_knots=41, progress=False)
+    targets = grid_targets(GRID_W, GRID_T)
     knots, conv, _ = fn(targets)
     assert conv.all()
     return targets, knots, conv
@@ -40,13 +45,21 @@ def _fixed_source(knots, reach=None, reasons=None):
     return fn
 
 
+def _export(*args, out_dir=None, **kw) -> dict:
+    """``export_table(...)``, written to ``out_dir`` when given; the ``profiles.json`` content."""
+    res = ex.export_table(*args, **kw)
+    if out_dir is not None:
+        res.write(out_dir)
+    return res.doc
+
+
 def _files(d: Path) -> dict[str, bytes]:
     return {n: (d / n).read_bytes() for n in ex.OUTPUT_FILES}
 
 
 # ----------------------------------------------------------------------------- calibration
 def test_calibration_default_driver(params):
-    cal = ex.calibrate(params)
+    cal = lc.calibrate(params)
     assert cal.pwm_top == 255 == tf.pwm_top_for(62500)
     assert cal.newtons_per_count == pytest.approx(2.5 * 7.4 / (4.5 * 255), rel=1e-15)
     assert cal.count_max == 186 == math.floor(3.0 / cal.newtons_per_count)
@@ -56,32 +69,32 @@ def test_calibration_default_driver(params):
 
 
 def test_calibration_overrides(params):
-    cal = ex.calibrate(params, pwm_hz=50_000, supply_v=12.0)
+    cal = lc.calibrate(params, pwm_hz=50_000, supply_v=12.0)
     assert cal.pwm_top == 319
     assert cal.newtons_per_count == pytest.approx(2.5 * 12.0 / (4.5 * 319))
     assert cal.count_max == math.floor(3.0 / cal.newtons_per_count) <= cal.pwm_top
     # a low supply: full scale below f_max, so count_max is TOP
-    low = ex.calibrate(params, supply_v=3.0)
+    low = lc.calibrate(params, supply_v=3.0)
     assert low.count_max == low.pwm_top == 255
     with pytest.raises(InputError, match="not an integer"):
-        ex.calibrate(params, pwm_hz=61_000)
+        lc.calibrate(params, pwm_hz=61_000)
 
 
 def test_calibration_refuses_back_emf_above_damping(params):
     bad = params.with_overrides({"actuator.damping": 1.0})
     with pytest.raises(InputError, match="back-EMF"):
-        ex.calibrate(bad)
+        lc.calibrate(bad)
 
 
 def test_quantise_clips_to_count_max_and_command_range(params):
-    cal = ex.calibrate(params)
+    cal = lc.calibrate(params)
     k = np.array([[5.0, -5.0, 3.0, -3.0, 0.0, 0.5 * cal.newtons_per_count * 1.0001, 1e9]])
-    c = ex.quantise(k, cal, -3.0, 3.0)
+    c = lc.quantise(k, cal, -3.0, 3.0)
     assert c.dtype == np.int64
     assert c.tolist() == [[186, -186, 186, -186, 0, 1, 186]]
-    assert ex.quantise(k, cal, 0.0, 3.0).min() == 0          # simple model: no negative force
+    assert lc.quantise(k, cal, 0.0, 3.0).min() == 0          # simple model: no negative force
     with pytest.raises(InputError, match="non-finite"):
-        ex.quantise(np.array([[np.nan, 0.0]]), cal)
+        lc.quantise(np.array([[np.nan, 0.0]]), cal)
 
 
 # ----------------------------------------------------------------------------- the export
@@ -89,7 +102,7 @@ def test_quantise_clips_to_count_max_and_command_range(params):
 def exported(solved, params, tmp_path_factory):
     targets, knots, _ = solved
     out = tmp_path_factory.mktemp("exp") / "a"
-    doc = ex.export_table("shooting", _fixed_source(knots), RotorModel(), params, GRID_W, GRID_T, out_dir=out,
+    doc = _export("shooting", _fixed_source(knots), RotorModel(), params, GRID_W, GRID_T, out_dir=out,
                           progress=False)
     return doc, out
 
@@ -156,13 +169,13 @@ def test_byte_identical_reexport_cli(tmp_path, capsys):
     argv = ["--shoot-grid", "--grid", "85", "95", "2", "0.08", "0.15", "2", "--no-progress"]
     for name in ("a", "b"):
         with pytest.raises(SystemExit) as e:
-            run_cli(ex.main, argv + ["--out", str(tmp_path / name)])
+            run_cli(export_main, argv + ["--out", str(tmp_path / name)])
         assert e.value.code == 0
     a, b = _files(tmp_path / "a"), _files(tmp_path / "b")
     assert a == b
     # --force replaces the files with the same bytes
     with pytest.raises(SystemExit) as e:
-        run_cli(ex.main, argv + ["--out", str(tmp_path / "a"), "--force"])
+        run_cli(export_main, argv + ["--out", str(tmp_path / "a"), "--force"])
     assert e.value.code == 0
     assert _files(tmp_path / "a") == b
 
@@ -170,14 +183,14 @@ def test_byte_identical_reexport_cli(tmp_path, capsys):
 def test_model_hash_depends_on_inputs(solved, params, tmp_path):
     _, knots, _ = solved
     src = _fixed_source(knots)
-    h0 = ex.export_table("shooting", src, RotorModel(), params, GRID_W, GRID_T, out_dir=None, progress=False)
-    h1 = ex.export_table("shooting", src, RotorModel(), params, GRID_W, GRID_T, out_dir=None, progress=False,
+    h0 = _export("shooting", src, RotorModel(), params, GRID_W, GRID_T, out_dir=None, progress=False)
+    h1 = _export("shooting", src, RotorModel(), params, GRID_W, GRID_T, out_dir=None, progress=False,
                          supply_v=7.5)
     ck = tmp_path / "c.ckpt"
     ck.write_bytes(b"weights-1")
-    h2 = ex.export_table("inverse", src, RotorModel(), params, GRID_W, GRID_T, out_dir=None, checkpoint=ck)
+    h2 = _export("inverse", src, RotorModel(), params, GRID_W, GRID_T, out_dir=None, checkpoint=ck)
     ck.write_bytes(b"weights-2")
-    h3 = ex.export_table("inverse", src, RotorModel(), params, GRID_W, GRID_T, out_dir=None, checkpoint=ck)
+    h3 = _export("inverse", src, RotorModel(), params, GRID_W, GRID_T, out_dir=None, checkpoint=ck)
     hashes = [d["model_hash"] for d in (h0, h1, h2, h3)]
     assert len(set(hashes)) == 4 and all(len(h) == 16 for h in hashes)
 
@@ -190,7 +203,7 @@ def test_source_beyond_limits_is_clipped(solved, params, tmp_path):
     k[k <= -2.99] = -5.0
     assert (np.abs(k) == 5.0).any()
     k = np.vstack([k[:3], np.tile([5.0, -5.0], 21)[:41]])      # last target: a wild +-5 N profile
-    doc = ex.export_table("shooting", _fixed_source(k), RotorModel(), params, GRID_W, GRID_T, out_dir=tmp_path / "o",
+    doc = _export("shooting", _fixed_source(k), RotorModel(), params, GRID_W, GRID_T, out_dir=tmp_path / "o",
                           progress=False)
     f_max, cmax = params.actuator.f_max, doc["count_max"]
     for pr in doc["profiles"]:
@@ -211,12 +224,12 @@ def test_out_of_range_table_is_refused_and_nothing_written(solved, params, tmp_p
         match = "count"
     else:                 # a broken calibration: count_max * newtons_per_count > f_max
         real_cal, real_q = ex.calibrate, ex.quantise
-        monkeypatch.setattr(ex, "calibrate", lambda *a, **k: ex.dataclasses.replace(real_cal(*a, **k), count_max=255))
+        monkeypatch.setattr(ex, "calibrate", lambda *a, **k: dataclasses.replace(real_cal(*a, **k), count_max=255))
         monkeypatch.setattr(ex, "quantise", lambda knots, cal, lo=None, hi=None: real_q(knots, cal))
         match = "f_max"
     out = tmp_path / "o"
     with pytest.raises(InputError, match=match):
-        ex.export_table("shooting", _fixed_source(knots * 2), RotorModel(), params, GRID_W, GRID_T, out_dir=out,
+        _export("shooting", _fixed_source(knots * 2), RotorModel(), params, GRID_W, GRID_T, out_dir=out,
                         progress=False, tolerances=(1e3, 1.0))
     assert not out.exists()
 
@@ -233,7 +246,7 @@ def test_corrupted_header_is_refused(exported):
 def test_simple_model_counts_non_negative(params, tmp_path):
     # the simple model clips commands to >= 0: counts never negative
     k = np.tile(np.r_[np.full(10, 5.0), np.full(31, -5.0)], (1, 1))
-    doc = ex.export_table("shooting", _fixed_source(k), SimpleModel(), params, [100.0], [0.05], out_dir=None,
+    doc = _export("shooting", _fixed_source(k), SimpleModel(), params, [100.0], [0.05], out_dir=None,
                           tolerances=(1e3, 1.0))
     assert min(doc["profiles"][0]["knots_counts"]) == 0
 
@@ -241,12 +254,12 @@ def test_simple_model_counts_non_negative(params, tmp_path):
 def test_256_profile_table_fits_the_uno(params, tmp_path):
     # 16 x 16 targets; step profiles +f_max then -f_max, released at different knots; wide tolerances keep all
     W, T = np.linspace(80, 98, 16), np.linspace(0.06, 0.19, 16)
-    tg = ex.grid_targets(W, T)
+    tg = grid_targets(W, T)
     rel = np.clip(np.round((tg[:, 1] - 0.045) / 0.005).astype(int), 1, 38)
     k = np.full((256, 41), 3.0)
     for i, j in enumerate(rel):
         k[i, j:] = -3.0
-    doc = ex.export_table("shooting", _fixed_source(k), RotorModel(), params, W, T, out_dir=tmp_path / "o",
+    doc = _export("shooting", _fixed_source(k), RotorModel(), params, W, T, out_dir=tmp_path / "o",
                           tolerances=(1e3, 1.0))
     assert len(doc["profiles"]) == 256 and doc["bits"] == 16
     b = doc["budget"]
@@ -258,8 +271,8 @@ def test_256_profile_table_fits_the_uno(params, tmp_path):
 
 def test_unreachable_targets_left_out(params, tmp_path):
     # 120 rad/s is out of reach (max ~99 rad/s): the shooting solver does not converge
-    fn = ex.shooting_source(RotorModel(), params, knot_dt=0.005, n_knots=41, progress=False, restarts=0)
-    doc = ex.export_table("shooting", fn, RotorModel(), params, [90.0, 120.0], [0.1], out_dir=tmp_path / "o")
+    fn = ls.shooting_source(RotorModel(), params, knot_dt=0.005, n_knots=41, progress=False, restarts=0)
+    doc = _export("shooting", fn, RotorModel(), params, [90.0, 120.0], [0.1], out_dir=tmp_path / "o")
     assert [pr["target_omega_rad_s"] for pr in doc["profiles"]] == [90.0]
     assert len(doc["left_out"]) == 1
     lo = doc["left_out"][0]
@@ -272,11 +285,11 @@ def test_quantised_miss_is_left_out(solved, params):
     _, knots, _ = solved
     # tight tolerances: quantisation shifts the launch by more than 1e-9 s, so everything is left out
     with pytest.raises(InputError, match="none of the 4 targets"):
-        ex.export_table("shooting", _fixed_source(knots), RotorModel(), params, GRID_W, GRID_T, out_dir=None,
+        _export("shooting", _fixed_source(knots), RotorModel(), params, GRID_W, GRID_T, out_dir=None,
                         tolerances=(1e-9, 1e-12))
     k = knots.copy()
     k[1] = 3.0      # never releases: does not launch
-    doc = ex.export_table("shooting", _fixed_source(k), RotorModel(), params, GRID_W, GRID_T, out_dir=None)
+    doc = _export("shooting", _fixed_source(k), RotorModel(), params, GRID_W, GRID_T, out_dir=None)
     assert len(doc["profiles"]) == 3 and "quantised profile" in doc["left_out"][0]["reason"]
 
 
@@ -307,7 +320,7 @@ def test_checkpoint_path_with_fake_policy(solved, params, tmp_path, monkeypatch,
     argv = ["--checkpoint", str(ck), "--grid", "85", "95", "2", "0.08", "0.15", "2", "--out", str(tmp_path / "o"),
             "--no-progress"] + (["--refine"] if refine else [])
     with pytest.raises(SystemExit) as e:
-        run_cli(ex.main, argv)
+        run_cli(export_main, argv)
     assert e.value.code == 0, capsys.readouterr().err
     doc = json.loads((tmp_path / "o" / "profiles.json").read_text())
     assert doc["source"] == ("inverse+shooting" if refine else "inverse")
@@ -333,7 +346,7 @@ def test_checkpoint_path_with_fake_policy(solved, params, tmp_path, monkeypatch,
 def test_cli_bad_input(tmp_path, capsys, extra, match):
     out = tmp_path / "o"
     with pytest.raises(SystemExit) as e:
-        run_cli(ex.main, extra + ["--out", str(out), "--no-progress"])
+        run_cli(export_main, extra + ["--out", str(out), "--no-progress"])
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and match in err
@@ -345,7 +358,7 @@ def test_cli_existing_out_needs_force(tmp_path, capsys):
     out.mkdir()
     (out / "keep.txt").write_text("x")
     with pytest.raises(SystemExit) as e:
-        run_cli(ex.main, ["--shoot-grid", "--grid", "85", "95", "2", "0.08", "0.15", "2", "--out", str(out)])
+        run_cli(export_main, ["--shoot-grid", "--grid", "85", "95", "2", "0.08", "0.15", "2", "--out", str(out)])
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "--force" in err
