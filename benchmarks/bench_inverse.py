@@ -45,9 +45,9 @@ import time
 import numpy as np
 
 from learned.inversion.compare import compare
-from learned.inversion.data import grid_targets
 from learned.inversion.network import InversePolicy, load_inverse
 from sysid.control.shooting import ShootingProblem, torch_threads
+from sysid.control.targets import TargetGrid
 
 
 def _median_time(fn, repeats: int = 5) -> float:
@@ -112,7 +112,7 @@ def main() -> None:
     args = ap.parse_args()
     w_lo, w_hi, nw, t_lo, t_hi, nt = args.grid
     pol = load_inverse(args.checkpoint)
-    tg = grid_targets((w_lo, w_hi, t_lo, t_hi), int(nw), int(nt))
+    tg = TargetGrid.from_box((w_lo, w_hi, t_lo, t_hi), int(nw), int(nt)).targets(fastest="omega")
     rep = compare(pol, tg, progress=False, per_target=args.per_target)
     tm, sh, ws = rep["timing"], rep["shooting"], rep["warm_start"]
     base = sh["time_per_target_s"]

@@ -46,8 +46,8 @@ from sysid import InputError
 from sysid._cli import ArgumentParser, AtomicOutputs, json_ready, parse_target_grid, run_cli
 from sysid.control import shooting as _shooting
 from sysid.control.shooting import ShootingProblem, build_library, torch_threads
+from sysid.control.targets import grid_targets
 
-from learned.inversion.data import grid_targets
 from learned.inversion.network import InversePolicy, load_inverse
 
 __all__ = ["main", "build_parser", "compare", "CRITERIA"]
@@ -246,7 +246,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if out.exists() and not args.force:
         raise InputError(f"--out: {out} exists (use --force to write into it)")
     policy = load_inverse(args.checkpoint)
-    targets = grid_targets((w_lo, w_hi, t_lo, t_hi), nw, nt)
+    targets = grid_targets(W, T, fastest="omega")
     if args.per_target < 0:
         raise InputError(f"--per-target must be >= 0, got {args.per_target}")
     report = compare(policy, targets, progress=not args.no_progress, per_target=args.per_target)

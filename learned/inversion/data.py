@@ -39,17 +39,11 @@ from sysid.model.hybrid import AbstractHybridModel
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import DEFAULT_KNOT_DT
 from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem, torch_threads
+from sysid.control.targets import TargetGrid
 
 from learned.inversion.network import DEFAULT_BOX
 
-__all__ = ["ShootingTable", "shooting_table", "InverseDataModule", "grid_targets"]
-
-
-def grid_targets(box: Sequence[float], n_omega: int, n_t: int) -> np.ndarray:
-    """``(n_t * n_omega, 2)`` targets on the regular grid over ``box`` (row-major in ``t``: omega varies fastest)."""
-    w_lo, w_hi, t_lo, t_hi = (float(v) for v in box)
-    W, T = np.meshgrid(np.linspace(w_lo, w_hi, int(n_omega)), np.linspace(t_lo, t_hi, int(n_t)), indexing="xy")
-    return np.stack([W.ravel(), T.ravel()], axis=1)
+__all__ = ["ShootingTable", "shooting_table", "InverseDataModule"]
 
 
 @dataclass
@@ -106,7 +100,7 @@ def shooting_table(model: AbstractHybridModel, params: CatapultParams, box: Sequ
                    horizon: float = DEFAULT_HORIZON, progress: bool = True) -> ShootingTable:
     """Solve the ``grid = (n_omega, n_t)`` targets over ``box`` in one batched shooting problem."""
     n_w, n_t = (int(v) for v in grid)
-    tg = grid_targets(box, n_w, n_t)
+    tg = TargetGrid.from_box(box, n_w, n_t).targets(fastest="omega")   # rows reshape to (n_t, n_w, 2)
     with torch_threads(1):
         res = ShootingProblem(model, params, tg, knot_dt=knot_dt, horizon=horizon).solve(progress=progress)
     return ShootingTable(tg, res.knots, np.stack([res.omega, res.t_launch], axis=1), res.admissible & res.launched,
