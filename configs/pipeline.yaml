@@ -1,5 +1,5 @@
 # python -m learned.pipeline --dataset DIR --out RUN_DIR [--settings configs/pipeline.yaml] [--preset tiny]
-# Settings of every stage (learned/pipeline.py: DEFAULT_SETTINGS lists them; unknown keys are errors).
+# Settings of every stage (learned/orchestration/settings.py: DEFAULT_SETTINGS lists them; unknown keys are errors).
 # The defaults aim at < 20 min for datasets/virtual-rig-v1 on the 2-core CPU.
 seed: 0
 fit:

@@ -1,9 +1,89 @@
-"""``python -m learned.pipeline``: the command-line entry point; the library is :mod:`learned.orchestration.pipeline`."""
+"""``python -m learned.pipeline``: dataset to firmware in one resumable run.
 
-from sysid._cli import run_cli
-from learned.orchestration.pipeline import main
+Usage::
 
-__all__ = ["main"]
+    python -m learned.pipeline --dataset DIR [--config configs/catapult.yaml] --out RUN_DIR
+        [--resume] [--force] [--settings configs/pipeline.yaml] [--preset tiny] [--no-progress]
+
+Runs the stages of :mod:`learned.orchestration.stages` (data, fit, residual, reachable, inverse,
+inverse_physics, export, export_physics, firmware, closed_loop), each in its own folder of
+``RUN_DIR``, with the content-hash resume of :mod:`learned.orchestration.engine`, then writes
+``RUN_DIR/report.json`` and ``RUN_DIR/report.html`` (:mod:`learned.orchestration.report`).
+Settings: :mod:`learned.orchestration.settings` (``--settings`` file, ``--preset`` in it).
+
+``--resume`` skips a stage whose inputs, settings and outputs are unchanged; without it a
+non-empty ``RUN_DIR`` is refused unless ``--force`` (then every stage reruns).
+
+Bad input (missing dataset, unreadable settings, unknown setting): exit status 2 and one line
+``error: ...`` naming the file or field (:func:`sysid._cli.run_cli`).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+from sysid._cli import ArgumentParser, run_cli
+from sysid._errors import InputError
+
+from learned.orchestration.engine import Pipeline
+from learned.orchestration.report import write_report
+from learned.orchestration.settings import DEFAULT_SETTINGS_FILE, load_settings
+from learned.orchestration.stages import build_stages
+
+__all__ = ["main", "build_parser"]
+
+PROG = "python -m learned.pipeline"
+
+
+def build_parser() -> ArgumentParser:
+    """The argument parser of ``python -m learned.pipeline``."""
+    ap = ArgumentParser(prog=PROG, description="dataset -> fit -> residual -> inverse -> export -> firmware, "
+                                               "resumable (learned/pipeline.py)")
+    ap.add_argument("--dataset", required=True, metavar="DIR", help="dataset folder (manifest.csv)")
+    ap.add_argument("--config", default=None, metavar="PATH", help="start parameters (default configs/catapult.yaml)")
+    ap.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder")
+    ap.add_argument("--resume", action="store_true", help="skip stages whose inputs and outputs are unchanged")
+    ap.add_argument("--force", action="store_true", help="run into an existing run folder (rerunning every stage)")
+    ap.add_argument("--settings", default=str(DEFAULT_SETTINGS_FILE), metavar="PATH",
+                    help="pipeline settings (default configs/pipeline.yaml)")
+    ap.add_argument("--preset", default=None, metavar="NAME", help="a preset of the settings file (e.g. tiny)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return ap
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``python -m learned.pipeline`` (module notes)."""
+    from sysid.data.dataset import MANIFEST
+    from sysid.model.params import default_config_path, load_params
+
+    args = build_parser().parse_args(argv)
+    settings = load_settings(args.settings, args.preset)
+    dataset = Path(args.dataset).resolve()
+    if not dataset.is_dir():
+        raise InputError(f"--dataset: {args.dataset} is not a folder")
+    if not (dataset / MANIFEST).is_file():
+        raise InputError(f"--dataset: {args.dataset} has no {MANIFEST}")
+    config = Path(args.config).resolve() if args.config is not None else default_config_path()
+    load_params(config)                                   # ConfigError names the key
+    run_dir = Path(args.out).resolve()
+    if run_dir == dataset or dataset in run_dir.parents:
+        raise InputError(f"--out: {args.out} is inside the dataset folder; the pipeline never writes into it")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise InputError(f"--out: {args.out} exists and is not a folder")
+    if run_dir.is_dir() and any(run_dir.iterdir()) and not (args.resume or args.force):
+        raise InputError(f"--out: {args.out} exists; pass --resume to continue it or --force to redo it")
+    stages = build_stages(dataset, config, settings)
+    t0 = time.perf_counter()
+    results = Pipeline(stages, run_dir, resume=args.resume, progress=not args.no_progress).run()
+    total = time.perf_counter() - t0
+    write_report(run_dir, results, settings=settings, dataset=dataset, config=config, total_wall_s=total)
+    lines = ", ".join(f"{r.name} {r.status} {r.wall_time_s:.1f}s" for r in results)
+    sys.stdout.write(f"wrote {run_dir}: {lines}; total {total:.1f} s\n")
+    return 0
+
 
 if __name__ == "__main__":
     run_cli(main)

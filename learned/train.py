@@ -1,4 +1,4 @@
-"""``python -m learned.train``: train the residual network with LightningCLI (issue 6, part 2).
+"""``python -m learned.train``: train the residual network with LightningCLI.
 
 Usage (LightningCLI's own syntax)::
 
@@ -11,26 +11,22 @@ Without ``--config`` the defaults are those of ``configs/residual.yaml`` (the bu
 ``--model.friction_law`` (replaces the file's ``friction.law``, e.g. ``stribeck``) to ``--data.friction_law``.
 ``--ckpt_path`` resumes from a checkpoint. Accelerator, devices and strategy are Lightning's
 (``--trainer.accelerator gpu --trainer.devices 2``); there is no distribution code here.
-The saved ``config.yaml`` (in the log folder) reproduces a run.
+The saved ``config.yaml`` (in the log folder) reproduces a run. The library function is
+:func:`learned.residual.training.train_residual`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from learned._lightning import run_training_cli
-from learned.residual.data import TrialDataModule
-from learned.residual.system import ResidualSystem
+from learned.residual.training import DEFAULT_CONFIG, residual_cli
 
 __all__ = ["DEFAULT_CONFIG", "cli_main"]
-
-DEFAULT_CONFIG = "configs/residual.yaml"
 
 
 def cli_main(args: Sequence[str] | None = None):
     """Build the CLI (``run=False``), then fit (and resume from ``--ckpt_path`` if given); returns the CLI."""
-    return run_training_cli(ResidualSystem, TrialDataModule, DEFAULT_CONFIG, args,
-                            links=[("model.physics", "data.physics"), ("model.friction_law", "data.friction_law")])
+    return residual_cli(args)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""``python -m learned.train_inverse``: train the inverse model with LightningCLI (issue 7, part 2).
+"""``python -m learned.train_inverse``: train the inverse model with LightningCLI.
 
 Usage (LightningCLI's own syntax)::
 
@@ -11,25 +11,22 @@ dir), warm start, then amortised epochs through the simulator; CSV logs, checkpo
 ``val/loss`` (``last.ckpt`` too), early stopping. ``--model.physics`` takes a ``sysid.fit``
 ``params.yaml``; ``--model.hybrid`` a ``learned.train`` checkpoint (the inverse is then trained
 for the hybrid model). ``--model.box`` is linked to ``--data.box``. ``--ckpt_path`` resumes.
-Accelerator, devices and strategy are Lightning's (``--trainer.accelerator gpu``).
+Accelerator, devices and strategy are Lightning's (``--trainer.accelerator gpu``). The library function
+is :func:`learned.inversion.training.train_inverse`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from learned._lightning import run_training_cli
-from learned.inversion.data import InverseDataModule
-from learned.inversion.system import InverseSystem
+from learned.inversion.training import DEFAULT_CONFIG, inverse_cli
 
 __all__ = ["DEFAULT_CONFIG", "cli_main"]
-
-DEFAULT_CONFIG = "configs/inverse.yaml"
 
 
 def cli_main(args: Sequence[str] | None = None):
     """Build the CLI (``run=False``), then fit (resuming from ``--ckpt_path`` if given); returns the CLI."""
-    return run_training_cli(InverseSystem, InverseDataModule, DEFAULT_CONFIG, args, links=[("model.box", "data.box")])
+    return inverse_cli(args)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from learned.orchestration import pipeline as lp
+from learned.orchestration import engine
+from learned.orchestration import stages as pipeline_stages
+from learned.orchestration.settings import REPO_ROOT, load_settings
 from learned.deploy.closed_loop import load_truth, replay, run_closed_loop, summarize
 from sysid.model.params import default_config_path, load_params
 from sysid.model.profiles import Knots
@@ -119,35 +121,35 @@ _OPENS: list = []
 
 def _hook(event, args):
     if event == "open" and args and str(args[0]).endswith("truth.json"):
-        _OPENS.append(lp.ACTIVE_STAGE)
+        _OPENS.append(engine.ACTIVE_STAGE)
 
 
 def test_truth_is_read_only_by_closed_loop(tmp_path, rig_dataset, params):
-    settings = lp.load_settings(lp.REPO_ROOT / "configs" / "pipeline.yaml", "tiny")
-    stages = lp.build_stages(rig_dataset, default_config_path(), settings)
+    settings = load_settings(REPO_ROOT / "configs" / "pipeline.yaml", "tiny")
+    stages = pipeline_stages.build_stages(rig_dataset, default_config_path(), settings)
     for st in stages:
         labels = [label for label, _ in st.input_files()]
         assert ("dataset/truth.json" in labels) == (st.name == "closed_loop"), st.name
     sys.addaudithook(_hook)
     _OPENS.clear()
-    lp.Pipeline([st for st in stages if st.name == "data"], tmp_path / "run", progress=False).run()
+    engine.Pipeline([st for st in stages if st.name == "data"], tmp_path / "run", progress=False).run()
     assert _OPENS == []
     # the closed-loop stage does read it (while it is the active stage)
     _OPENS.clear()
-    lp.ACTIVE_STAGE = "closed_loop"
+    engine.ACTIVE_STAGE = "closed_loop"
     try:
         load_truth(rig_dataset / "truth.json")
     finally:
-        lp.ACTIVE_STAGE = None
+        engine.ACTIVE_STAGE = None
     assert _OPENS == ["closed_loop"]
 
 
 def test_no_truth_skips_with_note(tmp_path):
     ds = tmp_path / "ds"
     ds.mkdir()
-    stage = lp._stage_closed_loop(ds)
+    stage = pipeline_stages._stage_closed_loop(ds)
     out = tmp_path / "o"
     out.mkdir()
-    ctx = lp.StageContext("closed_loop", out, tmp_path, {"variations": 0, "seed": 0, "split_rad_s": 80.0}, False, {})
+    ctx = engine.StageContext("closed_loop", out, tmp_path, {"variations": 0, "seed": 0, "split_rad_s": 80.0}, False, {})
     s = stage(ctx)
     assert s["skipped"] and "truth.json" in s["note"]

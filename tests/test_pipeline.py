@@ -11,7 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from learned.orchestration.pipeline import STAGE_FILE, Pipeline, Stage, load_settings, main
+from learned.orchestration.engine import STAGE_FILE, Pipeline, Stage
+from learned.orchestration.settings import load_settings
+from learned.pipeline import main
 from sysid._errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""``RUN_DIR/report.json`` and a self-contained ``RUN_DIR/report.html`` of a pipeline run (issue 9).
+"""``RUN_DIR/report.json`` and a self-contained ``RUN_DIR/report.html`` of a pipeline run.
 
 The HTML embeds its figures as base64 PNG: dataset summary, fitted parameters with 95 %
 intervals, model-error regimes, training curves (the CSV logs of ``residual/`` and ``inverse*/``),

@@ -1,0 +1,437 @@
+"""The stages of ``python -m learned.pipeline``: dataset to firmware, each a composition of library calls.
+
+Each stage writes into its own folder of the run (:mod:`learned.orchestration.engine` runs them,
+hashes them and resumes them); :func:`build_stages` lists them with their inputs and settings::
+
+    data/             the trials loaded and checked -> summary.json
+    fit/              physics fit -> params.yaml, report.json (estimates, intervals, regimes)
+    residual/         residual network on the fitted physics (learned.residual.training), its
+                      evaluation (evaluate/), result.json (best checkpoint)
+    reachable/        reachable set of the fitted model and the export grid inside it
+                      (sysid.control.target_map.reachable_grid) -> reachable.csv, summary.json, grid.json
+    inverse/          inverse model for the hybrid model (fitted physics + residual), result.json
+    inverse_physics/  the same for the physics-only model
+    export/           profile table of inverse/ on the export grid (learned.deploy.export)
+                      -> profiles.h/.csv/.json, report.txt
+    export_physics/   the same of inverse_physics/
+    firmware/         the project's firmware/ sketch + export/profiles.h, BUILD.txt, build.sh
+                      (built when avr-gcc is installed)
+    closed_loop/      both tables replayed on the dataset's virtual rig (learned.deploy.closed_loop;
+                      truth.json, the ONLY stage that reads it; skipped without one)
+
+A stage learns what an upstream stage produced from that stage's folder (``result.json``,
+``grid.json``, ``params.yaml``): the folder is what a resumed run keeps.
+
+The export grid is the reachable stage's grid with its bounds to 6 significant digits
+(:meth:`sysid.control.targets.TargetGrid.rounded`: the numbers ``grid.json``'s ``args`` hold), so
+that ``python -m learned.export --grid <args>`` rebuilds the same table. ``export.extra_args``
+may hold ``--refine``, ``--pwm-hz HZ``, ``--supply-v V``, ``--tol-omega RAD_S`` and ``--tol-t S``
+(:func:`export_options`), with their ``python -m learned.export`` meaning.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+from sysid._cli import json_ready, parse_float
+from sysid._errors import InputError
+
+from learned.orchestration.engine import Stage, StageContext
+from learned.orchestration.settings import REPO_ROOT
+
+__all__ = ["build_stages", "export_options", "REPO_ROOT"]
+
+
+def _dataset_files(root: Path) -> list[tuple[str, Path]]:
+    """The manifest and every trial table it lists (never ``truth.json``)."""
+    from sysid.data.dataset import MANIFEST, read_manifest
+
+    man = read_manifest(root)
+    items = [(f"dataset/{MANIFEST}", root / MANIFEST)]
+    for f in man["file"].tolist():
+        p = root / str(f)
+        if p.is_file():                    # a missing table is the loader's (reported) rejection
+            items.append((f"dataset/{f}", p))
+    return items
+
+
+def _quiet(enabled: bool):
+    """With ``enabled``, send what the called library code prints on stdout to stderr (stdout stays the
+    command's); otherwise change nothing."""
+    return contextlib.redirect_stdout(sys.stderr) if enabled else contextlib.nullcontext()
+
+
+def _num(v) -> Optional[float]:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if np.isfinite(f) else None
+
+
+# ============================================================================ data
+def _summarise_dataset(dataset: Path, progress: bool) -> dict:
+    """``data/summary.json``'s content: every trial loaded, preprocessed and counted."""
+    # TODO(integration): re-point at the shared trial preparation when it lands.
+    from sysid.data.dataset import DatasetWarning, load_dataset
+    from sysid.data.preprocess import PreprocessConfig, process_trial
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DatasetWarning)
+        ds = load_dataset(dataset, progress=progress)
+    if not ds.trials:
+        raise InputError(f"--dataset: {dataset}: no usable trial ({len(ds.rejected)} rejected: "
+                         f"{ds.rejected[0] if ds.rejected else 'empty manifest'})")
+    rows, omegas = [], []
+    items = ds.trials
+    if progress:
+        from tqdm import tqdm
+
+        items = tqdm(items, desc="data: preprocess", unit="trial", file=sys.stderr, leave=False)
+    for tr in items:
+        row = {"trial_id": tr.trial_id, "profile_id": tr.profile_id, "kind": tr.profile.kind if tr.profile else None,
+               "n_frames": tr.n_frames, "launched": False, "omega_launch_rad_s": None, "t_launch_s": None}
+        if tr.profile is not None:
+            try:
+                k = process_trial(tr, PreprocessConfig())
+                row["launched"] = bool(k.launched)
+                row["status"] = str(k.status)
+                if k.launched:
+                    row["omega_launch_rad_s"] = float(k.omega_launch_rad_s)
+                    omegas.append(float(k.omega_launch_rad_s))
+            except InputError as exc:
+                row["status"] = f"not preprocessed: {exc}"
+        rows.append(row)
+    profiles = sorted({r["profile_id"] for r in rows})
+    summary = {
+        "dataset": str(dataset), "synthetic": ds.synthetic,
+        "n_profiles": len(profiles), "n_trials": len(ds.trials), "n_rejected": len(ds.rejected),
+        "rejected": [str(r) for r in ds.rejected], "n_launched": sum(r["launched"] for r in rows),
+        "n_frames": int(sum(r["n_frames"] for r in rows)),
+        "omega_launch_min_rad_s": min(omegas) if omegas else None,
+        "omega_launch_max_rad_s": max(omegas) if omegas else None,
+        "profiles": [{"profile_id": p, "n_trials": sum(r["profile_id"] == p for r in rows),
+                      "n_launched": sum(r["launched"] for r in rows if r["profile_id"] == p),
+                      "omega_launch_mean_rad_s": (float(np.mean(v)) if (v := [r["omega_launch_rad_s"] for r in rows
+                                                  if r["profile_id"] == p and r["launched"]]) else None)}
+                     for p in profiles],
+        "trials": rows, "warnings": [str(w.message) for w in caught],
+    }
+    return summary
+
+
+def _stage_data(dataset: Path):
+    def run(ctx: StageContext) -> dict:
+        summary = _summarise_dataset(dataset, ctx.progress)
+        (ctx.out / "summary.json").write_text(json.dumps(json_ready(summary), indent=1, allow_nan=False) + "\n")
+        return {k: summary[k] for k in ("n_profiles", "n_trials", "n_rejected", "n_launched", "n_frames",
+                                        "omega_launch_min_rad_s", "omega_launch_max_rad_s")}
+    return run
+
+
+# ============================================================================ fit
+def _run_fit(dataset: Path, config: Path, out: Path, s: Mapping[str, Any], log) -> dict:
+    """Fit the physics into ``out`` (``params.yaml``, ``report.json``); returns the stage summary."""
+    # TODO(integration): re-point at the fit's library entry point when it lands.
+    from sysid.identify import trial_fit as sfit
+    argv = ["--dataset", str(dataset), "--config", str(config), "--out", str(out), "--force",
+            "--starts", str(s["starts"])]
+    if s["exclude_below"] is not None:
+        argv += ["--exclude-below", str(s["exclude_below"])]
+    if s["fit"]:
+        argv += ["--fit", str(s["fit"])]
+    if s["friction"]:
+        argv += ["--friction", str(s["friction"])]
+    argv += [str(a) for a in s["extra_args"]]
+    with _quiet(True):
+        status = sfit.main(argv)
+    rep = json.loads((out / "report.json").read_text())
+    if status not in (0, None):
+        log(f"warning: the fit did not converge ({rep.get('message')}); continuing with its parameters")
+    return {"converged": bool(rep.get("converged")), "cost": rep.get("cost"),
+            "estimates": rep.get("estimates"), "regime": (rep.get("regime") or {}).get("summary")}
+
+
+def _stage_fit(dataset: Path, config: Path):
+    def run(ctx: StageContext) -> dict:
+        return _run_fit(dataset, config, ctx.out, ctx.settings, ctx.log)
+    return run
+
+
+# ============================================================================ residual
+def _run_evaluate(checkpoint: Path, dataset: Path, out: Path) -> dict:
+    """Evaluate the residual checkpoint on the dataset into ``out``; returns its report."""
+    # TODO(integration): re-point at the evaluation's library entry point when it lands.
+    from learned.residual import evaluate as lev
+
+    status = lev.main(["--checkpoint", str(checkpoint), "--dataset", str(dataset), "--out", str(out), "--force"])
+    if status not in (0, None):
+        raise RuntimeError(f"learned.evaluate exited with status {status}")
+    return json.loads((out / "report.json").read_text())
+
+
+def _stage_residual(dataset: Path, seed: int):
+    def run(ctx: StageContext) -> dict:
+        from learned.residual.training import train_residual
+
+        fit = ctx.dep("fit")
+        with _quiet(True):
+            tr = train_residual(root_dir=ctx.out, dataset=dataset, physics=fit / "params.yaml",
+                                fit_report=fit / "report.json", max_epochs=ctx.settings["max_epochs"], seed=seed,
+                                progress=ctx.progress, extra_args=ctx.settings["extra_args"])
+            ev = _run_evaluate(tr.checkpoint, dataset, ctx.out / "evaluate")
+        res = {"checkpoint": tr.relative_checkpoint(), "best_score": tr.best_score, "epochs_run": tr.epochs_run}
+        (ctx.out / "result.json").write_text(json.dumps(json_ready(res), indent=1) + "\n")
+        return {**res, "regimes": ev.get("regimes")}
+    return run
+
+
+# ============================================================================ reachable set and export grid
+def _stage_reachable():
+    def run(ctx: StageContext) -> dict:
+        from sysid.control.target_map import reachable_grid
+        from sysid.model.params import load_params
+        from sysid.model.rotor import RotorModel
+
+        s, g = ctx.settings, ctx.settings["grid"]
+        params = load_params(ctx.dep("fit") / "params.yaml")
+        t0 = time.perf_counter()
+        rg = reachable_grid(RotorModel(), params, n_search=int(s["n_t"]), n_omega=int(g["n_omega"]), n_t=int(g["n_t"]),
+                            omega_margin=g["omega_margin_rad_s"], t_margin=g["t_margin_s"],
+                            max_iter=int(s["max_iter"]), continuation_rounds=int(s["continuation_rounds"]),
+                            progress=ctx.progress)
+        rs, grid = rg.reachable_set, rg.to_dict()
+        (ctx.out / "reachable.csv").write_text(rs.csv_text())
+        (ctx.out / "summary.json").write_text(json.dumps(json_ready(rs.summary()), indent=1, allow_nan=False) + "\n")
+        (ctx.out / "grid.json").write_text(json.dumps(json_ready(grid), indent=1, allow_nan=False) + "\n")
+        return {"wall_time_s": time.perf_counter() - t0, "grid": {k: v for k, v in grid.items() if k != "targets"},
+                "omega_min_rad_s": _num(np.nanmin(rs.omega_min)), "omega_max_rad_s": _num(np.nanmax(rs.omega_max)),
+                "t_fastest_s": float(rs.t_fastest), "t_latest_s": float(rs.t_latest)}
+    return run
+
+
+# ============================================================================ inverse models
+def _stage_inverse(hybrid: bool, seed: int):
+    def run(ctx: StageContext) -> dict:
+        from learned.inversion.training import train_inverse
+
+        residual = None
+        if hybrid:
+            res = json.loads((ctx.dep("residual") / "result.json").read_text())
+            residual = ctx.dep("residual") / res["checkpoint"]
+        with _quiet(True):
+            tr = train_inverse(root_dir=ctx.out, physics=ctx.dep("fit") / "params.yaml", hybrid=residual,
+                               max_epochs=ctx.settings["max_epochs"], seed=seed, progress=ctx.progress,
+                               extra_args=ctx.settings["extra_args"])
+        out = {"checkpoint": tr.relative_checkpoint(), "hybrid": hybrid, "best_score": tr.best_score,
+               "epochs_run": tr.epochs_run}
+        (ctx.out / "result.json").write_text(json.dumps(json_ready(out), indent=1) + "\n")
+        return out
+    return run
+
+
+# ============================================================================ export
+_EXPORT_VALUES = {"--pwm-hz": "pwm_hz", "--supply-v": "supply_v", "--tol-omega": "tol_omega", "--tol-t": "tol_t"}
+
+
+def export_options(extra_args: Sequence[Any]) -> dict[str, Any]:
+    """``export.extra_args`` (module notes) as keywords: ``refine`` (bool), ``pwm_hz``, ``supply_v``
+    (float or None) and ``tolerances`` (``(omega [rad/s], t [s])``).
+
+    Raises
+    ------
+    InputError
+        An argument not listed in the module notes, a missing or non-finite value, or a value <= 0.
+    """
+    from learned.deploy.export import DEFAULT_TOLERANCES
+
+    items = [str(a) for a in extra_args]
+    out: dict[str, Any] = {"refine": False, "pwm_hz": None, "supply_v": None, "tol_omega": DEFAULT_TOLERANCES[0],
+                           "tol_t": DEFAULT_TOLERANCES[1]}
+    i = 0
+    while i < len(items):
+        tok = items[i]
+        if tok == "--refine":
+            out["refine"] = True
+            i += 1
+            continue
+        if tok not in _EXPORT_VALUES:
+            raise InputError(f"setting export.extra_args: unknown argument {tok!r} (known: --refine, "
+                             f"{', '.join(_EXPORT_VALUES)})")
+        if i + 1 >= len(items):
+            raise InputError(f"setting export.extra_args: {tok} needs a value")
+        value = parse_float(items[i + 1], f"setting export.extra_args: {tok}")
+        if value <= 0:
+            raise InputError(f"setting export.extra_args: {tok} must be > 0, got {items[i + 1]}")
+        out[_EXPORT_VALUES[tok]] = value
+        i += 2
+    tol = (out.pop("tol_omega"), out.pop("tol_t"))
+    return {**out, "tolerances": tol}
+
+
+def _stage_export(inverse: str):
+    def run(ctx: StageContext) -> dict:
+        from sysid.control.shooting import torch_threads
+        from sysid.control.targets import TargetGrid
+        from sysid.model.params import load_params
+
+        from learned.deploy.export import export_table
+        from learned.deploy.sources import inverse_source
+        from learned.inversion.network import load_inverse
+
+        opts = export_options(ctx.settings["extra_args"])
+        res = json.loads((ctx.dep(inverse) / "result.json").read_text())
+        checkpoint = ctx.dep(inverse) / res["checkpoint"]
+        grid = TargetGrid.from_dict(json.loads((ctx.dep("reachable") / "grid.json").read_text())).rounded(6)
+        with torch_threads(1):
+            policy = load_inverse(checkpoint)
+            params = load_params(ctx.dep("fit") / "params.yaml")
+            kind = "inverse+shooting" if opts["refine"] else "inverse"
+            source = inverse_source(policy, refine=opts["refine"], model=policy.model, params=params, progress=False)
+            table = export_table(kind, source, policy.model, params, grid.omega, grid.t, pwm_hz=opts["pwm_hz"],
+                                 supply_v=opts["supply_v"], tolerances=opts["tolerances"], progress=False,
+                                 knot_dt=float(policy.knot_dt), n_knots=int(policy.n_knots), checkpoint=checkpoint)
+        table.write(ctx.out)
+        doc = table.doc
+        ctx.log(f"{table.n_profiles}/{doc['n_targets']} targets exported ({table.n_left_out} left out), source "
+                f"{kind}, model_hash {doc['model_hash']}")
+        return {"n_profiles": table.n_profiles, "n_left_out": table.n_left_out, "model_hash": doc["model_hash"],
+                "knot_dt_s": doc["knot_dt_s"], "newtons_per_count": doc["newtons_per_count"]}
+    return run
+
+
+# ============================================================================ firmware, closed loop, the list
+def _firmware_files() -> list[tuple[str, Path]]:
+    root = REPO_ROOT / "firmware"
+    if not root.is_dir():
+        return []
+    skip = {".o", ".elf", ".hex", ".a", ".d", ".map", ".lst"}
+    return [(f"firmware/{p.relative_to(root).as_posix()}", p) for p in sorted(root.rglob("*"))
+            if p.is_file() and p.suffix not in skip and "build" not in p.relative_to(root).parts]
+
+
+def _stage_firmware():
+    def run(ctx: StageContext) -> dict:
+        src = REPO_ROOT / "firmware"
+        dst = ctx.out / "firmware"
+        header = ctx.dep("export") / "profiles.h"
+        if not src.is_dir():
+            note = f"the project has no firmware/ folder ({src}); only profiles.h is copied"
+            dst.mkdir()
+            shutil.copy2(header, dst / "profiles.h")
+            (ctx.out / "BUILD.txt").write_text(f"{note}\n")
+            ctx.log(note)
+            return {"built": False, "note": note}
+        for label, p in _firmware_files():
+            q = ctx.out / label
+            q.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(p, q)
+        shutil.copy2(header, ctx.out / "profiles.h")
+        cmd = "make -C firmware PROFILES=../profiles.h"
+        (ctx.out / "build.sh").write_text("#!/bin/sh\n# builds the sketch with the exported table (needs avr-gcc)\n"
+                                          "set -e\ncd \"$(dirname \"$0\")\"\n" + cmd + "\n")
+        os.chmod(ctx.out / "build.sh", 0o755)
+        lines = [f"build command (from this folder): {cmd}", "the table: profiles.h (from export/)"]
+        info: dict[str, Any] = {"built": False, "command": cmd}
+        if not ctx.settings["build"]:
+            info["note"] = "build disabled in the settings"
+        elif shutil.which("avr-gcc") is None:
+            info["note"] = "avr-gcc is not installed: not built (apt-get install gcc-avr avr-libc binutils-avr)"
+        else:
+            proc = subprocess.run(["make", "-C", "firmware", "PROFILES=../profiles.h"], cwd=ctx.out,
+                                  capture_output=True, text=True, timeout=ctx.settings["make_timeout_s"])
+            (ctx.out / "build.log").write_text(proc.stdout + proc.stderr)
+            info["make_status"] = proc.returncode
+            if proc.returncode != 0:
+                info["note"] = f"make failed (status {proc.returncode}); see build.log"
+            else:
+                info["built"] = True
+                info.update(_avr_size(ctx.out / "firmware"))
+        lines.append(info.get("note", "built: " + ", ".join(f"{k}={v}" for k, v in info.items()
+                                                         if k.endswith("_bytes"))))
+        (ctx.out / "BUILD.txt").write_text("\n".join(lines) + "\n")
+        ctx.log(lines[-1])
+        return info
+    return run
+
+
+def _avr_size(folder: Path) -> dict:
+    """Flash / RAM use of the (newest) ELF under ``folder`` (avr-size, Berkeley format)."""
+    elfs = sorted(folder.rglob("*.elf"), key=lambda p: p.stat().st_mtime)
+    if not elfs or shutil.which("avr-size") is None:
+        return {"size_note": "no ELF or no avr-size"}
+    out = subprocess.run(["avr-size", "-B", str(elfs[-1])], capture_output=True, text=True).stdout.splitlines()
+    try:
+        text, data, bss = (int(v) for v in out[1].split()[:3])
+    except (IndexError, ValueError):
+        return {"size_note": "avr-size output not understood"}
+    for p in sorted(folder.rglob("*")):       # build outputs are not part of the stage's record
+        if p.suffix in (".o", ".d", ".a") and p.is_file():
+            p.unlink()
+    return {"elf": elfs[-1].name, "flash_bytes": text + data, "ram_bytes": data + bss}
+
+
+def _stage_closed_loop(dataset: Path):
+    def run(ctx: StageContext) -> dict:
+        from learned.deploy.closed_loop import run_closed_loop
+
+        truth = dataset / "truth.json"
+        if not truth.is_file():
+            note = f"{dataset} has no truth.json (not a virtual-rig dataset): closed-loop check skipped"
+            (ctx.out / "closed_loop.json").write_text(json.dumps({"skipped": True, "note": note}, indent=1) + "\n")
+            ctx.log(note)
+            return {"skipped": True, "note": note}
+        tables = {"physics": ctx.dep("export_physics") / "profiles.json", "hybrid": ctx.dep("export") / "profiles.json"}
+        s = ctx.settings
+        rep = run_closed_loop(tables, truth, ctx.out, variations=s["variations"], seed=s["seed"],
+                              split_rad_s=s["split_rad_s"], progress=ctx.progress)
+        return {"skipped": False, "closed_loop": {k: v["all"] for k, v in rep["closed_loop"].items()},
+                "play_check": rep.get("play_check")}
+    return run
+
+
+def build_stages(dataset: Path, config: Path, settings: Mapping[str, Any]) -> list[Stage]:
+    """The pipeline's stages for ``dataset`` and ``config`` (module notes)."""
+    ds_files = lambda: _dataset_files(dataset)                                   # noqa: E731
+    cfg = [("config", config)]
+    seed = int(settings["seed"])
+    res_cfg = REPO_ROOT / "configs" / "residual.yaml"
+    inv_cfg = REPO_ROOT / "configs" / "inverse.yaml"
+    res_in = [("configs/residual.yaml", res_cfg)] if res_cfg.is_file() else []
+    inv_in = lambda: [("configs/inverse.yaml", inv_cfg)] if inv_cfg.is_file() else []   # noqa: E731
+    truth = lambda: [("dataset/truth.json", dataset / "truth.json")] if (dataset / "truth.json").is_file() else []  # noqa: E731
+    stages = [
+        Stage("data", _stage_data(dataset), (), ds_files, {}),
+        Stage("fit", _stage_fit(dataset, config), ("data",), lambda: ds_files() + cfg, settings["fit"]),
+        Stage("residual", _stage_residual(dataset, seed), ("fit",), lambda: ds_files() + res_in,
+              {**settings["residual"], "seed": seed}),
+        Stage("reachable", _stage_reachable(), ("fit",), (), {**settings["reachable"], "grid": settings["grid"]}),
+        Stage("inverse", _stage_inverse(True, seed), ("fit", "residual"), inv_in,
+              {k: v for k, v in settings["inverse"].items() if k != "physics_variant"} | {"seed": seed}),
+    ]
+    tables = ["export"]
+    if settings["inverse"]["physics_variant"]:
+        stages.append(Stage("inverse_physics", _stage_inverse(False, seed), ("fit",), inv_in,
+                            {k: v for k, v in settings["inverse"].items() if k != "physics_variant"} | {"seed": seed}))
+    stages.append(Stage("export", _stage_export("inverse"), ("fit", "inverse", "reachable"), (), settings["export"]))
+    if settings["inverse"]["physics_variant"]:
+        stages.append(Stage("export_physics", _stage_export("inverse_physics"), ("fit", "inverse_physics", "reachable"),
+                            (), settings["export"]))
+        tables.append("export_physics")
+    stages.append(Stage("firmware", _stage_firmware(), ("export",), _firmware_files, settings["firmware"]))
+    if settings["inverse"]["physics_variant"]:
+        stages.append(Stage("closed_loop", _stage_closed_loop(dataset), ("export", "export_physics"), truth,
+                            settings["closed_loop"]))
+    return stages
