@@ -39,6 +39,7 @@ from typing import Any, Callable, NoReturn, Optional, Sequence, Union
 import numpy as np
 
 from sysid._errors import ConfigError, InputError, SimulationError, finite_float
+from sysid.control.targets import TargetGrid
 
 __all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "parse_count", "parse_range", "parse_target_grid",
            "parse_overrides", "check_out_dir", "AtomicOutputs", "json_ready", "USAGE_ERROR"]
@@ -144,8 +145,6 @@ def parse_target_grid(items: Sequence[str], max_targets: int = 10_000,
         raise InputError("--grid: T_LO == T_HI needs NT = 1")
     if nw * nt > max_targets:
         raise InputError(f"--grid: NW * NT must be at most {max_targets}, got {nw * nt}")
-    from sysid.control.targets import TargetGrid  # local import: keeps this module free of the physics
-
     grid = TargetGrid(w_lo, w_hi, nw, t_lo, t_hi, nt)
     return grid.omega, grid.t
 

@@ -57,6 +57,22 @@ def _files(d: Path) -> dict[str, bytes]:
     return {n: (d / n).read_bytes() for n in ex.OUTPUT_FILES}
 
 
+# ----------------------------------------------------------------------------- the target grid
+def test_grid_targets_row_orders():
+    from sysid.control.targets import TargetGrid
+
+    g = TargetGrid(80.0, 90.0, 3, 0.1, 0.2, 2)
+    assert g.omega.tolist() == [80.0, 85.0, 90.0] and g.t.tolist() == [0.1, 0.2]
+    rows = g.targets()                                    # launch rate major: row i * NT + j
+    assert rows.shape == (6, 2) and rows[1].tolist() == [80.0, 0.2] and rows[2].tolist() == [85.0, 0.1]
+    by_t = g.targets(fastest="omega").reshape(2, 3, 2)    # omega fastest: (NT, NW, 2)
+    assert by_t[1, 2].tolist() == [90.0, 0.2] and np.array_equal(np.sort(by_t.reshape(-1, 2), 0), np.sort(rows, 0))
+    assert TargetGrid(80.0, 80.0, 1, 0.1, 0.1, 1).targets().tolist() == [[80.0, 0.1]]
+    r = TargetGrid(80.123456789, 90.0, 2, 0.0612345678, 0.19, 2).rounded()
+    assert r.omega_lo == float("80.1235") and r.args() == ["80.1235", "90", "2", "0.0612346", "0.19", "2"]
+    assert TargetGrid.from_dict(g.to_dict()) == g
+
+
 # ----------------------------------------------------------------------------- calibration
 def test_calibration_default_driver(params):
     cal = lc.calibrate(params)

@@ -208,3 +208,28 @@ def test_end_to_end_tiny(tmp_path):
                            "--preset", "tiny", "--no-progress", "--resume"], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert all(s["status"] == "skipped" for s in json.loads((run / "report.json").read_text())["stages"])
+
+
+def test_export_options_from_settings():
+    from learned.orchestration.stages import export_options
+
+    assert export_options([]) == {"refine": False, "pwm_hz": None, "supply_v": None, "tolerances": (1.5, 3e-3)}
+    o = export_options(["--refine", "--tol-omega", "2", "--pwm-hz", "50000"])
+    assert o["refine"] and o["pwm_hz"] == 50000.0 and o["tolerances"] == (2.0, 3e-3)
+    with pytest.raises(InputError, match="export.extra_args.*unknown argument '--grid'"):
+        export_options(["--grid", "1"])
+    with pytest.raises(InputError, match="--tol-t needs a value"):
+        export_options(["--tol-t"])
+    with pytest.raises(InputError, match="must be > 0"):
+        export_options(["--supply-v", "-1"])
+
+
+def test_quiet_honours_its_argument(capsys):
+    from learned.orchestration.stages import _quiet
+
+    with _quiet(True):
+        print("to stderr")
+    with _quiet(False):
+        print("to stdout")
+    out, err = capsys.readouterr()
+    assert out == "to stdout\n" and err == "to stderr\n"

@@ -6,17 +6,9 @@ times ``t_d`` [s] and exponents ``n`` in ONE batched call of :func:`sysid.solver
 (grids larger than ``chunk`` rows are split into batches of that size, with a progress bar),
 and reports the launch time and launch rate of every grid point and their ranges.
 
-Public API: :func:`sweep_poly` -> :class:`SweepResult` (``.summary()``, ``.csv_text()``),
-:func:`sweep_figure`. The command line over these is :mod:`sysid.sweep`::
-
-    python -m sysid.sweep [--config configs/catapult.yaml] --model {simple,rotor}
-        [--td-range LO HI] [--n-range LO HI] [--grid NT NN] [--f0 F] [--set key=value ...]
-        --out DIR
-
-writes ``DIR/sweep.csv`` (columns ``t_d_s, n, launched, t_launch_s, omega_launch_rad_s``;
-empty launch fields where the leg did not launch), ``DIR/sweep.png`` (heat maps of launch time
-and launch rate over ``t_d`` and ``n``) and ``DIR/summary.json`` (the ranges), atomically.
-Bad input exits with status 2 and one line on stderr.
+Public API: :func:`sweep_poly` -> :class:`SweepResult` (``.summary()``, ``.csv_text()``: the
+``sweep.csv`` columns :data:`CSV_COLUMNS`), :func:`sweep_figure`. ``python -m sysid.sweep``
+(:mod:`sysid.sweep`) is the command line over these.
 """
 
 from __future__ import annotations
