@@ -1,1 +1,2 @@
-"""From models to the board: the table format, the firmware's host model, the export and the closed-loop check."""
+"""From models to the board: the table format, the calibration, the knot sources, the export, the firmware's host model
+and the closed-loop check."""

@@ -57,7 +57,7 @@ from learned.deploy.sources import KnotsFn
 __all__ = ["ExportResult", "export_table", "model_hash", "DEFAULT_GRID", "DEFAULT_TOLERANCES", "UNO_FLASH_B",
            "UNO_RAM_B", "PLAYER_FLASH_B", "PLAYER_RAM_B", "OUTPUT_FILES", "MAX_TARGETS"]
 
-DEFAULT_GRID = (80.0, 98.0, 15, 0.06, 0.19, 15)   # inside the rotor model's full-stroke set (79.8-99.0 rad/s from 0.06 s)
+DEFAULT_GRID = (80.0, 98.0, 15, 0.06, 0.19, 15)   # inside the rotor model's full-stroke set (79.8-99 rad/s)
 DEFAULT_TOLERANCES = (1.5, 3e-3)           # rad/s, s: quantised profile must land this close
 UNO_FLASH_B = 32_256                       # usable flash (bootloader takes the rest)
 UNO_RAM_B = 2_048

@@ -1,1 +1,1 @@
-"""The resumable pipeline from a dataset to the firmware, and its report."""
+"""The resumable pipeline from a dataset to the firmware: the stage engine, the settings, the stages and the report."""

@@ -1,1 +1,1 @@
-"""Launch control: polynomial sweeps, direct single shooting and the reachable set."""
+"""Launch control: polynomial sweeps, direct single shooting, the reachable set and grids of targets."""
