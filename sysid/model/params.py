@@ -247,7 +247,7 @@ class CatapultParams:
             raise ConfigError(f"{source}: 'leg.theta0' must be smaller than 'leg.theta_max'")
         if not _float_value(lg.theta0) < _float_value(ex.theta_k):
             raise ConfigError(f"{source}: 'extensor.theta_k' must be larger than 'leg.theta0' (spring preload length reached after release)")
-        from sysid import mechanics  # local import: mechanics depends on this module
+        from sysid.model import mechanics  # local import: mechanics depends on this module
 
         mechanics.check_geometry(self, source)
 
