@@ -22,7 +22,7 @@ from sysid import InputError
 from sysid._cli import ArgumentParser, parse_target_grid, run_cli
 
 from learned.inversion.compare import compare, write_comparison
-from learned.inversion.data import grid_targets
+from sysid.control.targets import grid_targets
 from learned.inversion.network import load_inverse
 
 __all__ = ["main", "build_parser"]
@@ -54,7 +54,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         policy = load_inverse(args.checkpoint)
     except InputError as exc:
         raise InputError(f"--checkpoint: {exc}") from None
-    targets = grid_targets((w_lo, w_hi, t_lo, t_hi), nw, nt)
+    targets = grid_targets(W, T, fastest="omega")
     if args.per_target < 0:
         raise InputError(f"--per-target must be >= 0, got {args.per_target}")
     report = compare(policy, targets, progress=not args.no_progress, per_target=args.per_target)

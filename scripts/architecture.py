@@ -54,8 +54,8 @@ ALLOWED: dict[str, set[str]] = {
     "sysid.data": {"sysid.core", "sysid.model", "sysid.solver"},
     "sysid.synth": {"sysid.core", "sysid.model", "sysid.solver", "sysid.data"},
     "sysid.identify": {"sysid.core", "sysid.model", "sysid.solver", "sysid.data", "sysid.plotting"},
-    "sysid.control": {"sysid.core", "sysid.model", "sysid.solver"},
-    "sysid.plotting": {"sysid.core", "sysid.model", "sysid.solver", "sysid.data", "sysid.control"},
+    "sysid.control": {"sysid.core", "sysid.model", "sysid.solver", "sysid.plotting"},
+    "sysid.plotting": {"sysid.core", "sysid.model", "sysid.solver", "sysid.data"},   # results by duck typing
     "sysid.cli": set(_SYSID_LIB),
     "learned.core": set(_SYSID_LIB),
     "learned.residual": set(_SYSID_LIB) | {"learned.core"},

@@ -22,7 +22,8 @@ import sysid.data.trials as trials_mod
 from learned.residual.data import TrialDataModule
 from learned.residual.evaluate import EvaluationReport, evaluate
 from learned.residual.system import ResidualSystem
-from sysid.data.dataset import DatasetError, load_dataset
+from sysid.data.dataset import load_dataset
+from sysid.data.format import DatasetError
 from sysid.data.trials import TrialWindow, prepare_trials, summarize_dataset
 from sysid.identify.trial_fit import TrialFitter
 from sysid.model.params import load_params

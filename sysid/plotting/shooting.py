@@ -8,16 +8,18 @@ targets (:func:`representative_targets`, re-simulated densely).
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 import torch
 
-from sysid.control.shooting import ShootingResult
 from sysid.model.hybrid import AbstractHybridModel
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import Knots
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
+
+if TYPE_CHECKING:                                   # annotations only: plotting does not import control
+    from sysid.control.shooting import ShootingResult
 
 __all__ = ["representative_targets", "result_conv_grid", "targets_figure"]
 
@@ -95,9 +97,9 @@ def targets_figure(result: ShootingResult, model: AbstractHybridModel, params: C
         grid = np.full((W.size, T.size), np.nan)
         iw, it = np.searchsorted(W, tg[:, 0]), np.searchsorted(T, tg[:, 1])
         grid[iw, it] = result.distance
-        from sysid.control.sweep import _edges
+        from sysid.plotting.sweep import edges
 
-        mesh = ax_e.pcolormesh(_edges(T * 1e3), _edges(W), np.log10(np.maximum(grid, 1e-4)), cmap="magma_r",
+        mesh = ax_e.pcolormesh(edges(T * 1e3), edges(W), np.log10(np.maximum(grid, 1e-4)), cmap="magma_r",
                                shading="flat")
         cb = fig.colorbar(mesh, ax=ax_e)
         cb.set_label(r"log$_{10}$ distance to target (1 rad/s $\equiv$ 1 ms)")
