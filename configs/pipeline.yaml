@@ -3,7 +3,7 @@
 # The defaults aim at < 20 min for datasets/virtual-rig-v1 on the 2-core CPU.
 seed: 0
 fit:
-  exclude_below: 88.0      # rad/s: fit the physics where it holds (bundled data: above ~88 rad/s, docs of issue 5); the residual learns the rest; null: every profile
+  exclude_below: 88.0      # rad/s: fit the physics where it holds (bundled data: above ~88 rad/s); the residual learns the rest; null: every profile
   starts: 2
   fit: null                # null: sysid.fit's default parameters
   friction: null

@@ -183,6 +183,8 @@ def draw(path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
+    matplotlib.rcParams["svg.fonttype"] = "none"          # text stays text in the SVG (small, diffable)
+    matplotlib.rcParams["svg.hashsalt"] = "architecture"  # stable ids: the same imports give the same file
     from matplotlib.figure import Figure
     from matplotlib.patches import FancyArrowPatch
 
@@ -222,13 +224,16 @@ def draw(path: Path) -> None:
     fig.savefig(path)
 
 
+TABLE_BEGIN = "<!-- module table: python scripts/architecture.py --doc docs/architecture.md -->"
+TABLE_END = "<!-- end of module table -->"
+
+
 def module_table() -> str:
-    """A markdown table: per part, its role and its modules with their line counts."""
+    """A markdown table: per part, its role and its modules."""
     by_part: dict[str, list[str]] = defaultdict(list)
     for path in sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")):
-        n = path.read_text(encoding="utf-8").count("\n")
-        by_part[part_of(module_name(path))].append(f"`{path.relative_to(ROOT).as_posix()}` ({n})")
-    rows = ["| part | role | modules (lines) |", "| --- | --- | --- |"]
+        by_part[part_of(module_name(path))].append(f"`{path.relative_to(ROOT).as_posix()}`")
+    rows = ["| part | role | modules |", "| --- | --- | --- |"]
     for part, role in PARTS.items():
         rows.append(f"| `{part}` | {role} | {', '.join(by_part.get(part, [])) or '-'} |")
     return "\n".join(rows)
@@ -239,10 +244,21 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="exit 1 if an import breaks the layering rules")
     ap.add_argument("--figure", default=None, metavar="PATH", help="draw the part graph (svg or png)")
     ap.add_argument("--markdown", action="store_true", help="print the table of parts and modules")
+    ap.add_argument("--doc", default=None, metavar="PATH",
+                    help="rewrite the module table of this markdown file (between its table markers)")
     args = ap.parse_args(argv)
     if args.markdown:
         print(module_table())
         return 0
+    if args.doc:
+        doc = Path(args.doc)
+        text = doc.read_text(encoding="utf-8")
+        head, sep, rest = text.partition(TABLE_BEGIN)
+        _, sep2, tail = rest.partition(TABLE_END)
+        if not (sep and sep2):
+            print(f"{doc}: no {TABLE_BEGIN} ... {TABLE_END} markers", file=sys.stderr)
+            return 2
+        doc.write_text(f"{head}{TABLE_BEGIN}\n{module_table()}\n{TABLE_END}{tail}", encoding="utf-8")
     bad = violations()
     if args.figure:
         draw(Path(args.figure))

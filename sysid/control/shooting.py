@@ -41,6 +41,10 @@ shifted in time (continuation), all batched.
 
 Public API: :class:`ShootingProblem` (``.solve() -> ShootingResult``), :func:`solve_shooting`,
 :class:`ShootingResult`, :class:`ShootingError`. Figures: :mod:`sysid.plotting.shooting`.
+
+The module is a little over 600 lines because the problem and its result are one concept here:
+the result carries the problem's per-target bookkeeping (attempts, restarts, simulation counts),
+and the generic iteration lives apart in :mod:`sysid.control.levenberg_marquardt`.
 """
 
 from __future__ import annotations
