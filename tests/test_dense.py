@@ -73,8 +73,7 @@ def test_torch_sampler_value_is_exact_on_a_cubic_and_rate_on_a_quadratic():
     assert float(before[0, 1]) == pytest.approx(y[-1] + v[-1] * 0.1) and float(r0[0, 1]) == pytest.approx(v[-1])
 
 
-def test_torch_sampler_is_the_training_interpolation(params):
-    from learned.residual.system import interpolate_trajectory
+def test_torch_sampler_agrees_with_the_numpy_rows(params):
     from sysid.model.rotor import RotorModel
     from sysid.solver.simulator import simulate
     from sysid.model.profiles import batch_profile
@@ -84,8 +83,6 @@ def test_torch_sampler_is_the_training_interpolation(params):
         res = simulate(RotorModel(), params, batch_profile([V1_PROFILES[i].spec for i in (0, 11)]), dense=True, t_end=0.3)
     tq = torch.linspace(-0.01, 0.32, 500, dtype=torch.float64).expand(2, -1).contiguous()
     a = sample_trajectory(res.trajectory, tq, float(params.leg.theta0))
-    b = interpolate_trajectory(res.trajectory, tq, float(params.leg.theta0))
-    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
     rows = DenseRows(res, float(params.leg.theta0))
     assert len(rows) == 2 and rows.peak_rotor_speed(0) > 0
     th, om, _ = rows.eval(0, tq[0].numpy())

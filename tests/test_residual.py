@@ -16,7 +16,8 @@ import yaml
 
 from learned.residual.data import TrialDataModule, collate_trials
 from learned.residual.network import HybridRotorModel, ResidualNet
-from learned.residual.system import ResidualSystem, interpolate_trajectory
+from learned.residual.system import ResidualSystem
+from sysid.solver.dense import sample_trajectory
 from sysid._errors import ConfigError
 from sysid.model.params import load_params
 from sysid.model.profiles import batch_profile
@@ -141,10 +142,10 @@ def test_interpolation_matches_dense_points(params):
     keep = torch.cat([t[1:] > t[:-1], torch.tensor([True])])
     t, x = t[keep], x[keep]
     tq = t[1:-1].expand(tr.t.shape[0], -1).contiguous()
-    th, om = interpolate_trajectory(tr, tq, float(params.leg.theta0))
+    th, om = sample_trajectory(tr, tq, float(params.leg.theta0))
     assert torch.allclose(th[i], x[1:-1, 0], atol=1e-9)
     assert torch.allclose(om[i], x[1:-1, 1], atol=1e-9)
-    before, _ = interpolate_trajectory(tr, torch.full_like(tq, -1.0), float(params.leg.theta0))
+    before, _ = sample_trajectory(tr, torch.full_like(tq, -1.0), float(params.leg.theta0))
     assert torch.allclose(before, torch.full_like(before, float(params.leg.theta0)))
 
 

@@ -43,13 +43,14 @@ import lightning as L
 import torch
 
 from sysid.model.profiles import batch_profile
+from sysid.solver.dense import sample_trajectory
 from sysid.solver.simulator import simulate
 
 from learned.losses import soft_l1
 from learned.physics import load_physics
 from learned.residual.network import HybridRotorModel, ResidualNet
 
-__all__ = ["PHYSICS_KEY", "ResidualSystem", "interpolate_trajectory", "profile_to"]
+__all__ = ["PHYSICS_KEY", "ResidualSystem", "profile_to"]
 
 #: checkpoint key of the parameter set's content (a plain ``{group: {key: value}}`` dict)
 PHYSICS_KEY = "physics_params"
@@ -66,40 +67,6 @@ def profile_to(profile, device: torch.device):
         elif hasattr(v, "value") and hasattr(v, "index"):   # a nested profile (MixedProfile)
             setattr(out, k, profile_to(v, device))
     return out
-
-
-def interpolate_trajectory(traj, tq: torch.Tensor, theta0: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Simulated ``theta`` [rad] and ``theta_dot`` [rad/s] at times ``tq`` ``(B, M)`` (differentiable).
-
-    ``traj`` is a dense :class:`sysid.solver.simulator.Trajectory` (``t`` ``(B, N)`` non-decreasing per
-    row, ``x`` ``(B, N, 4)``). theta is the cubic Hermite interpolant of ``(theta, theta_dot)``,
-    theta_dot the linear one. Before ``t = 0`` the leg rests at ``theta0``; after a row's last
-    point (its launch, or the horizon) theta is extrapolated at the last rate.
-    """
-    t, th, om = traj.t, traj.x[..., 0], traj.x[..., 1]
-    N = t.shape[1]
-    t_last = t[:, -1:]
-    idx = (torch.searchsorted(t.contiguous(), tq.contiguous(), right=True) - 1).clamp(0, max(N - 2, 0))
-    i1 = (idx + 1).clamp(max=N - 1)
-    t0, t1 = t.gather(1, idx), t.gather(1, i1)
-    y0, y1, v0, v1 = th.gather(1, idx), th.gather(1, i1), om.gather(1, idx), om.gather(1, i1)
-    h = t1 - t0
-    ok = h > 0
-    hs = torch.where(ok, h, torch.ones_like(h))
-    s = ((tq - t0) / hs).clamp(0.0, 1.0)
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    val = h00 * y0 + h10 * v0 * hs + h01 * y1 + h11 * v1 * hs
-    rate = v0 + s * (v1 - v0)
-    val = torch.where(ok, val, y0)
-    rate = torch.where(ok, rate, v0)
-    after = tq >= t_last
-    th_l, om_l = th[:, -1:].expand_as(tq), om[:, -1:].expand_as(tq)
-    val = torch.where(after, th_l + om_l * (tq - t_last), val)
-    rate = torch.where(after, om_l, rate)
-    before = tq < t[:, :1]
-    val = torch.where(before, torch.full_like(val, theta0), val)
-    rate = torch.where(before, torch.zeros_like(rate), rate)
-    return val, rate
 
 
 class ResidualSystem(L.LightningModule):
@@ -195,7 +162,7 @@ class ResidualSystem(L.LightningModule):
         return soft_l1(z)
 
     def _errors(self, tr, tq, batch):
-        th_sim, om_sim = interpolate_trajectory(tr, tq, self.theta0)
+        th_sim, om_sim = sample_trajectory(tr, tq, self.theta0)
         finite = torch.isfinite(th_sim) & torch.isfinite(om_sim)
         e_th = torch.where(finite, batch["theta"] - th_sim, torch.zeros_like(th_sim))
         e_om = torch.where(finite, batch["omega"] - om_sim, torch.zeros_like(om_sim))
