@@ -98,7 +98,7 @@ def test_friction_law_override_is_stored(tmp_path):
     assert read_checkpoint(ckpt)[PHYSICS_KEY]["friction"]["law"] == "stribeck"
     physics.unlink()
     loaded, _ = load_checkpoint(ckpt)
-    assert loaded.params.friction.law == "stribeck"
+    assert loaded.params.friction.law.name == "stribeck"
     _same(_predict(rs), _predict(loaded))
 
 

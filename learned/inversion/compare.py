@@ -38,7 +38,6 @@ from typing import Any
 
 import numpy as np
 
-from sysid import InputError
 from sysid._cli import AtomicOutputs, json_ready
 from sysid._threads import torch_threads
 from sysid.control.seeds import build_library, clear_library_cache

@@ -50,7 +50,7 @@ import numpy as np
 import torch
 
 from sysid._cli import AtomicOutputs, check_run_folder, json_ready
-from sysid._errors import ConfigError, InputError
+from sysid._errors import InputError
 from sysid.data.dataset import DatasetWarning, load_dataset
 from sysid.data.trials import TrialWindow, prepare_trials
 from sysid.model.rotor import RotorModel
@@ -58,7 +58,7 @@ from sysid.solver.dense import sample_trajectory
 from sysid.solver.simulator import simulate
 from sysid.model.profiles import batch_profile
 
-from learned.residual.checkpoint import load_checkpoint, read_checkpoint
+from learned.residual.checkpoint import load_checkpoint
 from learned.residual.data import TrialDataModule, collate_trials, read_fit_offsets, resolve_path, trial_item
 from learned.residual.system import ResidualSystem
 

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from sysid._errors import InputError
-from sysid.model.hybrid import AbstractHybridModel
+from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import PolyDecay
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate

@@ -7,7 +7,6 @@ fixed float formatting (:data:`FLOAT_FORMATS`), gzip with ``mtime=0``, JSON with
 
 from __future__ import annotations
 
-import csv
 import gzip
 import io
 import json
