@@ -11,7 +11,9 @@ traceback and no partial output files. This module provides the pieces:
   (:class:`~sysid.ConfigError`, :class:`~sysid.InputError`, :class:`~sysid.SimulationError`)
   and argparse errors into that one line and exit status 2;
 * :class:`AtomicOutputs`: stages output files as temporary files in their target folders and
-  moves them into place together (``os.replace``) only once all of them were written;
+  moves them into place together (``os.replace``) only once all of them were written; it
+  writes only to new paths or regular files, never over one of the command's inputs
+  (:func:`check_output_path`);
 * small parsers that name the option in their error: numbers (:func:`parse_float`), counts
   (:func:`parse_count`), ranges (:func:`parse_range`), target grids (:func:`parse_target_grid`),
   ``--set`` overrides (:func:`parse_overrides`) and output folders (:func:`check_out_dir`).
@@ -31,6 +33,7 @@ import argparse
 import math
 import os
 import re
+import stat
 import sys
 import tempfile
 from pathlib import Path
@@ -41,7 +44,7 @@ import numpy as np
 from sysid._errors import ConfigError, InputError, SimulationError, finite_float
 
 __all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "parse_count", "parse_range", "parse_target_grid",
-           "parse_overrides", "check_out_dir", "AtomicOutputs", "json_ready", "USAGE_ERROR"]
+           "parse_overrides", "check_out_dir", "check_output_path", "AtomicOutputs", "json_ready", "USAGE_ERROR"]
 
 USAGE_ERROR = 2  # exit status of every bad-input failure
 
@@ -208,14 +211,30 @@ class AtomicOutputs:
         # both files now exist, or neither changed
 
     ``OSError`` while writing becomes :class:`~sysid.InputError` naming the target.
+
+    A target is either a new path or an existing regular file: :meth:`stage` refuses (and
+    :meth:`commit` checks again, before moving anything) a target that exists as a directory,
+    FIFO, device node, socket or symbolic link (:func:`check_output_path`); the replacement would
+    otherwise turn it into a regular file, or a link into a file where the link was. ``inputs``
+    (``{what: path}``, e.g. ``{"--config": "configs/catapult.yaml"}``) are the files the command
+    read; a target that is one of them (the same path, or the same file through another name) is
+    refused too.
+
+    Parameters
+    ----------
+    inputs : mapping of str to path, optional
+        The command's input files, named as its messages name them.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, inputs: Optional["dict[str, Optional[PathLike]]"] = None) -> None:
         self._staged: list[tuple[Path, Path]] = []
+        self._whats: list[str] = []
+        self._inputs = {k: v for k, v in (inputs or {}).items() if v is not None}
 
     def stage(self, path: PathLike, write: Callable[[Path], object], what: str = "output") -> None:
         """Write ``path``'s new content to a temporary file next to it (see the class notes)."""
         target = Path(path)
+        check_output_path(target, what, self._inputs)
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
@@ -224,6 +243,7 @@ class AtomicOutputs:
             raise InputError(f"{what}: cannot write {str(target)!r} ({exc.strerror or exc})") from None
         tmp = Path(tmp_name)
         self._staged.append((tmp, target))
+        self._whats.append(what)
         try:
             write(tmp)
         except OSError as exc:
@@ -237,6 +257,12 @@ class AtomicOutputs:
         """Move every staged file into place; returns the targets."""
         done = []
         try:
+            for (_, target), what in zip(self._staged, self._whats):
+                check_output_path(target, what, self._inputs)
+        except InputError:
+            self.discard()
+            raise
+        try:
             for tmp, target in self._staged:
                 os.chmod(tmp, 0o666 & ~_umask())
                 os.replace(tmp, target)
@@ -245,6 +271,7 @@ class AtomicOutputs:
             self.discard()
             raise InputError(f"output: cannot write {str(target)!r} ({exc.strerror or exc})") from None
         self._staged = []
+        self._whats = []
         return done
 
     def discard(self) -> None:
@@ -255,6 +282,7 @@ class AtomicOutputs:
             except FileNotFoundError:
                 pass
         self._staged = []
+        self._whats = []
 
     def __enter__(self) -> "AtomicOutputs":
         return self
@@ -264,6 +292,71 @@ class AtomicOutputs:
             self.commit()
         else:
             self.discard()
+
+
+def _file_kind(mode: int) -> Optional[str]:
+    """What a non-regular file of ``st_mode`` ``mode`` is, in words (None for a regular file)."""
+    for test, kind in ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return None if stat.S_ISREG(mode) else "not a regular file"
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """``a`` and ``b`` name one file: the same resolved path, or (both existing) the same device and inode."""
+    try:
+        if a.resolve() == b.resolve():
+            return True
+    except (OSError, RuntimeError):
+        pass
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):
+        return False
+
+
+def check_output_path(path: PathLike, what: str = "output",
+                      inputs: Optional["dict[str, Optional[PathLike]]"] = None) -> Path:
+    """Refuse an output file path that must not be replaced; returns it as a :class:`~pathlib.Path`.
+
+    Parameters
+    ----------
+    path
+        Where a command will write a file (atomically, :class:`AtomicOutputs`).
+    what
+        How the message names it (the option, ``--trajectory``).
+    inputs
+        ``{name: path}`` of the files the command reads (None entries are ignored).
+
+    Raises
+    ------
+    InputError
+        One line naming ``what`` and the path: the path exists and is not a regular file
+        (``--trajectory: 'p' exists and is a FIFO; write to a regular file or a new path``; a
+        symbolic link is refused as well, it is never followed nor replaced), or it is one of
+        the ``inputs`` (``--trajectory: 'c.yaml' is the --config input; choose another path``).
+
+    Notes
+    -----
+    Only :func:`os.lstat` is used: a FIFO or device is never opened.
+    """
+    p = Path(path)
+    try:
+        mode = os.lstat(p).st_mode
+    except FileNotFoundError:
+        mode = None
+    except OSError as exc:
+        raise InputError(f"{what}: cannot write {str(p)!r} ({exc.strerror or exc})") from None
+    if mode is not None:
+        kind = _file_kind(mode)
+        if kind is not None:
+            raise InputError(f"{what}: {str(p)!r} exists and is {kind}; write to a regular file or a new path")
+    for name, src in (inputs or {}).items():
+        if src is not None and _same_file(p, Path(src)):
+            raise InputError(f"{what}: {str(p)!r} is the {name} input; choose another path")
+    return p
 
 
 def _umask() -> int:

@@ -16,7 +16,9 @@ goes to stderr when the model clipped the command.
 ``--trajectory`` writes a CSV with columns ``t_s, theta_rad, theta_dot_rad_s``, (rotor:
 ``x_m, x_dot_m_s``), ``command_N, delivered_N, tension_N, state``; ``--plot`` draws the
 Fig. 4(c)/(f) panel (:func:`sysid.plotting.launch.launch_figure`). Both are written atomically,
-and only after the simulation succeeded.
+and only after the simulation succeeded, to a new path or over a regular file: an existing
+directory, FIFO, device node, socket or symbolic link, or the ``--config`` file itself, is
+refused before the simulation runs (:func:`sysid._cli.check_output_path`).
 
 Bad input (unparsable or non-finite numbers, ``t_d <= 0``, ``n <= 0``, a missing or invalid
 config, an unknown ``--set`` key, a wrong knot count, an unknown model) exits with status 2
@@ -38,7 +40,7 @@ from typing import Any, Optional, Sequence
 
 from sysid import Knots, MODELS, PolyDecay, load_params, make_model
 from sysid.solver.simulator import simulate
-from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, parse_overrides, run_cli
+from sysid._cli import ArgumentParser, AtomicOutputs, check_output_path, parse_float, parse_overrides, run_cli
 from sysid._errors import InputError
 from sysid.model.params import default_config_path
 from sysid.model.profiles import DEFAULT_KNOT_DT
@@ -120,6 +122,11 @@ def _parse_knots(args) -> dict[str, Any]:
     return {"kind": "knots", "knot_dt_s": knot_dt, "n_knots": len(values), "values_N": values}
 
 
+def _inputs(args) -> dict[str, Path]:
+    """The files the command reads, by option (outputs must not be one of them)."""
+    return {"--config": Path(args.config) if args.config is not None else default_config_path()}
+
+
 def _check_output_paths(args) -> None:
     paths = {}
     for opt, value in (("--trajectory", args.trajectory), ("--plot", args.plot)):
@@ -130,6 +137,7 @@ def _check_output_paths(args) -> None:
         p = Path(value)
         if p.is_dir():
             raise InputError(f"{opt}: {value!r} is a directory")
+        check_output_path(p, opt, _inputs(args))
         paths[opt] = p.resolve()
     if len(paths) == 2 and paths["--trajectory"] == paths["--plot"]:
         raise InputError("--trajectory and --plot name the same file")
@@ -197,7 +205,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     # --- outputs: staged, then moved into place together
     if dense:
-        with AtomicOutputs() as out:
+        with AtomicOutputs(inputs=_inputs(args)) as out:
             if args.trajectory is not None:
                 text = trajectory_csv(result.trajectory.row(0))
                 out.stage(args.trajectory, lambda tmp: tmp.write_text(text), what="--trajectory")

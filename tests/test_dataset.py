@@ -401,9 +401,10 @@ def test_dataset_loads_and_skips_bad_trials_with_warnings(tmp_path):
             "b1,B,trials/b1.csv,6000,knots,,,,0.005,3;3;-3,",
             "c1,C,trials/c1.csv,6000,ramp,,,,,,",
             "d1,D,trials/missing.csv,6000,poly,3,0.1,2,,,",
-            "a4,A,trials/a1.csv,6000,poly,3,0.2,2,,,",
-            "a1,A,trials/a1.csv,6000,poly,3,0.1,2,,,"]
-    root = make_dataset(tmp_path, rows, {"a1.csv": good, "a2.csv.gz": good, "a3.csv": bad, "b1.csv": good})
+            "a4,A,trials/a4.csv,6000,poly,3,0.2,2,,,",
+            "a1,A,trials/a5.csv,6000,poly,3,0.1,2,,,"]
+    root = make_dataset(tmp_path, rows, {"a1.csv": good, "a2.csv.gz": good, "a3.csv": bad, "b1.csv": good,
+                                         "a4.csv": good, "a5.csv": good})
     with pytest.warns(DatasetWarning) as rec:
         ds = load_dataset(root)
     assert [t.trial_id for t in ds.trials] == ["a1", "a2", "b1"]

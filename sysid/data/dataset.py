@@ -1,7 +1,8 @@
 """Camera-tracking datasets: the typed :class:`Trial` and :class:`Dataset`, and their validating loaders.
 
 :func:`load_dataset` reads a dataset folder (the format: :mod:`sysid.data.format`) and validates
-everything. Problems of the dataset as a whole (no manifest, missing manifest columns) raise
+everything. Problems of the dataset as a whole (no manifest, missing manifest columns, a ``file``
+entry that is absolute, leaves the dataset folder or lists one table under two trial ids) raise
 :class:`~sysid.data.format.DatasetError`; a trial that cannot be trusted is skipped with a
 :class:`DatasetWarning` naming its file and why, and listed in :attr:`Dataset.rejected`, never
 dropped silently. :func:`load_trial` reads one table (:mod:`sysid.data.table`) and validates it
@@ -12,6 +13,7 @@ and the column.
 
 from __future__ import annotations
 
+import re
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -21,7 +23,7 @@ from typing import Optional, Union
 import numpy as np
 import pandas as pd
 
-from sysid.data.format import TIME_COLUMN, DatasetError, ProfileSpec, parse_manifest_row, read_manifest
+from sysid.data.format import TIME_COLUMN, DatasetError, ProfileSpec, one_line, parse_manifest_row, read_manifest
 from sysid.data.table import Where, read_table, table_kind
 from sysid.data.validation import Limits, validate_table
 
@@ -198,6 +200,35 @@ def load_trial(path: Union[str, Path], fps: float, *, trial_id: Optional[str] = 
                  frames=frame, source=source, flags=tuple(flags), notes=notes)
 
 
+def _check_manifest_files(root: Path, man: pd.DataFrame, mname: str) -> None:
+    """Refuse a manifest whose ``file`` cells leave the dataset folder or name one table twice.
+
+    Every row is checked, before any table is read: an absolute path, a path that leaves
+    ``root`` (``../x``, or a symbolic link inside the folder that points out of it) and a table
+    listed under two trial ids (after resolving ``.``, ``..`` and links) raise a one-line
+    :class:`DatasetError` naming the manifest, the line and the entry. Empty cells are left to
+    :func:`~sysid.data.format.parse_manifest_row`.
+    """
+    base = root.resolve()
+    first: dict[Path, int] = {}
+    for idx, cell in man["file"].items():
+        if not cell:
+            continue
+        line = int(idx) + 2
+        where = f"{mname}: line {line}: file {cell[:200]!r}"
+        if Path(cell).is_absolute() or re.match(r"^[A-Za-z]:[\\/]", cell) or cell.startswith("\\"):
+            raise DatasetError(f"{where} is an absolute path (trial files are named relative to the dataset folder)")
+        try:
+            resolved = (base / cell).resolve()
+        except (OSError, RuntimeError, ValueError) as exc:
+            raise DatasetError(f"{where} cannot be resolved ({one_line(exc)})") from None
+        if resolved != base and base not in resolved.parents:
+            raise DatasetError(f"{where} is outside the dataset folder {str(root)!r}")
+        if resolved in first:
+            raise DatasetError(f"{where} is listed twice (first on line {first[resolved]}); one recording is one trial")
+        first[resolved] = line
+
+
 def load_dataset(root: Union[str, Path], *, limits: Limits = Limits(), strict: bool = False,
                  profile_id: Optional[str] = None, progress: bool = False) -> Dataset:
     """Load every trial of a dataset folder, skipping (with a warning) the ones that cannot be trusted.
@@ -225,11 +256,13 @@ def load_dataset(root: Union[str, Path], *, limits: Limits = Limits(), strict: b
     ------
     DatasetError
         The dataset itself is unusable (no folder, no or malformed manifest, missing manifest
-        columns), or any trial problem when ``strict``.
+        columns, a ``file`` entry that is absolute, leaves the folder or repeats another row's
+        table), or any trial problem when ``strict``.
     """
     root = Path(root)
     man = read_manifest(root)
     mname = man.attrs["name"]
+    _check_manifest_files(root, man, mname)
     trials: list[Trial] = []
     rejected: list[Rejection] = []
     seen_ids: dict[str, int] = {}

@@ -2,7 +2,8 @@
 
 :func:`read_table` checks what a table must have before its values can be looked at: a header
 with the format's columns (:mod:`sysid.data.format`) and units (``arm_x_px`` or ``t_ms`` are
-unknown units), no column twice, and a number or an empty cell (NaN) everywhere.
+unknown units), no column twice, every row as many fields as the header (a row cut short is a
+damaged file; a missing value is an empty field) and a number or an empty cell (NaN) everywhere.
 :class:`Where` names locations in a table for the messages: ``line L`` in a CSV (the header is
 line 1), ``row R`` in a Parquet file (counted from 1 over the data rows).
 """
@@ -168,7 +169,8 @@ def read_table(path: Union[str, Path], name: Optional[str] = None) -> tuple[pd.D
     ------
     DatasetError
         Unreadable or empty file, bad gzip, malformed CSV, missing columns, unknown units,
-        duplicated columns or a non-numeric cell (one line, naming the file, line and column).
+        duplicated columns, a row with fewer fields than the header (cut short or truncated) or a
+        non-numeric cell (one line, naming the file, line and column).
     """
     path = Path(path)
     name = name or str(path)
@@ -212,7 +214,34 @@ def read_table(path: Union[str, Path], name: Optional[str] = None) -> tuple[pd.D
     df = df[cols]
     if len(df) == 0:
         raise where.error("no data rows (only a header)")
+    _check_row_lengths(data, len(header), where)
     return _numeric(df, where), source
+
+
+def _check_row_lengths(data: bytes, n_fields: int, where: Where) -> None:
+    """Refuse a data row with fewer fields than the header (a cut or ragged row), naming its line.
+
+    A missing value is an empty field of a complete row (``0.001,,,1.2,...``); a row that stops
+    early is a damaged file, not tracking loss. Empty or blank lines are left as they are read.
+    The last line of a file that does not end in a line break is reported as the file ending
+    mid-row.
+    """
+    text = data.decode("utf-8-sig")
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        next(reader)                                  # the header
+        for row in reader:
+            k = len(row)
+            if k >= n_fields or k == 0 or (k == 1 and not row[0].strip()):
+                continue
+            line = reader.line_num
+            if not text.endswith(("\n", "\r")) and next(reader, None) is None:   # the last line, unterminated
+                raise DatasetError(one_line(f"{where.name}: line {line}: the file ends mid-row "
+                                            f"(truncated: {k} of {n_fields} fields)"))
+            raise DatasetError(one_line(f"{where.name}: line {line}: {k} of {n_fields} fields (a row cut short; "
+                                        f"a missing value is an empty field)"))
+    except csv.Error as exc:
+        raise where.error(f"malformed CSV ({one_line(exc)[:200]})") from None
 
 
 def _read_parquet(data: bytes, where: Where) -> tuple[pd.DataFrame, str]:
