@@ -32,7 +32,7 @@ __all__ = ["build_parser", "main"]
 PROG = "python -m sysid.fit"
 #: Library parameter names -> the flags that set them (for error messages).
 FLAGS = {"fit": "--fit", "friction": "--friction", "exclude_below": "--exclude-below", "bounds": "--bounds",
-         "dataset_dir": "--dataset", "out_dir": "--out"}
+         "dataset_dir": "--dataset", "out_dir": "--out", "n_starts": "--starts"}
 
 
 def build_parser() -> ArgumentParser:

@@ -5,8 +5,10 @@ Keys: ``converged``, ``message`` (the optimiser's, plus the parameters at a boun
 ``exclude_below_rad_s``, ``estimates`` (per parameter: ``value``, ``std``, ``ci95``, ``start``,
 ``bounds``), ``correlation`` (``names``, ``matrix``), ``offsets_s`` and ``offsets_std_s`` (per
 trial [s]), ``profiles`` and ``regime`` (:mod:`sysid.identify.regimes`), ``skipped_trials``
-(``trial_id``, ``why``: the trials :func:`sysid.data.trials.prepare_trials` left out), ``notes``
-and ``uncertainty`` (how to read the intervals).
+(``trial_id``, ``why``: loaded trials that :func:`sysid.data.trials.prepare_trials` left out),
+``rejected_trials`` (``trial_id``, ``file``, ``why``: manifest rows that
+:func:`sysid.data.dataset.load_dataset` refused to load, so never prepared), ``notes`` and
+``uncertainty`` (how to read the intervals).
 """
 
 from __future__ import annotations
@@ -22,8 +24,12 @@ UNCERTAINTY_NOTE = ("Gauss-Newton covariance s^2 (J^T J)^-1 of the robustly weig
 
 
 def fit_report(fitter, *, message: str, elapsed_s: float, n_fitted: int, skipped: Sequence[dict],
-               notes: Sequence[str]) -> dict:
-    """The report dict of a fitted :class:`~sysid.identify.trial_fit.TrialFitter` (module notes)."""
+               notes: Sequence[str], rejected: Sequence[dict] = ()) -> dict:
+    """The report dict of a fitted :class:`~sysid.identify.trial_fit.TrialFitter` (module notes).
+
+    ``skipped`` are the preparation's skips (``trial_id``, ``why``), ``rejected`` the loader's
+    rejections (``trial_id``, ``file``, ``why``); they are reported under separate keys.
+    """
     return {
         "converged": fitter.converged_,
         "message": message,
@@ -44,6 +50,7 @@ def fit_report(fitter, *, message: str, elapsed_s: float, n_fitted: int, skipped
         "profiles": fitter.profiles_,
         "regime": fitter.regime_,
         "skipped_trials": list(skipped),
+        "rejected_trials": list(rejected),
         "notes": list(notes),
         "uncertainty": UNCERTAINTY_NOTE,
     }

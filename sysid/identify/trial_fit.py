@@ -180,8 +180,13 @@ class TrialFitter:
                 raise FitError(f"{what} must be a number > 0, got {v!r}")
         if exclude_below is not None and not math.isfinite(exclude_below):
             raise FitError(f"exclude_below must be a finite number, got {exclude_below!r}")
-        if int(n_starts) < 1 or int(max_nfev) < 1:
-            raise FitError("n_starts and max_nfev must be >= 1")
+        for what, v in (("n_starts", n_starts), ("max_nfev", max_nfev)):
+            try:
+                ok = int(v) >= 1
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise FitError(f"{what} must be >= 1, got {v!r}")
         if friction is not None:
             params = params.replace(**{"friction.law": friction})
         start = params.to_dict()
@@ -297,6 +302,7 @@ class TrialFitter:
 
         t_start = time.perf_counter()
         all_data, prepared = self._prepare(dataset)
+        self._rejected = [{"trial_id": r.trial_id, "file": r.file, "why": r.reason} for r in dataset.rejected]
         prof_omega: dict[str, list[float]] = {}
         for td in all_data:
             prof_omega.setdefault(td.kin.profile_id, []).append(td.kin.omega_launch_rad_s)
@@ -421,7 +427,7 @@ class TrialFitter:
                                         angle_tol=self.regime_angle_tol, omega_tol=self.regime_omega_tol)
         self.regime_ = regime(self.profiles_, self.regime_angle_tol, self.regime_omega_tol)
         self.report_ = fit_report(self, message=str(res.message) + (f"; at a bound: {', '.join(at_bound)}" if at_bound else ""),
-                                  elapsed_s=elapsed, n_fitted=len(data), skipped=prepared.skipped_dicts(), notes=notes)
+                                  elapsed_s=elapsed, n_fitted=len(data), skipped=prepared.skipped_dicts(), rejected=self._rejected, notes=notes)
 
     # ------------------------------------------------------------------ checking
     def score(self) -> float:

@@ -29,11 +29,28 @@ import torch
 
 from sysid._errors import InputError
 
-__all__ = ["AbstractProfile", "PolyDecay", "Knots", "Constant", "MixedProfile", "DEFAULT_KNOT_DT", "batch_profile"]
+__all__ = ["AbstractProfile", "PolyDecay", "Knots", "Constant", "MixedProfile", "DEFAULT_KNOT_DT", "batch_profile",
+           "require_float64"]
 
 DEFAULT_KNOT_DT = 0.005
 Num = Union[float, Sequence[float], torch.Tensor]
 _INF = math.inf
+FLOAT64_REASON = ("the event tolerances (knot breakpoints to 1e-12 relative, crossings to 1e-9 of a step) "
+                  "are below float32 resolution, so steps shrink to zero and the simulation stalls")
+
+
+def require_float64(dtype, what: str) -> None:
+    """Raise :class:`InputError` unless ``dtype`` is ``torch.float64``.
+
+    Parameters
+    ----------
+    dtype
+        The tensor dtype asked for or found.
+    what
+        Names the argument or field in the one-line message.
+    """
+    if dtype != torch.float64:
+        raise InputError(f"{what}: dtype must be torch.float64, got {dtype} ({FLOAT64_REASON})")
 
 
 def _as_batch(v: Num, dtype, device, name: str) -> torch.Tensor:
@@ -100,9 +117,13 @@ class PolyDecay(AbstractProfile):
         Decay time [s] > 0, scalar or ``(batch,)``.
     n
         Exponent > 0, scalar or ``(batch,)``.
+    dtype, device
+        Tensor dtype (``torch.float64`` only: the simulator's event tolerances need it) and
+        device of the rows; tensors of other dtypes are cast.
     """
 
     def __init__(self, f0: Num, t_d: Num, n: Num, *, dtype=torch.float64, device=None):
+        require_float64(dtype, "profile")
         f0 = _as_batch(f0, dtype, device, "f0")
         t_d = _as_batch(t_d, dtype, device, "t_d")
         n = _as_batch(n, dtype, device, "n")
@@ -162,6 +183,9 @@ class Knots(AbstractProfile):
         Knot forces [N], shape ``(batch, K)`` or ``(K,)``; knot ``i`` sits at ``t = i knot_dt``.
     knot_dt
         Knot interval [s] > 0 (default 5 ms).
+    dtype, device
+        Tensor dtype (``torch.float64`` only: the simulator's event tolerances need it) and
+        device of the knots; tensors of other dtypes are cast.
 
     Notes
     -----
@@ -170,6 +194,7 @@ class Knots(AbstractProfile):
     """
 
     def __init__(self, values: Num, knot_dt: float = DEFAULT_KNOT_DT, *, dtype=torch.float64, device=None):
+        require_float64(dtype, "profile")
         try:
             v = values if isinstance(values, torch.Tensor) else torch.as_tensor(values, dtype=dtype, device=device)
         except (TypeError, ValueError) as exc:
@@ -265,6 +290,7 @@ class Constant(AbstractProfile):
     """Constant command ``f`` [N], scalar or ``(batch,)``."""
 
     def __init__(self, f: Num, *, dtype=torch.float64, device=None):
+        require_float64(dtype, "profile")
         self.f = _as_batch(f, dtype, device, "f")
         self.batch = self.f.shape[0]
 
@@ -342,7 +368,8 @@ def batch_profile(specs: Sequence, dtype=torch.float64) -> AbstractProfile:
         Profile specs with the fields of :class:`sysid.data.dataset.ProfileSpec`: ``kind``
         (``"poly"`` or ``"knots"``), ``f0_N, t_d_s, n`` (poly) or ``knot_dt_s, knots_N`` (knots).
     dtype
-        Tensor dtype of the profile.
+        Tensor dtype of the profile; only ``torch.float64`` is accepted (see
+        :func:`require_float64`).
 
     Knot rows of different lengths are padded with their last value (held anyway); all knot
     rows must share one ``knot_dt_s``.
@@ -350,8 +377,9 @@ def batch_profile(specs: Sequence, dtype=torch.float64) -> AbstractProfile:
     Raises
     ------
     InputError
-        No specs, or knot rows with different ``knot_dt_s``.
+        No specs, knot rows with different ``knot_dt_s``, or a dtype other than float64.
     """
+    require_float64(dtype, "batch_profile")
     if not specs:
         raise InputError("batch_profile: no profiles")
     is_poly = torch.tensor([s.kind == "poly" for s in specs])

@@ -23,6 +23,7 @@ Everything is batch-first torch (float64 by default) and device-agnostic.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Optional
@@ -30,11 +31,11 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from sysid._errors import SimulationError
+from sysid._errors import InputError, SimulationError
 from sysid.model.hybrid import AbstractHybridModel, Aux
 from sysid.solver.integrators import RK4, AbstractStepper, hermite
 from sysid.model.params import CatapultParams
-from sysid.model.profiles import AbstractProfile
+from sysid.model.profiles import AbstractProfile, require_float64
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END"]
 
@@ -192,7 +193,9 @@ def simulate(
         Parameter set; fields may be floats, 0-d tensors or ``(B,)`` tensors (one parameter
         set per row). Tensors that require grad receive gradients.
     profile
-        Raw command profiles, ``B`` rows (their dtype/device set the simulation's).
+        Raw command profiles, ``B`` rows (their device sets the simulation's; their dtype
+        must be ``torch.float64``, as must that of any floating-point tensor field of
+        ``params``: the event tolerances are below float32 resolution).
     dt
         Nominal step [s]; steps also end on profile breakpoints and events.
     t_end
@@ -214,12 +217,21 @@ def simulate(
     Returns
     -------
     SimResult
+
+    Raises
+    ------
+    InputError
+        The profile or a floating-point tensor field of ``params`` is not float64.
+    SimulationError
+        ``dt`` is not a positive number, or (with ``throw``) a row failed.
     """
     if not (dt > 0 and math.isfinite(dt)):
         raise SimulationError(f"simulate: dt must be a positive number, got {dt!r}")
     stepper = stepper or RK4()
     step_fn = _step_function(compile)
     ref = _profile_ref(profile)
+    require_float64(ref.dtype, "simulate: profile")
+    _require_float64_params(params)
     B = profile.batch
     p = params.as_tensors(dtype=ref.dtype, device=ref.device)
     ctx = _Ctx(model, p, profile, ref)
@@ -407,6 +419,16 @@ def _step_function(compile: bool):
     if _COMPILED_STEP is None:
         _COMPILED_STEP = torch.compile(_step, dynamic=True)
     return _COMPILED_STEP
+
+
+def _require_float64_params(params: CatapultParams) -> None:
+    """Refuse floating-point tensor fields of ``params`` that are not float64 (integers are exact)."""
+    for group in dataclasses.fields(params):
+        grp = getattr(params, group.name)
+        for field in dataclasses.fields(grp):
+            v = getattr(grp, field.name)
+            if isinstance(v, torch.Tensor) and v.is_floating_point():
+                require_float64(v.dtype, f"simulate: parameter '{group.name}.{field.name}'")
 
 
 def _profile_ref(profile: AbstractProfile) -> torch.Tensor:
