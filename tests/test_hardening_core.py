@@ -106,3 +106,66 @@ def test_trial_fitter_names_each_budget():
         TrialFitter(P, n_starts=0)
     with pytest.raises(FitError, match=r"^max_nfev must be >= 1, got 0$"):
         TrialFitter(P, max_nfev=0)
+
+
+# ---------------------------------------------------------------- rig regeneration deletes only its own files (item 7)
+def _rig_run(n_trials=1, seed=2):
+    from sysid.synth import RigSettings, parse_profiles, run_rig
+
+    return run_rig(P, parse_profiles("poly:0.05:2"), n_trials, seed=seed, settings=RigSettings(kappa=0.0))
+
+
+def test_rig_regeneration_never_deletes_outside_its_trials(tmp_path):
+    from sysid.synth.writer import check_destination, write_dataset
+
+    out = tmp_path / "ds"
+    write_dataset(out, _rig_run(n_trials=2))
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    victims = {"abs": outside / "victim.txt", "up": tmp_path / "victim.txt", "top": out / "notes.txt",
+               "via_trials": tmp_path / "victim2.csv.gz"}
+    for v in victims.values():
+        v.write_text("keep me")
+    man = out / "manifest.csv"
+    lines = man.read_text().splitlines()
+    row = lines[1].split(",")
+    extra = []
+    for entry in (str(victims["abs"]), "../victim.txt", "notes.txt", "trials/../../victim2.csv.gz", "/" + str(out / "trials" / "x.csv.gz")):
+        r = list(row)
+        r[0] = r[2] = entry
+        extra.append(",".join(r))
+    man.write_text("\n".join(lines + extra) + "\n")
+    stale = out / "trials" / "p01_t2.csv.gz"
+    deletable = check_destination(out)
+    write_dataset(out, _rig_run(n_trials=1))                # regenerate: the old manifest is replaced
+    assert {k: v.exists() for k, v in victims.items()} == dict.fromkeys(victims, True)
+    assert all(v.read_text() == "keep me" for v in victims.values())
+    assert deletable == [out / "trials" / "p01_t1.csv.gz", stale]     # only the rig's own tables
+    assert not stale.exists() and (out / "trials" / "p01_t1.csv.gz").is_file()
+    assert "victim" not in man.read_text()
+
+
+def test_rig_regeneration_deletes_nothing_in_a_folder_the_rig_did_not_write(tmp_path):
+    from sysid.synth.writer import check_destination, write_dataset
+
+    out = tmp_path / "ds"
+    write_dataset(out, _rig_run(n_trials=2))
+    (out / "README.md").write_text("# Someone's recordings\n")      # a manifest that claims the rig, no rig README
+    assert check_destination(out) == []
+    write_dataset(out, _rig_run(n_trials=1))
+    assert (out / "trials" / "p01_t2.csv.gz").is_file()
+
+
+def test_rig_regeneration_ignores_a_symlinked_trial(tmp_path):
+    from sysid.synth.writer import check_destination, write_dataset
+
+    out = tmp_path / "ds"
+    write_dataset(out, _rig_run(n_trials=2))
+    target = tmp_path / "target.csv.gz"
+    target.write_text("keep me")
+    link = out / "trials" / "p01_t2.csv.gz"
+    link.unlink()
+    link.symlink_to(target)
+    assert check_destination(out) == [out / "trials" / "p01_t1.csv.gz"]
+    write_dataset(out, _rig_run(n_trials=1))
+    assert target.read_text() == "keep me" and link.is_symlink()

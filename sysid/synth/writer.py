@@ -12,7 +12,7 @@ import io
 import json
 import sys
 from collections.abc import Sequence
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pandas as pd
@@ -134,7 +134,8 @@ def write_dataset(out: Path, run: RigRun, *, fmt: str = "csv.gz", command: str =
     -------
     list of pathlib.Path
         The written files. Trial tables of an earlier rig run in ``out/trials`` that the new
-        manifest does not list are removed.
+        manifest does not list are removed; only those :func:`check_destination` returns
+        (the rig's own trial files inside ``out``), nothing else.
 
     Raises
     ------
@@ -170,13 +171,33 @@ def write_dataset(out: Path, run: RigRun, *, fmt: str = "csv.gz", command: str =
     written = [out / f for f in files] + [out / MANIFEST, out / "truth.json", out / "README.md"]
     keep = {p.resolve() for p in written}
     for p in old:
-        if p.resolve() not in keep and p.is_file():
+        if p.resolve() not in keep and p.is_file() and not p.is_symlink():
             p.unlink()
     return written
 
 
+RIG_README_TITLE = "# Virtual-rig dataset (synthetic)"
+
+
 def check_destination(out: Path, what: str = "out") -> list[Path]:
-    """Trial tables listed by an earlier rig manifest in ``out``; refuses to mix with other data.
+    """Trial tables of an earlier rig run in ``out`` (those a regeneration may delete); refuses other data.
+
+    A listed file is returned only when all of these hold, so that a regeneration never deletes
+    what the rig did not write in this folder:
+
+    * the folder is the rig's own: its ``README.md`` opens with the rig's title and it holds
+      ``truth.json`` (besides every manifest row's ``notes`` naming the virtual rig);
+    * the manifest's ``file`` is ``trials/<name>.<ext>`` with a trial format's extension
+      (:data:`TRIAL_FORMATS`): not absolute, no ``..``, no other folder;
+    * neither ``trials/`` nor the file is a symbolic link, and the file resolves inside ``out/trials``.
+
+    Other entries (``/tmp/x``, ``../x``, ``notes.txt``, ...) are ignored, not refused: they are
+    left in place, and the new manifest replaces the old one.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The deletable trial tables (empty for a new or empty folder).
 
     Raises
     ------
@@ -199,5 +220,35 @@ def check_destination(out: Path, what: str = "out") -> list[Path]:
     notes = df["notes"] if "notes" in df.columns else pd.Series([], dtype=str)
     if len(df) and not notes.str.contains("virtual rig").all():
         raise InputError(f"{what}: {str(out)!r} holds a dataset that the virtual rig did not make (refusing to overwrite)")
-    return [out / f for f in df.get("file", pd.Series([], dtype=str)).tolist() if f and ".." not in f]
+    if not _made_by_rig(out):
+        return []
+    return [p for p in (_rig_trial_file(out, f) for f in df.get("file", pd.Series([], dtype=str)).tolist())
+            if p is not None]
+
+
+def _made_by_rig(out: Path) -> bool:
+    """Whether ``out`` holds the rig's README (its title on the first line) and ``truth.json``."""
+    readme, truth = out / "README.md", out / "truth.json"
+    if not (readme.is_file() and truth.is_file()) or readme.is_symlink() or truth.is_symlink():
+        return False
+    try:
+        with open(readme, encoding="utf-8") as fh:
+            first = fh.readline(len(RIG_README_TITLE) + 2)
+    except (OSError, UnicodeDecodeError):
+        return False
+    return first.rstrip("\n") == RIG_README_TITLE
+
+
+def _rig_trial_file(out: Path, entry: str) -> "Path | None":
+    """``out / entry`` when ``entry`` names a trial table the rig writes (``trials/<name>.<ext>``), else None."""
+    parts = PurePosixPath(entry).parts if entry else ()
+    if len(parts) != 2 or parts[0] != "trials" or parts[1] in (".", ".."):
+        return None
+    if not any(parts[1].endswith("." + ext) for ext in TRIAL_FORMATS):
+        return None
+    folder = out / "trials"
+    path = folder / parts[1]
+    if folder.is_symlink() or path.is_symlink() or path.resolve().parent != folder.resolve():
+        return None
+    return path
 
