@@ -15,6 +15,12 @@ them byte for byte (fixed seed, fixed float formatting, gzip with ``mtime=0``) o
 the same library versions. ``--kappa`` and ``--lam`` set the film of the rig's friction law
 (:class:`sysid.model.friction.LowSpeedFriction`; ``datasets/virtual-rig-v2``: 2.5 and 14).
 
+``DIR`` may be new, empty or an earlier rig dataset; any other dataset is refused. Regenerating
+removes only the earlier run's trial tables (``trials/<name>.<ext>`` listed by its manifest, in a
+folder holding the rig's ``README.md`` and ``truth.json``) that the new run does not write; other
+manifest entries (absolute paths, ``..``, other folders, symbolic links) are left alone
+(:func:`sysid.synth.writer.check_destination`).
+
 Every input is checked before the simulation; an error is one line on stderr, exit status 2.
 """
 
