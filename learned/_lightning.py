@@ -20,7 +20,7 @@ from lightning.pytorch.cli import LightningCLI
 
 from learned._paths import resolve_path
 
-__all__ = ["run_training_cli"]
+__all__ = ["run_training_cli", "training_main"]
 
 
 class _CLI(LightningCLI):
@@ -55,3 +55,19 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
               save_config_kwargs={"overwrite": True})
     cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=cli.config.get("ckpt_path"))
     return cli
+
+
+def training_main(cli_main, argv: Sequence[str] | None = None) -> int:
+    """``cli_main(argv)`` as a command's entry point for :func:`sysid._cli.run_cli`.
+
+    A missing file (the dataset's manifest, a physics file, a checkpoint) is a user error: it becomes
+    an :class:`~sysid.InputError`, so the command prints one line and exits 2. ``ConfigError`` and
+    ``InputError`` pass through to ``run_cli`` as they are.
+    """
+    from sysid._errors import InputError
+
+    try:
+        cli_main(argv)
+    except FileNotFoundError as exc:
+        raise InputError(str(exc)) from None
+    return 0

@@ -30,4 +30,8 @@ def cli_main(args: Sequence[str] | None = None):
 
 
 if __name__ == "__main__":
-    cli_main()
+    from sysid._cli import run_cli
+
+    from learned._lightning import training_main
+
+    run_cli(lambda argv: training_main(cli_main))   # LightningCLI reads sys.argv itself

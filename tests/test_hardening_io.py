@@ -287,3 +287,18 @@ def test_fit_with_only_truncated_trials_exits_2(tmp_path):
     msg = _one_error_line(proc.returncode, proc.stdout, proc.stderr)
     assert msg == f"{root.resolve()}: no usable trials (all 1 rejected by the loader; see its warnings)"
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("tool, args, message", [
+    ("learned.train", ["--data.dataset", "/nonexistent-dataset", "--trainer.max_epochs", "1"],
+     "error: --data.dataset: /nonexistent-dataset has no manifest.csv"),
+    ("learned.train_inverse", ["--model.physics", "/nonexistent-physics.yaml"],
+     "error: /nonexistent-physics.yaml: cannot read config"),
+])
+def test_training_tools_missing_file_exit_2_one_error_line(tool, args, message, tmp_path):
+    """A missing dataset or physics file: exit 2, an ``error:`` line last, no traceback."""
+    r = subprocess.run([sys.executable, "-m", tool, *args], capture_output=True, text=True, cwd=tmp_path,
+                       env={**os.environ, "PYTHONWARNINGS": "ignore"}, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith(message)
