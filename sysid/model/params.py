@@ -25,9 +25,9 @@ from pathlib import Path
 from typing import Any, Union
 
 import torch
-import yaml
 
 from sysid._errors import ConfigError, finite_float
+from sysid._io import load_yaml
 from sysid.model.friction import LAW_NAMES, AbstractFriction, law_from_name
 
 __all__ = [
@@ -409,19 +409,11 @@ def load_params(path: Union[str, Path, None] = None, overrides: Mapping[str, Any
     Raises
     ------
     ConfigError
-        Missing/unreadable file, invalid YAML, or any validation failure (one line).
+        Missing, unreadable, non-regular or oversized file, non-UTF-8 text, invalid or too deeply
+        nested YAML, or any validation failure (one line naming the file and key).
     """
     p = Path(path) if path is not None else default_config_path()
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read config ({exc.strerror or exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        line = getattr(getattr(exc, "problem_mark", None), "line", None)
-        where = f" at line {line + 1}" if line is not None else ""
-        raise ConfigError(f"{p}: invalid YAML{where}") from None
+    data = load_yaml(p, "config", error=ConfigError)
     params = CatapultParams.from_dict(data if data is not None else {}, source=str(p))
     if overrides:
         params = params.with_overrides(overrides, source=f"{p} --set")
