@@ -7,16 +7,21 @@ STAMP  := $(VENV)/.stamp
 # torch first, pinned: the CPU build lies on local disk; an unpinned torch would pull a multi-GB CUDA build
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup demo demo-simulate test bench clean
+.PHONY: setup constraints demo demo-simulate test bench clean
 
 setup: $(STAMP)
 
 # Re-runs only when pyproject.toml is newer than the stamp (or the venv is missing).
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install "$(TORCH)"
-	$(PY) -m pip install -e ".[dev]"
+	$(PY) -m pip install -c constraints.txt "$(TORCH)"
+	$(PY) -m pip install -c constraints.txt -e ".[dev]"
 	touch $@
+
+# the pinned versions of constraints.txt, from the current .venv (after a deliberate upgrade)
+constraints: setup
+	{ sed -n 1,2p constraints.txt; $(PY) -m pip freeze --exclude-editable | grep -v '^pyflakes==' | sed 's/^torch==\([0-9.]*\)+cpu$$/torch==\1/'; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 demo: setup
 	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v1 --out out/pipeline --resume
