@@ -4,6 +4,7 @@
 #   make -C firmware [PROFILES=path/to/profiles.h] [BUILD=dir] [CORE_BUILD=dir]
 #   make -C firmware hex        # $(BUILD)/catapult_player.hex for avrdude
 #   make -C firmware sim        # $(BUILD)/harness, the libsimavr test harness
+#   make -C firmware pty        # $(BUILD)/uart_pty, the firmware in libsimavr with UART0 on a pseudo-terminal
 #   make -C firmware size       # flash/RAM use of the built ELF, fails above the limits
 #
 # PROFILES is taken relative to firmware/ (make -C changes directory) or, failing that, to the
@@ -56,8 +57,9 @@ CORE_A   := $(CORE_BUILD)/core.a
 ELF := $(BUILD)/$(SKETCH).elf
 HEX := $(BUILD)/$(SKETCH).hex
 HARNESS := $(BUILD)/harness
+PTY     := $(BUILD)/uart_pty
 
-.PHONY: all hex sim size core flash clean FORCE
+.PHONY: all hex sim pty size core flash clean FORCE
 
 all: $(ELF) size
 
@@ -66,6 +68,8 @@ hex: $(HEX)
 core: $(CORE_A)
 
 sim: $(HARNESS)
+
+pty: $(PTY)
 
 $(CORE_BUILD)/%.c.o: $(CORE_DIR)/%.c
 	@mkdir -p $(@D)
@@ -116,6 +120,10 @@ flash: $(HEX)
 	avrdude -p atmega328p -c arduino -P $(PORT) -b 115200 -U flash:w:$(HEX):i
 
 $(HARNESS): sim/harness.c
+	@mkdir -p $(@D)
+	cc -O2 -Wall -Wextra -I/usr/include/simavr -o $@ $< -lsimavr
+
+$(PTY): sim/uart_pty.c
 	@mkdir -p $(@D)
 	cc -O2 -Wall -Wextra -I/usr/include/simavr -o $@ $< -lsimavr
 

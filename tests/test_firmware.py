@@ -11,6 +11,7 @@ protocol, the CRC refusal, the nearest-target selection and the flash/RAM use.
 
 from __future__ import annotations
 
+import binascii
 import os
 import re
 import shutil
@@ -24,7 +25,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from learned.deploy.firmware_model import exact, nearest_index, play, play_table, recip_q16, tick_times, duty_to_force
-from learned.deploy.table_format import ProfileTable, max_abs_delta_for_1lsb, parse_header, render_header
+from learned.deploy.table_format import ProfileTable, max_abs_delta_for_1lsb, parse_header, render_header, table_crc16
 
 ROOT = Path(__file__).resolve().parents[1]
 FIRMWARE = ROOT / "firmware"
@@ -255,7 +256,7 @@ def small_build(fw):
 def test_plays_profiles_bit_exact(fw, small_build):
     t, b = small_build
     trace = fw.run(b.elf, 480, [(8, "?"), (10, "p 0"), (240, "p 2")])
-    info = "profiles v=1 n=3 k=41 hash=0123456789abcdef crc=ok"
+    info = f"profiles v=1 n=3 k=41 hash=0123456789abcdef crc=ok table={table_crc16(t):04x}"
     assert trace.lines()[:2] == [info, info]  # boot banner, then the reply to '?'
     for i in (0, 2):
         check_playback(trace, t, i)
@@ -316,7 +317,12 @@ def test_crc_mismatch_refuses_to_play(fw):
         parse_header(altered)
     b = fw.build("badcrc", altered)
     trace = fw.run(b.elf, 30, [(8, "?"), (12, "p 0"), (16, "n 2000 10000")])
-    assert trace.lines() == ["profiles v=1 n=3 k=41 hash=0123456789abcdef crc=bad"] * 2 + \
+    # the board reports the CRC it computed over the table it holds: the altered one's, not the header's
+    counts = t.counts.copy()
+    counts[1, 5] = v + 1 if v < 186 else v - 1
+    got = binascii.crc_hqx(np.ascontiguousarray(counts, dtype="<i1" if t.bits == 8 else "<i2").tobytes(), 0xFFFF)
+    assert got != table_crc16(t)
+    assert trace.lines() == [f"profiles v=1 n=3 k=41 hash=0123456789abcdef crc=bad table={got:04x}"] * 2 + \
         ["err crc mismatch: table corrupt, refusing to play"] * 2
     assert np.all(trace.writes[:, 1] == 0)
 

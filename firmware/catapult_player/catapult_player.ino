@@ -14,7 +14,8 @@
  * spike per period in fast PWM). Negative duty: DIR high, |duty| to OCR1A.
  *
  * Serial, 115200 baud, one command per line (LF or CR LF):
- *   ?                         -> "profiles v=<ver> n=<count> k=<knots> hash=<hash> crc=<ok|bad>"
+ *   ?                         -> "profiles v=<ver> n=<count> k=<knots> hash=<hash> crc=<ok|bad> table=<crc16>"
+ *                                (<crc16>: the CRC the board computed over its table, 4 hex digits)
  *   p <index>                 -> "play <i>", the profile, "done <i>"
  *   n <omega_crad_s> <t_10us> -> plays the profile with the nearest target (as p)
  *   anything else             -> "err <reason>"
@@ -69,6 +70,7 @@ static int16_t g_duty;                 /* duty to write at the next tick */
 static tick_t g_ticks;                 /* ticks left in the current segment */
 static uint8_t g_segs;                 /* segments left, including the current one */
 static bool g_crc_ok;
+static uint16_t g_crc;
 
 static inline int16_t clamp_count(int16_t d) {
   if (d > PROFILES_COUNT_MAX) return PROFILES_COUNT_MAX;
@@ -143,11 +145,18 @@ static void timers_init(void) {
   OCR2A = 2 * PROFILES_TICK_US - 1;                     /* clk/8 at 16 MHz: 2 counts per us */
 }
 
-static bool table_crc_ok(void) {
+static uint16_t table_crc(void) {
   uint16_t crc = 0xFFFF;  /* _crc_xmodem_update from 0xFFFF = CRC-16/CCITT-FALSE */
   const uint8_t *p = (const uint8_t *)PROFILES_TABLE;
   for (uint16_t i = 0; i < (uint16_t)sizeof(PROFILES_TABLE); i++) crc = _crc_xmodem_update(crc, pgm_read_byte(p + i));
-  return crc == (uint16_t)PROFILES_CRC16;
+  return crc;
+}
+
+static void print_hex4(uint16_t v) {
+  for (int8_t shift = 12; shift >= 0; shift -= 4) {
+    uint8_t d = (v >> shift) & 0xF;
+    Serial.print((char)(d < 10 ? '0' + d : 'a' + d - 10));
+  }
 }
 
 static void play(uint16_t index) {
@@ -227,7 +236,10 @@ static void print_info(void) {
   Serial.print(F(" k="));
   Serial.print(PROFILES_KNOTS);
   Serial.print(F(" hash=" PROFILES_MODEL_HASH " crc="));
-  Serial.println(g_crc_ok ? F("ok") : F("bad"));
+  Serial.print(g_crc_ok ? F("ok") : F("bad"));
+  Serial.print(F(" table="));
+  print_hex4(g_crc);
+  Serial.println();
 }
 
 static void command(const char *line) {
@@ -263,7 +275,8 @@ void setup() {
   timers_init();
   drive(0);
   Serial.begin(115200);
-  g_crc_ok = table_crc_ok();
+  g_crc = table_crc();
+  g_crc_ok = g_crc == (uint16_t)PROFILES_CRC16;
   print_info();
 }
 
