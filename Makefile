@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.stamp
 # torch first, pinned: the CPU build lies on local disk; an unpinned torch would pull a multi-GB CUDA build
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup constraints demo demo-simulate test bench clean
+.PHONY: setup constraints demo demo-simulate test bench clean clean-runs
 
 setup: $(STAMP)
 
@@ -43,5 +43,13 @@ bench: setup
 	$(PY) benchmarks/bench_shoot.py
 	$(if $(INVERSE_CKPT),$(PY) benchmarks/bench_inverse.py --checkpoint $(INVERSE_CKPT),@echo "bench_inverse.py skipped: make bench INVERSE_CKPT=path/to/inverse.ckpt")
 
+# build artefacts and caches only: out/ (runs, checkpoints, tables) and .venv stay; `make clean-runs` asks first
 clean:
-	rm -rf out .pytest_cache
+	rm -rf .pytest_cache .hypothesis firmware/build
+	find sysid learned tests benchmarks scripts -name __pycache__ -type d -prune -exec rm -rf {} +
+
+# deletes out/ (every run, checkpoint and exported table) after a confirmation
+clean-runs:
+	@test -d out || { echo "no out/ folder"; exit 0; }; \
+	du -sh out; printf "delete out/ with every run, checkpoint and table in it? [y/N] "; read ans; \
+	if [ "$$ans" = y ]; then rm -rf out && echo "deleted out/"; else echo "kept out/"; fi
