@@ -87,6 +87,10 @@ def read_bytes(path: PathLike, what: str = "file", *, max_bytes: int = MAX_TEXT_
 def gunzip_bounded(data: bytes, where: str, *, max_bytes: int = MAX_TABLE_BYTES,
                    error: type[ValueError] = InputError) -> bytes:
     """Decompress the gzip stream ``data``, refusing output beyond ``max_bytes`` (one line naming ``where``)."""
+    if not data:
+        raise error(f"{where}: not a valid gzip file (empty)")
+    if data[:2] != b"\x1f\x8b":
+        raise error(f"{where}: not a valid gzip file (no gzip header: it starts with {data[:2]!r})")
     d = zlib.decompressobj(16 + zlib.MAX_WBITS)
     out = []
     total = 0

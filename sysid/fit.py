@@ -30,6 +30,7 @@ from sysid.model.params import default_config_path, load_params
 __all__ = ["build_parser", "main"]
 
 PROG = "python -m sysid.fit"
+MAX_STARTS = 100   # --starts: each start is a full least-squares fit
 #: Library parameter names -> the flags that set them (for error messages).
 FLAGS = {"fit": "--fit", "friction": "--friction", "exclude_below": "--exclude-below", "bounds": "--bounds",
          "dataset_dir": "--dataset", "out_dir": "--out", "n_starts": "--starts"}
@@ -74,6 +75,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         starts = int(args.starts)
     except ValueError:
         raise InputError(f"--starts must be an integer >= 1, got {args.starts!r}") from None
+    if starts > MAX_STARTS:
+        raise InputError(f"--starts must be at most {MAX_STARTS}, got {args.starts}")
     config = Path(args.config) if args.config is not None else default_config_path()
     params = load_params(config)
     options = FitOptions(fit=names, friction=args.friction, exclude_below=exclude, bounds=parse_bounds(args.bounds),

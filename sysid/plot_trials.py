@@ -11,8 +11,8 @@ launches within the recording (a stuck release) is valid data: it is drawn dashe
 
 Rejected trials (files the loader could not trust) are named on stderr with the reason, one line
 each (``warning: <file>: skipped: <why>``); the good ones are still plotted. Exit status 0 when any
-trial was usable, 2 when none was (or on bad input: one line on stderr, no output file). The figure
-is written atomically.
+trial was usable; 2 when none was (one line on stderr with the count and the first reason) or on
+any other bad input (one line on stderr, no output file). The figure is written atomically.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Optional, Sequence
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-from sysid._cli import ArgumentParser, AtomicOutputs, run_cli
+from sysid._cli import ArgumentParser, AtomicOutputs, check_output_path, run_cli
 from sysid._errors import InputError
 from sysid.data.dataset import Dataset, DatasetWarning, load_dataset
 from sysid.data.format import DatasetError
@@ -56,6 +56,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     fmt = (Path(out).suffix.lower().lstrip(".") or "png")
     if fmt not in FigureCanvasAgg.get_supported_filetypes():
         raise InputError(f"--out: unsupported file type {fmt!r}")
+    check_output_path(out, "--out")      # a symbolic link, FIFO or device is refused before any work
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DatasetWarning)
@@ -66,14 +67,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise InputError(f"--profile: no profile {args.profile!r} in {args.dataset} "
                          f"(profiles: {', '.join(ds.profile_ids[:30])})")
     kin, failed = process_trials(ds.trials, progress=True)
-    for rej in ds.rejected:
-        sys.stderr.write(f"warning: {rej}\n")
-    for tr, why in failed:
-        sys.stderr.write(f"warning: {tr.file}: skipped: {why}\n")
-    if not kin:
-        n_bad = len(ds.rejected) + len(failed)
-        sys.stderr.write(f"error: no usable trial in {args.dataset} ({n_bad} rejected)\n")
-        return 2
+    skipped = [str(rej) for rej in ds.rejected] + [f"{tr.file}: skipped: {why}" for tr, why in failed]
+    if not kin:   # bad input: one line, with the first reason
+        first = f"; first: {skipped[0]}" if skipped else ""
+        raise InputError(f"no usable trial in {args.dataset} ({len(skipped)} rejected{first})")
+    for line in skipped:
+        sys.stderr.write(f"warning: {line}\n")
     groups = []
     for pid in ds.profile_ids:
         ks = [k for k in kin if k.profile_id == pid]

@@ -32,8 +32,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Optional
 
-from sysid._cli import ArgumentParser, parse_float, run_cli
+from sysid._cli import ArgumentParser, parse_count, parse_float, run_cli
 from sysid._errors import InputError
+from sysid.data.format import MAX_TRIALS
 from sysid.model.hybrid import FULL_STROKE_EPS
 from sysid.model.params import default_config_path, load_params
 from sysid.synth.profile_sets import parse_profiles
@@ -44,6 +45,8 @@ from sysid.synth.writer import TRIAL_FORMATS, check_destination, parquet_availab
 __all__ = ["main", "build_parser"]
 
 PROG = "python -m sysid.rig"
+MAX_TRIALS_PER_PROFILE = 10_000   # --trials; profiles x trials is bounded by a manifest's MAX_TRIALS too
+MAX_SEED = 2**63 - 1
 
 
 def build_parser() -> ArgumentParser:
@@ -63,26 +66,19 @@ def build_parser() -> ArgumentParser:
     return ap
 
 
-def _parse_int(text: str, what: str, lo: int) -> int:
-    try:
-        v = int(text)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be an integer, got {text!r}") from None
-    if v < lo:
-        raise InputError(f"{what} must be >= {lo}, got {text}")
-    return v
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.rig`` (module notes): parse, check, simulate, write, summarise."""
     args = build_parser().parse_args(argv)
-    trials = _parse_int(args.trials, "--trials", 1)
-    seed = _parse_int(args.seed, "--seed", 0)
+    trials = parse_count(args.trials, "--trials", lo=1, hi=MAX_TRIALS_PER_PROFILE)
+    seed = parse_count(args.seed, "--seed", lo=0, hi=MAX_SEED)
     if args.format not in TRIAL_FORMATS:
         raise InputError(f"--format must be csv.gz, csv or parquet, got {args.format!r}")
     if not args.out.strip():
         raise InputError("--out: empty path")
     profiles = parse_profiles(args.profiles, what="--profiles")
+    if len(profiles) * trials > MAX_TRIALS:
+        raise InputError(f"--trials: {len(profiles)} profiles x {trials} trials = {len(profiles) * trials} trials, "
+                         f"more than the limit of {MAX_TRIALS} per dataset")
     config = Path(args.config) if args.config is not None else default_config_path()
     params = load_params(config)
     out = Path(args.out)

@@ -285,7 +285,9 @@ def test_fit_with_only_truncated_trials_exits_2(tmp_path):
     root = _one_trial(tmp_path, "t1.csv", ("\n".join(ls) + "\n").encode())
     proc = _run("sysid.fit", ["--dataset", str(root), "--out", str(tmp_path / "run")], tmp_path)
     msg = _one_error_line(proc.returncode, proc.stdout, proc.stderr)
-    assert msg == f"{root.resolve()}: no usable trials (all 1 rejected by the loader; see its warnings)"
+    assert msg == (f"{root.resolve()}: no usable trials (all 1 rejected by the loader; first: "
+                   f"{root.resolve() / 'trials' / 't1.csv'}: skipped: line 101: 4 of 7 fields (a row cut short; "
+                   f"a missing value is an empty field))")
     assert not (tmp_path / "run").exists()
 
 

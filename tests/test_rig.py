@@ -319,7 +319,7 @@ def _run(main, argv, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--profiles", "v1", "--trials", "0", "--seed", "1", "--out", "{d}"], "error: --trials must be >= 1, got 0"),
+    (["--profiles", "v1", "--trials", "0", "--seed", "1", "--out", "{d}"], "error: --trials must be between 1 and 10000, got 0"),
     (["--profiles", "v1", "--trials", "2", "--seed", "x", "--out", "{d}"], "error: --seed must be an integer, got 'x'"),
     (["--profiles", "ramp:1", "--seed", "1", "--out", "{d}"],
      "error: --profiles: item 1 ('ramp:1'): unknown profile kind 'ramp' (expected poly or knots)"),
@@ -367,7 +367,7 @@ def test_plot_trials_cli(params, tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=120)
     assert r.returncode == 0, r.stderr
     err = r.stderr.strip().splitlines()
-    assert err == [f"warning: {root / 'trials' / 'p01_t2.csv.gz'}: skipped: not a valid gzip file (Not a gzipped file (b'ga'))",
+    assert err == [f"warning: {root / 'trials' / 'p01_t2.csv.gz'}: skipped: not a valid gzip file (no gzip header: it starts with b'ga')",
                    f"warning: {root / 'trials' / 'p01_t3.csv.gz'}: skipped: {root / 'manifest.csv'}: line 4: unknown "
                    f"profile_kind 'ramp' (expected poly or knots)"]
     assert r.stdout == f"wrote {out}: 1 trials of 1 profile (0 without launch, 2 rejected)\n"
@@ -381,9 +381,9 @@ def test_plot_trials_cli_exit_codes(params, tmp_path, capsys):
     (root / "trials" / "p01_t1.csv.gz").write_bytes(b"")
     code, out, err = _run(main, ["--dataset", str(root), "--out", str(tmp_path / "f.png")], capsys)
     assert code == 2 and out == ""
-    lines = err.strip().splitlines()
-    assert len(lines) == 4 and lines[0] == f"warning: {root / 'trials' / 'p01_t1.csv.gz'}: skipped: not a valid gzip file (Compressed file ended before the end-of-stream marker was reached)" or lines[0].startswith(f"warning: {root / 'trials' / 'p01_t1.csv.gz'}: skipped: ")
-    assert lines[-1] == f"error: no usable trial in {root} (3 rejected)"
+    # no usable trial is bad input: one line, with the count and the first reason
+    assert err == (f"error: no usable trial in {root} (3 rejected; first: {root / 'trials' / 'p01_t1.csv.gz'}: "
+                   f"skipped: not a valid gzip file (empty))\n")
     assert not (tmp_path / "f.png").exists()
     code, _, err = _run(main, ["--dataset", str(BUNDLE), "--profile", "zz", "--out", str(tmp_path / "f.png")], capsys)
     assert code == 2 and err.startswith("error: --profile: no profile 'zz' in ")

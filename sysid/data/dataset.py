@@ -165,7 +165,7 @@ class Dataset:
 
 def load_trial(path: Union[str, Path], fps: float, *, trial_id: Optional[str] = None, profile_id: str = "",
                profile: Optional[ProfileSpec] = None, limits: Limits = Limits(), name: Optional[str] = None,
-               notes: str = "") -> Trial:
+               notes: str = "", fps_source: str = "the manifest") -> Trial:
     """Read and validate one trial table.
 
     Parameters
@@ -180,6 +180,9 @@ def load_trial(path: Union[str, Path], fps: float, *, trial_id: Optional[str] = 
         Validation limits.
     name
         How messages name the file (default ``path``).
+    fps_source
+        How a frame-rate mismatch names where ``fps`` came from (:func:`load_dataset`: the
+        manifest's line and the trial id).
 
     Returns
     -------
@@ -193,7 +196,7 @@ def load_trial(path: Union[str, Path], fps: float, *, trial_id: Optional[str] = 
     path = Path(path)
     name = name or str(path)
     df, source = read_table(path, name)
-    frame, flags = validate_table(df, source, float(fps), limits, Where(name, table_kind(path) != ".parquet"))
+    frame, flags = validate_table(df, source, float(fps), limits, Where(name, table_kind(path) != ".parquet", fps_source))
     tid = trial_id if trial_id is not None else path.name.split(".")[0]
     return Trial(trial_id=tid, profile_id=profile_id, file=path, fps=float(fps),
                  profile=profile,
@@ -289,7 +292,8 @@ def load_dataset(root: Union[str, Path], *, limits: Limits = Limits(), strict: b
             profile_first.setdefault(pid, (spec, line))
             path = root / file
             trials.append(load_trial(path, fps, trial_id=trial_id, profile_id=pid, profile=spec, limits=limits,
-                                     name=fname, notes=notes))
+                                     name=fname, notes=notes,
+                                     fps_source=f"{mname} line {line} (trial {trial_id!r})"))
         except DatasetError as exc:
             if strict:
                 raise

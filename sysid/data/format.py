@@ -32,6 +32,7 @@ from typing import Optional, Union
 import pandas as pd
 
 from sysid._errors import InputError
+from sysid._io import MAX_TEXT_BYTES, read_bytes
 
 __all__ = [
     "DatasetError",
@@ -48,6 +49,7 @@ __all__ = [
     "THETA_COLUMN",
     "TABLE_SUFFIXES",
     "PROFILE_KINDS",
+    "MAX_TRIALS",
 ]
 
 MANIFEST = "manifest.csv"
@@ -61,6 +63,8 @@ MARKERS = ("pivot", "base", "arm")
 MARKER_COLUMNS = tuple(f"{m}_{c}_mm" for m in MARKERS for c in ("x", "y"))
 THETA_COLUMN = "theta_rad"
 TABLE_SUFFIXES = (".csv", ".csv.gz", ".parquet")
+#: Most trials (data rows) a manifest may list; its file may hold at most ``sysid._io.MAX_TEXT_BYTES``.
+MAX_TRIALS = 100_000
 
 
 class DatasetError(InputError):
@@ -153,17 +157,19 @@ def read_manifest(root: Union[str, Path]) -> pd.DataFrame:
     Raises
     ------
     DatasetError
-        No or unreadable ``manifest.csv``, missing columns, or no rows.
+        No or unreadable ``manifest.csv`` (also: not a regular file, over
+        :data:`~sysid._io.MAX_TEXT_BYTES`), missing columns, no rows or more than
+        :data:`MAX_TRIALS`.
     """
     root = Path(root)
     path = root / MANIFEST
     name = str(path)
     if not root.is_dir():
         raise DatasetError(f"{root}: not a dataset folder (no such directory)")
-    if not path.is_file():
+    if not path.exists():
         raise DatasetError(f"{name}: not found (a dataset folder holds manifest.csv and the trial tables)")
+    raw = read_bytes(path, "manifest", max_bytes=MAX_TEXT_BYTES, error=DatasetError)
     try:
-        raw = path.read_bytes()
         if not raw.strip():
             raise DatasetError(f"{name}: empty file")
         with warnings.catch_warnings():
@@ -181,6 +187,8 @@ def read_manifest(root: Union[str, Path]) -> pd.DataFrame:
                            f"(expected {', '.join(MANIFEST_COLUMNS)}[, notes])")
     if len(man) == 0:
         raise DatasetError(f"{name}: no trials listed")
+    if len(man) > MAX_TRIALS:
+        raise DatasetError(f"{name}: {len(man)} trials listed, more than the limit of {MAX_TRIALS} per manifest")
     man = man.apply(lambda s: s.str.strip())
     if "notes" not in man.columns:
         man["notes"] = ""

@@ -6,16 +6,18 @@ unknown units), no column twice, every row as many fields as the header (a row c
 damaged file; a missing value is an empty field) and a number or an empty cell (NaN) everywhere.
 :class:`Where` names locations in a table for the messages: ``line L`` in a CSV (the header is
 line 1), ``row R`` in a Parquet file (counted from 1 over the data rows).
+
+The file is read through :mod:`sysid._io`: only a regular file (a FIFO or a device is refused
+without blocking), at most :data:`~sysid._io.MAX_TABLE_BYTES` on disk and, for ``.csv.gz``,
+after decompression (a small "gzip bomb" is refused while it is being expanded).
 """
 
 from __future__ import annotations
 
 import csv
-import gzip
 import io
 import re
 import warnings
-import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Optional, Union
@@ -23,6 +25,7 @@ from typing import Optional, Union
 import numpy as np
 import pandas as pd
 
+from sysid._io import MAX_TABLE_BYTES, gunzip_bounded, read_bytes
 from sysid.data.format import (MARKER_COLUMNS, MARKERS, TABLE_SUFFIXES, THETA_COLUMN, TIME_COLUMN, DatasetError,
                                one_line)
 
@@ -36,8 +39,9 @@ _NAME_UNIT = re.compile(r"^(?P<q>t|theta|(?:pivot|base|arm)_[xy])(?:_(?P<u1>[^\s
 class Where:
     """Locations in one table, for messages: ``line L`` (CSV, header = line 1) or ``row R`` (Parquet)."""
 
-    def __init__(self, name: str, csv_like: bool):
-        self.name, self.csv_like = name, csv_like
+    def __init__(self, name: str, csv_like: bool, fps_source: str = "the manifest"):
+        #: how messages name where the frame rate came from (the manifest's line and trial id, when known)
+        self.name, self.csv_like, self.fps_source = name, csv_like, fps_source
 
     def at(self, i: int) -> str:
         """Data row ``i`` (0-based)."""
@@ -140,13 +144,6 @@ def _numeric(df: pd.DataFrame, where: Where) -> pd.DataFrame:
     return pd.DataFrame(out, columns=list(df.columns))
 
 
-def _decompress(data: bytes, where: Where) -> bytes:
-    try:
-        return gzip.decompress(data)
-    except (OSError, EOFError, zlib.error) as exc:
-        raise where.error(f"not a valid gzip file ({one_line(exc)})") from None
-
-
 def read_table(path: Union[str, Path], name: Optional[str] = None) -> tuple[pd.DataFrame, str]:
     """Read one trial table (``.csv``, ``.csv.gz`` or ``.parquet``) without validating its content.
 
@@ -168,7 +165,8 @@ def read_table(path: Union[str, Path], name: Optional[str] = None) -> tuple[pd.D
     Raises
     ------
     DatasetError
-        Unreadable or empty file, bad gzip, malformed CSV, missing columns, unknown units,
+        Missing, unreadable or empty file, not a regular file (FIFO, device), larger than
+        :data:`~sysid._io.MAX_TABLE_BYTES` (for gzip: once decompressed), bad gzip, malformed CSV, missing columns, unknown units,
         duplicated columns, a row with fewer fields than the header (cut short or truncated) or a
         non-numeric cell (one line, naming the file, line and column).
     """
@@ -178,16 +176,17 @@ def read_table(path: Union[str, Path], name: Optional[str] = None) -> tuple[pd.D
     where = Where(name, kind != ".parquet")
     if not kind:
         raise where.error(f"unknown table format {path.suffix!r} (expected {', '.join(TABLE_SUFFIXES)})")
+    if not path.exists() and not path.is_symlink():
+        raise where.error("file not found")
     try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise where.error("file not found") from None
-    except OSError as exc:
-        raise where.error(f"cannot read ({exc.strerror or exc})") from None
+        data = read_bytes(path, "trial table", max_bytes=MAX_TABLE_BYTES, error=DatasetError)
+    except DatasetError as exc:   # _io names the path as given; the messages name the file as `name`
+        msg = str(exc)
+        raise DatasetError(one_line(name + msg[len(str(path)):] if msg.startswith(str(path)) else msg)) from None
     if kind == ".parquet":
         return _read_parquet(data, where)
     if kind == ".csv.gz":
-        data = _decompress(data, where)
+        data = gunzip_bounded(data, name, max_bytes=MAX_TABLE_BYTES, error=DatasetError)
     if not data.strip():
         raise where.error("empty file")
     try:

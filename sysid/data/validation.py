@@ -88,7 +88,7 @@ def _check_time(t: np.ndarray, fps: float, limits: Limits, where: Where) -> None
     step = 1.0 / fps
     med = float(np.median(dt))
     if abs(med / step - 1.0) > limits.fps_rtol:
-        raise where.error(f"time step {med:.6g} s means {1.0 / med:.6g} fps, but the manifest says fps = {fps:g}",
+        raise where.error(f"time step {med:.6g} s means {1.0 / med:.6g} fps, but {where.fps_source} says fps = {fps:g}",
                           column=TIME_COLUMN)
     off = np.abs(dt / step - 1.0) > limits.fps_rtol
     if off.any():

@@ -233,8 +233,9 @@ class TrialFitter:
     def _prepare(self, dataset: Dataset) -> tuple[list[PreparedTrial], PreparedTrials]:
         """The usable launched trials (:func:`sysid.data.trials.prepare_trials`) and the whole preparation."""
         if len(dataset.trials) == 0:
-            raise FitError(f"{dataset.root}: no usable trials (all {len(dataset.rejected)} rejected by the loader; "
-                           f"see its warnings)")
+            first = f"; first: {dataset.rejected[0]}" if dataset.rejected else ""
+            raise FitError(f"{dataset.root}: no usable trials (all {len(dataset.rejected)} rejected by the loader"
+                           f"{first})")
         prepared = prepare_trials(dataset, self.params, self.window, preprocess=self.preprocess, startup=False)
         if not prepared.trials:
             raise FitError(f"{dataset.root}: no launched trial to fit ({len(prepared.skipped)} trials skipped: "

@@ -41,15 +41,27 @@ __all__ = [
     "load_params",
     "default_config_path",
     "FRICTION_LAWS",
+    "MAX_MAGNITUDE",
 ]
 
 Scalar = Union[float, torch.Tensor]
 FRICTION_LAWS = LAW_NAMES  # the law names a parameter file may give
 
 
+#: Largest magnitude a value of each unit may have. The bounds are generous (orders of magnitude
+#: beyond any bench-top catapult: the project's spring has k = 2780 N/m, the leg 1.5e-5 kg m^2)
+#: and exist so that a typo such as ``extensor.k = 1e300`` is named here, with its key, instead of
+#: surfacing later as a non-finite state of the simulator.
+MAX_MAGNITUDE: dict[str, float] = {
+    "kg": 1e3, "m": 10.0, "kg m^2": 1e3, "rad": 100.0, "N/m": 1e7, "N": 1e5, "N s/m": 1e5, "m/s": 1e3,
+    "N/A": 1e4, "ohm": 1e6, "V": 1e5, "Hz": 1e9,
+}
+
+
 def _f(unit: str, doc: str, check: str = "any") -> Any:
-    """A float field with its unit, description and sign check (``positive``/``nonneg``/``any``)."""
-    return field(metadata={"unit": unit, "doc": doc, "check": check})
+    """A float field with its unit, description, sign check (``positive``/``nonneg``/``any``) and
+    magnitude bound (:data:`MAX_MAGNITUDE` of its unit)."""
+    return field(metadata={"unit": unit, "doc": doc, "check": check, "max": MAX_MAGNITUDE[unit]})
 
 
 @dataclass(frozen=True)
@@ -256,7 +268,7 @@ class CatapultParams:
 
     # ------------------------------------------------------------------ validation
     def validate(self, source: str = "config") -> None:
-        """Check signs and geometry; raise :class:`ConfigError` naming the key."""
+        """Check signs, magnitudes (:data:`MAX_MAGNITUDE`) and geometry; raise :class:`ConfigError` naming the key."""
         for gname in _GROUPS:
             grp = getattr(self, gname)
             for f in dataclasses.fields(grp):
@@ -271,6 +283,13 @@ class CatapultParams:
                 if bad_pos:
                     what = "positive" if check == "positive" else "non-negative"
                     raise ConfigError(f"{source}: '{gname}.{f.name}' must be {what} ({f.metadata['unit']}), got {_float_value(v)!r}")
+                big = (fv.abs() > f.metadata["max"]) if _is_tensor(fv) else abs(fv) > f.metadata["max"]
+                if _is_tensor(big):
+                    big = bool(big.any())
+                if big:
+                    val = float(fv.reshape(-1)[fv.abs().argmax()]) if _is_tensor(fv) else fv
+                    raise ConfigError(f"{source}: '{gname}.{f.name}' = {val:g} {f.metadata['unit']} is outside the "
+                                      f"physical range (|value| <= {f.metadata['max']:g} {f.metadata['unit']})")
         _check_law(self.friction.law, source)
         if _float_value(self.friction.static) < _float_value(self.friction.coulomb) - 1e-15:
             raise ConfigError(f"{source}: 'friction.static' must be >= 'friction.coulomb'")

@@ -12,13 +12,15 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from sysid._cli import parse_float
 from sysid._errors import InputError
+from sysid._io import load_yaml
 from sysid.data.format import DatasetError, ProfileSpec
 
-__all__ = ["RigProfile", "V1_PROFILES", "V2_PROFILES", "parse_profiles"]
+__all__ = ["RigProfile", "V1_PROFILES", "V2_PROFILES", "parse_profiles", "MAX_PROFILES", "MAX_KNOTS"]
+
+MAX_PROFILES = 10_000   # profiles of one spec (a rig dataset lists profiles x trials <= 100 000 trials)
+MAX_KNOTS = 10_000      # knots of one knots profile (the bundled ones have 41)
 
 
 @dataclass(frozen=True)
@@ -85,10 +87,13 @@ def parse_profiles(spec: str, what: str = "profiles") -> tuple[RigProfile, ...]:
     if text == "v2":
         return V2_PROFILES
     p = Path(text)
-    if p.suffix.lower() in (".yaml", ".yml") or p.is_file():
+    if p.suffix.lower() in (".yaml", ".yml") or (p.exists() and not p.is_dir()):
         return _profiles_from_yaml(p, what)
+    items = text.split(",")
+    if len(items) > MAX_PROFILES:
+        raise InputError(f"{what}: {len(items)} profiles, more than the limit of {MAX_PROFILES}")
     out = []
-    for k, item in enumerate(s.strip() for s in text.split(",")):
+    for k, item in enumerate(s.strip() for s in items):
         where = f"{what}: item {k + 1} ({item!r})"
         kind, sep, body = item.partition(":")
         if not sep:
@@ -104,7 +109,10 @@ def parse_profiles(spec: str, what: str = "profiles") -> tuple[RigProfile, ...]:
             elif kind == "knots":
                 vals, _, dt_text = body.partition("@")
                 dt = parse_float(dt_text, f"{where}: knot interval") if dt_text else 0.005
-                values = tuple(parse_float(v, f"{where}: knot {j + 1}") for j, v in enumerate(vals.split(";")))
+                cells = vals.split(";")
+                if len(cells) > MAX_KNOTS:
+                    raise InputError(f"{where}: {len(cells)} knots, more than the limit of {MAX_KNOTS}")
+                values = tuple(parse_float(v, f"{where}: knot {j + 1}") for j, v in enumerate(cells))
                 ps = ProfileSpec("knots", knot_dt_s=dt, knots_N=values)
             else:
                 raise InputError(f"{where}: unknown profile kind {kind!r} (expected poly or knots)")
@@ -115,14 +123,18 @@ def parse_profiles(spec: str, what: str = "profiles") -> tuple[RigProfile, ...]:
 
 
 def _profiles_from_yaml(path: Path, what: str) -> tuple[RigProfile, ...]:
+    """The profiles of a YAML file, read through :func:`sysid._io.load_yaml` (regular file, bounded
+    size and nesting, UTF-8) and at most :data:`MAX_PROFILES` of them."""
+    if not path.exists() and not path.is_symlink():
+        raise InputError(f"{what}: {str(path)!r} not found")
     try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{what}: {str(path)!r} not found") from None
-    except (OSError, yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise InputError(f"{what}: cannot read {str(path)!r} ({str(exc).splitlines()[0]})") from None
+        data = load_yaml(path, "profile set")
+    except InputError as exc:
+        raise InputError(f"{what}: {exc}") from None
     if not isinstance(data, list) or not data:
         raise InputError(f"{what}: {path}: expected a non-empty list of profiles")
+    if len(data) > MAX_PROFILES:
+        raise InputError(f"{what}: {path}: {len(data)} profiles, more than the limit of {MAX_PROFILES}")
     out, ids = [], set()
     for k, item in enumerate(data):
         where = f"{what}: {path}: entry {k + 1}"
@@ -147,6 +159,8 @@ def _profiles_from_yaml(path: Path, what: str) -> tuple[RigProfile, ...]:
             raise InputError(f"{where}: missing key {exc.args[0]!r}") from None
         except (TypeError, ValueError) as exc:
             raise InputError(f"{where}: {exc}") from None
+        if ps.kind == "knots" and len(ps.knots_N) > MAX_KNOTS:
+            raise InputError(f"{where}: {len(ps.knots_N)} knots, more than the limit of {MAX_KNOTS}")
         out.append(RigProfile(pid, ps))
     return tuple(out)
 
