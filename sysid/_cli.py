@@ -44,7 +44,7 @@ import numpy as np
 from sysid._errors import ConfigError, InputError, SimulationError, finite_float
 
 __all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "parse_count", "parse_range", "parse_target_grid",
-           "parse_overrides", "check_out_dir", "check_output_path", "AtomicOutputs", "json_ready", "USAGE_ERROR"]
+           "parse_overrides", "check_out_dir", "check_output_path", "check_output_files", "AtomicOutputs", "json_ready", "USAGE_ERROR"]
 
 USAGE_ERROR = 2  # exit status of every bad-input failure
 
@@ -357,6 +357,18 @@ def check_output_path(path: PathLike, what: str = "output",
         if src is not None and _same_file(p, Path(src)):
             raise InputError(f"{what}: {str(p)!r} is the {name} input; choose another path")
     return p
+
+
+def check_output_files(out_dir: PathLike, names: Sequence[str], what: str = "--out",
+                       inputs: Optional["dict[str, Optional[PathLike]]"] = None) -> None:
+    """:func:`check_output_path` for each file ``names`` a command will write into ``out_dir``.
+
+    Called before the work starts, so that a symbolic link, FIFO or device among the outputs, or an
+    output that is one of the ``inputs`` (``--config out/params.yaml --out out``), is refused at
+    once rather than after minutes of computing.
+    """
+    for n in names:
+        check_output_path(Path(out_dir) / n, what, inputs)
 
 
 def _umask() -> int:

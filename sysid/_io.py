@@ -91,27 +91,31 @@ def gunzip_bounded(data: bytes, where: str, *, max_bytes: int = MAX_TABLE_BYTES,
         raise error(f"{where}: not a valid gzip file (empty)")
     if data[:2] != b"\x1f\x8b":
         raise error(f"{where}: not a valid gzip file (no gzip header: it starts with {data[:2]!r})")
-    d = zlib.decompressobj(16 + zlib.MAX_WBITS)
     out = []
     total = 0
     chunk = 1 << 20
     buf = data
     try:
+        # one member after the other (concatenated gzip streams are valid gzip), iteratively: a
+        # file of many tiny members must not recurse
         while True:
-            piece = d.decompress(buf, chunk)
-            total += len(piece)
-            if total > max_bytes:
-                raise error(f"{where}: gzip data expands beyond the limit of {_size(max_bytes)}")
-            out.append(piece)
-            buf = d.unconsumed_tail
-            if d.eof:
-                if d.unused_data.strip(b"\x00"):
-                    # a second gzip member (concatenated streams are valid gzip): decompress it too
-                    rest = gunzip_bounded(d.unused_data, where, max_bytes=max_bytes - total, error=error)
-                    out.append(rest)
+            d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+            while True:
+                piece = d.decompress(buf, chunk)
+                total += len(piece)
+                if total > max_bytes:
+                    raise error(f"{where}: gzip data expands beyond the limit of {_size(max_bytes)}")
+                out.append(piece)
+                buf = d.unconsumed_tail
+                if d.eof:
+                    break
+                if not buf and not piece:
+                    raise error(f"{where}: not a valid gzip file (the compressed stream ends early)")
+            buf = d.unused_data
+            if not buf.strip(b"\x00"):          # trailing zero padding is allowed, as gzip(1) does
                 break
-            if not buf and not piece:
-                raise error(f"{where}: not a valid gzip file (the compressed stream ends early)")
+            if buf[:2] != b"\x1f\x8b":
+                raise error(f"{where}: not a valid gzip file (trailing garbage after a gzip member)")
     except zlib.error as exc:
         raise error(f"{where}: not a valid gzip file ({exc})") from None
     return b"".join(out)

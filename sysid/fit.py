@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Optional
 
-from sysid._cli import ArgumentParser, check_run_folder, flag_names, parse_float, run_cli
+from sysid._cli import ArgumentParser, check_output_files, check_run_folder, flag_names, parse_float, run_cli
 from sysid._errors import InputError
 from sysid.identify.runner import FitOptions, fit_dataset
 from sysid.identify.trial_fit import DEFAULT_FIT
@@ -30,6 +30,7 @@ from sysid.model.params import default_config_path, load_params
 __all__ = ["build_parser", "main"]
 
 PROG = "python -m sysid.fit"
+OUTPUTS = ("params.yaml", "report.json", "tracking.png", "trials.png")   # FitOutcome.write
 MAX_STARTS = 100   # --starts: each start is a full least-squares fit
 #: Library parameter names -> the flags that set them (for error messages).
 FLAGS = {"fit": "--fit", "friction": "--friction", "exclude_below": "--exclude-below", "bounds": "--bounds",
@@ -85,6 +86,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     with flag_names(FLAGS):
         options.fitter(params)                       # bad settings fail before anything is read
         check_run_folder(out, dataset_dir, force=args.force, tool="fit")
+        check_output_files(out, OUTPUTS, "--out", {"--config": config})
         if not dataset_dir.resolve().is_dir():
             raise InputError(f"--dataset: {args.dataset} is not a folder")
         outcome = fit_dataset(args.dataset, params, options, config=config)

@@ -37,7 +37,7 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
-from sysid._cli import ArgumentParser, AtomicOutputs, parse_float, run_cli
+from sysid._cli import ArgumentParser, AtomicOutputs, check_output_files, parse_float, run_cli
 from sysid._errors import InputError
 from sysid.identify.actuator import (EMPS_REFERENCE, PARAM_UNITS, ActuatorIdentifier, ActuatorRecord, Butterworth,
                                      ColumnsError, SavitzkyGolay, load_record)
@@ -218,6 +218,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out_dir = _out_dir(args.out, args.force)
     est = _estimator(args)
     path = args.csv if args.csv is not None else args.mat
+    inputs = {"--csv" if args.csv is not None else "--mat": path, "--validate": args.validate}
+    check_output_files(out_dir, ("report.json", "fit.png"), "--out", inputs)
     record = _load(path, args.columns)
     validate = _load(args.validate, args.columns) if args.validate is not None else None
 
@@ -225,7 +227,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     report = build_report(est, record, path, validate, args.validate)
     text = json.dumps(report, indent=2, allow_nan=False) + "\n"
     fig = fit_figure(est, record, validate)
-    with AtomicOutputs() as out:
+    with AtomicOutputs(inputs=inputs) as out:
         out.stage(out_dir / "report.json", lambda tmp: tmp.write_text(text), what="--out")
         out.stage(out_dir / "fit.png", lambda tmp: fig.savefig(tmp, format="png", dpi=110), what="--out")
 

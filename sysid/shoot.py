@@ -40,8 +40,8 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from sysid._cli import (ArgumentParser, AtomicOutputs, check_out_dir, parse_count, parse_float, parse_overrides,
-                        parse_target_grid, run_cli)
+from sysid._cli import (ArgumentParser, AtomicOutputs, check_out_dir, check_output_files, check_output_path,
+                        parse_count, parse_float, parse_overrides, parse_target_grid, run_cli)
 from sysid._errors import InputError
 from sysid.control.target_map import REACHABLE_MODES, solve_target_map
 from sysid.control.targets import grid_targets
@@ -53,6 +53,7 @@ __all__ = ["main", "build_parser", "MAX_TARGETS"]
 PROG = "python -m sysid.shoot"
 MAX_TARGETS = 10_000
 MAX_KNOTS = 1000
+MAP_OUTPUTS = ("targets.csv", "targets.png", "reachable.csv", "reachable.png", "summary.json")
 
 
 def build_parser() -> ArgumentParser:
@@ -184,6 +185,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise InputError("--out applies to --grid only")
     plot = _plot_path(args.plot) if args.plot is not None else None
     config = Path(args.config) if args.config is not None else default_config_path()
+    inputs = {"--config": config}
+    if args.grid is not None:
+        check_output_files(out_dir, MAP_OUTPUTS, "--out", inputs)
+    if plot is not None:
+        check_output_path(plot, "--plot", inputs)
     params = load_params(config)
     if overrides:
         params = params.with_overrides(overrides, source="--set")
@@ -209,7 +215,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     f"shooting: target ({targets[0, 0]:g} rad/s, {targets[0, 1]:g} s) -> "
                     f"({row['achieved']['omega_launch_rad_s'] or float('nan'):.3f} rad/s, "
                     f"{row['achieved']['t_launch_s'] or float('nan'):.5f} s)"))
-                with AtomicOutputs() as out:
+                with AtomicOutputs(inputs=inputs) as out:
                     out.stage(plot, lambda tmp: fig.savefig(tmp, format=plot.suffix.lstrip(".") or "png", dpi=120),
                               what="--plot")
             sys.stdout.write(json.dumps(row, allow_nan=False) + "\n" if args.json else _text_summary(row))

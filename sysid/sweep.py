@@ -22,8 +22,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from sysid._cli import (ArgumentParser, AtomicOutputs, check_out_dir, parse_count, parse_float, parse_overrides,
-                        parse_range, run_cli)
+from sysid._cli import (ArgumentParser, AtomicOutputs, check_out_dir, check_output_files, parse_count, parse_float,
+                        parse_overrides, parse_range, run_cli)
 from sysid._errors import InputError
 from sysid.control.sweep import DEFAULT_GRID, DEFAULT_N_RANGE, DEFAULT_TD_RANGE, sweep_poly
 from sysid.plotting.sweep import sweep_figure
@@ -33,7 +33,10 @@ from sysid.model.params import default_config_path
 __all__ = ["main", "build_parser", "MAX_POINTS"]
 
 PROG = "python -m sysid.sweep"
-MAX_POINTS = 1_000_000           # NT * NN limit of the command line
+# NT * NN limit of the command line: one batched simulation of 10 000 points takes a few seconds
+# and ~0.3 GB; 100 000 is the largest grid that stays within minutes and a few GB
+MAX_POINTS = 100_000
+OUTPUTS = ("sweep.csv", "sweep.png", "summary.json")
 
 
 def build_parser() -> ArgumentParser:
@@ -78,8 +81,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.grid is None:
         nt, nn = DEFAULT_GRID
     else:
-        nt = parse_count(args.grid[0], "--grid: NT")
-        nn = parse_count(args.grid[1], "--grid: NN")
+        nt = parse_count(args.grid[0], "--grid: NT", hi=MAX_POINTS)
+        nn = parse_count(args.grid[1], "--grid: NN", hi=MAX_POINTS)
     if nt * nn > MAX_POINTS:
         raise InputError(f"--grid: NT * NN must be at most {MAX_POINTS}, got {nt * nn}")
     td = _grid_values(td_lo, td_hi, nt, "--td-range")
@@ -88,6 +91,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     overrides = parse_overrides(args.overrides)
     out_dir = check_out_dir(args.out)
     config = Path(args.config) if args.config is not None else default_config_path()
+    inputs = {"--config": config}
+    check_output_files(out_dir, OUTPUTS, "--out", inputs)
     params = load_params(config)
     if overrides:
         params = params.with_overrides(overrides, source="--set")
@@ -98,7 +103,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     fig = sweep_figure(result)
     csv_text = result.csv_text()
     json_text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
-    with AtomicOutputs() as out:
+    with AtomicOutputs(inputs=inputs) as out:
         out.stage(out_dir / "sweep.csv", lambda tmp: tmp.write_text(csv_text), what="--out")
         out.stage(out_dir / "sweep.png", lambda tmp: fig.savefig(tmp, format="png", dpi=120), what="--out")
         out.stage(out_dir / "summary.json", lambda tmp: tmp.write_text(json_text), what="--out")

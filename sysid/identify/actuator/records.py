@@ -18,6 +18,7 @@ import numpy as np
 from scipy import io as sio
 
 from sysid._errors import InputError, finite_float
+from sysid._io import MAX_TABLE_BYTES, read_bytes
 
 __all__ = ["ActuatorRecord", "EMPSController", "ColumnsError", "load_record", "DEFAULT_COLUMNS", "MIN_SAMPLES", "UNIFORM_TOL"]
 
@@ -249,23 +250,28 @@ def load_record(path: Union[str, Path], columns: Union[None, str, Sequence[str]]
     ColumnsError
         A missing time, force or position column or variable.
     InputError
-        Unreadable file, non-numeric or non-finite value (with its line), time not strictly
+        Unreadable file (missing, not a regular file, over ``sysid._io.MAX_TABLE_BYTES``),
+        non-numeric or non-finite value (with its line), time not strictly
         increasing or not uniform, fewer than :data:`MIN_SAMPLES` rows.
     """
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{path}: no such file" if not p.exists() else f"{path}: not a file")
+    if not p.exists():
+        raise InputError(f"{path}: no such file")
+    # a regular file of at most MAX_TABLE_BYTES (a FIFO or device is refused without blocking)
+    data = read_bytes(p, "record", max_bytes=MAX_TABLE_BYTES)
     if p.suffix.lower() == ".mat":
-        return _load_mat(p, columns)
-    return _load_csv(p, _parse_columns(columns))
+        return _load_mat(p, columns, data)
+    return _load_csv(p, _parse_columns(columns), data)
 
 
-def _load_csv(p: Path, cols: tuple[str, str, str]) -> ActuatorRecord:
+def _load_csv(p: Path, cols: tuple[str, str, str], content: bytes) -> ActuatorRecord:
+    import io
+
     import pandas as pd
 
     where = p.name
     try:
-        df = pd.read_csv(p, dtype=str, keep_default_na=False, skipinitialspace=True)
+        df = pd.read_csv(io.BytesIO(content), dtype=str, keep_default_na=False, skipinitialspace=True)
     except pd.errors.EmptyDataError:
         raise InputError(f"{where}: empty file (expected a header line with {','.join(cols)})") from None
     except (OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:
@@ -300,10 +306,12 @@ def _first_line(exc: BaseException) -> str:
 _EMPS_REQUIRED = ("t", "qm", "vir", "gtau")
 
 
-def _load_mat(p: Path, columns) -> ActuatorRecord:
+def _load_mat(p: Path, columns, content: bytes) -> ActuatorRecord:
+    import io
+
     where = p.name
     try:
-        raw = sio.loadmat(p)
+        raw = sio.loadmat(io.BytesIO(content))
     except NotImplementedError:
         raise InputError(f"{where}: MATLAB v7.3 (HDF5) files are not supported; save with -v7") from None
     except Exception as exc:  # scipy raises ValueError, TypeError, OSError ... on a bad file
