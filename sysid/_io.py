@@ -32,7 +32,7 @@ from sysid._errors import InputError
 __all__ = ["MAX_TEXT_BYTES", "MAX_TABLE_BYTES", "MAX_YAML_DEPTH", "read_bytes", "read_text", "gunzip_bounded",
            "load_yaml", "yaml_depth"]
 
-MAX_TEXT_BYTES = 4 * 2**20      # a parameter or settings file, a manifest: 4 MiB
+MAX_TEXT_BYTES = 4 * 2**20      # a parameter, settings or profile-set file: 4 MiB
 MAX_TABLE_BYTES = 256 * 2**20   # one trial table, compressed or not, after decompression: 256 MiB
 MAX_YAML_DEPTH = 32             # nesting levels of a YAML document (the project's files use 3)
 

@@ -32,7 +32,7 @@ from typing import Optional, Union
 import pandas as pd
 
 from sysid._errors import InputError
-from sysid._io import MAX_TEXT_BYTES, read_bytes
+from sysid._io import read_bytes
 
 __all__ = [
     "DatasetError",
@@ -50,6 +50,7 @@ __all__ = [
     "TABLE_SUFFIXES",
     "PROFILE_KINDS",
     "MAX_TRIALS",
+    "MAX_MANIFEST_BYTES",
 ]
 
 MANIFEST = "manifest.csv"
@@ -63,8 +64,10 @@ MARKERS = ("pivot", "base", "arm")
 MARKER_COLUMNS = tuple(f"{m}_{c}_mm" for m in MARKERS for c in ("x", "y"))
 THETA_COLUMN = "theta_rad"
 TABLE_SUFFIXES = (".csv", ".csv.gz", ".parquet")
-#: Most trials (data rows) a manifest may list; its file may hold at most ``sysid._io.MAX_TEXT_BYTES``.
+#: Most trials (data rows) a manifest may list.
 MAX_TRIALS = 100_000
+#: Largest manifest file: room for :data:`MAX_TRIALS` rows of a few hundred bytes (a knots command).
+MAX_MANIFEST_BYTES = 32 * 2**20
 
 
 class DatasetError(InputError):
@@ -158,8 +161,7 @@ def read_manifest(root: Union[str, Path]) -> pd.DataFrame:
     ------
     DatasetError
         No or unreadable ``manifest.csv`` (also: not a regular file, over
-        :data:`~sysid._io.MAX_TEXT_BYTES`), missing columns, no rows or more than
-        :data:`MAX_TRIALS`.
+        :data:`MAX_MANIFEST_BYTES`), missing columns, no rows or more than :data:`MAX_TRIALS`.
     """
     root = Path(root)
     path = root / MANIFEST
@@ -168,7 +170,7 @@ def read_manifest(root: Union[str, Path]) -> pd.DataFrame:
         raise DatasetError(f"{root}: not a dataset folder (no such directory)")
     if not path.exists():
         raise DatasetError(f"{name}: not found (a dataset folder holds manifest.csv and the trial tables)")
-    raw = read_bytes(path, "manifest", max_bytes=MAX_TEXT_BYTES, error=DatasetError)
+    raw = read_bytes(path, "manifest", max_bytes=MAX_MANIFEST_BYTES, error=DatasetError)
     try:
         if not raw.strip():
             raise DatasetError(f"{name}: empty file")
