@@ -64,7 +64,7 @@ BAD = {
     "knot_dt_zero": (["--model", "rotor", "--knots", "3,0", "--knot-dt", "0"], "--knot-dt must be > 0"),
     "knot_dt_inf": (["--model", "rotor", "--knots", "3,0", "--knot-dt", "inf"], "--knot-dt must be finite"),
     "missing_config": (POLY + ["--config", "{missing}"], "cannot read config"),
-    "config_is_a_directory": (POLY + ["--config", "{config_dir}"], "cannot read config"),
+    "config_is_a_directory": (POLY + ["--config", "{config_dir}"], "config is a directory, not a regular file"),
     "invalid_yaml": (POLY + ["--config", "{bad_yaml}"], "invalid YAML"),
     "invalid_config_value": (POLY + ["--config", "{bad_value}"], "'actuator.mass' must be positive"),
     "config_unknown_key": (POLY + ["--config", "{bad_key}"], "unknown key 'leg.colour'"),
