@@ -44,7 +44,8 @@ import numpy as np
 from sysid._errors import ConfigError, InputError, SimulationError, finite_float
 
 __all__ = ["ArgumentParser", "run_cli", "one_line", "parse_float", "parse_count", "parse_range", "parse_target_grid",
-           "parse_overrides", "check_out_dir", "check_output_path", "check_output_files", "AtomicOutputs", "json_ready", "USAGE_ERROR"]
+           "parse_overrides", "check_out_dir", "check_output_path", "check_output_files", "AtomicOutputs", "json_ready",
+           "USAGE_ERROR"]
 
 USAGE_ERROR = 2  # exit status of every bad-input failure
 

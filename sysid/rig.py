@@ -22,6 +22,8 @@ manifest entries (absolute paths, ``..``, other folders, symbolic links) are lef
 (:func:`sysid.synth.writer.check_destination`).
 
 Every input is checked before the simulation; an error is one line on stderr, exit status 2.
+``--trials`` is at most 10 000 and profiles x trials at most 100 000 (a manifest's limit,
+:data:`sysid.data.format.MAX_TRIALS`), so that no command line can run for days.
 """
 
 from __future__ import annotations

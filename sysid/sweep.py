@@ -10,7 +10,8 @@ Simulates the grid in one batched call (:func:`sysid.control.sweep.sweep_poly`) 
 ``DIR/sweep.csv`` (columns ``t_d_s, n, launched, t_launch_s, omega_launch_rad_s``; empty launch
 fields where the leg did not launch), ``DIR/sweep.png`` (heat maps of launch time and launch rate
 over ``t_d`` and ``n``, :func:`sysid.plotting.sweep.sweep_figure`) and ``DIR/summary.json`` (the
-ranges), atomically. Bad input exits with status 2 and one line on stderr.
+ranges), atomically. The grid has at most :data:`MAX_POINTS` points. Bad input exits with status 2
+and one line on stderr.
 """
 
 from __future__ import annotations

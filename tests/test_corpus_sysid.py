@@ -219,7 +219,8 @@ def _shoot_too_many_knots(d):
 
 
 def _zero_knot_dt(d):
-    return Case("sysid.simulate", ["--model", "rotor", "--knots", "3,1", "--knot-dt", "0"], "--knot-dt must be > 0, got 0")
+    return Case("sysid.simulate", ["--model", "rotor", "--knots", "3,1", "--knot-dt", "0"],
+                "--knot-dt must be > 0, got 0")
 
 
 def _negative_decay_time(d):
@@ -232,7 +233,8 @@ def _zero_grid_count(d):
 
 
 def _fit_many_starts(d):
-    c = _fit(_dataset(d, [ROW.format(tid="t1", file="trials/t1.csv")], {"t1.csv": _good_table()}), "--starts", "1000000")
+    root = _dataset(d, [ROW.format(tid="t1", file="trials/t1.csv")], {"t1.csv": _good_table()})
+    c = _fit(root, "--starts", "1000000")
     c.expect = "--starts must be at most 100, got 1000000"
     return c
 

@@ -156,7 +156,8 @@ def test_flow_style_nesting_is_refused(tmp_path, depth):
 
 def test_block_style_nesting_is_refused(tmp_path):
     p = tmp_path / "deep.yaml"
-    p.write_text("".join("  " * k + f"k{k}:\n" for k in range(MAX_YAML_DEPTH + 3)) + "  " * (MAX_YAML_DEPTH + 3) + "1\n")
+    n = MAX_YAML_DEPTH + 3
+    p.write_text("".join("  " * k + f"k{k}:\n" for k in range(n)) + "  " * n + "1\n")
     with pytest.raises(InputError) as info:
         load_yaml(p, "config")
     assert _message(info) == f"{p}: config nests deeper than {MAX_YAML_DEPTH} levels"

@@ -196,7 +196,8 @@ def load_trial(path: Union[str, Path], fps: float, *, trial_id: Optional[str] = 
     path = Path(path)
     name = name or str(path)
     df, source = read_table(path, name)
-    frame, flags = validate_table(df, source, float(fps), limits, Where(name, table_kind(path) != ".parquet", fps_source))
+    where = Where(name, table_kind(path) != ".parquet", fps_source)
+    frame, flags = validate_table(df, source, float(fps), limits, where)
     tid = trial_id if trial_id is not None else path.name.split(".")[0]
     return Trial(trial_id=tid, profile_id=profile_id, file=path, fps=float(fps),
                  profile=profile,

@@ -166,9 +166,10 @@ def read_table(path: Union[str, Path], name: Optional[str] = None) -> tuple[pd.D
     ------
     DatasetError
         Missing, unreadable or empty file, not a regular file (FIFO, device), larger than
-        :data:`~sysid._io.MAX_TABLE_BYTES` (for gzip: once decompressed), bad gzip, malformed CSV, missing columns, unknown units,
-        duplicated columns, a row with fewer fields than the header (cut short or truncated) or a
-        non-numeric cell (one line, naming the file, line and column).
+        :data:`~sysid._io.MAX_TABLE_BYTES` (for gzip: once decompressed), bad gzip, malformed CSV,
+        missing columns, unknown units, duplicated columns, a row with fewer fields than the
+        header (cut short or truncated) or a non-numeric cell (one line, naming the file, line and
+        column).
     """
     path = Path(path)
     name = name or str(path)
