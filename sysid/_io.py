@@ -32,7 +32,7 @@ from sysid._errors import InputError
 __all__ = ["MAX_TEXT_BYTES", "MAX_TABLE_BYTES", "MAX_YAML_DEPTH", "read_bytes", "read_text", "gunzip_bounded",
            "load_yaml", "yaml_depth"]
 
-MAX_TEXT_BYTES = 4 * 2**20      # a parameter or settings file, a manifest: 4 MiB
+MAX_TEXT_BYTES = 4 * 2**20      # a parameter, settings or profile-set file: 4 MiB
 MAX_TABLE_BYTES = 256 * 2**20   # one trial table, compressed or not, after decompression: 256 MiB
 MAX_YAML_DEPTH = 32             # nesting levels of a YAML document (the project's files use 3)
 
@@ -87,27 +87,35 @@ def read_bytes(path: PathLike, what: str = "file", *, max_bytes: int = MAX_TEXT_
 def gunzip_bounded(data: bytes, where: str, *, max_bytes: int = MAX_TABLE_BYTES,
                    error: type[ValueError] = InputError) -> bytes:
     """Decompress the gzip stream ``data``, refusing output beyond ``max_bytes`` (one line naming ``where``)."""
-    d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+    if not data:
+        raise error(f"{where}: not a valid gzip file (empty)")
+    if data[:2] != b"\x1f\x8b":
+        raise error(f"{where}: not a valid gzip file (no gzip header: it starts with {data[:2]!r})")
     out = []
     total = 0
     chunk = 1 << 20
     buf = data
     try:
+        # one member after the other (concatenated gzip streams are valid gzip), iteratively: a
+        # file of many tiny members must not recurse
         while True:
-            piece = d.decompress(buf, chunk)
-            total += len(piece)
-            if total > max_bytes:
-                raise error(f"{where}: gzip data expands beyond the limit of {_size(max_bytes)}")
-            out.append(piece)
-            buf = d.unconsumed_tail
-            if d.eof:
-                if d.unused_data.strip(b"\x00"):
-                    # a second gzip member (concatenated streams are valid gzip): decompress it too
-                    rest = gunzip_bounded(d.unused_data, where, max_bytes=max_bytes - total, error=error)
-                    out.append(rest)
+            d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+            while True:
+                piece = d.decompress(buf, chunk)
+                total += len(piece)
+                if total > max_bytes:
+                    raise error(f"{where}: gzip data expands beyond the limit of {_size(max_bytes)}")
+                out.append(piece)
+                buf = d.unconsumed_tail
+                if d.eof:
+                    break
+                if not buf and not piece:
+                    raise error(f"{where}: not a valid gzip file (the compressed stream ends early)")
+            buf = d.unused_data
+            if not buf.strip(b"\x00"):          # trailing zero padding is allowed, as gzip(1) does
                 break
-            if not buf and not piece:
-                raise error(f"{where}: not a valid gzip file (the compressed stream ends early)")
+            if buf[:2] != b"\x1f\x8b":
+                raise error(f"{where}: not a valid gzip file (trailing garbage after a gzip member)")
     except zlib.error as exc:
         raise error(f"{where}: not a valid gzip file ({exc})") from None
     return b"".join(out)
