@@ -99,11 +99,12 @@ def _inside(root: Path, entry: str, where: str) -> Path:
 
 
 def import_tracks(fmt, src: Path, out_tmp: Path, options, fps_override: Optional[float] = None,
-                  command: str = "") -> tuple[list[str], list[str]]:
+                  command: str = "") -> tuple[list[str], dict[str, str]]:
     """Read every trial of ``src``'s manifest with ``fmt`` and write the dataset into ``out_tmp``.
 
-    Returns the manifest's trial ids in order and one warning per trial that
-    :func:`sysid.data.orientation.check_orientation` finds the wrong way round. Raises :class:`~sysid.data.format.DatasetError` on
+    Returns the manifest's trial ids in order and, by trial id, a warning for each trial that
+    :func:`sysid.data.orientation.check_orientation` finds the wrong way round (the loader skips
+    those; this message adds the import's own hint). Raises :class:`~sysid.data.format.DatasetError` on
     the first unreadable manifest row or tracker file (one line naming it).
     """
     import pandas as pd
@@ -131,14 +132,14 @@ def import_tracks(fmt, src: Path, out_tmp: Path, options, fps_override: Optional
     from sysid.data.orientation import check_orientation
 
     (out_tmp / "trials").mkdir(parents=True)
-    problems = []
+    problems: dict[str, str] = {}
     for row, line, trial_id, path, fps in rows:
         tracks = fmt.read(path, options, fps, label=str(path))
         why = check_orientation(tracks.table())
         if why is not None:
             flip = "--y-up" if (fmt.y_down if options.y_down is None else options.y_down) else "--y-down"
-            problems.append(f"{path}: {why} (this import read y {'down' if flip == '--y-up' else 'up'}; "
-                            f"try {flip}, or check --markers)")
+            problems[trial_id] = (f"{path}: skipped: {why} (this import read y "
+                                  f"{'down' if flip == '--y-up' else 'up'}; try {flip}, or check --markers)")
         text = _csv_text(tracks.table())
         buf = io.BytesIO()
         with gzip.GzipFile(fileobj=buf, mode="wb", mtime=0) as gz:
@@ -221,10 +222,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         os.replace(tmp / "data", out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    for p in problems:
+    for p in problems.values():
         print(f"warning: {p}", file=sys.stderr)
+    rejected_here = {r.trial_id for r in ds.rejected if r.trial_id in problems}
     for w in caught:
-        if issubclass(w.category, DatasetWarning):
+        if issubclass(w.category, DatasetWarning) and not any(
+                f"/trials/{t}.csv.gz: " in str(w.message) for t in rejected_here):
             print(f"warning: {str(w.message).replace(str(tmp / 'data'), str(out))}", file=sys.stderr)
     print(f"imported {len(ids)} trials ({len(ds.trials)} usable) from {args.format} files in {src} into {out}")
     return 0

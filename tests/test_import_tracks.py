@@ -200,6 +200,8 @@ def test_mirrored_import_is_not_silent(tmp_path, capsys):
     assert code == 0, err
     warned = [ln for ln in err.splitlines() if "the leg angle decreases over the stroke" in ln]
     assert len(warned) == len(TRIALS) and all("try --y-down" in ln for ln in warned), err
+    assert len(err.strip().splitlines()) == len(TRIALS)  # one line per trial: the loader's skip is not repeated
+    assert "(0 usable)" in stdout
     # read the right way round: no such warning
     code, stdout, err = _import(["--format", "dlc", "--src", str(src), "--out", str(out), *flags, "--force"], capsys)
     assert code == 0 and "decreases over the stroke" not in err

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from sysid.data.format import TIME_COLUMN, DatasetError, ProfileSpec, one_line, parse_manifest_row, read_manifest
+from sysid.data.orientation import check_orientation
 from sysid.data.table import Where, read_table, table_kind
 from sysid.data.validation import Limits, validate_table
 
@@ -191,13 +192,18 @@ def load_trial(path: Union[str, Path], fps: float, *, trial_id: Optional[str] = 
     Raises
     ------
     DatasetError
-        Any format violation (see the module notes), one line naming the file and line/row.
+        Any format violation (see the module notes), one line naming the file and line/row, or a
+        recording the wrong way round (mirrored, base/arm markers swapped, metres labelled
+        millimetres: :func:`sysid.data.orientation.check_orientation`).
     """
     path = Path(path)
     name = name or str(path)
     df, source = read_table(path, name)
     where = Where(name, table_kind(path) != ".parquet", fps_source)
     frame, flags = validate_table(df, source, float(fps), limits, where)
+    wrong_way = check_orientation(frame)
+    if wrong_way is not None:
+        raise DatasetError(f"{name}: {wrong_way}")
     tid = trial_id if trial_id is not None else path.name.split(".")[0]
     return Trial(trial_id=tid, profile_id=profile_id, file=path, fps=float(fps),
                  profile=profile,
