@@ -24,6 +24,7 @@ __all__ = ["main", "TOOLS"]
 #: learning, the board
 TOOLS: dict[str, tuple[str, str]] = {
     "import-tracks": ("sysid.import_tracks", "tracker files (DeepLabCut, DLTdv8, Tracker, CSV) into a dataset"),
+    "check": ("sysid.check", "what the loader sees per trial of a dataset; exit 1 on problems"),
     "rig": ("sysid.rig", "synthetic recordings from the virtual rig (labelled synthetic)"),
     "plot-trials": ("sysid.plot_trials", "plot a dataset's trials with their envelope"),
     "simulate": ("sysid.simulate", "one launch of the simple or rotordynamics model, as JSON"),
