@@ -1,5 +1,5 @@
 # Physical parameter set of the grasshopper-leg catapult (SI units).
-# Group and key names are fixed by shared/PHYSICS.md; every command loads this file.
+# Group and key names are fixed (docs/physics.md, "Parameters"); every command loads this file.
 # Rotor mass and friction are assumed values (no datasheet value was found).
 leg:
   projectile_mass: 0.022      # kg, steel ball

@@ -14,9 +14,21 @@ _ROOT = Path(__file__).resolve().parents[1]
 
 
 def resolve_path(path: str | Path) -> Path:
-    """``path`` as given if it exists, else relative to the repository root (for the defaults)."""
+    """``path`` as given if it exists, else relative to the repository root (for the defaults).
+
+    A default configuration ``configs/<name>`` that is in neither place (a non-editable install)
+    is the installed package's copy (:func:`sysid.model.params.default_config_path`).
+    """
     p = Path(path)
     if p.exists() or p.is_absolute():
         return p
     q = _ROOT / p
-    return q if q.exists() else p
+    if q.exists():
+        return q
+    if len(p.parts) == 2 and p.parts[0] == "configs":
+        from sysid.model.params import default_config_path
+
+        r = default_config_path(p.parts[1])
+        if r.exists():
+            return r
+    return p

@@ -410,9 +410,15 @@ def _coerce(value: Any, f: dataclasses.Field, dotted: str, source: str) -> Any:
     return finite_float(value, f"{source}: '{dotted}'", ConfigError)
 
 
-def default_config_path() -> Path:
-    """``configs/catapult.yaml`` of this checkout."""
-    return Path(__file__).resolve().parents[2] / "configs" / "catapult.yaml"
+def default_config_path(name: str = "catapult.yaml") -> Path:
+    """The default configuration ``name``: ``configs/<name>`` of this checkout, else the installed package's copy.
+
+    In a checkout (or an editable install) that is the repository's ``configs/``; a non-editable
+    install carries the same files as package data (``sysid/configs/``).
+    """
+    here = Path(__file__).resolve()
+    checkout = here.parents[2] / "configs" / name
+    return checkout if checkout.is_file() else here.parents[1] / "configs" / name
 
 
 def load_params(path: Union[str, Path, None] = None, overrides: Mapping[str, Any] | None = None) -> CatapultParams:
