@@ -35,3 +35,10 @@ driver:
   resistance: 4.5             # ohm, coil resistance
   supply_voltage: 7.4         # V
   pwm_hz: 62500               # Hz, PWM carrier frequency
+launcher:                     # the ball's flight (docs/physics.md, "Projectile flight"); optional in a file
+  pivot_height: 0.10          # m, knee above the landing plane's reference
+  mount_angle: -2.78539816    # rad, femur axis from the world's +x (pi/4 - pi/2 - theta_k: a full stroke leaves at 45 deg)
+  landing_height: 0.0         # m, height of the landing plane
+  drag_coefficient: 0.47      # 1, sphere (0: no drag)
+  air_density: 1.204          # kg/m^3
+  projectile_density: 7850.0  # kg/m^3, steel (sets the ball's diameter from its mass)

@@ -1,4 +1,4 @@
-"""The parameter set: names and values of shared/PHYSICS.md, validation, round trips."""
+"""The parameter set: names and values of docs/physics.md, validation, round trips."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from sysid import CatapultParams, ConfigError, load_params
 from sysid.model.friction import CoulombFriction, LowSpeedFriction, StribeckFriction
 from sysid.model.params import default_config_path
 
-# shared/PHYSICS.md, "Parameters": exactly these groups, keys (in this order) and values.
+# docs/physics.md, "Parameters" and "Projectile flight": exactly these groups, keys (in this order) and values.
 PHYSICS_MD = {
     "leg": {"projectile_mass": 0.022, "projectile_radius": 0.060, "arm_inertia": 1.5e-5,
             "theta0": 0.246, "theta_max": 2.35},
@@ -28,6 +28,8 @@ PHYSICS_MD = {
     "actuator": {"mass": 0.015, "damping": 5.75, "f_max": 3.0},
     "friction": {"law": "coulomb", "coulomb": 2.14, "static": 2.85, "stribeck_velocity": 0.05},
     "driver": {"force_constant": 2.5, "resistance": 4.5, "supply_voltage": 7.4, "pwm_hz": 62500},
+    "launcher": {"pivot_height": 0.10, "mount_angle": -2.78539816, "landing_height": 0.0, "drag_coefficient": 0.47,
+                 "air_density": 1.204, "projectile_density": 7850.0},
 }
 
 
@@ -285,3 +287,21 @@ def test_replace_rejects_unknown_names(params):
 def test_params_are_frozen(params):
     with pytest.raises(dataclasses.FrozenInstanceError):
         params.actuator.mass = 1.0  # type: ignore[misc]
+
+
+# ----------------------------------------------------------------------------- the optional launcher group
+def test_launcher_group_is_optional_and_validated():
+    p = load_params()
+    data = _data(p)
+    del data["launcher"]
+    q = CatapultParams.from_dict(data, source="old.yaml")  # a file from before the group: its defaults
+    assert q.launcher == p.launcher and float(q.launcher.mount_angle) == pytest.approx(math.pi / 4 - math.pi / 2 - 2.0)
+    bad = _data(p)
+    bad["launcher"]["projectile_density"] = 0.0
+    with pytest.raises(ConfigError, match=r"old.yaml: 'launcher.projectile_density' must be positive"):
+        CatapultParams.from_dict(bad, source="old.yaml")
+    bad = _data(p)
+    bad["launcher"]["height"] = 1.0
+    with pytest.raises(ConfigError, match=r"unknown key 'launcher.height'"):
+        CatapultParams.from_dict(bad, source="old.yaml")
+    assert p.with_overrides({"launcher.pivot_height": 0.5}).launcher.pivot_height == 0.5

@@ -42,6 +42,8 @@ __all__ = [
     "default_config_path",
     "FRICTION_LAWS",
     "MAX_MAGNITUDE",
+    "Launcher",
+    "LAUNCHER_DEFAULTS",
 ]
 
 Scalar = Union[float, torch.Tensor]
@@ -54,7 +56,7 @@ FRICTION_LAWS = LAW_NAMES  # the law names a parameter file may give
 #: surfacing later as a non-finite state of the simulator.
 MAX_MAGNITUDE: dict[str, float] = {
     "kg": 1e3, "m": 10.0, "kg m^2": 1e3, "rad": 100.0, "N/m": 1e7, "N": 1e5, "N s/m": 1e5, "m/s": 1e3,
-    "N/A": 1e4, "ohm": 1e6, "V": 1e5, "Hz": 1e9,
+    "N/A": 1e4, "ohm": 1e6, "V": 1e5, "Hz": 1e9, "1": 1e3, "kg/m^3": 1e5,
 }
 
 
@@ -138,6 +140,31 @@ class Driver:
     pwm_hz: Scalar = _f("Hz", "PWM carrier frequency", "positive")
 
 
+@dataclass(frozen=True)
+class Launcher:
+    """Where the catapult stands and what the ball flies through (docs/physics.md, "Projectile flight").
+
+    Optional in a parameter file: a file without the group gets :data:`LAUNCHER_DEFAULTS` (a
+    knee 10 cm above the landing plane, mounted so that a full-stroke launch leaves at 45 degrees,
+    a steel ball in still air).
+    """
+
+    pivot_height: Scalar = _f("m", "height of the knee above the landing plane's reference")
+    mount_angle: Scalar = _f("rad", "direction of the femur axis from the world's +x, counter-clockwise")
+    landing_height: Scalar = _f("m", "height of the landing plane")
+    drag_coefficient: Scalar = _f("1", "drag coefficient of the ball (0: no drag)", "nonneg")
+    air_density: Scalar = _f("kg/m^3", "air density", "nonneg")
+    projectile_density: Scalar = _f("kg/m^3", "density of the ball (sets its diameter from its mass)", "positive")
+
+
+#: The ``launcher`` group of a parameter file that has none (docs/physics.md, "Projectile flight").
+LAUNCHER_DEFAULTS: dict[str, float] = {
+    "pivot_height": 0.10, "mount_angle": -2.78539816, "landing_height": 0.0, "drag_coefficient": 0.47,
+    "air_density": 1.204, "projectile_density": 7850.0,
+}
+_OPTIONAL_GROUPS = {"launcher": LAUNCHER_DEFAULTS}
+
+
 _GROUPS: dict[str, type] = {
     "leg": Leg,
     "flexor": Flexor,
@@ -145,6 +172,7 @@ _GROUPS: dict[str, type] = {
     "actuator": Actuator,
     "friction": Friction,
     "driver": Driver,
+    "launcher": Launcher,
 }
 
 
@@ -171,6 +199,11 @@ class CatapultParams:
     actuator: Actuator
     friction: Friction
     driver: Driver
+    launcher: Launcher = None  # type: ignore[assignment]  # filled with LAUNCHER_DEFAULTS when omitted
+
+    def __post_init__(self) -> None:
+        if self.launcher is None:
+            object.__setattr__(self, "launcher", Launcher(**LAUNCHER_DEFAULTS))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -191,9 +224,12 @@ class CatapultParams:
                 raise ConfigError(f"{source}: unknown parameter group '{g}' (expected one of {', '.join(_GROUPS)})")
         groups = {}
         for gname, gcls in _GROUPS.items():
-            if gname not in data:
+            if gname not in data and gname in _OPTIONAL_GROUPS:
+                gdata = _OPTIONAL_GROUPS[gname]
+            elif gname not in data:
                 raise ConfigError(f"{source}: missing parameter group '{gname}'")
-            gdata = data[gname]
+            else:
+                gdata = data[gname]
             if not isinstance(gdata, Mapping):
                 raise ConfigError(f"{source}: '{gname}' must be a mapping of keys to values")
             names = [f.name for f in dataclasses.fields(gcls)]
