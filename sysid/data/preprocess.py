@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Union
+from typing import Optional, Union
 
 import numpy as np
 import pandas as pd
@@ -52,6 +52,7 @@ from scipy.signal import savgol_filter
 
 from sysid.data.dataset import Trial
 from sysid.data.format import DatasetError
+from sysid.data.launch import LaunchSettings, find_launch
 
 __all__ = [
     "PreprocessConfig",
@@ -93,15 +94,16 @@ class PreprocessConfig:
         Smallest onset threshold [rad].
     onset_persist_frames : int
         The angle must stay above the threshold this many frames.
-    launch_drop : float
-        Relative drop of theta_dot after a peak that makes it a launch (0.2: 20 %).
-    launch_drop_sigmas : float
-        The drop must also exceed this many standard deviations of the rate's noise
-        (:func:`rate_noise_std`), so that noise on a slow creep is no launch.
+    launch_z : float
+        Significance of the kink that makes a launch [standard errors] (:mod:`sysid.data.launch`).
+    launch_scales_s : tuple of float
+        Half-widths [s] of the kink fits.
     launch_min_rate_rad_s : float
-        Smallest peak rate [rad/s] that counts as motion to launch from.
-    launch_window_s : float
-        Half-width [s] of the hinge fit around a knot (module notes).
+        Smallest rate [rad/s] at which a kink counts as a launch.
+    launch_pre_s, launch_post_s : float
+        Frames before and after the knot [s] in the two-segment fit of the launch.
+    launch_search_s : float
+        Half-width [s] of the knot scan around the detected kink.
     """
 
     femur: Union[str, int] = "median"
@@ -111,10 +113,18 @@ class PreprocessConfig:
     onset_sigmas: float = 8.0
     onset_min_rad: float = 0.005
     onset_persist_frames: int = 6
-    launch_drop: float = 0.2
-    launch_drop_sigmas: float = 8.0
+    launch_z: float = 8.0
+    launch_scales_s: tuple[float, ...] = (0.002, 0.004, 0.008)
     launch_min_rate_rad_s: float = 1.0
-    launch_window_s: float = 0.002
+    launch_pre_s: float = 0.008
+    launch_post_s: float = 0.003
+    launch_search_s: float = 0.001
+
+    def launch_settings(self) -> LaunchSettings:
+        """The launch detector's settings (:class:`sysid.data.launch.LaunchSettings`)."""
+        return LaunchSettings(z=self.launch_z, scales_s=tuple(self.launch_scales_s),
+                              min_rate_rad_s=self.launch_min_rate_rad_s, pre_s=self.launch_pre_s,
+                              post_s=self.launch_post_s, search_s=self.launch_search_s)
 
     def window_frames(self, fps: float) -> int:
         """Savitzky-Golay window in frames at ``fps`` (odd, > polyorder)."""
@@ -309,31 +319,9 @@ def detect_onset(t: np.ndarray, theta: np.ndarray, fps: float, noise: float,
     return float(t[i - 1] + min(max(frac, 0.0), 1.0) * (t[i] - t[i - 1])), i, rest
 
 
-def _hinge_fit(t: np.ndarray, theta: np.ndarray, t_grid: np.ndarray) -> tuple[float, float, float]:
-    """Best knot of ``theta ~ a + b s + (c1 s^2 + d1 s^3 if s < 0 else c2 s^2)``, ``s = t - t_L``.
-
-    Returns ``(t_L, a, b, mse)``: knot [s], angle [rad] and rate [rad/s] there, mean squared residual.
-    """
-    s = t[None, :] - t_grid[:, None]                       # (G, M)
-    ones = np.ones_like(s)
-    neg = np.where(s < 0, s * s, 0.0)
-    neg3 = np.where(s < 0, s * s * s, 0.0)
-    pos = np.where(s >= 0, s * s, 0.0)
-    A = np.stack([ones, s, neg, neg3, pos], axis=2)        # (G, M, 5)
-    AtA = np.einsum("gmi,gmj->gij", A, A)
-    Atb = np.einsum("gmi,m->gi", A, theta)
-    try:
-        coef = np.linalg.solve(AtA, Atb[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        coef = np.stack([np.linalg.lstsq(A[g], theta, rcond=None)[0] for g in range(len(t_grid))])
-    res = theta[None, :] - np.einsum("gmi,gi->gm", A, coef)
-    sse = np.einsum("gm,gm->g", res, res)
-    g = int(np.argmin(sse))
-    return float(t_grid[g]), float(coef[g, 0]), float(coef[g, 1]), float(sse[g] / s.shape[1])
-
-
 def detect_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset: int, fps: float,
-                  config: PreprocessConfig = PreprocessConfig(), noise: float = 0.0) -> tuple[float, float, float]:
+                  config: PreprocessConfig = PreprocessConfig(), noise: float = 0.0,
+                  usable: Optional[np.ndarray] = None) -> tuple[float, float, float]:
     """Launch from the data: ``(t_launch [s], omega [rad/s], theta [rad])``, NaN if none.
 
     Parameters
@@ -346,35 +334,16 @@ def detect_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_ons
         Frame rate [1/s].
     noise : float
         Angle noise [rad] (:func:`noise_std`).
+    usable : ndarray of bool, shape (N,), optional
+        Frames that enter the launch fit (:func:`process_trial` leaves out interpolated ones).
 
     Notes
     -----
-    The first peak of ``theta_dot`` after the onset after which it falls by ``launch_drop`` of
-    the peak and by ``launch_drop_sigmas`` times the rate's noise; then a hinge fit of the raw
-    angle within ``+-launch_window_s`` (module notes).
+    The first significant kink of the rate after the onset, then the rate just before it from a
+    two-segment fit (:func:`sysid.data.launch.find_launch`, module notes).
     """
-    nan3 = (math.nan, math.nan, math.nan)
-    if i_onset < 0:
-        return nan3
-    w = theta_dot[i_onset:]
-    peak = np.maximum.accumulate(w)
-    margin = np.maximum(config.launch_drop * peak, config.launch_drop_sigmas * rate_noise_std(noise, fps, config))
-    fell = np.flatnonzero((w < peak - margin) & (peak >= config.launch_min_rate_rad_s))
-    if fell.size == 0:
-        return nan3
-    j = int(fell[0])
-    i_pk = i_onset + int(np.argmax(w[: j + 1]))
-    h = max(4, int(round(config.launch_window_s * fps)))
-    half = max(2, (config.window_frames(fps) - 1) // 2)       # the smoothed peak lies within half a window
-    lo, hi = max(0, i_pk - half - h), min(len(t), i_pk + half + h + 1)
-    if hi - lo < 10:
-        return float(t[i_pk]), float(theta_dot[i_pk]), float(theta[i_pk])
-    dt = 1.0 / fps
-    grid = t[i_pk] + dt * np.arange(-half, half + 1e-9, 0.1)
-    tt, th = t[lo:hi], theta[lo:hi]
-    t0 = tt[0]
-    t_l, a, b, _ = _hinge_fit(tt - t0, th, grid - t0)
-    return t_l + t0, b, a
+    return find_launch(t, theta, theta_dot, i_onset, fps, noise, config.launch_settings(), usable,
+                       window_s=config.window_frames(fps) / fps)
 
 
 def process_trial(trial: Trial, config: PreprocessConfig = PreprocessConfig()) -> Kinematics:
@@ -401,7 +370,8 @@ def process_trial(trial: Trial, config: PreprocessConfig = PreprocessConfig()) -
         status = "stuck"
         t_l = om_l = th_l = math.nan
     else:
-        t_l, om_l, th_l = detect_launch(t, theta, omega, i_on, trial.fps, config, noise)
+        t_l, om_l, th_l = detect_launch(t, theta, omega, i_on, trial.fps, config, noise,
+                                        usable=~fr["interpolated"].to_numpy(dtype=bool))
         status = "launched" if math.isfinite(t_l) else "no_launch"
     return Kinematics(trial_id=trial.trial_id, profile_id=trial.profile_id, fps=trial.fps, t_s=t, theta_rad=theta,
                       theta_dot_rad_s=omega, interpolated=fr["interpolated"].to_numpy(), theta_rest_rad=rest,

@@ -2,9 +2,10 @@
 
 * Between the simulator's dense points (~1 ms apart) theta is interpolated by a cubic Hermite
   spline with theta_dot as its derivative (:class:`scipy.interpolate.CubicHermiteSpline`).
-* After launch (the simulator stops there) the unloaded arm keeps turning at its launch rate
-  and decelerates uniformly to rest at ``theta_max``; a trial that never launches holds its
-  last simulated angle; before the command the leg rests at ``theta0``.
+* After launch (the simulator stops there) the unloaded arm follows the rig's post-launch
+  behaviour (:mod:`sysid.synth.post_launch`; by default it keeps turning at its launch rate and
+  decelerates uniformly to rest at ``theta_max``); a trial that never launches holds its last
+  simulated angle; before the command the leg rests at ``theta0``.
 * Markers (:func:`marker_table`): the pivot at the knee, the base marker on the femur axis at
   ``r_base_mm``, the arm marker on the leg axis at ``r_arm_mm``, in an image frame rotated by
   ``rot`` and offset by ``pivot``; Gaussian noise and tracking gaps (more often on the arm
@@ -19,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from sysid.data.format import MARKER_COLUMNS, TIME_COLUMN
+from sysid.synth.post_launch import GentleStop, PostLaunch
 from sysid.synth.settings import RigSettings
 
 __all__ = ["dense_theta", "theta_at", "marker_table"]
@@ -32,8 +34,13 @@ def dense_theta(row: dict[str, np.ndarray]):
 
 
 def theta_at(t: np.ndarray, dense: tuple, theta0: float, theta_max: float, launched: bool,
-              decel_min: float) -> np.ndarray:
-    """True leg angle [rad] at simulation times ``t`` [s] (0 = command start), shape ``(N,)``."""
+             decel_min: float, post: PostLaunch = GentleStop()) -> np.ndarray:
+    """True leg angle [rad] at simulation times ``t`` [s] (0 = command start), shape ``(N,)``.
+
+    After the last dense point of a launched trial (the launch) the angle is ``post``'s
+    (:mod:`sysid.synth.post_launch`; ``decel_min`` [rad/s^2] is :class:`GentleStop`'s smallest
+    deceleration).
+    """
     from scipy.interpolate import CubicHermiteSpline
 
     td, thd, omd = dense
@@ -49,9 +56,7 @@ def theta_at(t: np.ndarray, dense: tuple, theta0: float, theta_max: float, launc
     if not launched or oml <= 0 or thl >= theta_max:
         out[after] = thl
         return out
-    a = max(oml * oml / (2.0 * (theta_max - thl)), decel_min)     # uniform deceleration to rest
-    tau = np.minimum(t[after] - tl, oml / a)
-    out[after] = thl + oml * tau - 0.5 * a * tau * tau
+    out[after] = post.angle(t[after] - tl, thl, oml, theta_max, decel_min)
     return out
 
 

@@ -42,11 +42,14 @@ What the rig does (all trials of a run in ONE batched :func:`sysid.solver.simula
   base marker on the femur axis at ``r_base_mm``, the arm marker on the leg axis at ``r_arm_mm``;
   Gaussian tracking noise (0.05 mm per coordinate), and dropouts (gaps of 1-6 frames, on the leg's
   marker more often while it moves fast: motion blur).
-* **After launch** (a rig approximation; the simulator stops at launch): the unloaded arm keeps
-  turning at its launch rate and decelerates uniformly to rest, at ``theta_max`` (deceleration
-  ``omega^2 / (2 (theta_max - theta_L))``, at least :attr:`RigSettings.post_decel_min_rad_s2`, so
-  that a slow fizzle stops within a few milliseconds). A trial that never launches holds its last
-  simulated angle. Before the command the leg rests at ``theta0``.
+* **After launch** (a rig approximation; the simulator stops at launch): the unloaded arm follows
+  :attr:`RigSettings.post_launch` (:mod:`sysid.synth.post_launch`). By default
+  (:class:`~sysid.synth.post_launch.GentleStop`) it keeps turning at its launch rate and
+  decelerates uniformly to rest, at ``theta_max`` (deceleration ``omega^2 / (2 (theta_max -
+  theta_L))``, at least :attr:`RigSettings.post_decel_min_rad_s2`, so that a slow fizzle stops
+  within a few milliseconds); the others stop it hard, bounce it on an end stop or let it swing
+  free. A trial that never launches holds its last simulated angle. Before the command the leg
+  rests at ``theta0``.
 * Between the simulator's dense points (~1 ms apart) theta is interpolated by a cubic Hermite
   spline with theta_dot as its derivative (:class:`scipy.interpolate.CubicHermiteSpline`).
 * A launch before the spring's end (``theta < theta_k - FULL_STROKE_EPS``, a fizzle) is recorded
@@ -55,6 +58,7 @@ What the rig does (all trials of a run in ONE batched :func:`sysid.solver.simula
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import sys
@@ -74,6 +78,7 @@ from sysid.model.profiles import batch_profile
 from sysid.model.rotor import RotorModel
 from sysid.solver.simulator import simulate
 from sysid.synth.camera import dense_theta, marker_table, theta_at
+from sysid.synth.post_launch import GentleStop, PostLaunch
 from sysid.synth.profile_sets import RigProfile
 from sysid.synth.settings import RigSettings
 
@@ -117,11 +122,12 @@ class RigTrial:
 
 @dataclass(frozen=True, eq=False)
 class RigRun:
-    """The outcome of :func:`run_rig`: the trials and the truth (``truth.json``'s content)."""
+    """The outcome of :func:`run_rig`: the trials, the truth (``truth.json``'s content), the post-launch behaviour."""
 
     trials: tuple[RigTrial, ...]
     truth: dict
     seed: int
+    post_launch: PostLaunch = GentleStop()
 
 
 def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int, seed: int,
@@ -194,7 +200,8 @@ def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int,
         n = int(math.floor(duration * settings.fps)) + 1
         t_cam = np.arange(n) / settings.fps
         t_sim = t_cam - offsets[i]
-        theta = theta_at(t_sim, dense, theta0, theta_max, launched, settings.post_decel_min_rad_s2)
+        theta = theta_at(t_sim, dense, theta0, theta_max, launched, settings.post_decel_min_rad_s2,
+                         settings.post_launch)
         omega = np.gradient(theta, 1.0 / settings.fps)
         table = marker_table(theta, t_cam, rot, pv + jitter[i], settings, rng, omega)
         tid = f"{prof.profile_id}_t{k + 1}"
@@ -212,15 +219,18 @@ def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int,
                          "formula": "F(v) = coulomb + (static - coulomb) exp(-(v/v_s)^2) + kappa damping "
                                     "(sqrt(v^2 + eps^2) - eps) exp(-(v/(lam v_s))^2), v_s = stribeck_velocity, "
                                     "eps = v_s / 10; breakaway = static"},
-        "settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(settings).items()},
-        "camera": {"rotation_rad": rot, "pivot_mm": pv.tolist(),
-                   "post_launch": "unloaded arm decelerates uniformly from its launch rate to rest at theta_max "
-                                  "(deceleration at least post_decel_min_rad_s2)"},
+        "settings": {f.name: (list(v) if isinstance(v, tuple) else v)
+                     for f in dataclasses.fields(settings) if f.name != "post_launch"
+                     for v in [copy.deepcopy(getattr(settings, f.name))]},
+        "camera": {"rotation_rad": rot, "pivot_mm": pv.tolist(), "post_launch": settings.post_launch.describe(),
+                   **({} if isinstance(settings.post_launch, GentleStop) else
+                      {"post_launch_model": {"name": settings.post_launch.name,
+                                             **dataclasses.asdict(settings.post_launch)}})},
         "trials": [{"trial_id": tr.trial_id, "profile_id": tr.profile_id, "trigger_offset_s": tr.trigger_offset_s,
                     "pivot_jitter_mm": jitter[i].tolist(), "parameters": tr.overrides, **tr.result}
                    for i, tr in enumerate(out)],
     }
-    return RigRun(trials=tuple(out), truth=truth, seed=int(seed))
+    return RigRun(trials=tuple(out), truth=truth, seed=int(seed), post_launch=settings.post_launch)
 
 
 def compare_with_plain(params: CatapultParams, profiles: Sequence[RigProfile],

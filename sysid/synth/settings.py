@@ -9,7 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from sysid._errors import InputError
 from sysid.model.friction import LowSpeedFriction
+from sysid.synth.post_launch import POST_LAUNCH, GentleStop, PostLaunch
 
 __all__ = ["RigSettings", "V2_FILM"]
 
@@ -58,7 +60,11 @@ class RigSettings:
     t_end_s : float
         Simulation horizon [s].
     post_decel_min_rad_s2 : float
-        Smallest post-launch deceleration of the unloaded arm [rad/s^2].
+        Smallest post-launch deceleration of the unloaded arm [rad/s^2] (:class:`GentleStop`).
+    post_launch : PostLaunch
+        What the unloaded arm does after the launch (:mod:`sysid.synth.post_launch`; default
+        :class:`GentleStop`, the bundled datasets'). It goes to ``truth.json`` as
+        ``camera.post_launch`` (a sentence) and, unless it is the default, ``camera.post_launch_model``.
     """
 
     kappa: float = 5.0
@@ -81,9 +87,13 @@ class RigSettings:
     stuck_record_s: float = 0.30
     t_end_s: float = 0.40
     post_decel_min_rad_s2: float = 5000.0
+    post_launch: PostLaunch = GentleStop()
 
     def __post_init__(self):
         self.law()                                    # one-line InputError for kappa < 0 or lam <= 0
+        if not isinstance(self.post_launch, tuple(POST_LAUNCH.values())):
+            raise InputError(f"post_launch must be one of the behaviours of sysid.synth.post_launch "
+                             f"({', '.join(POST_LAUNCH)}), got {self.post_launch!r}")
 
     def law(self) -> LowSpeedFriction:
         """The rig's friction law, :class:`~sysid.model.friction.LowSpeedFriction` ``(kappa, lam)``."""

@@ -11,6 +11,7 @@ import gzip
 import io
 import json
 import sys
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path, PurePosixPath
 
@@ -20,6 +21,7 @@ import pandas as pd
 from sysid._cli import AtomicOutputs
 from sysid._errors import InputError
 from sysid.data.format import MANIFEST, MANIFEST_COLUMNS, MARKER_COLUMNS, TIME_COLUMN
+from sysid.synth.post_launch import GentleStop
 from sysid.synth.rig import RigRun
 
 __all__ = ["FLOAT_FORMATS", "TRIAL_FORMATS", "trial_csv", "manifest_csv", "readme_text", "write_dataset",
@@ -83,6 +85,17 @@ def _fps_text(run: RigRun) -> str:
     return f"{run.truth['settings']['fps']:g}"
 
 
+def _post_launch_text(run: RigRun) -> str:
+    """The README's sentences on the post-launch motion (the bundled datasets' wording for the default)."""
+    if isinstance(run.post_launch, GentleStop):
+        return ("After the launch the unloaded arm is continued kinematically (it\n"
+                "decelerates uniformly to rest at theta_max): a rig approximation. Trials that never launch\n"
+                "(stuck releases) are part of the data.")
+    text = (f"After the launch the unloaded arm is continued kinematically ({run.post_launch.describe()}): "
+            "a rig approximation. Trials that never launch (stuck releases) are part of the data.")
+    return "\n".join(textwrap.wrap(text, 96))
+
+
 def readme_text(run: RigRun, command: str) -> str:
     """The dataset's README: how it was made and how to regenerate it (no true parameter values)."""
     n_prof = len({t.profile_id for t in run.trials})
@@ -98,9 +111,7 @@ How it was made: every trial was simulated (one batched run of the rotordynamics
 parameters of the config file, but with the rig's own rotor friction (a low-speed effect that the
 plain model does not have), small trial-to-trial variations of the parameters, an unsynchronised
 trigger (the command starts 5-25 ms after the first frame), marker noise (~0.05 mm) and tracking
-dropouts (empty cells). After the launch the unloaded arm is continued kinematically (it
-decelerates uniformly to rest at theta_max): a rig approximation. Trials that never launch
-(stuck releases) are part of the data.
+dropouts (empty cells). {_post_launch_text(run)}
 
 `truth.json` holds the rig's true parameters and per-trial values. It is there to score
 identification methods against: **no fitter or network may read it.**

@@ -1,0 +1,294 @@
+"""The launch in a recording: the first kink of the leg's rate, and the rate just before it.
+
+The model's launch (shared/PHYSICS.md, "Hybrid states") is the first time the leg stops
+accelerating once it moves: theta_ddot > 0 before, <= 0 after. After it the arm is alone, and
+what it does depends on the rig: an arm several times lighter than arm + ball is stopped by its
+line or an end stop within a millisecond or two, may bounce on the stop, swing on freely, or
+decelerate gently. So the detector assumes nothing about the motion after the launch except
+that the arm does not speed up during its first ``launch_post_s``, and reads the launch rate from
+the motion before it. Two steps (:func:`find_launch`):
+
+1. **Kink detection**: at every frame ``i`` and at each half-width ``W`` of
+   ``launch_scales_s`` a least-squares fit over frames ``i-W..i+W`` of::
+
+       theta(s) = a + b s + c s^2 + d s^3 + J s_+^2 / 2,      s = t - t_i,  s_+ = max(s, 0)
+
+   gives the jump ``J`` of theta_ddot at ``t_i`` [rad/s^2] and its standard error
+   ``sigma ||h_J||`` for white angle noise ``sigma`` (:func:`sysid.data.preprocess.noise_std`);
+   ``h_J`` is the row of the fit's pseudo-inverse that gives ``J``, so ``J`` and its
+   z-score ``J / (sigma ||h_J||)`` are one convolution per scale. A launch is a significant
+   downward jump (``z <= -launch_z``) at a frame where the leg moves (the Savitzky-Golay rate is at
+   least ``launch_min_rate_rad_s``) and the fitted theta_ddot after the jump is not significantly
+   positive. The earliest such stretch, over the scales, is the coarse launch; short scales see the
+   sharp kinks of full strokes, long ones the weak kinks of braked (mid-stroke) launches. A slow
+   creep, whose acceleration fades without a kink, is no launch.
+2. **Two-segment fit**: the knot ``t_L`` is scanned (0.25 then 0.05 frames apart) within
+   ``launch_search_s`` (and the longest kink scale) of the coarse launch; for each knot, a
+   bounded least-squares fit (``scipy.optimize.nnls``, after projecting out the free angle and
+   rate) of the frames from ``launch_pre_s`` before to ``launch_post_s`` after it::
+
+       s < 0:   theta = theta_L + omega_L s + A0 (s^2/2 + s^3/(6 T)) - A1 s^3/(6 T)
+                (a cubic whose theta_ddot, A0 at the knot and A1 at -T, is >= 0: still accelerating)
+       s >= 0:  theta = theta_L + omega_L s - sum_k g_k q_k(s),   g_k >= 0
+                (theta_ddot = -g_k <= 0 on the k-th frame interval: any motion that does not speed up)
+
+   continuous in angle and rate at the knot. The knot with the smallest residual is the launch;
+   ``omega_L`` there is the launch rate (the rate just before the kink, from the pre-launch frames
+   and the continuity), ``theta_L`` the launch angle. Interpolated frames (the loader's fills of
+   tracking gaps) do not enter the fit.
+
+On the virtual rig (:mod:`sysid.synth`, 1.1e-3 rad of angle noise) this reads full strokes within
+1 rad/s whatever the arm does after launch (gentle, hard stop, bounce, free swing:
+``tests/test_launch_detection.py``) and detects braked launches of 3-9 rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["LaunchSettings", "kink_scores", "find_launch", "knot_scan"]
+
+
+@dataclass(frozen=True)
+class LaunchSettings:
+    """Settings of :func:`find_launch` (module notes); :class:`sysid.data.preprocess.PreprocessConfig` holds them.
+
+    Attributes
+    ----------
+    z : float
+        Significance of a kink [standard errors].
+    scales_s : tuple of float
+        Half-widths of the kink fits [s].
+    min_rate_rad_s : float
+        Smallest Savitzky-Golay rate at a kink [rad/s].
+    min_jump_rad_s2 : float
+        Smallest drop of theta_ddot at a kink [rad/s^2].
+    pre_s, post_s : float
+        Frames before and after the knot in the two-segment fit [s].
+    search_s : float
+        Half-width of the knot scan around the coarse launch [s].
+    """
+
+    z: float = 8.0
+    scales_s: tuple = (0.002, 0.004, 0.008)
+    min_rate_rad_s: float = 1.0
+    min_jump_rad_s2: float = 300.0
+    pre_s: float = 0.008
+    post_s: float = 0.003
+    search_s: float = 0.001
+    tie_sigmas2: float = 2.0
+
+
+@lru_cache(maxsize=32)
+def _kink_filters(w: int) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Filters (length ``2w + 1``, in frames) giving ``J`` and theta_ddot after the knot, and their norms."""
+    k = np.arange(-w, w + 1, dtype=float)
+    A = np.stack([np.ones_like(k), k, 0.5 * np.minimum(k, 0.0) ** 2, 0.5 * np.maximum(k, 0.0) ** 2], axis=1)
+    pinv = np.linalg.pinv(A)                                # (4, 2w+1)
+    h_j = pinv[3] - pinv[2]
+    h_post = pinv[3]
+    return h_j, h_post, float(np.linalg.norm(h_j)), float(np.linalg.norm(h_post))
+
+
+def kink_scores(theta: np.ndarray, fps: float, noise: float, half_width_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Jump of theta_ddot at every frame, its z-score, and the z-score of theta_ddot after it (module notes, step 1).
+
+    Parameters
+    ----------
+    theta : ndarray, shape (N,)
+        Angle [rad].
+    fps : float
+        Frame rate [1/s].
+    noise : float
+        Angle noise [rad] per frame (a floor of 1e-9 rad keeps noise-free data finite).
+    half_width_s : float
+        Half-width of the fit [s] (at least 4 frames).
+
+    Returns
+    -------
+    jump : ndarray, shape (N,)
+        ``J`` [rad/s^2] (NaN within a half-width of either end).
+    z : ndarray, shape (N,)
+        ``J / se(J)``.
+    post_z : ndarray, shape (N,)
+        theta_ddot just after the frame in units of its standard error.
+    """
+    w = max(4, int(round(half_width_s * fps)))
+    h_j, h_post, n_j, n_post = _kink_filters(w)
+    sig = max(float(noise), 1e-9)
+    jump = np.full(theta.shape, np.nan)
+    post = np.full(theta.shape, np.nan)
+    if theta.size >= 2 * w + 1:
+        # correlate: value at i = sum_k h[k] theta[i + k - w]
+        jump[w:theta.size - w] = np.correlate(theta, h_j, mode="valid")
+        post[w:theta.size - w] = np.correlate(theta, h_post, mode="valid") / (sig * n_post)
+    return jump * fps * fps, jump / (sig * n_j), post
+
+
+_SUBSETS = np.array([[(m >> j) & 1 for j in range(3)] for m in range(8)], dtype=bool)   # bounded params left free
+
+
+def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float, t_right: float,
+              fps: float) -> dict:
+    """Bounded two-segment fits of the frames in ``[t_left, t_right]`` with the knot at each of ``knots``.
+
+    Parameters
+    ----------
+    t, theta : ndarray, shape (M,)
+        Times [s] and angles [rad] of the usable frames.
+    knots : ndarray, shape (G,)
+        Knots [s], inside ``(t_left, t_right)``.
+    t_left, t_right : float
+        The frames fitted [s] (the same for every knot, so that the residuals compare).
+    fps : float
+        Frame rate [1/s].
+
+    Returns
+    -------
+    dict of ndarray, shape (G,)
+        ``sse`` (all rows) and ``sse_post`` (the rows after the knot) [rad^2], ``n_post``, ``omega``
+        [rad/s] and ``theta`` [rad] at the knot, ``acc_post`` [rad/s^2] (theta_ddot after it).
+
+    Notes
+    -----
+    Model, with ``s = t - t_knot`` [s] and ``T = t_knot - t_left``::
+
+        s < 0:   theta_L + omega_L s + A0 (s^2/2 + s^3/(6 T)) - A1 s^3/(6 T),   A0, A1 >= 0
+        s >= 0:  theta_L + omega_L s - g s^2 / 2,                                g >= 0
+
+    theta_ddot >= 0 before the knot (A0 at it, A1 at ``t_left``, linear between) and a constant
+    theta_ddot = -g <= 0 after it. The bound-constrained least squares is solved exactly for every
+    knot at once by enumerating the 8 sets of bounded parameters held at zero and keeping the best
+    feasible solution.
+    """
+    knots = np.asarray(knots, dtype=float)
+    G = knots.size
+    sel = (t >= t_left - 1e-9) & (t <= t_right + 1e-9)
+    ts, ys = t[sel], theta[sel]
+    if ts.size < 8:
+        inf = np.full(G, np.inf)
+        return {"sse": inf, "sse_post": inf, "n_post": np.zeros(G), "omega": inf * np.nan, "theta": inf * np.nan,
+                "acc_post": inf * np.nan}
+    s = (ts[None, :] - knots[:, None]) * fps                          # (G, M) in frames: well-conditioned
+    neg = s < 0
+    Tf = np.maximum((knots - t_left) * fps, 1.0)[:, None]
+    sn = np.where(neg, s, 0.0)
+    sp = np.where(neg, 0.0, s)
+    i_ref = np.argmin(np.abs(s), axis=1)
+    y_ref = ys[i_ref]
+    y0 = ys[None, :] - y_ref[:, None]
+    cols = np.stack([np.ones_like(s), s, 0.5 * sn * sn + sn ** 3 / (6.0 * Tf), -sn ** 3 / (6.0 * Tf), -0.5 * sp * sp],
+                    axis=2)                                            # (G, M, 5)
+    AtA = np.einsum("gmi,gmj->gij", cols, cols)
+    Aty = np.einsum("gmi,gm->gi", cols, y0)
+    yty = np.einsum("gm,gm->g", y0, y0)
+    best = np.full(G, np.inf)
+    coef = np.zeros((G, 5))
+    ridge = 1e-12 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(5)
+    for sub in _SUBSETS:
+        keep = np.concatenate([[True, True], sub])
+        M = np.where(keep[:, None] & keep[None, :], AtA, 0.0) + np.diag((~keep).astype(float)) + ridge
+        x = np.linalg.solve(M, np.where(keep[None, :], Aty, 0.0)[..., None])[..., 0]
+        x = np.where(keep[None, :], x, 0.0)
+        feasible = np.all(x[:, 2:] >= -1e-18, axis=1)
+        sse = yty - 2.0 * np.einsum("gi,gi->g", x, Aty) + np.einsum("gi,gij,gj->g", x, AtA, x)
+        better = feasible & (sse < best)
+        best = np.where(better, sse, best)
+        coef = np.where(better[:, None], x, coef)
+    res = y0 - np.einsum("gmi,gi->gm", cols, coef)
+    post = ~neg
+    return {"sse": np.einsum("gm,gm->g", res, res), "sse_post": np.einsum("gm,gm,gm->g", res, post, res),
+            "n_post": post.sum(axis=1).astype(float), "omega": coef[:, 1] * fps, "theta": coef[:, 0] + y_ref,
+            "acc_post": -coef[:, 4] * fps * fps}
+
+
+def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset: int, fps: float, noise: float,
+                settings: LaunchSettings = LaunchSettings(),
+                usable: "np.ndarray | None" = None, window_s: float = 0.004) -> tuple[float, float, float]:
+    """Launch of a recording: ``(t_launch [s], omega_launch [rad/s], theta_launch [rad])``, NaN if none.
+
+    Parameters
+    ----------
+    t, theta, theta_dot : ndarray, shape (N,)
+        Time [s], angle [rad] and smoothed rate [rad/s].
+    i_onset : int
+        First frame of the motion (-1: none).
+    fps : float
+        Frame rate [1/s].
+    noise : float
+        Angle noise [rad] per frame.
+    settings : LaunchSettings
+    usable : ndarray of bool, shape (N,), optional
+        Frames that enter the two-segment fit (default all; the loader's interpolated frames are
+        best left out).
+    """
+    nan3 = (math.nan, math.nan, math.nan)
+    if i_onset < 0:
+        return nan3
+    n = theta.size
+    best = None                                            # (first frame of the stretch, scale, coarse frame)
+    for scale in settings.scales_s:
+        jump, z, post = kink_scores(theta, fps, noise, scale)
+        ok = (z <= -settings.z) & (jump <= -settings.min_jump_rad_s2) & (post < 3.0) \
+            & (theta_dot >= settings.min_rate_rad_s)
+        ok[:i_onset] = False
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            continue
+        i0 = int(idx[0])
+        i1 = i0
+        while i1 + 1 < n and ok[i1 + 1]:
+            i1 += 1
+        w = max(4, int(round(scale * fps)))
+        j1 = min(n, i1 + w + 1)
+        ic = i0 + int(np.argmax(theta_dot[i0:j1]))            # the rate peaks at the launch (smoothed: +-2 ms)
+        if best is None or i0 < best[0]:
+            best = (i0, scale, ic)
+    if best is None:
+        return nan3
+    i0, scale, ic = best
+    use = np.ones(n, dtype=bool) if usable is None else np.asarray(usable, dtype=bool)
+    tt, th = t[use], theta[use]
+    dt = 1.0 / fps
+    t_first = float(t[i_onset]) - 0.001
+    sig2 = max(float(noise), 1e-9) ** 2
+    half_sg = 0.5 * window_s
+    pick = None
+    for P in _post_lengths(settings.post_s, fps)[::-1]:      # the longest post-launch part that fits
+        t_c, reach = float(t[ic]), max(settings.search_s, half_sg)
+        for it in range(3):
+            t_right = t_c + (reach if it == 0 else 0.0) + P * dt
+            t_left = max(t_c - reach - settings.pre_s, t_first)
+            g = np.arange(max(t_c - reach, t_left + 6 * dt), min(t_c + reach, t_right - 1.5 * dt) + 1e-12, dt)
+            if g.size == 0:
+                break
+            for step in (None, 0.25, 0.05):
+                if step is not None:
+                    g = g0 + step * dt * np.arange(-4, 5)
+                r = knot_scan(tt, th, g, t_left, t_right, fps)
+                k = int(np.argmin(r["sse"]))
+                if step is None:                           # the earliest knot as good as the best
+                    k = int(np.flatnonzero(r["sse"] <= r["sse"][k] + settings.tie_sigmas2 * sig2)[0])
+                g0 = g[k]
+            moved = abs(g0 - t_c) > 1.5 * dt
+            t_c, reach = float(g0), max(settings.search_s, 2 * dt)
+            if not moved and it > 0:
+                break
+        if g.size == 0 or not math.isfinite(r["sse"][k]):
+            continue
+        npost = r["n_post"][k]
+        fits = r["sse_post"][k] <= sig2 * (npost + 3.0 * math.sqrt(2.0 * max(npost, 1.0)))
+        pick = (float(g0), float(r["omega"][k]), float(r["theta"][k]))
+        if fits:
+            break
+    return pick if pick is not None else nan3
+
+
+def _post_lengths(post_s: float, fps: float) -> list[int]:
+    """Post-launch lengths [frames] tried, shortest first: 3, 6, 12, 24, ... up to ``post_s``."""
+    top = max(3, int(round(post_s * fps)))
+    return [p for p in (3, 6, 12, 24, 48) if p < top] + [top]
