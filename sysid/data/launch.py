@@ -84,18 +84,18 @@ class LaunchSettings:
 
 
 @lru_cache(maxsize=32)
-def _kink_filters(w: int) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Filters (length ``2w + 1``, in frames) giving ``J`` and theta_ddot after the knot, and their norms."""
+def _kink_filters(w: int) -> tuple:
+    """Filters (length ``2w + 1``, in frames) giving ``J`` and theta_ddot after and before the knot, and their norms."""
     k = np.arange(-w, w + 1, dtype=float)
     A = np.stack([np.ones_like(k), k, 0.5 * np.minimum(k, 0.0) ** 2, 0.5 * np.maximum(k, 0.0) ** 2], axis=1)
     pinv = np.linalg.pinv(A)                                # (4, 2w+1)
     h_j = pinv[3] - pinv[2]
-    h_post = pinv[3]
-    return h_j, h_post, float(np.linalg.norm(h_j)), float(np.linalg.norm(h_post))
+    return h_j, pinv[3], pinv[2], float(np.linalg.norm(h_j)), float(np.linalg.norm(pinv[3])), float(np.linalg.norm(pinv[2]))
 
 
-def kink_scores(theta: np.ndarray, fps: float, noise: float, half_width_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Jump of theta_ddot at every frame, its z-score, and the z-score of theta_ddot after it (module notes, step 1).
+def kink_scores(theta: np.ndarray, fps: float, noise: float,
+                half_width_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Jump of theta_ddot at every frame, its z-score, and the z-scores of theta_ddot after and before it (step 1).
 
     Parameters
     ----------
@@ -114,19 +114,19 @@ def kink_scores(theta: np.ndarray, fps: float, noise: float, half_width_s: float
         ``J`` [rad/s^2] (NaN within a half-width of either end).
     z : ndarray, shape (N,)
         ``J / se(J)``.
-    post_z : ndarray, shape (N,)
-        theta_ddot just after the frame in units of its standard error.
+    post_z, pre_z : ndarray, shape (N,)
+        theta_ddot just after and just before the frame in units of their standard errors.
     """
     w = max(4, int(round(half_width_s * fps)))
-    h_j, h_post, n_j, n_post = _kink_filters(w)
+    h_j, h_post, h_pre, n_j, n_post, n_pre = _kink_filters(w)
     sig = max(float(noise), 1e-9)
-    jump = np.full(theta.shape, np.nan)
-    post = np.full(theta.shape, np.nan)
+    jump, post, pre = (np.full(theta.shape, np.nan) for _ in range(3))
     if theta.size >= 2 * w + 1:
         # correlate: value at i = sum_k h[k] theta[i + k - w]
         jump[w:theta.size - w] = np.correlate(theta, h_j, mode="valid")
         post[w:theta.size - w] = np.correlate(theta, h_post, mode="valid") / (sig * n_post)
-    return jump * fps * fps, jump / (sig * n_j), post
+        pre[w:theta.size - w] = np.correlate(theta, h_pre, mode="valid") / (sig * n_pre)
+    return jump * fps * fps, jump / (sig * n_j), post, pre
 
 
 _SUBSETS = np.array([[(m >> j) & 1 for j in range(3)] for m in range(8)], dtype=bool)   # bounded params left free
@@ -230,12 +230,16 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
     if i_onset < 0:
         return nan3
     n = theta.size
-    best = None                                            # (first frame of the stretch, scale, coarse frame)
-    for scale in settings.scales_s:
-        jump, z, post = kink_scores(theta, fps, noise, scale)
-        ok = (z <= -settings.z) & (jump <= -settings.min_jump_rad_s2) & (post < 3.0) \
+    best = None                                            # (scale index, coarse frame)
+    oks, zs = [], []
+    for sc in settings.scales_s:
+        jump, z, post, pre = kink_scores(theta, fps, noise, sc)
+        ok = (z <= -settings.z) & (jump <= -settings.min_jump_rad_s2) & (post < 3.0) & (pre > 3.0) \
             & (theta_dot >= settings.min_rate_rad_s)
         ok[:i_onset] = False
+        oks.append(ok)
+        zs.append(z)
+    for j, ok in enumerate(oks):
         idx = np.flatnonzero(ok)
         if idx.size == 0:
             continue
@@ -243,29 +247,32 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
         i1 = i0
         while i1 + 1 < n and ok[i1 + 1]:
             i1 += 1
-        w = max(4, int(round(scale * fps)))
-        j1 = min(n, i1 + w + 1)
-        ic = i0 + int(np.argmax(theta_dot[i0:j1]))            # the rate peaks at the launch (smoothed: +-2 ms)
-        if best is None or i0 < best[0]:
-            best = (i0, scale, ic)
+        ic = _first_min(zs[j], i0, i1)
+        if best is None or ic < best[1]:                   # the earliest located kink over the scales
+            best = (j, ic)
     if best is None:
         return nan3
-    i0, scale, ic = best
+    j, ic = best
+    scale = settings.scales_s[j]
     use = np.ones(n, dtype=bool) if usable is None else np.asarray(usable, dtype=bool)
     tt, th = t[use], theta[use]
     dt = 1.0 / fps
     t_first = float(t[i_onset]) - 0.001
     sig2 = max(float(noise), 1e-9) ** 2
-    half_sg = 0.5 * window_s
+    half_sg = max(0.5 * window_s, 0.5 * scale)
     pick = None
-    for P in _post_lengths(settings.post_s, fps)[::-1]:      # the longest post-launch part that fits
-        t_c, reach = float(t[ic]), max(settings.search_s, half_sg)
-        for it in range(3):
+    t_c = t_loc = float(t[ic])
+    for it, P in enumerate([3] + _post_lengths(settings.post_s, fps)[::-1]):   # locate, then the longest that fits
+        reach = max(settings.search_s, half_sg) if it == 0 else max(settings.search_s, 2 * dt)
+        if it > 0:
+            t_c = t_loc
+        for _ in range(3):
             t_right = t_c + (reach if it == 0 else 0.0) + P * dt
             t_left = max(t_c - reach - settings.pre_s, t_first)
             g = np.arange(max(t_c - reach, t_left + 6 * dt), min(t_c + reach, t_right - 1.5 * dt) + 1e-12, dt)
             if g.size == 0:
                 break
+            g0 = t_c
             for step in (None, 0.25, 0.05):
                 if step is not None:
                     g = g0 + step * dt * np.arange(-4, 5)
@@ -275,9 +282,12 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
                     k = int(np.flatnonzero(r["sse"] <= r["sse"][k] + settings.tie_sigmas2 * sig2)[0])
                 g0 = g[k]
             moved = abs(g0 - t_c) > 1.5 * dt
-            t_c, reach = float(g0), max(settings.search_s, 2 * dt)
-            if not moved and it > 0:
+            t_c = float(g0)
+            if it == 0 or not moved:
                 break
+        if it == 0:
+            t_loc = t_c
+            continue
         if g.size == 0 or not math.isfinite(r["sse"][k]):
             continue
         npost = r["n_post"][k]
@@ -286,6 +296,14 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
         if fits:
             break
     return pick if pick is not None else nan3
+
+
+def _first_min(z: np.ndarray, i0: int, i1: int) -> int:
+    """The first local minimum of ``z`` in ``[i0, i1]`` (the first kink, not a stronger one after it)."""
+    i = i0
+    while i < i1 and z[i + 1] <= z[i]:
+        i += 1
+    return i
 
 
 def _post_lengths(post_s: float, fps: float) -> list[int]:

@@ -29,6 +29,14 @@ Per trial of a :class:`~sysid.data.dataset.Dataset`:
 
 :func:`summarize_dataset` is the per-trial launch summary of a dataset folder (what a
 pipeline's data stage reports), with the same skip reasons.
+
+A trial whose launch disagrees with the other trials of its profile is flagged, not dropped
+(:func:`inconsistent_launches`; :attr:`PreparedTrials.inconsistent_launches`, and the summary's
+``launch_flags`` and warnings): its launch rate, or its time from onset to launch, lies more than
+:data:`LAUNCH_FLAG_MADS` robust standard deviations (``1.4826 MAD``) **and** more than
+:data:`LAUNCH_FLAG_RATE_RAD_S` (:data:`LAUNCH_FLAG_TIME_S`) from the median of the profile's other
+launched trials (at least 2 of them). It is either a misread launch or a trial that really went
+otherwise (a braked launch among full strokes): worth a look before fitting it.
 """
 
 from __future__ import annotations
@@ -47,13 +55,63 @@ from sysid._errors import InputError
 from sysid.data.dataset import Dataset, DatasetWarning, Trial, load_dataset
 from sysid.data.preprocess import Kinematics, PreprocessConfig, process_trial
 
-__all__ = ["DatasetSummary", "PreparedTrial", "PreparedTrials", "STARTUP_GRID", "STARTUP_HORIZON_S", "SkippedTrial",
-           "TrialWindow", "onset_offsets", "prepare_trials", "summarize_dataset"]
+__all__ = ["DatasetSummary", "LAUNCH_FLAG_MADS", "LAUNCH_FLAG_RATE_RAD_S", "LAUNCH_FLAG_TIME_S", "PreparedTrial",
+           "PreparedTrials", "STARTUP_GRID", "STARTUP_HORIZON_S", "SkippedTrial", "TrialWindow", "inconsistent_launches",
+           "onset_offsets", "prepare_trials", "summarize_dataset"]
 
 #: Points of the grid over ``[0, t_end]`` on which the simulated threshold crossing is read.
 STARTUP_GRID = 4001
 #: Simulated time beyond the longest onset-to-launch span of the prepared trials [s].
 STARTUP_HORIZON_S = 0.15
+#: A launch this many robust standard deviations from its profile's other trials is flagged ...
+LAUNCH_FLAG_MADS = 4.0
+#: ... if it is also this far from their median rate [rad/s] ...
+LAUNCH_FLAG_RATE_RAD_S = 2.0
+#: ... or this far from their median time from onset to launch [s].
+LAUNCH_FLAG_TIME_S = 0.002
+
+
+def inconsistent_launches(rows: Sequence[Mapping[str, Any]]) -> list[dict]:
+    """Launched trials that disagree with the other trials of their profile (module notes).
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        Per launched trial: ``trial_id``, ``profile_id``, ``omega_launch_rad_s`` [rad/s] and
+        ``launch_after_onset_s`` [s] (launch minus motion onset, camera time).
+
+    Returns
+    -------
+    list of dict
+        Per flagged trial: ``trial_id``, ``profile_id``, ``what`` (``"rate"`` or ``"time"``),
+        ``value``, ``profile_median`` (of the other trials), ``robust_std`` and ``message`` (one
+        line naming the trial), in the order of ``rows``.
+    """
+    by: dict[str, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        by.setdefault(str(r["profile_id"]), []).append(r)
+    out = []
+    for r in rows:
+        others = [q for q in by[str(r["profile_id"])] if q is not r]
+        if len(others) < 2:
+            continue
+        for what, key, floor, unit, scale in (("rate", "omega_launch_rad_s", LAUNCH_FLAG_RATE_RAD_S, "rad/s", 1.0),
+                                              ("time", "launch_after_onset_s", LAUNCH_FLAG_TIME_S, "ms", 1e3)):
+            v = np.array([float(q[key]) for q in others], dtype=float)
+            x = float(r[key])
+            med = float(np.median(v))
+            sd = 1.4826 * float(np.median(np.abs(v - med)))
+            d = abs(x - med)
+            if d > floor and d > LAUNCH_FLAG_MADS * sd:
+                name = "launch rate" if what == "rate" else "time from onset to launch"
+                msg = (f"trial {r['trial_id']}: {name} {scale * x:.1f} {unit} is {scale * d:.1f} {unit} "
+                       f"{'above' if x > med else 'below'} the median of the other {len(others)} launched trials of "
+                       f"profile {r['profile_id']} ({scale * med:.1f} {unit}, robust spread {scale * sd:.2f} {unit}): "
+                       "a misread launch or an odd trial")
+                out.append({"trial_id": str(r["trial_id"]), "profile_id": str(r["profile_id"]), "what": what,
+                            "value": x, "profile_median": med, "robust_std": sd, "message": msg})
+                break
+    return out
 
 
 @dataclass(frozen=True)
@@ -220,6 +278,13 @@ class PreparedTrials:
         """:attr:`skipped` as the reports' ``skipped_trials`` list."""
         return [s.to_dict() for s in self.skipped]
 
+    @property
+    def inconsistent_launches(self) -> list[dict]:
+        """The prepared trials whose launch disagrees with their profile's others (:func:`inconsistent_launches`)."""
+        return inconsistent_launches([{"trial_id": p.trial_id, "profile_id": p.profile_id,
+                                       "omega_launch_rad_s": p.omega_launch,
+                                       "launch_after_onset_s": p.kin.t_launch_s - p.kin.t_onset_s} for p in self.trials])
+
     def first_skip_reason(self) -> str:
         """The first skip reason (or what the loader did), for a one-line error."""
         return self.skipped[0].why if self.skipped else f"{self.n_rejected} rejected by the loader"
@@ -364,11 +429,12 @@ class DatasetSummary:
         Per loaded trial: ``trial_id``, ``profile_id``, ``kind`` (command kind or None),
         ``n_frames``, ``launched``, ``status`` (``launched``/``stuck``/``no_launch``, or
         ``not preprocessed: <why>``; absent without a command), ``omega_launch_rad_s`` and
-        ``t_launch_s`` (None unless launched).
+        ``t_launch_s`` (None unless launched), ``launch_flag`` (None, or the one-line message of
+        :func:`inconsistent_launches`).
     rejected : tuple of str
         The loader's rejections.
     warnings : tuple of str
-        The loader's warnings.
+        The loader's warnings, then one line per flagged launch.
     """
 
     dataset: str
@@ -395,7 +461,9 @@ class DatasetSummary:
             mine = [r for r in rows if r["profile_id"] == p]
             w = [r["omega_launch_rad_s"] for r in mine if r["launched"]]
             per_profile.append({"profile_id": p, "n_trials": len(mine), "n_launched": sum(r["launched"] for r in mine),
-                                "omega_launch_mean_rad_s": float(np.mean(w)) if w else None})
+                                "omega_launch_median_rad_s": float(np.median(w)) if w else None,
+                                "omega_launch_mean_rad_s": float(np.mean(w)) if w else None,
+                                "n_launch_flags": sum(r.get("launch_flag") is not None for r in mine)})
         return {
             "dataset": self.dataset, "synthetic": self.synthetic,
             "n_profiles": len(profiles), "n_trials": len(rows), "n_rejected": len(self.rejected),
@@ -404,6 +472,7 @@ class DatasetSummary:
             "omega_launch_min_rad_s": min(omegas) if omegas else None,
             "omega_launch_max_rad_s": max(omegas) if omegas else None,
             "profiles": per_profile, "trials": [dict(r) for r in rows], "warnings": list(self.warnings),
+            "launch_flags": [r["launch_flag"] for r in rows if r.get("launch_flag") is not None],
         }
 
 
@@ -424,11 +493,12 @@ def summarize_dataset(dataset: Union[str, Path], *, preprocess: PreprocessConfig
         from tqdm import tqdm
 
         items = tqdm(items, desc="data: preprocess", unit="trial", file=sys.stderr, leave=False)
-    rows = []
+    rows: list[dict[str, Any]] = []
+    after: dict[str, float] = {}
     for tr in items:
         row: dict[str, Any] = {"trial_id": tr.trial_id, "profile_id": tr.profile_id,
                                "kind": tr.profile.kind if tr.profile else None, "n_frames": tr.n_frames,
-                               "launched": False, "omega_launch_rad_s": None, "t_launch_s": None}
+                               "launched": False, "omega_launch_rad_s": None, "t_launch_s": None, "launch_flag": None}
         if tr.profile is not None:
             k, why = _kinematics(tr, preprocess)
             if k is None:
@@ -439,6 +509,11 @@ def summarize_dataset(dataset: Union[str, Path], *, preprocess: PreprocessConfig
                 if k.launched:
                     row["omega_launch_rad_s"] = float(k.omega_launch_rad_s)
                     row["t_launch_s"] = float(k.t_launch_s)
+                    after[tr.trial_id] = float(k.t_launch_s - k.t_onset_s)
         rows.append(row)
+    flags = inconsistent_launches([{**r, "launch_after_onset_s": after[r["trial_id"]]} for r in rows if r["launched"]])
+    for f in flags:
+        next(r for r in rows if r["trial_id"] == f["trial_id"])["launch_flag"] = f["message"]
     return DatasetSummary(dataset=str(dataset), synthetic=bool(ds.synthetic), trials=tuple(rows),
-                          rejected=tuple(str(r) for r in ds.rejected), warnings=tuple(str(w.message) for w in caught))
+                          rejected=tuple(str(r) for r in ds.rejected),
+                          warnings=tuple(str(w.message) for w in caught) + tuple(f["message"] for f in flags))

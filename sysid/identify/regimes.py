@@ -36,7 +36,8 @@ def profile_errors(trials: Sequence, rows, offsets: np.ndarray, *, excluded: Col
     Returns
     -------
     list of dict
-        Sorted by mean recorded launch rate: ``profile_id``, ``launch_omega_rad_s``,
+        Sorted by the median recorded launch rate of the profile's trials (``launch_omega_rad_s``;
+        the median, so that one misread or odd trial does not move the profile): ``profile_id``, ``launch_omega_rad_s``,
         ``max_angle_error_rad``, ``max_omega_error_rad_s``, ``peak_rotor_speed_m_s`` (mean over the
         trials), ``n_trials``, ``fitted``, ``fails``.
     """
@@ -55,7 +56,7 @@ def profile_errors(trials: Sequence, rows, offsets: np.ndarray, *, excluded: Col
         d["n"] += 1
     out = []
     for d in by.values():
-        out.append({"profile_id": d["profile_id"], "launch_omega_rad_s": float(np.mean(d["omegas"])),
+        out.append({"profile_id": d["profile_id"], "launch_omega_rad_s": float(np.median(d["omegas"])),
                     "max_angle_error_rad": d["e_th"], "max_omega_error_rad_s": d["e_om"],
                     "peak_rotor_speed_m_s": float(np.mean(d["rotor"])), "n_trials": d["n"],
                     "fitted": d["fitted"],

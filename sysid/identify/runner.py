@@ -47,7 +47,7 @@ class FitOptions:
     friction : str or None
         ``coulomb`` or ``stribeck``; None keeps the parameter set's law.
     exclude_below : float or None
-        Profiles whose mean recorded launch rate is below this [rad/s] are scored, not fitted.
+        Profiles whose median recorded launch rate is below this [rad/s] are scored, not fitted.
     bounds : mapping
         ``{name: (lo, hi)}`` [SI]; default ``start / 5 .. start * 5``.
     n_starts : int

@@ -84,8 +84,9 @@ class TrialFitter:
     friction : str or None
         Friction law of the model (``coulomb`` or ``stribeck``); None keeps the config's.
     exclude_below : float or None
-        Leave out of the fit profiles whose mean recorded launch rate is below this [rad/s]
-        (they are still scored).
+        Leave out of the fit profiles whose median recorded launch rate is below this [rad/s]
+        (they are still scored; the median, so that one misread or odd trial does not move a
+        profile across the cut).
     bounds : dict or None
         ``{name: (lo, hi)}`` in SI units; the default is ``[start / 5, start * 5]``. The start
         must lie strictly inside.
@@ -306,13 +307,13 @@ class TrialFitter:
         prof_omega: dict[str, list[float]] = {}
         for td in all_data:
             prof_omega.setdefault(td.kin.profile_id, []).append(td.kin.omega_launch_rad_s)
-        prof_mean = {p: float(np.mean(v)) for p, v in prof_omega.items()}
+        prof_median = {p: float(np.median(v)) for p, v in prof_omega.items()}       # median: robust to one odd trial
         if self.exclude_below is not None:
-            data = [td for td in all_data if prof_mean[td.kin.profile_id] >= self.exclude_below]
-            excluded = [td for td in all_data if prof_mean[td.kin.profile_id] < self.exclude_below]
+            data = [td for td in all_data if prof_median[td.kin.profile_id] >= self.exclude_below]
+            excluded = [td for td in all_data if prof_median[td.kin.profile_id] < self.exclude_below]
             if not data:
                 raise FitError(f"exclude_below {self.exclude_below:g}: every profile is excluded (recorded launch "
-                               f"rates {min(prof_mean.values()):.1f}-{max(prof_mean.values()):.1f} rad/s)")
+                               f"rates {min(prof_median.values()):.1f}-{max(prof_median.values()):.1f} rad/s)")
         else:
             data, excluded = all_data, []
         self._t_end = prepared.t_end
