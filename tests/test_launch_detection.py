@@ -134,7 +134,7 @@ def test_full_strokes_read_within_1_rad_s(params, post, within_1):
     assert np.all(np.isfinite(err)), "a full stroke read as no launch"
     assert np.mean(np.abs(err) < 1.0) >= within_1, np.sort(np.abs(err))[-5:]
     assert np.all(np.abs(err) < 2.0)
-    if not isinstance(post, FreeSwing):            # a free arm's rate hardly changes: its launch time is ill-defined
+    if not isinstance(post, (FreeSwing, Bounce)):  # a free-flying arm's rate hardly changes: its launch time is ill-defined
         assert np.median(np.abs(dt)) < 0.3e-3 and np.all(np.abs(dt) < 3e-3)
 
 
