@@ -4,42 +4,56 @@ The model's launch (shared/PHYSICS.md, "Hybrid states") is the first time the le
 accelerating once it moves: theta_ddot > 0 before, <= 0 after. After it the arm is alone, and
 what it does depends on the rig: an arm several times lighter than arm + ball is stopped by its
 line or an end stop within a millisecond or two, may bounce on the stop, swing on freely, or
-decelerate gently. So the detector assumes nothing about the motion after the launch except
-that the arm does not speed up during its first ``launch_post_s``, and reads the launch rate from
-the motion before it. Two steps (:func:`find_launch`):
+decelerate gently. So the detector assumes little about the motion after the launch: that the
+arm does not speed up at first, and decelerates at a constant rate for as long as the data say
+so. Two steps (:func:`find_launch`):
 
-1. **Kink detection**: at every frame ``i`` and at each half-width ``W`` of
-   ``launch_scales_s`` a least-squares fit over frames ``i-W..i+W`` of::
+1. **Kink detection** (:func:`kink_scores`): at every frame ``i`` and at each half-width ``W`` of
+   ``scales_s`` (2, 4, 8 ms) a least-squares fit over frames ``i-W..i+W`` of::
 
-       theta(s) = a + b s + c s^2 + d s^3 + J s_+^2 / 2,      s = t - t_i,  s_+ = max(s, 0)
+       theta(s) = a + b s + c_- s_-^2 / 2 + c_+ s_+^2 / 2,   s = t - t_i,  s_- = min(s, 0), s_+ = max(s, 0)
 
-   gives the jump ``J`` of theta_ddot at ``t_i`` [rad/s^2] and its standard error
-   ``sigma ||h_J||`` for white angle noise ``sigma`` (:func:`sysid.data.preprocess.noise_std`);
-   ``h_J`` is the row of the fit's pseudo-inverse that gives ``J``, so ``J`` and its
-   z-score ``J / (sigma ||h_J||)`` are one convolution per scale. A launch is a significant
-   downward jump (``z <= -launch_z``) at a frame where the leg moves (the Savitzky-Golay rate is at
-   least ``launch_min_rate_rad_s``) and the fitted theta_ddot after the jump is not significantly
-   positive. The earliest such stretch, over the scales, is the coarse launch; short scales see the
-   sharp kinks of full strokes, long ones the weak kinks of braked (mid-stroke) launches. A slow
-   creep, whose acceleration fades without a kink, is no launch.
-2. **Two-segment fit**: the knot ``t_L`` is scanned (0.25 then 0.05 frames apart) within
-   ``launch_search_s`` (and the longest kink scale) of the coarse launch; for each knot, a
-   bounded least-squares fit (``scipy.optimize.nnls``, after projecting out the free angle and
-   rate) of the frames from ``launch_pre_s`` before to ``launch_post_s`` after it::
+   gives the jump ``J = c_+ - c_-`` of theta_ddot at ``t_i`` [rad/s^2] and its standard error
+   ``sigma ||h_J||`` for white angle noise ``sigma`` (estimated from the data,
+   :func:`sysid.data.preprocess.noise_std`); ``h_J`` is a row of the fit's pseudo-inverse, so ``J``,
+   ``c_-`` and ``c_+`` and their z-scores are one correlation each per scale. A frame is a kink
+   when ``J`` is significant (``z <= -z``) and at least ``min_jump_rad_s2``, the leg was
+   accelerating before it (``c_-`` significantly > 0), is not accelerating after it (``c_+`` not
+   significantly > 0), and moves (Savitzky-Golay rate >= ``min_rate_rad_s``). At each scale the
+   first stretch of kink frames gives a candidate at its first local minimum of ``z``; the
+   earliest candidate over the scales is the coarse launch. Short scales see the sharp kinks of
+   full strokes, long ones the weak kinks of braked (mid-stroke) launches; a later, stronger
+   kink (an impact on an end stop) does not pull the candidate. A slow creep, whose acceleration
+   fades without a kink, is no launch.
+2. **Two-segment fit** (:func:`knot_scan`): the frames of a fixed span ``[t_left, t_right]`` are
+   fitted with a knot ``t_L`` scanned (one, then 0.2 frames apart) around the coarse launch::
 
-       s < 0:   theta = theta_L + omega_L s + A0 (s^2/2 + s^3/(6 T)) - A1 s^3/(6 T)
-                (a cubic whose theta_ddot, A0 at the knot and A1 at -T, is >= 0: still accelerating)
-       s >= 0:  theta = theta_L + omega_L s - sum_k g_k q_k(s),   g_k >= 0
-                (theta_ddot = -g_k <= 0 on the k-th frame interval: any motion that does not speed up)
+       s < 0:   theta = theta_L + omega_L s + A0 (s^2/2 + s^3/(6 T)) - A1 s^3/(6 T),   A0, A1 >= 0
+       s >= 0:  theta = theta_L + omega_L s - g s^2 / 2,                                g >= 0
 
-   continuous in angle and rate at the knot. The knot with the smallest residual is the launch;
-   ``omega_L`` there is the launch rate (the rate just before the kink, from the pre-launch frames
-   and the continuity), ``theta_L`` the launch angle. Interpolated frames (the loader's fills of
-   tracking gaps) do not enter the fit.
+   continuous in angle and rate at the knot: still accelerating before it (a cubic whose
+   theta_ddot, A0 at the knot and A1 at ``t_left``, is >= 0), a constant deceleration after it.
+   The span is the same for every knot of a scan, so that their residuals compare; the knot with
+   the smallest residual (the earliest one within ``tie_sigmas2`` sigma^2 of it: a free swing's
+   rate hardly changes at the launch) is the launch, ``omega_L`` the launch rate, ``theta_L`` the
+   launch angle. A first scan (``+-max(search_s, half the smoothing window, half the scale)``, 3
+   post-launch frames) locates the knot; then the post-launch part is ``post_s`` (3 ms, 18
+   frames), or 12, 6 or 3 frames, the longest whose residuals a constant deceleration explains
+   (chi-square with the noise estimate, 3 standard deviations): a hard stop within a millisecond
+   leaves few frames, a gentle deceleration many. Each scan is re-centred on its knot (up to three
+   times). Interpolated frames (the loader's fills of tracking gaps) do not enter the fit.
 
-On the virtual rig (:mod:`sysid.synth`, 1.1e-3 rad of angle noise) this reads full strokes within
-1 rad/s whatever the arm does after launch (gentle, hard stop, bounce, free swing:
-``tests/test_launch_detection.py``) and detects braked launches of 3-9 rad/s.
+The bound-constrained least squares of a scan is exact and vectorised over the knots (the 8
+active sets of the bounded parameters).
+
+Measured on the virtual rig (:mod:`sysid.synth`, 1.1e-3 rad of angle noise, 40-57 trials per case,
+``tests/test_launch_detection.py``): full strokes within 1 rad/s of the true launch rate for 95 %
+(gentle deceleration, 3 ms hard stop), 98-100 % (free swing), 89-91 % (1 ms hard stop; a bounce on
+the end stop at theta_max), all within 2 rad/s; a bounce on a stop 0.1 rad past the launch (the
+impact 1 ms after it) reads worse (20-35 % within 1 rad/s, 50-60 % within 2). Braked launches of
+3-9 rad/s: all detected when the line stops the arm (gentle or hard stop; a braked arm that swings
+on freely has no kink, and 77 % are found). The bundled datasets: 97 % (v1) and 98 % (v2) within
+1 rad/s of their truth.
 """
 
 from __future__ import annotations
@@ -67,10 +81,14 @@ class LaunchSettings:
         Smallest Savitzky-Golay rate at a kink [rad/s].
     min_jump_rad_s2 : float
         Smallest drop of theta_ddot at a kink [rad/s^2].
-    pre_s, post_s : float
-        Frames before and after the knot in the two-segment fit [s].
+    pre_s : float
+        Frames before the coarse launch in the two-segment fit [s].
+    post_s : float
+        Longest post-launch part of the two-segment fit [s].
     search_s : float
         Half-width of the knot scan around the coarse launch [s].
+    tie_sigmas2 : float
+        Knots whose residual is within this many sigma^2 of the best tie; the earliest wins.
     """
 
     z: float = 8.0
@@ -183,9 +201,10 @@ def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float
     y0 = ys[None, :] - y_ref[:, None]
     cols = np.stack([np.ones_like(s), s, 0.5 * sn * sn + sn ** 3 / (6.0 * Tf), -sn ** 3 / (6.0 * Tf), -0.5 * sp * sp],
                     axis=2)                                            # (G, M, 5)
-    AtA = np.einsum("gmi,gmj->gij", cols, cols)
-    Aty = np.einsum("gmi,gm->gi", cols, y0)
-    yty = np.einsum("gm,gm->g", y0, y0)
+    colsT = cols.transpose(0, 2, 1)
+    AtA = colsT @ cols
+    Aty = (colsT @ y0[..., None])[..., 0]
+    yty = np.sum(y0 * y0, axis=1)
     best = np.full(G, np.inf)
     coef = np.zeros((G, 5))
     ridge = 1e-12 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(5)
@@ -195,13 +214,14 @@ def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float
         x = np.linalg.solve(M, np.where(keep[None, :], Aty, 0.0)[..., None])[..., 0]
         x = np.where(keep[None, :], x, 0.0)
         feasible = np.all(x[:, 2:] >= -1e-18, axis=1)
-        sse = yty - 2.0 * np.einsum("gi,gi->g", x, Aty) + np.einsum("gi,gij,gj->g", x, AtA, x)
+        sse = yty - 2.0 * np.sum(x * Aty, axis=1) + np.sum(x * (AtA @ x[..., None])[..., 0], axis=1)
         better = feasible & (sse < best)
         best = np.where(better, sse, best)
         coef = np.where(better[:, None], x, coef)
-    res = y0 - np.einsum("gmi,gi->gm", cols, coef)
+    res = y0 - (cols @ coef[..., None])[..., 0]
     post = ~neg
-    return {"sse": np.einsum("gm,gm->g", res, res), "sse_post": np.einsum("gm,gm,gm->g", res, post, res),
+    r2 = res * res
+    return {"sse": r2.sum(axis=1), "sse_post": np.where(post, r2, 0.0).sum(axis=1),
             "n_post": post.sum(axis=1).astype(float), "omega": coef[:, 1] * fps, "theta": coef[:, 0] + y_ref,
             "acc_post": -coef[:, 4] * fps * fps}
 
@@ -273,7 +293,7 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
             if g.size == 0:
                 break
             g0 = t_c
-            for step in (None, 0.25, 0.05):
+            for step in (None, 0.2):
                 if step is not None:
                     g = g0 + step * dt * np.arange(-4, 5)
                 r = knot_scan(tt, th, g, t_left, t_right, fps)

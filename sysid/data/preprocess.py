@@ -20,17 +20,18 @@ The pipeline for one trial (:func:`process_trial`, a :class:`~sysid.data.dataset
    first time the smoothed angle exceeds the rest angle by ``max(onset_sigmas * noise,
    onset_min_rad)`` and stays above it, linearly interpolated between frames. It lags the true
    start of motion by the time needed to turn by that threshold (about 1-3 ms).
-4. **launch** (:func:`detect_launch`): the model's launch rule is the first deceleration
-   (theta_ddot <= 0) once the leg moves, so the data's launch is the first peak of theta_dot after
-   the onset after which theta_dot falls by ``launch_drop`` of the peak (and by
-   ``launch_drop_sigmas`` times the rate's noise, so that noise on a slow creep is no launch).
-   The launch instant, angle and rate are then refined by a hinge fit of the raw angle: a cubic
-   in time before and a quadratic after a common knot ``t_L``, continuous in theta and theta_dot
-   there (theta_ddot jumps: the spring's end, then the unloaded arm braking), fitted within
-   ``+-(launch_window_s + half a Savitzky-Golay window)`` of the smoothed peak, with ``t_L``
-   scanned on a 0.1-frame grid within half a window of it. This reads the rate just before the
-   kink instead of a smoothed peak (on the virtual rig: launch time within ~0.5 ms, rate within
-   ~3 rad/s at 1.1e-3 rad of angle noise).
+4. **launch** (:func:`detect_launch`, the detector is :mod:`sysid.data.launch`): the model's
+   launch rule is the first time theta_ddot <= 0 once the leg moves, so the data's launch is the
+   first significant downward kink of the rate after the onset (a jump of theta_ddot, found at
+   2, 4 and 8 ms scales against the angle noise estimated from the data), and the launch rate is
+   read from a two-segment fit around it: still accelerating before the knot, not speeding up
+   after it, with the post-launch part as long as a constant deceleration explains (an arm
+   stopped within a millisecond by its line or end stop leaves only a few frames). Nothing else is
+   assumed about what the arm does after launch (stopped hard, bouncing, swinging free or
+   decelerating gently), so that a sharp kink is read as well as a gentle one; braked (mid-stroke)
+   launches at a few rad/s are found by the long scales, and a slow creep without a kink is no
+   launch. On the virtual rig (1.1e-3 rad of angle noise) 95-98 % of the full strokes read within
+   1 rad/s (``tests/test_launch_detection.py``).
 5. A trial whose leg never leaves its rest angle is ``stuck`` (a stuck release: valid data, not
    an error); one that moves but does not decelerate before the recording ends is
    ``no_launch``.
@@ -100,8 +101,10 @@ class PreprocessConfig:
         Half-widths [s] of the kink fits.
     launch_min_rate_rad_s : float
         Smallest rate [rad/s] at which a kink counts as a launch.
+    launch_min_jump_rad_s2 : float
+        Smallest drop of theta_ddot [rad/s^2] at a launch kink.
     launch_pre_s, launch_post_s : float
-        Frames before and after the knot [s] in the two-segment fit of the launch.
+        Frames before the kink, and the longest post-launch part [s], in the two-segment fit.
     launch_search_s : float
         Half-width [s] of the knot scan around the detected kink.
     """
@@ -116,6 +119,7 @@ class PreprocessConfig:
     launch_z: float = 8.0
     launch_scales_s: tuple[float, ...] = (0.002, 0.004, 0.008)
     launch_min_rate_rad_s: float = 1.0
+    launch_min_jump_rad_s2: float = 300.0
     launch_pre_s: float = 0.008
     launch_post_s: float = 0.003
     launch_search_s: float = 0.001
@@ -123,7 +127,8 @@ class PreprocessConfig:
     def launch_settings(self) -> LaunchSettings:
         """The launch detector's settings (:class:`sysid.data.launch.LaunchSettings`)."""
         return LaunchSettings(z=self.launch_z, scales_s=tuple(self.launch_scales_s),
-                              min_rate_rad_s=self.launch_min_rate_rad_s, pre_s=self.launch_pre_s,
+                              min_rate_rad_s=self.launch_min_rate_rad_s,
+                              min_jump_rad_s2=self.launch_min_jump_rad_s2, pre_s=self.launch_pre_s,
                               post_s=self.launch_post_s, search_s=self.launch_search_s)
 
     def window_frames(self, fps: float) -> int:

@@ -197,7 +197,7 @@ class PreparedTrial:
 
     @property
     def t_launch(self) -> float:
-        """Recorded launch, camera time [s] (the hinge fit of :mod:`sysid.data.preprocess`)."""
+        """Recorded launch, camera time [s] (the launch detector, :mod:`sysid.data.launch`)."""
         return float(self.kin.t_launch_s)
 
     @property
