@@ -1,0 +1,332 @@
+"""The launch in a recording: the first kink of the leg's rate, and the rate just before it.
+
+The model's launch (shared/PHYSICS.md, "Hybrid states") is the first time the leg stops
+accelerating once it moves: theta_ddot > 0 before, <= 0 after. After it the arm is alone, and
+what it does depends on the rig: an arm several times lighter than arm + ball is stopped by its
+line or an end stop within a millisecond or two, may bounce on the stop, swing on freely, or
+decelerate gently. So the detector assumes little about the motion after the launch: that the
+arm does not speed up at first, and decelerates at a constant rate for as long as the data say
+so. Two steps (:func:`find_launch`):
+
+1. **Kink detection** (:func:`kink_scores`): at every frame ``i`` and at each half-width ``W`` of
+   ``scales_s`` (2, 4, 8 ms) a least-squares fit over frames ``i-W..i+W`` of::
+
+       theta(s) = a + b s + c_- s_-^2 / 2 + c_+ s_+^2 / 2,   s = t - t_i,  s_- = min(s, 0), s_+ = max(s, 0)
+
+   gives the jump ``J = c_+ - c_-`` of theta_ddot at ``t_i`` [rad/s^2] and its standard error
+   ``sigma ||h_J||`` for white angle noise ``sigma`` (estimated from the data,
+   :func:`sysid.data.preprocess.noise_std`); ``h_J`` is a row of the fit's pseudo-inverse, so ``J``,
+   ``c_-`` and ``c_+`` and their z-scores are one correlation each per scale. A frame is a kink
+   when ``J`` is significant (``z <= -z``) and at least ``min_jump_rad_s2``, the leg was
+   accelerating before it (``c_-`` significantly > 0), is not accelerating after it (``c_+`` not
+   significantly > 0), and moves (Savitzky-Golay rate >= ``min_rate_rad_s``). At each scale the
+   first stretch of kink frames gives a candidate at its first local minimum of ``z``; the
+   earliest candidate over the scales is the coarse launch. Short scales see the sharp kinks of
+   full strokes, long ones the weak kinks of braked (mid-stroke) launches; a later, stronger
+   kink (an impact on an end stop) does not pull the candidate. A slow creep, whose acceleration
+   fades without a kink, is no launch.
+2. **Two-segment fit** (:func:`knot_scan`): the frames of a fixed span ``[t_left, t_right]`` are
+   fitted with a knot ``t_L`` scanned (one, then 0.2 frames apart) around the coarse launch::
+
+       s < 0:   theta = theta_L + omega_L s + A0 (s^2/2 + s^3/(6 T)) - A1 s^3/(6 T),   A0, A1 >= 0
+       s >= 0:  theta = theta_L + omega_L s - g s^2 / 2,                                g >= 0
+
+   continuous in angle and rate at the knot: still accelerating before it (a cubic whose
+   theta_ddot, A0 at the knot and A1 at ``t_left``, is >= 0), a constant deceleration after it.
+   The span is the same for every knot of a scan, so that their residuals compare; the knot with
+   the smallest residual (the earliest one within ``tie_sigmas2`` sigma^2 of it: a free swing's
+   rate hardly changes at the launch) is the launch, ``omega_L`` the launch rate, ``theta_L`` the
+   launch angle. A first scan (``+-max(search_s, half the smoothing window, half the scale)``, 3
+   post-launch frames) locates the knot; then the post-launch part is ``post_s`` (3 ms, 18
+   frames), or 12, 6 or 3 frames, the longest whose residuals a constant deceleration explains
+   (chi-square with the noise estimate, 3 standard deviations): a hard stop within a millisecond
+   leaves few frames, a gentle deceleration many. Each scan is re-centred on its knot (up to three
+   times). Interpolated frames (the loader's fills of tracking gaps) do not enter the fit.
+
+The bound-constrained least squares of a scan is exact and vectorised over the knots (the 8
+active sets of the bounded parameters).
+
+Measured on the virtual rig (:mod:`sysid.synth`, 1.1e-3 rad of angle noise, 40-57 trials per case,
+``tests/test_launch_detection.py``): full strokes within 1 rad/s of the true launch rate for 95 %
+(gentle deceleration, 3 ms hard stop), 98-100 % (free swing), 89-91 % (1 ms hard stop; a bounce on
+the end stop at theta_max), all within 2 rad/s; a bounce on a stop 0.1 rad past the launch (the
+impact 1 ms after it) reads worse (20-35 % within 1 rad/s, 50-60 % within 2). Braked launches of
+3-9 rad/s: all detected when the line stops the arm (gentle or hard stop; a braked arm that swings
+on freely has no kink, and 77 % are found). The bundled datasets: 97 % (v1) and 98 % (v2) within
+1 rad/s of their truth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["LaunchSettings", "kink_scores", "find_launch", "knot_scan"]
+
+
+@dataclass(frozen=True)
+class LaunchSettings:
+    """Settings of :func:`find_launch` (module notes); :class:`sysid.data.preprocess.PreprocessConfig` holds them.
+
+    Attributes
+    ----------
+    z : float
+        Significance of a kink [standard errors].
+    scales_s : tuple of float
+        Half-widths of the kink fits [s].
+    min_rate_rad_s : float
+        Smallest Savitzky-Golay rate at a kink [rad/s].
+    min_jump_rad_s2 : float
+        Smallest drop of theta_ddot at a kink [rad/s^2].
+    pre_s : float
+        Frames before the coarse launch in the two-segment fit [s].
+    post_s : float
+        Longest post-launch part of the two-segment fit [s].
+    search_s : float
+        Half-width of the knot scan around the coarse launch [s].
+    tie_sigmas2 : float
+        Knots whose residual is within this many sigma^2 of the best tie; the earliest wins.
+    """
+
+    z: float = 8.0
+    scales_s: tuple = (0.002, 0.004, 0.008)
+    min_rate_rad_s: float = 1.0
+    min_jump_rad_s2: float = 300.0
+    pre_s: float = 0.008
+    post_s: float = 0.003
+    search_s: float = 0.001
+    tie_sigmas2: float = 2.0
+
+
+@lru_cache(maxsize=32)
+def _kink_filters(w: int) -> tuple:
+    """Filters (length ``2w + 1``, in frames) giving ``J`` and theta_ddot after and before the knot, and their norms."""
+    k = np.arange(-w, w + 1, dtype=float)
+    A = np.stack([np.ones_like(k), k, 0.5 * np.minimum(k, 0.0) ** 2, 0.5 * np.maximum(k, 0.0) ** 2], axis=1)
+    pinv = np.linalg.pinv(A)                                # (4, 2w+1)
+    h_j = pinv[3] - pinv[2]
+    return h_j, pinv[3], pinv[2], float(np.linalg.norm(h_j)), float(np.linalg.norm(pinv[3])), float(np.linalg.norm(pinv[2]))
+
+
+def kink_scores(theta: np.ndarray, fps: float, noise: float,
+                half_width_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Jump of theta_ddot at every frame, its z-score, and the z-scores of theta_ddot after and before it (step 1).
+
+    Parameters
+    ----------
+    theta : ndarray, shape (N,)
+        Angle [rad].
+    fps : float
+        Frame rate [1/s].
+    noise : float
+        Angle noise [rad] per frame (a floor of 1e-9 rad keeps noise-free data finite).
+    half_width_s : float
+        Half-width of the fit [s] (at least 4 frames).
+
+    Returns
+    -------
+    jump : ndarray, shape (N,)
+        ``J`` [rad/s^2] (NaN within a half-width of either end).
+    z : ndarray, shape (N,)
+        ``J / se(J)``.
+    post_z, pre_z : ndarray, shape (N,)
+        theta_ddot just after and just before the frame in units of their standard errors.
+    """
+    w = max(4, int(round(half_width_s * fps)))
+    h_j, h_post, h_pre, n_j, n_post, n_pre = _kink_filters(w)
+    sig = max(float(noise), 1e-9)
+    jump, post, pre = (np.full(theta.shape, np.nan) for _ in range(3))
+    if theta.size >= 2 * w + 1:
+        # correlate: value at i = sum_k h[k] theta[i + k - w]
+        jump[w:theta.size - w] = np.correlate(theta, h_j, mode="valid")
+        post[w:theta.size - w] = np.correlate(theta, h_post, mode="valid") / (sig * n_post)
+        pre[w:theta.size - w] = np.correlate(theta, h_pre, mode="valid") / (sig * n_pre)
+    return jump * fps * fps, jump / (sig * n_j), post, pre
+
+
+_SUBSETS = np.array([[(m >> j) & 1 for j in range(3)] for m in range(8)], dtype=bool)   # bounded params left free
+
+
+def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float, t_right: float,
+              fps: float) -> dict:
+    """Bounded two-segment fits of the frames in ``[t_left, t_right]`` with the knot at each of ``knots``.
+
+    Parameters
+    ----------
+    t, theta : ndarray, shape (M,)
+        Times [s] and angles [rad] of the usable frames.
+    knots : ndarray, shape (G,)
+        Knots [s], inside ``(t_left, t_right)``.
+    t_left, t_right : float
+        The frames fitted [s] (the same for every knot, so that the residuals compare).
+    fps : float
+        Frame rate [1/s].
+
+    Returns
+    -------
+    dict of ndarray, shape (G,)
+        ``sse`` (all rows) and ``sse_post`` (the rows after the knot) [rad^2], ``n_post``, ``omega``
+        [rad/s] and ``theta`` [rad] at the knot, ``acc_post`` [rad/s^2] (theta_ddot after it).
+
+    Notes
+    -----
+    Model, with ``s = t - t_knot`` [s] and ``T = t_knot - t_left``::
+
+        s < 0:   theta_L + omega_L s + A0 (s^2/2 + s^3/(6 T)) - A1 s^3/(6 T),   A0, A1 >= 0
+        s >= 0:  theta_L + omega_L s - g s^2 / 2,                                g >= 0
+
+    theta_ddot >= 0 before the knot (A0 at it, A1 at ``t_left``, linear between) and a constant
+    theta_ddot = -g <= 0 after it. The bound-constrained least squares is solved exactly for every
+    knot at once by enumerating the 8 sets of bounded parameters held at zero and keeping the best
+    feasible solution.
+    """
+    knots = np.asarray(knots, dtype=float)
+    G = knots.size
+    sel = (t >= t_left - 1e-9) & (t <= t_right + 1e-9)
+    ts, ys = t[sel], theta[sel]
+    if ts.size < 8:
+        inf = np.full(G, np.inf)
+        return {"sse": inf, "sse_post": inf, "n_post": np.zeros(G), "omega": inf * np.nan, "theta": inf * np.nan,
+                "acc_post": inf * np.nan}
+    s = (ts[None, :] - knots[:, None]) * fps                          # (G, M) in frames: well-conditioned
+    neg = s < 0
+    Tf = np.maximum((knots - t_left) * fps, 1.0)[:, None]
+    sn = np.where(neg, s, 0.0)
+    sp = np.where(neg, 0.0, s)
+    i_ref = np.argmin(np.abs(s), axis=1)
+    y_ref = ys[i_ref]
+    y0 = ys[None, :] - y_ref[:, None]
+    cols = np.stack([np.ones_like(s), s, 0.5 * sn * sn + sn ** 3 / (6.0 * Tf), -sn ** 3 / (6.0 * Tf), -0.5 * sp * sp],
+                    axis=2)                                            # (G, M, 5)
+    colsT = cols.transpose(0, 2, 1)
+    AtA = colsT @ cols
+    Aty = (colsT @ y0[..., None])[..., 0]
+    yty = np.sum(y0 * y0, axis=1)
+    best = np.full(G, np.inf)
+    coef = np.zeros((G, 5))
+    ridge = 1e-12 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(5)
+    for sub in _SUBSETS:
+        keep = np.concatenate([[True, True], sub])
+        M = np.where(keep[:, None] & keep[None, :], AtA, 0.0) + np.diag((~keep).astype(float)) + ridge
+        x = np.linalg.solve(M, np.where(keep[None, :], Aty, 0.0)[..., None])[..., 0]
+        x = np.where(keep[None, :], x, 0.0)
+        feasible = np.all(x[:, 2:] >= -1e-18, axis=1)
+        sse = yty - 2.0 * np.sum(x * Aty, axis=1) + np.sum(x * (AtA @ x[..., None])[..., 0], axis=1)
+        better = feasible & (sse < best)
+        best = np.where(better, sse, best)
+        coef = np.where(better[:, None], x, coef)
+    res = y0 - (cols @ coef[..., None])[..., 0]
+    post = ~neg
+    r2 = res * res
+    return {"sse": r2.sum(axis=1), "sse_post": np.where(post, r2, 0.0).sum(axis=1),
+            "n_post": post.sum(axis=1).astype(float), "omega": coef[:, 1] * fps, "theta": coef[:, 0] + y_ref,
+            "acc_post": -coef[:, 4] * fps * fps}
+
+
+def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset: int, fps: float, noise: float,
+                settings: LaunchSettings = LaunchSettings(),
+                usable: "np.ndarray | None" = None, window_s: float = 0.004) -> tuple[float, float, float]:
+    """Launch of a recording: ``(t_launch [s], omega_launch [rad/s], theta_launch [rad])``, NaN if none.
+
+    Parameters
+    ----------
+    t, theta, theta_dot : ndarray, shape (N,)
+        Time [s], angle [rad] and smoothed rate [rad/s].
+    i_onset : int
+        First frame of the motion (-1: none).
+    fps : float
+        Frame rate [1/s].
+    noise : float
+        Angle noise [rad] per frame.
+    settings : LaunchSettings
+    usable : ndarray of bool, shape (N,), optional
+        Frames that enter the two-segment fit (default all; the loader's interpolated frames are
+        best left out).
+    """
+    nan3 = (math.nan, math.nan, math.nan)
+    if i_onset < 0:
+        return nan3
+    n = theta.size
+    best = None                                            # (scale index, coarse frame)
+    oks, zs = [], []
+    for sc in settings.scales_s:
+        jump, z, post, pre = kink_scores(theta, fps, noise, sc)
+        ok = (z <= -settings.z) & (jump <= -settings.min_jump_rad_s2) & (post < 3.0) & (pre > 3.0) \
+            & (theta_dot >= settings.min_rate_rad_s)
+        ok[:i_onset] = False
+        oks.append(ok)
+        zs.append(z)
+    for j, ok in enumerate(oks):
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            continue
+        i0 = int(idx[0])
+        i1 = i0
+        while i1 + 1 < n and ok[i1 + 1]:
+            i1 += 1
+        ic = _first_min(zs[j], i0, i1)
+        if best is None or ic < best[1]:                   # the earliest located kink over the scales
+            best = (j, ic)
+    if best is None:
+        return nan3
+    j, ic = best
+    scale = settings.scales_s[j]
+    use = np.ones(n, dtype=bool) if usable is None else np.asarray(usable, dtype=bool)
+    tt, th = t[use], theta[use]
+    dt = 1.0 / fps
+    t_first = float(t[i_onset]) - 0.001
+    sig2 = max(float(noise), 1e-9) ** 2
+    half_sg = max(0.5 * window_s, 0.5 * scale)
+    pick = None
+    t_c = t_loc = float(t[ic])
+    for it, P in enumerate([3] + _post_lengths(settings.post_s, fps)[::-1]):   # locate, then the longest that fits
+        reach = max(settings.search_s, half_sg) if it == 0 else max(settings.search_s, 2 * dt)
+        if it > 0:
+            t_c = t_loc
+        for _ in range(3):
+            t_right = t_c + (reach if it == 0 else 0.0) + P * dt
+            t_left = max(t_c - reach - settings.pre_s, t_first)
+            g = np.arange(max(t_c - reach, t_left + 6 * dt), min(t_c + reach, t_right - 1.5 * dt) + 1e-12, dt)
+            if g.size == 0:
+                break
+            g0 = t_c
+            for step in (None, 0.2):
+                if step is not None:
+                    g = g0 + step * dt * np.arange(-4, 5)
+                r = knot_scan(tt, th, g, t_left, t_right, fps)
+                k = int(np.argmin(r["sse"]))
+                if step is None:                           # the earliest knot as good as the best
+                    k = int(np.flatnonzero(r["sse"] <= r["sse"][k] + settings.tie_sigmas2 * sig2)[0])
+                g0 = g[k]
+            moved = abs(g0 - t_c) > 1.5 * dt
+            t_c = float(g0)
+            if it == 0 or not moved:
+                break
+        if it == 0:
+            t_loc = t_c
+            continue
+        if g.size == 0 or not math.isfinite(r["sse"][k]):
+            continue
+        npost = r["n_post"][k]
+        fits = r["sse_post"][k] <= sig2 * (npost + 3.0 * math.sqrt(2.0 * max(npost, 1.0)))
+        pick = (float(g0), float(r["omega"][k]), float(r["theta"][k]))
+        if fits:
+            break
+    return pick if pick is not None else nan3
+
+
+def _first_min(z: np.ndarray, i0: int, i1: int) -> int:
+    """The first local minimum of ``z`` in ``[i0, i1]`` (the first kink, not a stronger one after it)."""
+    i = i0
+    while i < i1 and z[i + 1] <= z[i]:
+        i += 1
+    return i
+
+
+def _post_lengths(post_s: float, fps: float) -> list[int]:
+    """Post-launch lengths [frames] tried, shortest first: 3, 6, 12, 24, ... up to ``post_s``."""
+    top = max(3, int(round(post_s * fps)))
+    return [p for p in (3, 6, 12, 24, 48) if p < top] + [top]
