@@ -53,8 +53,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     with flag_names(FLAGS):
         check_run_folder(out, dataset_dir, force=args.force, tool="evaluation")
         rep = evaluate_checkpoint(args.checkpoint, dataset_dir)
+        summary = rep.summary()                 # before writing: a report is written only when all of it works
         rep.write(out, force=args.force)
-    sys.stdout.write(f"wrote {out}: {rep.summary()}\n")
+    sys.stdout.write(f"wrote {out}: {summary}\n")
     return 0
 
 

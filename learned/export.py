@@ -16,6 +16,12 @@ force knots [N] come from
   :func:`learned.deploy.sources.inverse_source`, source ``"inverse"``), optionally refined by the
   shooting solver warm-started from its knots (``--refine``, source ``"inverse+shooting"``).
 
+Hardware limits: the force limit ``actuator.f_max`` and the driver values behind ``count_max``
+are those of ``--config`` (default ``configs/catapult.yaml``), never the checkpoint's; a
+checkpoint whose ``actuator.f_max`` or knot ``bounds`` exceed them is refused
+(:func:`learned.deploy.export.check_checkpoint_limits`). Without ``--config`` the model that
+re-simulates the knots is the checkpoint's own parameter set.
+
 The table is built and checked by :func:`learned.deploy.export.export_table` (which targets are
 kept, the safety checks and ``model_hash`` are described there; the calibration in
 :mod:`learned.deploy.calibration`) and written to ``DIR`` (default ``out/export``):
@@ -38,7 +44,8 @@ import numpy as np
 from sysid._cli import ArgumentParser, parse_float, parse_target_grid, run_cli
 from sysid._errors import InputError
 
-from learned.deploy.export import DEFAULT_GRID, DEFAULT_TOLERANCES, MAX_TARGETS, OUTPUT_FILES, export_table
+from learned.deploy.export import (DEFAULT_GRID, DEFAULT_TOLERANCES, MAX_TARGETS, OUTPUT_FILES,
+                                   check_checkpoint_limits, export_table)
 from learned.deploy.sources import inverse_source, shooting_source
 
 __all__ = ["main", "build_parser"]
@@ -54,7 +61,8 @@ def build_parser() -> ArgumentParser:
     src.add_argument("--checkpoint", default=None, metavar="CKPT", help="inverse-model checkpoint (learned.inverse_net)")
     src.add_argument("--shoot-grid", action="store_true", help="solve every target with the shooting solver")
     ap.add_argument("--config", default=None, metavar="PATH",
-                    help="parameter file (default: configs/catapult.yaml; with --checkpoint: the checkpoint's)")
+                    help="parameter file of the hardware (and, with --checkpoint, of the model; default: "
+                         "configs/catapult.yaml, and the checkpoint's model)")
     ap.add_argument("--model", default=None, metavar="{simple,rotor}",
                     help="hybrid model of --shoot-grid (default rotor; with --checkpoint: the checkpoint's)")
     ap.add_argument("--grid", nargs=6, default=None, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
@@ -119,11 +127,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         ckpt = Path(args.checkpoint)
         if not ckpt.is_file():
             raise InputError(f"--checkpoint: no such file {args.checkpoint!r}")
+    hw_file = Path(args.config) if args.config is not None else default_config_path()
+    hardware = load_params(hw_file)                       # the hardware limits: never a checkpoint's
     t0 = time.perf_counter()
     with torch_threads(1):
         if ckpt is None:
             model = make_model(args.model or "rotor")
-            params = load_params(Path(args.config) if args.config is not None else default_config_path())
+            params = hardware
             kind, knot_dt, n_knots = "shooting", DEFAULT_KNOT_DT, 41
             fn = shooting_source(model, params, knot_dt=knot_dt, n_knots=n_knots, progress=progress)
         else:
@@ -131,13 +141,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             model = policy.model
             if args.model is not None and args.model != model.name:
                 raise InputError(f"--model {args.model}: the checkpoint's model is {model.name!r}")
-            params = policy.params if args.config is None else load_params(Path(args.config))
+            check_checkpoint_limits(policy, hardware, ckpt, str(hw_file))
+            params = policy.params if args.config is None else hardware
             knot_dt, n_knots = float(policy.knot_dt), int(policy.n_knots)
             kind = "inverse+shooting" if args.refine else "inverse"
             fn = inverse_source(policy, refine=args.refine, model=model, params=params, progress=progress)
         res = export_table(kind, fn, model, params, W, T, pwm_hz=pwm_hz, supply_v=supply_v,
                            tolerances=(tol_w, tol_t), progress=progress, knot_dt=knot_dt, n_knots=n_knots,
-                           checkpoint=ckpt)
+                           checkpoint=ckpt, hardware=hardware, hardware_source=str(hw_file))
         res.write(out, force=args.force, what="--out")
     doc = res.doc
     wall = time.perf_counter() - t0

@@ -26,7 +26,14 @@ damping ``c_emf = K_f^2 / R`` (1.39 N s/m) is part of the model's lumped ``actua
 export reports ``c_emf`` beside ``actuator.damping`` and refuses to run when ``c_emf`` exceeds
 it (the lumped damping could not contain the back-EMF: the model or the driver values are wrong).
 
-Public API: :func:`calibrate` -> :class:`Calibration`, :func:`quantise`.
+Hardware limits: the force limit ``actuator.f_max`` and the driver values (``driver.*``) that
+set ``count_max`` describe the rig, so they come from the hardware's parameter file
+(``configs/catapult.yaml``, or the file the user names), never from a checkpoint: a checkpoint is
+data, and a crafted one could otherwise ask for 100 % duty. :func:`calibrate` takes them from
+``hardware`` when it is given; :func:`check_hardware_limits` refuses a parameter set whose
+``actuator.f_max`` exceeds the hardware's.
+
+Public API: :func:`calibrate` -> :class:`Calibration`, :func:`quantise`, :func:`check_hardware_limits`.
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ import numpy as np
 
 from sysid._errors import InputError
 
-__all__ = ["Calibration", "calibrate", "quantise", "CLOCK_HZ"]
+__all__ = ["Calibration", "calibrate", "quantise", "check_hardware_limits", "CLOCK_HZ"]
 
 CLOCK_HZ = 16_000_000                      # ATmega328P clock [Hz]
 
@@ -95,8 +102,26 @@ class Calibration:
         return d
 
 
-def calibrate(params, *, pwm_hz: Optional[float] = None, supply_v: Optional[float] = None) -> Calibration:
-    """The actuator calibration of ``params.driver`` (``pwm_hz`` / ``supply_v`` override it).
+def check_hardware_limits(f_max: float, hardware, what: str, key: str = "actuator.f_max",
+                          hardware_source: str = "the hardware's parameter file") -> None:
+    """Refuse a force limit ``f_max`` [N] (of ``what``, a checkpoint or file) above ``hardware.actuator.f_max``.
+
+    Raises :class:`~sysid.InputError`: one line naming ``what``, ``key`` and the hardware's limit.
+    """
+    hw = float(hardware.actuator.f_max)
+    v = float(f_max)
+    if not math.isfinite(v) or v > hw:
+        raise InputError(f"{what}: {key} = {v:g} N exceeds the hardware's force limit actuator.f_max = {hw:g} N "
+                         f"({hardware_source}); refusing to export")
+
+
+def calibrate(params, *, pwm_hz: Optional[float] = None, supply_v: Optional[float] = None,
+              hardware=None) -> Calibration:
+    """The actuator calibration of the driver (``pwm_hz`` / ``supply_v`` override it).
+
+    ``hardware`` (a parameter set, optional) gives the hardware limits: ``driver.*`` and
+    ``actuator.f_max`` (module notes); ``params`` the model's lumped ``actuator.damping``. Without
+    ``hardware`` both come from ``params``.
 
     Raises
     ------
@@ -105,7 +130,8 @@ def calibrate(params, *, pwm_hz: Optional[float] = None, supply_v: Optional[floa
         damping ``K_f^2 / R`` above ``actuator.damping``.
     """
     from learned.deploy import table_format
-    drv = params.driver
+    hw = params if hardware is None else hardware
+    drv = hw.driver
     hz = float(drv.pwm_hz) if pwm_hz is None else float(pwm_hz)
     vs = float(drv.supply_voltage) if supply_v is None else float(supply_v)
     if not (math.isfinite(hz) and hz > 0):
@@ -116,7 +142,7 @@ def calibrate(params, *, pwm_hz: Optional[float] = None, supply_v: Optional[floa
         raise InputError(f"export: supply voltage must be > 0 V, got {vs:g}")
     top = int(table_format.pwm_top_for(int(round(hz))))
     kf, r = float(drv.force_constant), float(drv.resistance)
-    f_max = float(params.actuator.f_max)
+    f_max = float(hw.actuator.f_max)
     damping = float(params.actuator.damping)
     c_emf = kf * kf / r                                   # back-EMF damping K_f^2 / R [N s/m]
     if c_emf > damping:

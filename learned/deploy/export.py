@@ -23,7 +23,11 @@ by more than the tolerances (``omega`` [rad/s], ``t`` [s]). The table holds the 
 a profile's ``index`` is its row in the table. Targets must satisfy ``t_launch* <= (K - 1) *
 knot_dt`` (0.2 s): the player brakes after the last knot.
 
-Safety: the quantisation clips every count to ``+-count_max`` (and to the model's command range:
+Safety: the hardware limits (``actuator.f_max``, ``driver.*``: ``count_max``) come from the
+``hardware`` parameter set when given (:mod:`learned.deploy.calibration`), never from a checkpoint;
+a model whose ``actuator.f_max`` exceeds the hardware's is refused, and so is an inverse-model
+checkpoint whose force limit or output bounds do (:func:`check_checkpoint_limits`). The
+quantisation clips every count to ``+-count_max`` (and to the model's command range:
 ``>= 0`` for the simple model), and a final, independent check (:func:`learned.deploy.table_format.validate`
 plus ``|knots_N| <= f_max``, ``|counts| <= count_max <= TOP``) refuses the table otherwise.
 
@@ -51,10 +55,10 @@ from sysid.model.hybrid import FULL_STROKE_EPS
 from sysid.control.targets import grid_targets
 
 from learned.deploy import table_format
-from learned.deploy.calibration import CLOCK_HZ, Calibration, calibrate, quantise
+from learned.deploy.calibration import CLOCK_HZ, Calibration, calibrate, check_hardware_limits, quantise
 from learned.deploy.sources import KnotsFn
 
-__all__ = ["ExportResult", "export_table", "model_hash", "DEFAULT_GRID", "DEFAULT_TOLERANCES", "UNO_FLASH_B",
+__all__ = ["ExportResult", "check_checkpoint_limits", "export_table", "model_hash", "DEFAULT_GRID", "DEFAULT_TOLERANCES", "UNO_FLASH_B",
            "UNO_RAM_B", "PLAYER_FLASH_B", "PLAYER_RAM_B", "OUTPUT_FILES", "MAX_TARGETS"]
 
 DEFAULT_GRID = (80.0, 98.0, 15, 0.06, 0.19, 15)   # inside the rotor model's full-stroke set (79.8-99 rad/s)
@@ -118,6 +122,19 @@ class ExportResult:
             for name, text in self.files.items():
                 ao.stage(out / name, lambda tmp, text=text: tmp.write_bytes(text.encode("utf-8")), what=what)
         return self
+
+
+def check_checkpoint_limits(policy, hardware, checkpoint: Union[str, Path],
+                            hardware_source: str = "the hardware's parameter file") -> None:
+    """Refuse an inverse model (:class:`learned.inversion.network.InversePolicy`) read from ``checkpoint``
+    whose force limit (``actuator.f_max`` of its stored parameter set) or knot bounds (``bounds``)
+    exceed the hardware's ``actuator.f_max``: one-line :class:`~sysid.InputError` naming the
+    checkpoint and the key."""
+    what = f"checkpoint {checkpoint}"
+    check_hardware_limits(policy.params.actuator.f_max, hardware, what, "actuator.f_max", hardware_source)
+    net = getattr(policy, "net", None)
+    if net is not None and hasattr(net, "lo"):
+        check_hardware_limits(max(abs(float(net.lo)), abs(float(net.hi))), hardware, what, "bounds", hardware_source)
 
 
 def model_hash(description: Mapping[str, Any], checkpoint_bytes: Optional[bytes] = None) -> str:
@@ -250,7 +267,8 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
                  supply_v: Optional[float] = None, tolerances: tuple[float, float] = DEFAULT_TOLERANCES,
                  progress: bool = True, knot_dt: Optional[float] = None, n_knots: int = 41,
                  checkpoint: Union[str, Path, None] = None,
-                 extra_description: Optional[Mapping[str, Any]] = None) -> ExportResult:
+                 extra_description: Optional[Mapping[str, Any]] = None, hardware=None,
+                 hardware_source: str = "the hardware's parameter file") -> ExportResult:
     """Build and check the profile table of a target grid (module notes); writes nothing.
 
     Parameters
@@ -279,6 +297,9 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
         Checkpoint file whose bytes enter ``model_hash``.
     extra_description
         More JSON-ready items for the hash (and ``profiles.json`` ``source_info``).
+    hardware, hardware_source
+        The hardware's parameter set (its ``actuator.f_max`` and ``driver.*`` make the calibration;
+        None: those of ``params``) and how errors name it.
 
     Returns
     -------
@@ -324,7 +345,10 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
         except OSError as exc:
             raise InputError(f"export: cannot read checkpoint {str(checkpoint)!r} ({exc.strerror or exc})") from None
 
-    cal = calibrate(params, pwm_hz=pwm_hz, supply_v=supply_v)
+    if hardware is not None:
+        check_hardware_limits(params.actuator.f_max, hardware, "export: the model's parameter set",
+                              hardware_source=hardware_source)
+    cal = calibrate(params, pwm_hz=pwm_hz, supply_v=supply_v, hardware=hardware)
     lo, hi = knot_bounds(model, params)
     targets = grid_targets(W, T)
     N = targets.shape[0]

@@ -1,10 +1,14 @@
 """Reading the project's Lightning checkpoints, and the residual network's in particular.
 
 :func:`read_checkpoint` is the one ``torch.load`` of the learned models: ``weights_only=True``
-(tensors and plain containers only, nothing else is unpickled), with one-line
-:class:`~sysid.InputError`\\ s naming the file when it is missing, unreadable (a truncated or
-garbage file) or not a Lightning checkpoint. The inverse model's loader
-(:func:`learned.inversion.network.load_inverse`) uses it too.
+(tensors and plain containers only, nothing else is unpickled), from at most
+:data:`MAX_CHECKPOINT_BYTES` read through :func:`sysid._io.read_bytes` (a regular file, bounded
+before and while reading), with one-line :class:`~sysid.InputError`\\ s naming the file when it is
+missing, too large, unreadable (a truncated or garbage file), not a Lightning checkpoint, or holds
+a weight that is not finite (NaN or inf: every later use of such a model would fail far from its
+cause). Every consumer of a checkpoint goes through it: the residual model's loader below, the
+inverse model's (:func:`learned.inversion.network.load_inverse`: ``learned.inverse``,
+``learned.export``, ``learned.compare_inverse``, the pipeline), and the trainings' ``--ckpt_path``.
 
 :func:`load_checkpoint` rebuilds a :class:`~learned.residual.system.ResidualSystem` from its saved
 hyper-parameters, the parameter set stored in the checkpoint
@@ -19,6 +23,7 @@ Errors name the checkpoint file, not a command-line option: the commands add the
 
 from __future__ import annotations
 
+import io
 import pickle
 import warnings
 import zipfile
@@ -28,12 +33,16 @@ from typing import Any
 import torch
 
 from sysid._errors import ConfigError, InputError
+from sysid._io import read_bytes
 from sysid.model.params import default_config_path
 
 from learned._paths import resolve_path
 from learned.residual.system import PHYSICS_KEY, ResidualSystem
 
-__all__ = ["CheckpointWarning", "load_checkpoint", "read_checkpoint"]
+__all__ = ["CheckpointWarning", "MAX_CHECKPOINT_BYTES", "check_finite_state", "load_checkpoint", "read_checkpoint"]
+
+#: Largest checkpoint file read [bytes] (the project's are well under 1 MiB).
+MAX_CHECKPOINT_BYTES = 2**30
 
 
 class CheckpointWarning(UserWarning):
@@ -42,7 +51,18 @@ class CheckpointWarning(UserWarning):
 
 def _first_line(exc: BaseException, limit: int = 160) -> str:
     text = str(exc).strip()
-    return (text.splitlines()[0] if text else type(exc).__name__)[:limit]
+    # torch's weights_only refusal is a paragraph; its cause follows "WeightsUnpickler error:"
+    marker = "WeightsUnpickler error:"
+    if marker in text:
+        text = text.split(marker, 1)[1].strip()
+    return (text.splitlines()[0].strip() if text else type(exc).__name__)[:limit]
+
+
+def check_finite_state(path: str | Path, state: dict[str, Any], what: str = "weight") -> None:
+    """Raise :class:`~sysid.InputError` naming ``path`` and the key when a floating tensor of ``state`` is not finite."""
+    for key, value in state.items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise InputError(f"{path}: {what} {key!s} is not finite (NaN or inf): not a usable checkpoint")
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -51,19 +71,22 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     Raises
     ------
     InputError
-        One line naming ``path``: missing, unreadable with ``weights_only=True`` (garbage,
-        truncated, or holding arbitrary objects), or not a Lightning checkpoint.
+        One line naming ``path``: missing, not a regular file, over :data:`MAX_CHECKPOINT_BYTES`,
+        unreadable with ``weights_only=True`` (garbage, truncated, or holding arbitrary objects),
+        not a Lightning checkpoint, or a ``state_dict`` tensor that is not finite.
     """
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise InputError(f"{path} does not exist (or is not a file)")
+    data = read_bytes(p, "checkpoint", max_bytes=MAX_CHECKPOINT_BYTES)
     try:
-        ck = torch.load(p, map_location="cpu", weights_only=True)
+        ck = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError,
-            AttributeError, TypeError, KeyError, IndexError, UnicodeDecodeError) as exc:
+            AttributeError, TypeError, KeyError, IndexError, UnicodeDecodeError, RecursionError) as exc:
         raise InputError(f"{path} is not a checkpoint readable with weights_only=True ({_first_line(exc)})") from None
     if not isinstance(ck, dict) or not isinstance(ck.get("state_dict"), dict) or not isinstance(ck.get("hyper_parameters"), dict):
         raise InputError(f"{path} is not a Lightning checkpoint (no state_dict / hyper_parameters)")
+    check_finite_state(path, ck["state_dict"])
     return ck
 
 

@@ -288,16 +288,20 @@ class EvaluationReport(Mapping):
         return [out / "report.json", out / "errors.png"]
 
     def summary(self) -> str:
-        """One line: profiles, trials, and per regime the held-out medians of both models."""
+        """One line: profiles, trials, and per regime the held-out medians of both models ("-" where none is finite)."""
+        def num(v, fmt: str) -> str:
+            return "-" if v is None or not math.isfinite(v) else format(v, fmt)
+
         parts = []
         for name in ("low", "high"):
             r = self.data["regimes"][name]
             if r["n_profiles"]:
                 lw = {m: r[m]["max_launch_omega_error_rad_s"] for m in ("physics", "hybrid")}
                 parts.append(f"{name} ({r['n_profiles']} held-out profiles): median max angle error physics "
-                             f"{r['physics']['max_angle_error_rad']:.4g} rad, hybrid {r['hybrid']['max_angle_error_rad']:.4g} rad"
-                             + (f", launch rate physics {lw['physics']:.3g} rad/s, hybrid {lw['hybrid']:.3g} rad/s"
-                                if None not in lw.values() else ""))
+                             f"{num(r['physics']['max_angle_error_rad'], '.4g')} rad, hybrid "
+                             f"{num(r['hybrid']['max_angle_error_rad'], '.4g')} rad"
+                             + (f", launch rate physics {num(lw['physics'], '.3g')} rad/s, hybrid "
+                                f"{num(lw['hybrid'], '.3g')} rad/s" if None not in lw.values() else ""))
         return (f"{len(self.data['profiles'])} profiles, {self.data['n_trials']} trials; "
                 + ("; ".join(parts) or "no held-out profile"))
 
