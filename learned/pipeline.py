@@ -14,8 +14,12 @@ Settings: :mod:`learned.orchestration.settings` (``--settings`` file, ``--preset
 ``--resume`` skips a stage whose inputs, settings and outputs are unchanged; without it a
 non-empty ``RUN_DIR`` is refused unless ``--force`` (then every stage reruns).
 
-Bad input (missing dataset, unreadable settings, unknown setting): exit status 2 and one line
-``error: ...`` naming the file or field (:func:`sysid._cli.run_cli`).
+Bad input (missing dataset, unreadable settings, unknown setting, a size beyond the bounds of
+:mod:`learned.orchestration.settings`): exit status 2 and one line ``error: ...`` naming the file
+or field (:func:`sysid._cli.run_cli`), checked before anything is written. When the run starts,
+the previous run's ``report.json`` / ``report.html`` become ``report.stale.*``
+(:func:`learned.orchestration.report.retire_report`): a failed stage leaves no report that looks
+current.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from sysid._cli import ArgumentParser, run_cli
 from sysid._errors import InputError
 
 from learned.orchestration.engine import Pipeline
-from learned.orchestration.report import write_report
+from learned.orchestration.report import retire_report, write_report
 from learned.orchestration.settings import DEFAULT_SETTINGS_FILE, load_settings
 from learned.orchestration.stages import build_stages
 
@@ -76,8 +80,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if run_dir.is_dir() and any(run_dir.iterdir()) and not (args.resume or args.force):
         raise InputError(f"--out: {args.out} exists; pass --resume to continue it or --force to redo it")
     stages = build_stages(dataset, config, settings)
+    pipeline = Pipeline(stages, run_dir, resume=args.resume, progress=not args.no_progress)
+    retire_report(run_dir)
     t0 = time.perf_counter()
-    results = Pipeline(stages, run_dir, resume=args.resume, progress=not args.no_progress).run()
+    results = pipeline.run()
     total = time.perf_counter() - t0
     write_report(run_dir, results, settings=settings, dataset=dataset, config=config, total_wall_s=total)
     lines = ", ".join(f"{r.name} {r.status} {r.wall_time_s:.1f}s" for r in results)

@@ -4,6 +4,10 @@ The HTML embeds its figures as base64 PNG: dataset summary, fitted parameters wi
 intervals, model-error regimes, training curves (the CSV logs of ``residual/`` and ``inverse*/``),
 the reachable set with the export grid, the table's coverage and the closed-loop results. Every
 figure is drawn from the stage folders' files; a missing piece (a skipped stage) becomes a note.
+
+When a run starts, :func:`retire_report` renames the previous run's top-level report (only files
+this module wrote) to ``report.stale.json`` / ``report.stale.html``: a run whose stage fails then
+leaves no report that looks current.
 """
 
 from __future__ import annotations
@@ -13,12 +17,17 @@ import html
 import io
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
 from sysid._cli import AtomicOutputs, json_ready
 
-__all__ = ["write_report", "build_report"]
+__all__ = ["write_report", "build_report", "retire_report", "REPORT_TITLE"]
+
+#: The title every report.html of the pipeline carries (how :func:`retire_report` knows its own files).
+REPORT_TITLE = "catapult pipeline report"
+STALE_SUFFIX = ".stale"
 
 
 def _read_json(p: Path) -> Optional[dict]:
@@ -226,7 +235,7 @@ def _table(rows: Sequence[Sequence[Any]], head: Sequence[str]) -> str:
 
 
 def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
-    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>catapult pipeline report</title>",
+    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>" + REPORT_TITLE + "</title>",
              "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
              "td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}</style></head><body>",
              f"<h1>Pipeline report</h1><p>dataset <code>{html.escape(rep['dataset'])}</code>, config "
@@ -270,6 +279,42 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
     parts.append("<h2>Firmware</h2><pre>" + html.escape(json.dumps(json_ready(fw), indent=1)) + "</pre>")
     parts.append("</body></html>\n")
     return "\n".join(parts)
+
+
+def _ours(path: Path) -> bool:
+    """Whether ``path`` is a top-level report this module wrote (a ``report.json`` with its keys, or
+    a ``report.html`` with its title); anything else is not the pipeline's to move."""
+    from sysid._io import read_text
+
+    try:
+        text = read_text(path, "report", max_bytes=256 * 2**20)
+    except ValueError:
+        return False
+    if path.suffix == ".json":
+        try:
+            doc = json.loads(text)
+        except ValueError:
+            return False
+        return isinstance(doc, dict) and {"dataset", "config", "settings", "stages"} <= doc.keys()
+    return f"<title>{REPORT_TITLE}</title>" in text
+
+
+def retire_report(run_dir) -> list[Path]:
+    """Move an earlier run's ``report.json`` / ``report.html`` out of the way (``report.stale.*``).
+
+    Called when a run starts: should a stage then fail, no report of an earlier run stays in place
+    looking current (a successful run writes new ones). Only files this module wrote are moved
+    (:func:`_ours`); returns the new paths.
+    """
+    run_dir = Path(run_dir)
+    moved = []
+    for name in ("report.json", "report.html"):
+        p = run_dir / name
+        if p.is_file() and not p.is_symlink() and _ours(p):
+            q = p.with_name(p.stem + STALE_SUFFIX + p.suffix)
+            os.replace(p, q)
+            moved.append(q)
+    return moved
 
 
 def write_report(run_dir, results, *, settings, dataset, config, total_wall_s) -> None:

@@ -6,22 +6,31 @@ on top (``--preset tiny`` for the tests). :func:`load_settings` merges defaults,
 and checks every key against the defaults' schema: an unknown key, a value of the wrong type
 (bool, int, float, list of scalars, or a scalar/null where the default is null) or an out-of-range
 count is a one-line :class:`~sysid.InputError` naming the file and the field.
+
+Sizes are bounded up front (:data:`LIMITS`: epochs, grid sizes, search sizes, starts, variations;
+the export grid at most :data:`learned.deploy.export.MAX_TARGETS` targets), as are the sizes that
+``residual.extra_args`` / ``inverse.extra_args`` pass to LightningCLI (:data:`ARG_LIMITS`: batch
+sizes, samples per epoch, the shooting table's grid); ``fit.extra_args`` must be empty and
+``export.extra_args`` may hold only what :func:`learned.orchestration.stages.export_options`
+accepts. A run that would fail (or take hours) on its settings therefore fails at once, before
+any stage runs. The file is read with :func:`sysid._io.load_yaml` (bounded size, UTF-8, bounded
+nesting).
 """
 
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Optional
 
-import yaml
-
 from sysid._errors import InputError
+from sysid._io import load_yaml
 
-__all__ = ["DEFAULT_SETTINGS", "DEFAULT_SETTINGS_FILE", "REPO_ROOT", "load_settings"]
+__all__ = ["ARG_LIMITS", "DEFAULT_SETTINGS", "DEFAULT_SETTINGS_FILE", "LIMITS", "REPO_ROOT", "load_settings"]
 
 #: The project folder (configs/, firmware/).
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -40,6 +49,65 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "firmware": {"build": True, "make_timeout_s": 300},
     "closed_loop": {"variations": 3, "seed": 0, "split_rad_s": 80.0},
 }
+
+
+#: ``(group, key): (lowest, highest)`` of the numeric settings.
+LIMITS: dict[tuple[str, str], tuple[float, float]] = {
+    ("residual", "max_epochs"): (1, 10_000), ("inverse", "max_epochs"): (1, 10_000),
+    ("reachable", "n_t"): (2, 1000), ("reachable", "max_iter"): (1, 10_000),
+    ("reachable", "continuation_rounds"): (0, 100),
+    ("grid", "n_omega"): (1, 1000), ("grid", "n_t"): (1, 1000),
+    ("grid", "omega_margin_rad_s"): (0.0, 1e3), ("grid", "t_margin_s"): (0.0, 1.0),
+    ("fit", "starts"): (1, 1000), ("closed_loop", "variations"): (0, 1000),
+    ("firmware", "make_timeout_s"): (1, 86_400),
+}
+#: Largest values of the size arguments a stage's ``extra_args`` may pass to LightningCLI
+#: (a list value such as ``--data.grid "[16, 12]"``: each entry).
+ARG_LIMITS: dict[str, int] = {"--trainer.max_epochs": 10_000, "--data.batch_size": 100_000,
+                              "--data.samples_per_epoch": 1_000_000, "--data.val_targets": 100_000,
+                              "--data.grid": 1000, "--model.warm_steps": 1_000_000, "--model.reach_steps": 1_000_000,
+                              "--model.max_events": 10_000}
+
+
+def _check_arg_sizes(group: str, args: list) -> None:
+    """Bound the size arguments (:data:`ARG_LIMITS`) of ``group.extra_args`` (one-line InputError)."""
+    items = [str(a) for a in args]
+    for i, tok in enumerate(items):
+        flag, _, inline = tok.partition("=")
+        if flag not in ARG_LIMITS:
+            continue
+        if not inline and i + 1 >= len(items):
+            raise InputError(f"setting {group}.extra_args: {flag} needs a value")
+        text = inline or items[i + 1]
+        try:
+            parsed = json.loads(text)
+        except ValueError:
+            raise InputError(f"setting {group}.extra_args: {flag} must be a whole number, got {text!r}") from None
+        values = parsed if isinstance(parsed, list) else [parsed]
+        for v in values:
+            if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= ARG_LIMITS[flag]:
+                raise InputError(f"setting {group}.extra_args: {flag} {text}: each value must be a whole number "
+                                 f"from 0 to {ARG_LIMITS[flag]}")
+
+
+def _check_sizes(out: dict) -> None:
+    """Every bound of the module notes; InputError naming the field."""
+    from learned.deploy.export import MAX_TARGETS
+    from learned.orchestration.stages import export_options
+
+    for (grp, key), (lo, hi) in LIMITS.items():
+        v = out[grp][key]
+        if not lo <= v <= hi:
+            raise InputError(f"{grp}.{key} must be between {lo} and {hi}, got {v}")
+    n = out["grid"]["n_omega"] * out["grid"]["n_t"]
+    if n > MAX_TARGETS:
+        raise InputError(f"grid.n_omega * grid.n_t must be at most {MAX_TARGETS} targets, got {n}")
+    if out["fit"]["extra_args"]:
+        raise InputError(f"fit.extra_args {list(out['fit']['extra_args'])!r}: the fit stage takes its settings "
+                         "as fit.fit, fit.friction, fit.exclude_below and fit.starts")
+    for grp in ("residual", "inverse"):
+        _check_arg_sizes(grp, out[grp]["extra_args"])
+    export_options(out["export"]["extra_args"])
 
 
 def _merge(base: dict, over: Mapping, where: str, schema: Mapping) -> dict:
@@ -80,11 +148,9 @@ def load_settings(path: str | os.PathLike | None, preset: Optional[str] = None) 
     if path is not None:
         src = str(path)
         try:
-            data = yaml.safe_load(Path(path).read_text()) or {}
-        except FileNotFoundError:
-            raise InputError(f"--settings: {src} does not exist") from None
-        except (OSError, yaml.YAMLError, UnicodeDecodeError) as exc:
-            raise InputError(f"--settings: cannot read {src} ({str(exc).splitlines()[0]})") from None
+            data = load_yaml(path, "settings file") or {}
+        except InputError as exc:
+            raise InputError(f"--settings: {exc}") from None
         if not isinstance(data, dict):
             raise InputError(f"--settings: {src}: expected a mapping at the top level")
     presets = data.pop("presets", {}) or {}
@@ -99,11 +165,7 @@ def load_settings(path: str | os.PathLike | None, preset: Optional[str] = None) 
             if not isinstance(presets[preset], dict):
                 raise InputError(f"presets.{preset} must be a mapping")
             out = _merge(out, presets[preset], "", DEFAULT_SETTINGS)
+        _check_sizes(out)
     except InputError as exc:
         raise InputError(f"--settings: {src}: {exc}") from None
-    for grp, key, lo in (("residual", "max_epochs", 1), ("inverse", "max_epochs", 1), ("reachable", "n_t", 2),
-                         ("grid", "n_omega", 1), ("grid", "n_t", 1), ("fit", "starts", 1),
-                         ("closed_loop", "variations", 0)):
-        if out[grp][key] < lo:
-            raise InputError(f"--settings: {src}: {grp}.{key} must be >= {lo}, got {out[grp][key]}")
     return out

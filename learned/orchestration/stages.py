@@ -244,13 +244,15 @@ def export_options(extra_args: Sequence[Any]) -> dict[str, Any]:
     return {**out, "tolerances": tol}
 
 
-def _stage_export(inverse: str):
+def _stage_export(inverse: str, config: Path):
+    """The export of ``inverse``'s checkpoint; the hardware limits (``actuator.f_max``, ``driver.*``) are
+    those of the run's ``config``, never the checkpoint's (:func:`learned.deploy.export.check_checkpoint_limits`)."""
     def run(ctx: StageContext) -> dict:
         from sysid._threads import torch_threads
         from sysid.control.targets import TargetGrid
         from sysid.model.params import load_params
 
-        from learned.deploy.export import export_table
+        from learned.deploy.export import check_checkpoint_limits, export_table
         from learned.deploy.sources import inverse_source
         from learned.inversion.network import load_inverse
 
@@ -260,12 +262,15 @@ def _stage_export(inverse: str):
         grid = TargetGrid.from_dict(json.loads((ctx.dep("reachable") / "grid.json").read_text())).rounded(6)
         with torch_threads(1):
             policy = load_inverse(checkpoint)
+            hardware = load_params(config)
+            check_checkpoint_limits(policy, hardware, checkpoint, str(config))
             params = load_params(ctx.dep("fit") / "params.yaml")
             kind = "inverse+shooting" if opts["refine"] else "inverse"
             source = inverse_source(policy, refine=opts["refine"], model=policy.model, params=params, progress=False)
             table = export_table(kind, source, policy.model, params, grid.omega, grid.t, pwm_hz=opts["pwm_hz"],
                                  supply_v=opts["supply_v"], tolerances=opts["tolerances"], progress=False,
-                                 knot_dt=float(policy.knot_dt), n_knots=int(policy.n_knots), checkpoint=checkpoint)
+                                 knot_dt=float(policy.knot_dt), n_knots=int(policy.n_knots), checkpoint=checkpoint,
+                                 hardware=hardware, hardware_source=str(config))
         table.write(ctx.out)
         doc = table.doc
         ctx.log(f"{table.n_profiles}/{doc['n_targets']} targets exported ({table.n_left_out} left out), source "
@@ -388,9 +393,9 @@ def build_stages(dataset: Path, config: Path, settings: Mapping[str, Any]) -> li
     if settings["inverse"]["physics_variant"]:
         stages.append(Stage("inverse_physics", _stage_inverse(False, seed), ("fit",), inv_in,
                             {k: v for k, v in settings["inverse"].items() if k != "physics_variant"} | {"seed": seed}))
-    stages.append(Stage("export", _stage_export("inverse"), ("fit", "inverse", "reachable"), (), settings["export"]))
+    stages.append(Stage("export", _stage_export("inverse", config), ("fit", "inverse", "reachable"), (), settings["export"]))
     if settings["inverse"]["physics_variant"]:
-        stages.append(Stage("export_physics", _stage_export("inverse_physics"), ("fit", "inverse_physics", "reachable"),
+        stages.append(Stage("export_physics", _stage_export("inverse_physics", config), ("fit", "inverse_physics", "reachable"),
                             (), settings["export"]))
         tables.append("export_physics")
     stages.append(Stage("firmware", _stage_firmware(), ("export",), _firmware_files, settings["firmware"]))

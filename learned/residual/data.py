@@ -110,10 +110,23 @@ def trial_item(trial: PreparedTrial, *, full: bool = False) -> dict[str, Any]:
 
 def read_fit_offsets(fit_report: str | Path | None) -> Mapping[str, float]:
     """``{trial_id: offset [s]}`` of a ``sysid.fit`` ``report.json`` (``offsets_s``); ``{}`` for None."""
+    from sysid._errors import InputError
+    from sysid._io import read_text
+
     if not fit_report:
         return {}
-    rep = json.loads(resolve_path(fit_report).read_text())
-    return {str(k): float(v) for k, v in (rep.get("offsets_s") or {}).items() if v is not None}
+    path = resolve_path(fit_report)
+    try:
+        rep = json.loads(read_text(path, "fit report"))
+    except ValueError as exc:                 # InputError (unreadable) or json.JSONDecodeError
+        raise InputError(str(exc) if isinstance(exc, InputError) else f"{path}: not a JSON fit report ({exc})") from None
+    offsets = rep.get("offsets_s") if isinstance(rep, dict) else None
+    if offsets is not None and not isinstance(offsets, dict):
+        raise InputError(f"{path}: offsets_s must be a mapping of trial id to offset [s]")
+    try:
+        return {str(k): float(v) for k, v in (offsets or {}).items() if v is not None}
+    except (TypeError, ValueError):
+        raise InputError(f"{path}: offsets_s holds a value that is not a number") from None
 
 
 class TrialDataModule(L.LightningDataModule):
@@ -191,6 +204,22 @@ class TrialDataModule(L.LightningDataModule):
         self.train_items_: list[dict] | None = None
 
     # ------------------------------------------------------------------ setup
+    def check_inputs(self) -> None:
+        """Refuse a missing dataset folder or an unreadable ``fit_report`` before the trainer starts.
+
+        One-line :class:`~sysid.InputError` naming the flag (``--data.dataset``, ``--data.fit_report``).
+        """
+        from sysid._errors import InputError
+
+        root = resolve_path(self.dataset)
+        if not (root / "manifest.csv").is_file():
+            raise InputError(f"--data.dataset: {self.dataset} has no manifest.csv (a dataset folder is expected)")
+        if self.fit_report:
+            try:
+                read_fit_offsets(self.fit_report)
+            except InputError as exc:
+                raise InputError(f"--data.fit_report: {exc}") from None
+
     def setup(self, stage: str | None = None) -> None:
         if self.train_items_ is not None:
             return
