@@ -17,8 +17,8 @@ Bad input fails before Lightning creates anything:
    70 lines of usage; while it is built, what Lightning prints on stderr is held back and
    replayed only when the build succeeds (the model's and data module's constructors load the
    physics file and the ``--model.hybrid`` checkpoint, so their errors come out alone);
-3. before ``fit``: ``--ckpt_path`` is read (:func:`learned.residual.checkpoint.read_checkpoint`:
-   bounded, finite weights) and must hold the model's state_dict keys and shapes, and the data
+3. before ``fit``: ``--ckpt_path`` is read (by the caller's reader,
+   :func:`learned.residual.checkpoint.read_checkpoint`: bounded, finite weights) and must hold the model's state_dict keys and shapes, and the data
    module's ``check_inputs()`` (if it has one) is called.
 
 Should ``fit`` still fail, the log folders that this run created (``csv/version_N``,
@@ -191,6 +191,16 @@ def _check_config_files(argv: Sequence[str], default_cfg: Path) -> None:
             raise InputError(f"--config: {value}: expected a mapping of settings, got {type(data).__name__}")
 
 
+def _read_plain(path) -> dict:
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any failure to read is the file's
+        raise InputError(f"{path} is not a readable checkpoint ({type(exc).__name__})") from None
+    if not isinstance(ck, dict) or not isinstance(ck.get("state_dict"), dict):
+        raise InputError(f"{path} is not a Lightning checkpoint (no state_dict)")
+    return ck
+
+
 def _check_matches(path, got: dict, want: dict) -> None:
     """``--ckpt_path``'s state_dict has the model's keys and shapes (else one line naming the first difference)."""
     for key, value in want.items():
@@ -207,8 +217,12 @@ def _check_matches(path, got: dict, want: dict) -> None:
 
 
 def run_training_cli(model_class, datamodule_class, default_config: str, args: Sequence[str] | None = None, *,
-                     links: Sequence[tuple[str, str]] = ()) -> LightningCLI:
+                     links: Sequence[tuple[str, str]] = (), checkpoint_reader=None) -> LightningCLI:
     """Build the CLI (``run=False``) and fit, resuming from ``--ckpt_path`` if given; returns the CLI.
+
+    ``checkpoint_reader(path) -> dict`` reads ``--ckpt_path`` for the check before ``fit``
+    (:func:`learned.residual.checkpoint.read_checkpoint`; None: ``torch.load`` with
+    ``weights_only=True``, errors as one line).
 
     Bad input (module notes) raises :class:`~sysid.InputError` (or the model's ``ConfigError``)
     before anything is written.
@@ -241,10 +255,8 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
         try:
             ckpt_path = cli.config.get("ckpt_path")
             if ckpt_path:
-                from learned.residual.checkpoint import read_checkpoint
-
                 try:
-                    ck = read_checkpoint(ckpt_path)
+                    ck = (checkpoint_reader or _read_plain)(ckpt_path)
                 except InputError as exc:
                     raise InputError(f"--ckpt_path: {exc}") from None
                 _check_matches(ckpt_path, ck["state_dict"], cli.model.state_dict())

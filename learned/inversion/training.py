@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Optional, Union
 
 from learned._lightning import run_training_cli
+from learned.residual.checkpoint import read_checkpoint
 from learned.inversion.data import InverseDataModule
 from learned.inversion.system import InverseSystem
 from learned.residual.training import TrainingResult, trainer_args, training_result
@@ -33,7 +34,8 @@ def inverse_cli(args: Sequence[str] | None = None):
 
     ``args`` None reads ``sys.argv``. Returns the :class:`~lightning.pytorch.cli.LightningCLI`.
     """
-    return run_training_cli(InverseSystem, InverseDataModule, DEFAULT_CONFIG, args, links=list(LINKS))
+    return run_training_cli(InverseSystem, InverseDataModule, DEFAULT_CONFIG, args, links=list(LINKS),
+                            checkpoint_reader=read_checkpoint)
 
 
 def train_inverse(*, root_dir: PathLike, physics: Optional[PathLike] = None, hybrid: Optional[PathLike] = None,

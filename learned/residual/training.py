@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Optional, Union
 
 from learned._lightning import run_training_cli
+from learned.residual.checkpoint import read_checkpoint
 from learned.residual.data import TrialDataModule
 from learned.residual.system import ResidualSystem
 
@@ -107,7 +108,8 @@ def residual_cli(args: Sequence[str] | None = None):
 
     ``args`` None reads ``sys.argv``. Returns the :class:`~lightning.pytorch.cli.LightningCLI`.
     """
-    return run_training_cli(ResidualSystem, TrialDataModule, DEFAULT_CONFIG, args, links=list(LINKS))
+    return run_training_cli(ResidualSystem, TrialDataModule, DEFAULT_CONFIG, args, links=list(LINKS),
+                            checkpoint_reader=read_checkpoint)
 
 
 def train_residual(*, root_dir: PathLike, dataset: Optional[PathLike] = None, physics: Optional[PathLike] = None,
