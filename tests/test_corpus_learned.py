@@ -3,8 +3,9 @@
 For every case (train, train_inverse, evaluate, inverse, compare_inverse, export, pipeline): exit
 status 2, exactly one line on stderr, ``error: ...`` naming the file or flag, no traceback, and
 nothing written (the case's output paths are absent and the working folder gains no log folder).
-The LightningCLI commands run as subprocesses (what Lightning prints on stderr is part of what is
-checked); the others run in-process through :func:`sysid._cli.run_cli`.
+Three LightningCLI cases run as subprocesses (what Lightning prints on stderr in a fresh process
+is part of what is checked: its banners, jsonargparse's usage); the others run in-process through
+:func:`sysid._cli.run_cli` with stderr captured at the file-descriptor level.
 
 The checkpoints are tiny and built here, as Lightning would write them (state_dict,
 hyper-parameters, the module's ``on_save_checkpoint``): a residual and an inverse model, copies
@@ -28,6 +29,8 @@ from sysid._cli import run_cli
 ROOT = Path(__file__).resolve().parents[1]
 DATASET = ROOT / "datasets" / "virtual-rig-v2"
 LIGHTNING = {"learned.train", "learned.train_inverse"}
+#: cases run in a fresh interpreter (the rest in-process, for speed)
+SUBPROCESS = {"train-missing-dataset", "train-type-error", "train-bad-ckpt-path"}
 
 
 def _nan_copy(ck: dict, prefix: str) -> dict:
@@ -133,17 +136,24 @@ def _argv(args: list[str], files: dict[str, Path], work: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("case, module, args, needle", CASES, ids=[c[0] for c in CASES])
-def test_bad_input_fails_safely(case, module, args, needle, files, tmp_path, capsys):
+def test_bad_input_fails_safely(case, module, args, needle, files, tmp_path, capfd):
     work = tmp_path / "work"
     work.mkdir()
     argv = _argv(args, files, work)
-    if module in LIGHTNING:
+    if case in SUBPROCESS:
         env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
         r = subprocess.run([sys.executable, "-m", module, *argv], cwd=work, capture_output=True, text=True,
                            timeout=300, env=env, check=False)
         code, out, err = r.returncode, r.stdout, r.stderr
     else:
-        main = importlib.import_module(module).main
+        mod = importlib.import_module(module)
+        if module in LIGHTNING:
+            from learned._lightning import training_main
+
+            def main(a, cli_main=mod.cli_main):
+                return training_main(cli_main, a)
+        else:
+            main = mod.main
         cwd = os.getcwd()
         os.chdir(work)
         try:
@@ -152,7 +162,7 @@ def test_bad_input_fails_safely(case, module, args, needle, files, tmp_path, cap
         finally:
             os.chdir(cwd)
         code = exc.value.code
-        out, err = capsys.readouterr()
+        out, err = capfd.readouterr()
     lines = err.strip().splitlines()
     assert code == 2, err
     assert len(lines) == 1 and lines[0].startswith("error: "), err
