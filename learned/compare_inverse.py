@@ -28,6 +28,7 @@ from learned.inversion.network import load_inverse
 __all__ = ["main", "build_parser"]
 
 PROG = "python -m learned.compare_inverse"
+MAX_PER_TARGET = 10_000   # targets timed one at a time (each a shooting solve)
 
 
 def build_parser() -> ArgumentParser:
@@ -50,13 +51,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out = Path(args.out)
     if out.exists() and not args.force:
         raise InputError(f"--out: {out} exists (use --force to write into it)")
+    if not 0 <= args.per_target <= MAX_PER_TARGET:
+        raise InputError(f"--per-target must be between 0 and {MAX_PER_TARGET}, got {args.per_target}")
     try:
         policy = load_inverse(args.checkpoint)
     except InputError as exc:
         raise InputError(f"--checkpoint: {exc}") from None
     targets = grid_targets(W, T, fastest="omega")
-    if args.per_target < 0:
-        raise InputError(f"--per-target must be >= 0, got {args.per_target}")
     report = compare(policy, targets, progress=not args.no_progress, per_target=args.per_target)
     report["grid"] = {"omega_rad_s": [w_lo, w_hi, nw], "t_launch_s": [t_lo, t_hi, nt]}
     report["checkpoint"] = str(args.checkpoint)

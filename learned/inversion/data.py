@@ -124,6 +124,10 @@ def _cell_centres(table: ShootingTable) -> np.ndarray:
     return c[ok]
 
 
+MAX_GRID = 1000          # shooting-grid points per axis
+MAX_SAMPLES = 1_000_000  # targets per epoch, batch size, validation targets
+
+
 class InverseDataModule(L.LightningDataModule):
     """Targets for the amortised training of the inverse model (module notes).
 
@@ -156,6 +160,12 @@ class InverseDataModule(L.LightningDataModule):
             raise ValueError("InverseDataModule: samples_per_epoch, batch_size and val_targets must be >= 1")
         if len(grid) != 2 or min(int(g) for g in grid) < 2:
             raise ValueError(f"InverseDataModule: grid must be two ints >= 2, got {grid!r}")
+        # sizes bounded up front (a 100000 x 100000 shooting table would run for days, then fail)
+        for name, v, hi in (("grid[0]", grid[0], MAX_GRID), ("grid[1]", grid[1], MAX_GRID),
+                            ("samples_per_epoch", samples_per_epoch, MAX_SAMPLES), ("batch_size", batch_size, MAX_SAMPLES),
+                            ("val_targets", val_targets, MAX_SAMPLES)):
+            if int(v) > hi:
+                raise ValueError(f"InverseDataModule: --data.{name.split('[')[0]} {name} must be at most {hi}, got {v!r}")
         self.save_hyperparameters()
         self.table: ShootingTable | None = None
         self._model: AbstractHybridModel | None = None

@@ -186,8 +186,9 @@ class TrialDataModule(L.LightningDataModule):
             raise ValueError(f"TrialDataModule: val_fraction must lie in (0, 1), got {val_fraction!r}")
         if split not in ("random", "stratified"):
             raise ValueError(f"TrialDataModule: split must be 'random' or 'stratified', got {split!r}")
-        if int(batch_size) < 0:
-            raise ValueError(f"TrialDataModule: batch_size must be >= 0 (0: the whole split), got {batch_size!r}")
+        if not 0 <= int(batch_size) <= 100_000:
+            raise ValueError(f"TrialDataModule: --data.batch_size must be between 0 (the whole split) and 100000, "
+                             f"got {batch_size!r}")
         for name, v in (("sample_hz", sample_hz),):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"TrialDataModule: {name} must be > 0, got {v!r}")
