@@ -3,12 +3,14 @@
 Command line::
 
     python -m sysid.rig --config configs/catapult.yaml --profiles SPEC --trials 5 --seed S --out DIR
-        [--format csv.gz|csv|parquet] [--kappa K] [--lam L]
+        [--format csv.gz|csv|parquet] [--kappa K] [--lam L] [--sync] [--post-launch NAME[:V...]]
 
 ``SPEC`` is ``v1`` or ``v2`` (the 20 and 30 profiles of ``datasets/virtual-rig-v1``, ``-v2``), a
 YAML file (a list of ``{id, kind: poly, f0_N, t_d_s, n}`` / ``{id, kind: knots, knot_dt_s,
 knots_N: [...]}``), or an inline list ``poly:T_D:N[:F0],knots:F1;F2;...[@DT]``
-(:func:`sysid.synth.profile_sets.parse_profiles`). ``DIR`` receives ``manifest.csv``,
+(:func:`sysid.synth.profile_sets.parse_profiles`). ``--sync`` writes each trial's command start in
+camera time as the manifest's ``t_trigger_s`` (a synchronised trigger); ``--post-launch`` chooses what
+the unloaded arm does after the launch (:func:`sysid.synth.post_launch.parse_post_launch`). ``DIR`` receives ``manifest.csv``,
 ``trials/<trial_id>.csv.gz``, ``README.md`` and ``truth.json`` (the rig's true parameters: no
 fitter or network may read it). All files are written atomically; the same command reproduces
 them byte for byte (fixed seed, fixed float formatting, gzip with ``mtime=0``) on a machine with
@@ -60,6 +62,11 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--trials", default="5", metavar="N", help="trials per profile (default 5)")
     ap.add_argument("--seed", required=True, metavar="S", help="random seed (an integer >= 0)")
     ap.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
+    ap.add_argument("--sync", action="store_true",
+                    help="synchronise the trigger: write each trial's command start (camera time) as t_trigger_s")
+    ap.add_argument("--post-launch", default=None, metavar="NAME[:V...]",
+                    help="what the unloaded arm does after the launch: gentle (default), hard-stop[:STOP_S], "
+                         "bounce[:GAP:RESTITUTION...], free[:DECEL]")
     ap.add_argument("--format", default="csv.gz", metavar="{csv.gz,csv,parquet}", help="trial table format")
     ap.add_argument("--kappa", default=None, metavar="K",
                     help="film drag in units of actuator.damping (default 5; datasets/virtual-rig-v2: 2.5)")
@@ -92,6 +99,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         kappa = parse_float(args.kappa, "--kappa") if args.kappa is not None else settings.kappa
         lam = parse_float(args.lam, "--lam") if args.lam is not None else settings.lam
         settings = dataclasses.replace(settings, kappa=kappa, lam=lam)   # one-line error for kappa < 0 or lam <= 0
+    if args.post_launch is not None:
+        from sysid.synth.post_launch import parse_post_launch
+
+        settings = dataclasses.replace(settings, post_launch=parse_post_launch(args.post_launch, "--post-launch"))
     run = run_rig(params, profiles, trials, seed, settings, progress=True)
     parts = [PROG, "--config", str(args.config if args.config is not None else "configs/catapult.yaml"),
              "--profiles", args.profiles, "--trials", str(trials), "--seed", str(seed), "--out", args.out]
@@ -101,7 +112,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         parts += ["--kappa", args.kappa]
     if args.lam is not None:
         parts += ["--lam", args.lam]
-    written = write_dataset(out, run, fmt=args.format, command=" ".join(parts), progress=True, what="--out")
+    if args.post_launch is not None:
+        parts += ["--post-launch", args.post_launch]
+    if args.sync:
+        parts += ["--sync"]
+    written = write_dataset(out, run, fmt=args.format, command=" ".join(parts), progress=True, what="--out",
+                            sync=args.sync)
     theta_k = float(params.extensor.theta_k)
     n_full = sum(1 for t in run.trials if t.result["launched"] and t.result["theta_launch_rad"] >= theta_k - FULL_STROKE_EPS)
     size = sum(p.stat().st_size for p in written)

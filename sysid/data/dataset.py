@@ -13,6 +13,8 @@ and the column.
 
 from __future__ import annotations
 
+import dataclasses
+
 import re
 import warnings
 from collections.abc import Iterator
@@ -23,7 +25,8 @@ from typing import Optional, Union
 import numpy as np
 import pandas as pd
 
-from sysid.data.format import TIME_COLUMN, DatasetError, ProfileSpec, one_line, parse_manifest_row, read_manifest
+from sysid.data.format import (TIME_COLUMN, DatasetError, ProfileSpec, one_line, parse_manifest_row, parse_trigger,
+                               read_manifest)
 from sysid.data.orientation import check_orientation
 from sysid.data.table import Where, read_table, table_kind
 from sysid.data.validation import Limits, validate_table
@@ -57,6 +60,9 @@ class Trial:
         ``"markers"`` or ``"theta"`` (which columns the table had).
     flags : tuple of str
         What the loader did (``"interpolated 7 frames in 3 gaps"``, ``"trimmed 2 leading frames"``).
+    t_trigger_s, t_trigger_sd_s : float or None
+        The command start in camera time [s] and its uncertainty [s] when the manifest synchronises
+        the trigger (``t_trigger_s`` column; :func:`sysid.data.format.parse_trigger`), else ``None``.
     notes : str
         The manifest's ``notes`` cell.
     """
@@ -70,6 +76,8 @@ class Trial:
     source: str
     flags: tuple[str, ...] = ()
     notes: str = ""
+    t_trigger_s: Optional[float] = None
+    t_trigger_sd_s: Optional[float] = None
 
     @property
     def t_s(self) -> np.ndarray:
@@ -298,9 +306,16 @@ def load_dataset(root: Union[str, Path], *, limits: Limits = Limits(), strict: b
                                    f"line {profile_first[pid][1]}")
             profile_first.setdefault(pid, (spec, line))
             path = root / file
-            trials.append(load_trial(path, fps, trial_id=trial_id, profile_id=pid, profile=spec, limits=limits,
-                                     name=fname, notes=notes,
-                                     fps_source=f"{mname} line {line} (trial {trial_id!r})"))
+            t_trig, t_trig_sd = parse_trigger(row, fps, f"{mname}: line {line}")
+            trial = load_trial(path, fps, trial_id=trial_id, profile_id=pid, profile=spec, limits=limits,
+                               name=fname, notes=notes, fps_source=f"{mname} line {line} (trial {trial_id!r})")
+            if t_trig is not None:
+                t0, t1 = float(trial.t_s[0]), float(trial.t_s[-1])
+                if not t0 - 1.0 <= t_trig <= t1:
+                    raise DatasetError(f"{mname}: line {line}: t_trigger_s = {t_trig:g} s lies outside the recording "
+                                       f"({t0:g}-{t1:g} s, camera time)")
+                trial = dataclasses.replace(trial, t_trigger_s=t_trig, t_trigger_sd_s=t_trig_sd)
+            trials.append(trial)
         except DatasetError as exc:
             if strict:
                 raise

@@ -57,7 +57,7 @@ MANIFEST = "manifest.csv"
 #: Required manifest columns, in the file's order; ``notes`` may follow.
 MANIFEST_COLUMNS = ("trial_id", "profile_id", "file", "fps", "profile_kind", "f0_N", "t_d_s", "n",
                     "knot_dt_s", "knots_N")
-OPTIONAL_MANIFEST_COLUMNS = ("notes",)
+OPTIONAL_MANIFEST_COLUMNS = ("notes", "t_trigger_s", "t_trigger_sd_s")
 PROFILE_KINDS = ("poly", "knots")
 TIME_COLUMN = "t_s"
 MARKERS = ("pivot", "base", "arm")
@@ -192,8 +192,9 @@ def read_manifest(root: Union[str, Path]) -> pd.DataFrame:
     if len(man) > MAX_TRIALS:
         raise DatasetError(f"{name}: {len(man)} trials listed, more than the limit of {MAX_TRIALS} per manifest")
     man = man.apply(lambda s: s.str.strip())
-    if "notes" not in man.columns:
-        man["notes"] = ""
+    for col in OPTIONAL_MANIFEST_COLUMNS:
+        if col not in man.columns:
+            man[col] = ""
     man.attrs["name"] = name
     return man
 
@@ -210,6 +211,24 @@ def _manifest_number(cell: str, col: str, where: str, positive: bool = False) ->
     if positive and v <= 0:
         raise DatasetError(f"{where}: {col} must be > 0, got {cell}")
     return v
+
+
+def parse_trigger(row: pd.Series, fps: float, where: str) -> tuple[Optional[float], Optional[float]]:
+    """The optional trigger synchronisation of a manifest row: ``(t_trigger_s, t_trigger_sd_s)``.
+
+    ``t_trigger_s`` is the command start in camera time [s] (an LED in view, or a trigger line to
+    the camera); ``t_trigger_sd_s`` its standard uncertainty [s], default one frame (``1 / fps``).
+    ``(None, None)`` when the row has no ``t_trigger_s``. A ``t_trigger_sd_s`` without a
+    ``t_trigger_s``, a non-finite value or a non-positive uncertainty is a :class:`DatasetError`.
+    """
+    cell, sd_cell = row.get("t_trigger_s", ""), row.get("t_trigger_sd_s", "")
+    if cell == "":
+        if sd_cell != "":
+            raise DatasetError(f"{where}: t_trigger_sd_s is given without t_trigger_s")
+        return None, None
+    t = _manifest_number(cell, "t_trigger_s", where)
+    sd = _manifest_number(sd_cell, "t_trigger_sd_s", where, positive=True) if sd_cell != "" else 1.0 / fps
+    return t, sd
 
 
 def parse_manifest_row(row: pd.Series, line: int, name: str) -> tuple[str, str, str, float, ProfileSpec, str]:

@@ -179,6 +179,10 @@ class PreparedTrial:
         The same window at every frame.
     offset : float
         Trigger offset [s] (camera time of the command start); NaN when not estimated.
+    t_trigger_s, t_trigger_sd_s : float
+        The manifest's synchronised command start in camera time and its uncertainty [s] (NaN
+        without a ``t_trigger_s`` column): the offset then starts there and the fit keeps it within
+        two uncertainties of it.
     """
 
     trial_id: str
@@ -194,6 +198,13 @@ class PreparedTrial:
     omega_full: np.ndarray
     rate_mask_full: np.ndarray
     offset: float = math.nan
+    t_trigger_s: float = math.nan
+    t_trigger_sd_s: float = math.nan
+
+    @property
+    def synced(self) -> bool:
+        """Whether the manifest synchronises this trial's trigger (``t_trigger_s``)."""
+        return math.isfinite(self.t_trigger_s)
 
     @property
     def t_launch(self) -> float:
@@ -323,9 +334,12 @@ def _window(trial: Trial, k: Kinematics, theta0: float, window: TrialWindow) -> 
     idx = np.flatnonzero(win)[::step]
     if idx.size < window.min_frames:
         return None
+    nan = math.nan
     return PreparedTrial(trial_id=trial.trial_id, profile_id=trial.profile_id, spec=trial.profile, kin=k,
                          t=t[idx], theta=th[idx], omega=om[idx], rate_mask=rate[idx],
-                         t_full=t[win], theta_full=th[win], omega_full=om[win], rate_mask_full=rate[win])
+                         t_full=t[win], theta_full=th[win], omega_full=om[win], rate_mask_full=rate[win],
+                         t_trigger_s=nan if trial.t_trigger_s is None else float(trial.t_trigger_s),
+                         t_trigger_sd_s=nan if trial.t_trigger_sd_s is None else float(trial.t_trigger_sd_s))
 
 
 def prepare_trials(dataset: Dataset, params, window: TrialWindow = TrialWindow(), *,
@@ -369,6 +383,8 @@ def prepare_trials(dataset: Dataset, params, window: TrialWindow = TrialWindow()
     out = PreparedTrials(root=Path(dataset.root), trials=tuple(trials), skipped=tuple(skipped),
                          n_rejected=len(dataset.rejected), theta0=theta0, window=window, preprocess=preprocess)
     given = {str(k): float(v) for k, v in (offsets or {}).items() if v is not None}
+    # a synchronised trigger is the offset (unless the caller gives one)
+    given = {**{p.trial_id: p.t_trigger_s for p in out.trials if p.synced}, **given}
     need = [p for p in out.trials if p.trial_id not in given]
     if startup and need:
         from sysid.model.rotor import RotorModel

@@ -28,6 +28,10 @@ Method (output-error trajectory matching, :class:`TrialFitter`)
 * Offsets are initialised by the start-up rule of :func:`sysid.data.trials.onset_offsets` (the
   detected onset minus the time at which the simulation at the start parameters turns by the same
   threshold), then aligned alone (parameters fixed) before the joint fit.
+  A trial whose manifest synchronises the trigger (``t_trigger_s``, uncertainty ``t_trigger_sd_s``,
+  default one frame) starts at that time instead and may move only within two uncertainties of
+  it: the offset is then measured, not fitted, which removes its trade-off with static friction
+  when a command crosses the release level slowly.
 * Uncertainty: :func:`sysid.identify.uncertainty.gauss_newton` at the solution.
 
 Model-error regime (:mod:`sysid.identify.regimes`): per profile, the largest angle and rate
@@ -270,10 +274,20 @@ class TrialFitter:
 
             def jacf(o, k=k):
                 return self._residuals(rows, base + k, [td], np.array([o[0]]), jac=True)[1][0][:, None]
-            lo, hi = off0[k] - self.offset_range_s, off0[k] + self.offset_range_s
+            lo, hi = off0[k] - self._halfwidth(td), off0[k] + self._halfwidth(td)
             res = least_squares(fun, [off0[k]], jac=jacf, bounds=([lo], [hi]), loss=self.loss, f_scale=1.0, max_nfev=50)
             out[k] = res.x[0]
         return out
+
+    def _halfwidth(self, td: PreparedTrial) -> float:
+        """How far [s] the fit may move a trial's offset from its start: two uncertainties of a
+        synchronised trigger, else ``offset_range_s``."""
+        return 2.0 * td.t_trigger_sd_s if td.synced else self.offset_range_s
+
+    def _initial_offsets(self, data, rows: DenseRows, base: int) -> np.ndarray:
+        """Start-up offsets (:func:`onset_offsets`), a synchronised trial's own trigger time instead."""
+        off = onset_offsets(data, rows, base, self._t_end, self.preprocess)
+        return np.array([td.t_trigger_s if td.synced else o for td, o in zip(data, off)])
 
     def _zbounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo = np.log(np.array([self.bounds[n][0] for n in self.fit_names]) / self._start)
@@ -323,12 +337,14 @@ class TrialFitter:
         n_t, n_p = len(data), len(self.fit_names)
         lo_p, hi_p = self._zbounds()
         rows0 = self._simulate(specs, self._start)
-        off_init = onset_offsets(data, rows0, 0, self._t_end, self.preprocess)
+        off_init = self._initial_offsets(data, rows0, 0)
         self._off_start = {td.trial_id: float(o) for td, o in zip(data, off_init)}
-        # first align the offsets alone at the start parameters
-        off_init = self._fit_offsets_only(data, rows0, 0, off_init)
-        lo = np.concatenate([lo_p, np.full(n_t, -self.offset_range_s / _MS)])
-        hi = np.concatenate([hi_p, np.full(n_t, self.offset_range_s / _MS)])
+        # first align the offsets alone at the start parameters (a synchronised one stays at its trigger)
+        aligned = self._fit_offsets_only(data, rows0, 0, off_init)
+        off_init = np.where([td.synced for td in data], off_init, aligned)
+        half = np.array([self._halfwidth(td) for td in data]) / _MS
+        lo = np.concatenate([lo_p, -half])
+        hi = np.concatenate([hi_p, half])
         sizes = [td.t.size + td.t_w.size for td in data]
         starts_idx = np.concatenate([[0], np.cumsum(sizes)])
         cache: dict[bytes, DenseRows] = {}
@@ -414,7 +430,7 @@ class TrialFitter:
         rows = self._simulate([td.spec for td in all_data], vals)
         off_all = np.concatenate([off, np.zeros(len(excluded))])
         if excluded:
-            off_ex0 = onset_offsets(excluded, rows, len(data), self._t_end, self.preprocess)
+            off_ex0 = self._initial_offsets(excluded, rows, len(data))
             off_all[len(data):] = self._fit_offsets_only(excluded, rows, len(data), off_ex0)
         self.offsets_ = {td.kin.trial_id: float(o) for td, o in zip(all_data, off_all)}
         self.offsets_std_ = {td.kin.trial_id: float(s) for td, s in zip(data, so)}

@@ -66,18 +66,23 @@ def _parquet_bytes(text: str) -> bytes:
     return buf.getvalue()
 
 
-def manifest_csv(run: RigRun, files: Sequence[str]) -> str:
-    """The manifest text of a rig run (``notes`` marks every row synthetic)."""
+def manifest_csv(run: RigRun, files: Sequence[str], *, sync: bool = False) -> str:
+    """The manifest text of a rig run (``notes`` marks every row synthetic).
+
+    ``sync``: add the ``t_trigger_s`` column, each trial's command start in camera time, as a
+    trigger line to the camera would give it (to 0.1 us; its uncertainty is the default frame).
+    """
     buf = io.StringIO()
     import csv
 
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow([*MANIFEST_COLUMNS, "notes"])
+    w.writerow([*MANIFEST_COLUMNS, "notes", *(["t_trigger_s"] if sync else [])])
     note = f"synthetic: virtual rig (python -m sysid.rig, seed {run.seed}); not a recording"
     for tr, f in zip(run.trials, files):
         mf = tr.spec.manifest_fields()
         w.writerow([tr.trial_id, tr.profile_id, f, _fps_text(run), tr.spec.kind,
-                    mf["f0_N"], mf["t_d_s"], mf["n"], mf["knot_dt_s"], mf["knots_N"], note])
+                    mf["f0_N"], mf["t_d_s"], mf["n"], mf["knot_dt_s"], mf["knots_N"], note,
+                    *([f"{tr.trigger_offset_s:.7f}"] if sync else [])])
     return buf.getvalue()
 
 
@@ -123,7 +128,7 @@ Regenerate (byte for byte, with the same library versions):
 
 
 def write_dataset(out: Path, run: RigRun, *, fmt: str = "csv.gz", command: str = "", progress: bool = False,
-                  what: str = "out") -> list[Path]:
+                  what: str = "out", sync: bool = False) -> list[Path]:
     """Write a rig run as a dataset folder, atomically (all files or none).
 
     Parameters
@@ -140,6 +145,8 @@ def write_dataset(out: Path, run: RigRun, *, fmt: str = "csv.gz", command: str =
         tqdm progress bar over the trial tables.
     what
         How error messages name ``out`` (a command line passes its option's name).
+    sync
+        Synchronise the trigger: the manifest's ``t_trigger_s`` column (:func:`manifest_csv`).
 
     Returns
     -------
@@ -173,7 +180,7 @@ def write_dataset(out: Path, run: RigRun, *, fmt: str = "csv.gz", command: str =
             else:
                 data = text.encode("ascii")
             ao.stage(out / f, lambda tmp, d=data: tmp.write_bytes(d), what=what)
-        man = manifest_csv(run, files)
+        man = manifest_csv(run, files, sync=sync)
         ao.stage(out / MANIFEST, lambda tmp: tmp.write_text(man), what=what)
         truth = json.dumps(run.truth, indent=1, allow_nan=True) + "\n"
         ao.stage(out / "truth.json", lambda tmp: tmp.write_text(truth), what=what)
