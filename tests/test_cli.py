@@ -24,14 +24,14 @@ import sysid
 REPO = Path(__file__).resolve().parents[1]
 KNOTS = ",".join(["3"] * 8 + ["-3"] * 33)  # 8 x (+3 N) then 33 x (-3 N), 5 ms apart
 
-# shared/PHYSICS.md, "Reference values" (t_launch [s], omega_launch [rad/s])
+# docs/physics.md, "Reference values" (t_launch [s], omega_launch [rad/s])
 REFERENCE = {
     "simple_poly": (["--model", "simple", "--poly", "0.1", "2", "--trajectory", "traj.csv"], 0.07273, 116.125),
     "rotor_poly": (["--model", "rotor", "--poly", "0.1", "2", "--trajectory", "traj.csv", "--plot", "plot.png"],
                    0.10635, 88.290),
     "rotor_knots": (["--model", "rotor", "--knots", KNOTS, "--trajectory", "traj.csv"], 0.07946, 98.975),
 }
-T_TOL, OMEGA_TOL = 1e-4, 0.05  # s, rad/s: PHYSICS.md's "worth finding" thresholds
+T_TOL, OMEGA_TOL = 1e-4, 0.05  # s, rad/s: docs/physics.md's "worth finding" thresholds
 
 OTHER = {
     "clipped": ["--model", "simple", "--knots", "6,6,4,2,0,-1"],

@@ -56,7 +56,7 @@ def test_loaded_params_match_physics_md(params):
 
 
 def test_derived_values_of_the_set(params):
-    # I = I_arm + m_p r_p^2; F_bal = tau_e(theta0) / r(theta0) ~ 5.466 N (PHYSICS.md), above f_max
+    # I = I_arm + m_p r_p^2; F_bal = tau_e(theta0) / r(theta0) ~ 5.466 N (docs/physics.md), above f_max
     assert params.inertia == pytest.approx(1.5e-5 + 0.022 * 0.060**2, rel=1e-14)
     f_bal = float(sysid.model.mechanics.balance_force(params))
     assert f_bal == pytest.approx(5.466, abs=2e-3)

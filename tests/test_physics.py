@@ -1,7 +1,7 @@
 """Physics invariants of the two hybrid models and the batched simulator.
 
 Each test asserts a property of the mechanics (conservation, limits, constraints, the
-hybrid structure), not stored outputs. Reference values come from shared/PHYSICS.md
+hybrid structure), not stored outputs. Reference values come from docs/physics.md
 (an independent implementation).
 """
 

@@ -1,6 +1,6 @@
 """The scipy reference (:mod:`sysid.solver.reference`) and its agreement with the batched simulator.
 
-(a) The reference reproduces shared/PHYSICS.md's "Reference values" (0.05 rad/s, 0.1 ms).
+(a) The reference reproduces docs/physics.md's "Reference values" (0.05 rad/s, 0.1 ms).
 (b) :func:`sysid.solver.simulator.simulate` at its default settings agrees with the reference on random
     profiles (seeded), one batched call per model and profile kind: same ``launched`` flag and
     public mode sequence, ``|d omega| < 0.05 rad/s``, ``|d t_launch| < 1e-4 s`` (and mode entry

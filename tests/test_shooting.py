@@ -3,7 +3,7 @@
 Real behaviour, not stored outputs: a reachable target is hit within 0.5 rad/s and 1 ms and the
 command-line simulator reproduces the result from the printed knots; an unreachable target comes
 back as its closest point with ``converged: false``; the optimizer's gradients agree with central
-finite differences; the boundary search finds the ends described in PHYSICS.md and certifies them.
+finite differences; the boundary search finds the ends described in docs/physics.md and certifies them.
 """
 
 from __future__ import annotations
@@ -129,7 +129,7 @@ def test_shoot_fizzle_branch_only_when_allowed(rotor, params):
 
 
 def test_reachable_boundary_at_one_launch_time(rotor, params):
-    """At t = 0.1 s the full-stroke set spans ~79.8-99.0 rad/s (PHYSICS.md), certified first-order optimal."""
+    """At t = 0.1 s the full-stroke set spans ~79.8-99.0 rad/s (docs/physics.md), certified first-order optimal."""
     rs = reachable_set(rotor, params, [0.1], fizzle=False, extend=False, continuation_rounds=0, max_iter=12)
     assert rs.omega_min[0] == pytest.approx(79.79, abs=0.05)
     assert rs.omega_max[0] == pytest.approx(98.96, abs=0.05)

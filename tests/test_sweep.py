@@ -1,4 +1,4 @@
-"""``(t_d, n)`` sweeps (:mod:`sysid.control.sweep`): PHYSICS.md's ranges, one batched call, the CLI contract."""
+"""``(t_d, n)`` sweeps (:mod:`sysid.control.sweep`): docs/physics.md's ranges, one batched call, the CLI contract."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from sysid.control.sweep import CSV_COLUMNS, sweep_poly
 from sysid.sweep import main
 
 REPO = Path(__file__).resolve().parents[1]
-TD = np.linspace(0.01, 0.2, 8)   # a modest grid over PHYSICS.md's sweep ranges (corners included)
+TD = np.linspace(0.01, 0.2, 8)   # a modest grid over docs/physics.md's sweep ranges (corners included)
 NN = np.linspace(0.5, 8.0, 7)
 
 
@@ -58,7 +58,7 @@ def test_sweep_is_one_batched_simulation(params, monkeypatch):
 
 
 def test_sweep_matches_single_simulations(params):
-    """Grid points agree with one-row simulations of the same (t_d, n) (PHYSICS.md reference values)."""
+    """Grid points agree with one-row simulations of the same (t_d, n) (docs/physics.md reference values)."""
     r = sweep_poly(sysid.RotorModel(), params, [0.1, 0.2], [1.0, 2.0])
     # rotor, t_d 0.1, n 2: 0.10635 s, 88.290 rad/s; t_d 0.2, n 1: 0.10027 s, 84.090 rad/s
     assert r.t_launch[0, 1] == pytest.approx(0.10635, abs=1e-4)

@@ -65,8 +65,8 @@ DEFAULT_GRID = (80.0, 98.0, 15, 0.06, 0.19, 15)   # inside the rotor model's ful
 DEFAULT_TOLERANCES = (1.5, 3e-3)           # rad/s, s: quantised profile must land this close
 UNO_FLASH_B = 32_256                       # usable flash (bootloader takes the rest)
 UNO_RAM_B = 2_048
-PLAYER_FLASH_B = 4_096                     # player + Arduino core + Serial, upper estimate (shared/FIRMWARE.md)
-PLAYER_RAM_B = 256                         # player + core RAM, upper estimate (FIRMWARE.md: ~203 B)
+PLAYER_FLASH_B = 4_096                     # player + Arduino core + Serial, upper estimate (docs/firmware.md)
+PLAYER_RAM_B = 256                         # player + core RAM, upper estimate (docs/firmware.md: ~203 B)
 OUTPUT_FILES = ("profiles.h", "profiles.csv", "profiles.json", "report.txt")
 MAX_TARGETS = 10_000
 

@@ -15,7 +15,7 @@ differentiable simulator with their exact gradients (:func:`sysid.control.evalua
 A target is *converged* when ``|omega - omega*| <= 0.5 rad/s`` and ``|t - t*| <= 1 ms`` with an
 admissible launch angle. The full-stroke requirement (the default) is ``theta_launch >= theta_k``:
 the launch happens at the spring's end; allowing the "fizzle" branch (a leg braked mid-stroke,
-which launches early at ``theta < theta_k``) drops it (shared/PHYSICS.md, "The reachable set").
+which launches early at ``theta < theta_k``) drops it (docs/physics.md, "The reachable set").
 
 Solver: the batched, box-constrained Levenberg-Marquardt iteration of
 :mod:`sysid.control.levenberg_marquardt` over all starts of all targets at once, with the residuals

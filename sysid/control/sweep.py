@@ -32,7 +32,7 @@ from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
 __all__ = ["SweepResult", "sweep_poly", "DEFAULT_TD_RANGE", "DEFAULT_N_RANGE", "DEFAULT_GRID",
            "CSV_COLUMNS"]
 
-DEFAULT_TD_RANGE = (0.01, 0.2)   # s, the paper's Fig. 4 range (shared/PHYSICS.md, "Reference values")
+DEFAULT_TD_RANGE = (0.01, 0.2)   # s, the paper's Fig. 4 range (docs/physics.md, "Reference values")
 DEFAULT_N_RANGE = (0.5, 8.0)     # exponent range
 DEFAULT_GRID = (20, 16)          # (NT, NN) grid points
 DEFAULT_CHUNK = 8192             # rows per simulate() call (one call for every grid up to this size)

@@ -1,6 +1,6 @@
 """The launch in a recording: the first kink of the leg's rate, and the rate just before it.
 
-The model's launch (shared/PHYSICS.md, "Hybrid states") is the first time the leg stops
+The model's launch (docs/physics.md, "Hybrid states") is the first time the leg stops
 accelerating once it moves: theta_ddot > 0 before, <= 0 after. After it the arm is alone, and
 what it does depends on the rig: an arm several times lighter than arm + ball is stopped by its
 line or an end stop within a millisecond or two, may bounce on the stop, swing on freely, or

@@ -5,7 +5,7 @@ The pipeline for one trial (:func:`process_trial`, a :class:`~sysid.data.dataset
 
 1. **theta from markers** (:func:`theta_from_markers`): the signed angle at the pivot from the
    base marker (on the femur axis) to the arm marker (on the leg axis), counter-clockwise
-   positive, unwrapped in time (shared/PHYSICS.md, "Recordings"). The femur is clamped, so the
+   positive, unwrapped in time (docs/physics.md, "Recordings"). The femur is clamped, so the
    pivot and base positions are taken as the per-trial median of their tracks (default
    ``femur="median"``): the knee marker's frame-to-frame jitter then does not enter theta at all.
    ``femur=N`` uses a centred running median over ``N`` frames instead (a femur that drifts), and

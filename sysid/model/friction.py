@@ -1,4 +1,4 @@
-"""Rotor friction laws (shared/PHYSICS.md, "Rotor friction") as objects the parameter set owns.
+"""Rotor friction laws (docs/physics.md, "Rotor friction") as objects the parameter set owns.
 
 A law gives the magnitude of the velocity-dependent dry friction ``F(v)`` [N] while the
 rotor slides and the breakaway level ``static`` [N] while it sticks. The viscous part

@@ -1,4 +1,4 @@
-"""Kinematics and spring mechanics shared by both hybrid models (shared/PHYSICS.md, "Geometry").
+"""Kinematics and spring mechanics shared by both hybrid models (docs/physics.md, "Geometry").
 
 Frame: femur-fixed, knee O at the origin, femur axis +x, angles counter-clockwise. A point
 in polar notation ``(rho, a)`` is ``rho (cos a, sin a)``; leg points turn with theta.
@@ -9,7 +9,7 @@ for the line constraint) and the parameter set. Inputs may be torch tensors of a
 the array namespace follows the inputs. Parameters may be floats, 0-d tensors, or tensors of
 shape ``(batch,)``.
 
-Equations (paper numbering, typos corrected as in shared/PHYSICS.md):
+Equations (paper numbering, typos corrected as in docs/physics.md):
 
 * flexor segment F->L (law of cosines, eq. 4):
   ``d = sqrt(l_f^2 + l_t^2 - 2 l_f l_t cos(beta))``, ``beta = theta + gamma_f - phi_t``;

@@ -1,4 +1,4 @@
-"""Typed physical parameter set of the catapult (shared/PHYSICS.md, "Parameters").
+"""Typed physical parameter set of the catapult (docs/physics.md, "Parameters").
 
 The set is a frozen :class:`CatapultParams` made of one frozen dataclass per group
 (``leg``, ``flexor``, ``extensor``, ``actuator``, ``friction``, ``driver``), with exactly
@@ -463,7 +463,7 @@ def load_params(path: Union[str, Path, None] = None, overrides: Mapping[str, Any
     Parameters
     ----------
     path
-        YAML file with the six groups of shared/PHYSICS.md.
+        YAML file with the six groups of docs/physics.md.
     overrides
         Optional dotted-name overrides (``{"actuator.mass": 0.02}``), applied before validation.
 

@@ -28,7 +28,7 @@ from sysid.solver.simulator import SimResult
 
 __all__ = ["launch_figure", "command_curve", "STATE_COLORS"]
 
-#: Shading colour of each public hybrid state (shared/PHYSICS.md, "Hybrid states").
+#: Shading colour of each public hybrid state (docs/physics.md, "Hybrid states").
 STATE_COLORS = {
     "pre": "#d9d9d9",
     "spring": "#c6dbef",

@@ -1,14 +1,14 @@
-"""Independent scipy reference simulation of one launch (shared/PHYSICS.md).
+"""Independent scipy reference simulation of one launch (docs/physics.md).
 
 :func:`simulate_reference` integrates ONE trajectory of the ``simple`` or ``rotor`` hybrid
 model with :func:`scipy.integrate.solve_ivp` (adaptive, tight tolerances) and terminal event
-functions, segment by segment through the hybrid states of PHYSICS.md ("Hybrid states"). It
+functions, segment by segment through the hybrid states of docs/physics.md ("Hybrid states"). It
 shares only geometry and the friction-law objects (``p.friction.law``) with the batched torch
 simulator (:mod:`sysid.model.mechanics`, :mod:`sysid.model.friction`); the flows, guards, resets and the
 release search are written here again, in plain floats, so that the two can check each
 other (``tests/test_reference.py``).
 
-Equations (PHYSICS.md, "Equations of motion"):
+Equations (docs/physics.md, "Equations of motion"):
 
 * simple: ``I theta_ddot = tau_e(theta) - r(theta) max(f_fc(t), 0)`` (eqs. 1-4);
 * rotor, taut line: the 3x3 system of eq. 6 (consistent form), solved numerically::
@@ -262,7 +262,7 @@ class _Model:
             return "pre", np.array([self.th0, 0.0, 0.0, 0.0]), False, None
         if name == "reversal":
             raise SimulationError(f"simulate_reference: the taut rotor reverses at t={t:.6g} s "
-                                  "(backward sliding of a taut line is not in PHYSICS.md)")
+                                  "(backward sliding of a taut line is not in docs/physics.md)")
         if name == "slack":
             y[2], y[3] = self.on_line(y[0], y[1])
             # the taut flow has the rotor sliding toward the lump (friction +F, also at the
@@ -327,7 +327,7 @@ def simulate_reference(model_name: str, params: CatapultParams, command: RefComm
         ``t_eval`` not a 1-D array of finite, non-decreasing times.
     SimulationError
         Solver failure, non-finite state, more than ``max_events`` transitions, or a taut
-        rotor that reverses (not covered by PHYSICS.md).
+        rotor that reverses (not covered by docs/physics.md).
     """
     mdl = _Model(model_name, params, command, t_end)
     public = _PUBLIC[model_name]

@@ -1,6 +1,6 @@
 """What the unloaded arm does after the launch on the virtual rig: typed, validated behaviours.
 
-The simulator stops at the launch (the ball is gone; shared/PHYSICS.md, state ``post``), so the rig
+The simulator stops at the launch (the ball is gone; docs/physics.md, state ``post``), so the rig
 continues the arm kinematically from its launch angle ``theta_L`` and rate ``omega_L``. Real arms
 differ a lot here, and a launch detector must not depend on which one it sees:
 

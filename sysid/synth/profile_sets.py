@@ -46,7 +46,7 @@ V1_PROFILES: tuple[RigProfile, ...] = (
     _poly("p01", 0.01, 1.0), _poly("p02", 0.02, 2.0), _poly("p03", 0.05, 0.5), _poly("p04", 0.05, 2.0),
     _poly("p05", 0.10, 2.0), _poly("p06", 0.10, 4.0), _poly("p07", 0.20, 8.0), _poly("p08", 0.15, 0.5),
     _poly("p09", 0.20, 1.0), _poly("p10", 0.30, 1.0),
-    _knots("k01", [3.0] * 8 + [-3.0] * 33),                       # PHYSICS.md reference profile
+    _knots("k01", [3.0] * 8 + [-3.0] * 33),                       # docs/physics.md reference profile
     _knots("k02", [3.0] + [-3.0] * (_K - 1)),                     # fastest drop
     _knots("k03", [3.0] + [-1.0] * (_K - 1)),
     _knots("k04", [round(3.0 - 6.0 * i / (_K - 1), 6) for i in range(_K)]),   # linear 3 -> -3 N
