@@ -23,7 +23,10 @@ from typing import Any, Mapping, Optional, Sequence
 
 from sysid._cli import AtomicOutputs, json_ready
 
-__all__ = ["write_report", "build_report", "retire_report", "REPORT_TITLE"]
+__all__ = ["write_report", "build_report", "retire_report", "verdict", "REPORT_TITLE", "FIRMWARE_TABLE"]
+
+#: The table the firmware stage builds into the board (its ``profiles.h``); the other is for comparison.
+FIRMWARE_TABLE = "export"
 
 #: The title every report.html of the pipeline carries (how :func:`retire_report` knows its own files).
 REPORT_TITLE = "catapult pipeline report"
@@ -220,8 +223,74 @@ def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, da
     rep["closed_loop"] = cl.get("closed_loop") if cl else None
     if cl.get("skipped"):
         rep["closed_loop_note"] = cl.get("note")
+    rep["export_report"] = _read_text(run_dir / FIRMWARE_TABLE / "report.txt")
+    rep["firmware_table"] = f"{FIRMWARE_TABLE}/profiles.h (the hybrid model's table)"
+    tol = (tables.get("hybrid") or {}).get("tolerances")
+    rep["verdict"] = verdict(rep, tol)
     rep["_figures_src"] = {"data": rep["data"], "fit": fit, "ev": ev, "tables": tables, "cl": cl}
     return rep
+
+
+def _read_text(p: Path) -> Optional[str]:
+    try:
+        return p.read_text(encoding="utf-8") if p.is_file() else None
+    except OSError:
+        return None
+
+
+def verdict(rep: Mapping[str, Any], tolerances: Optional[Mapping[str, Any]] = None) -> dict:
+    """Is the table good to send to the board? ``{"ok": bool, "summary": str, "checks": [...]}``.
+
+    Each check is ``{"name", "ok" (True, False, or None when it could not be made), "detail"}``:
+
+    * **fit converged**: the physics fit's optimiser reached a minimum (``converged``);
+    * **table exported**: the firmware's table holds at least one profile;
+    * **firmware built**: the sketch was built with that table (None when the toolchain is missing);
+    * **closed loop within tolerance**: on the dataset's virtual rig (when it has one) the firmware
+      table's median |d omega| and |d t| are within the export's tolerances (default 1.5 rad/s, 3 ms).
+
+    ``ok`` is True when no check failed (a check that could not be made does not fail the table,
+    but the summary says so).
+    """
+    tol_w, tol_t = 1.5, 3e-3
+    if tolerances:
+        tol_w = float(tolerances.get("omega_rad_s", tolerances.get("omega", tol_w)))
+        tol_t = float(tolerances.get("t_s", tolerances.get("t", tol_t)))
+    checks = []
+    fit = rep.get("fit") or {}
+    conv = fit.get("converged") if fit else None
+    checks.append({"name": "fit converged", "ok": None if conv is None else bool(conv),
+                   "detail": "no fit" if conv is None else ("the optimiser converged" if conv else
+                             "the optimiser did NOT converge: the fitted physics may not explain the recordings "
+                             "(see the fit's report.json)")})
+    ex = (rep.get("export") or {}).get("hybrid")
+    n = ex.get("n_profiles") if ex else None
+    checks.append({"name": "table exported", "ok": None if n is None else n > 0,
+                   "detail": "no table" if n is None else f"{n} profiles, {ex.get('n_left_out')} targets left out"})
+    fw = rep.get("firmware") or {}
+    built = fw.get("built") if fw else None
+    checks.append({"name": "firmware built", "ok": True if built else None,
+                   "detail": (f"{fw.get('hex') or fw.get('elf') or 'built'}: {fw.get('flash_bytes')} B flash, "
+                              f"{fw.get('ram_bytes')} B RAM") if built else (fw.get("note") or "not built")})
+    cl = (rep.get("closed_loop") or {}).get("hybrid") if rep.get("closed_loop") else None
+    allm = (cl or {}).get("all") or {}
+    if allm.get("median_abs_domega_rad_s") is not None:
+        w, t = float(allm["median_abs_domega_rad_s"]), float(allm["median_abs_dt_s"])
+        ok = w <= tol_w and t <= tol_t
+        checks.append({"name": "closed loop within tolerance", "ok": ok,
+                       "detail": f"median |dω| {w:.2f} rad/s (tolerance {tol_w:g}), median |dt| {t * 1e3:.2f} ms "
+                                 f"(tolerance {tol_t * 1e3:g} ms); p95 {float(allm.get('p95_abs_domega_rad_s', math.nan)):.2f} "
+                                 f"rad/s, {float(allm.get('p95_abs_dt_s', math.nan)) * 1e3:.1f} ms"})
+    else:
+        checks.append({"name": "closed loop within tolerance", "ok": None,
+                       "detail": rep.get("closed_loop_note") or "no closed-loop check (no virtual rig for this dataset)"})
+    failed = [c["name"] for c in checks if c["ok"] is False]
+    unknown = [c["name"] for c in checks if c["ok"] is None]
+    ok = not failed
+    summary = ("GOOD TO SEND: " if ok else "NOT READY: ") + (
+        f"{', '.join(failed)} failed" if failed else "every check passed") + (
+        f"; not checked: {', '.join(unknown)}" if unknown else "")
+    return {"ok": ok, "summary": summary, "checks": checks, "tolerances": {"omega_rad_s": tol_w, "t_s": tol_t}}
 
 
 def _table(rows: Sequence[Sequence[Any]], head: Sequence[str]) -> str:
@@ -240,6 +309,7 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
              "td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}</style></head><body>",
              f"<h1>Pipeline report</h1><p>dataset <code>{html.escape(rep['dataset'])}</code>, config "
              f"<code>{html.escape(rep['config'])}</code>, total {rep['total_wall_s']:.1f} s</p>",
+             _verdict_html(rep.get("verdict")),
              "<h2>Stages</h2>",
              _table([(s["name"], s["status"], s["wall_time_s"], (s["input_hash"] or "")[:12]) for s in rep["stages"]],
                     ["stage", "status", "wall time [s]", "input hash"])]
@@ -254,9 +324,12 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
     fig("dataset", "Dataset")
     fit = rep.get("fit") or {}
     fig("params", "Fitted parameters (95 % intervals)")
+    if fit:
+        conv = fit.get("converged")
+        parts.append(f"<p>fit: <b>{'converged' if conv else 'NOT converged'}</b>, cost {fit.get('cost')}</p>")
     if fit.get("estimates"):
-        parts.append(_table([(n, v.get("value"), *(v.get("ci95") or [None, None])[:2]) for n, v in fit["estimates"].items()],
-                            ["parameter", "estimate", "95 % lo", "95 % hi"]))
+        parts.append(_table([_estimate_row(n, v) for n, v in fit["estimates"].items()],
+                            ["parameter", "estimate", "95 % lo", "95 % hi", "bounds", "note"]))
     if fit.get("regime"):
         parts.append(f"<p>regime: {html.escape(str((fit['regime'] or {}).get('summary', '')))}</p>")
     fig("regimes", "Model error by regime (residual evaluation)")
@@ -269,16 +342,51 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
         for name, s in cl.items():
             for part in ("all", "low", "high"):
                 m = s.get(part) or {}
-                rows.append((name, part, m.get("n_targets"), m.get("median_abs_domega_rad_s"), m.get("p95_abs_domega_rad_s"),
-                             m.get("median_abs_dt_s"), m.get("p95_abs_dt_s")))
-        parts.append(_table(rows, ["pipeline", "targets", "n", "median |dω| [rad/s]", "p95 |dω|", "median |dt| [s]",
-                                   "p95 |dt|"]))
+                ms = lambda v: None if v is None else 1e3 * float(v)  # noqa: E731
+                rows.append((name + (" (the firmware's table)" if name == "hybrid" else ""), part, m.get("n_targets"),
+                             m.get("median_abs_domega_rad_s"), m.get("p95_abs_domega_rad_s"),
+                             ms(m.get("median_abs_dt_s")), ms(m.get("p95_abs_dt_s"))))
+        parts.append(_table(rows, ["table", "targets", "n", "median |dω| [rad/s]", "p95 |dω| [rad/s]",
+                                   "median |dt| [ms]", "p95 |dt| [ms]"]))
     elif rep.get("closed_loop_note"):
         parts.append(f"<p>{html.escape(rep['closed_loop_note'])}</p>")
-    fw = rep.get("firmware")
-    parts.append("<h2>Firmware</h2><pre>" + html.escape(json.dumps(json_ready(fw), indent=1)) + "</pre>")
+    parts.append("<h2>The exported table</h2>")
+    parts.append(f"<p>The firmware holds <code>{html.escape(rep.get('firmware_table') or FIRMWARE_TABLE)}</code>; "
+                 "<code>export_physics/</code> is the physics-only table, for comparison.</p>")
+    if rep.get("export_report"):
+        parts.append("<pre>" + html.escape(rep["export_report"]) + "</pre>")
+    fw = rep.get("firmware") or {}
+    parts.append("<h2>Firmware</h2>")
+    parts.append(_table([(k, v if not isinstance(v, (dict, list)) else json.dumps(json_ready(v))) for k, v in fw.items()],
+                        ["item", "value"]) if fw else "<p><i>no firmware stage</i></p>")
     parts.append("</body></html>\n")
     return "\n".join(parts)
+
+
+def _verdict_html(v: Optional[Mapping[str, Any]]) -> str:
+    if not v:
+        return ""
+    colour = "#1a7f37" if v["ok"] else "#b42318"
+    rows = [(c["name"], {True: "pass", False: "FAIL", None: "not checked"}[c["ok"]], c["detail"]) for c in v["checks"]]
+    return (f"<h2>Verdict</h2><p style='font-size:18px;color:{colour}'><b>{html.escape(v['summary'])}</b></p>"
+            + _table(rows, ["check", "result", "detail"]))
+
+
+def _estimate_row(name: str, v: Mapping[str, Any]) -> tuple:
+    """A fitted parameter's row: its 95 % interval clipped to the fit's bounds (and said so)."""
+    lo, hi = (list(v.get("ci95") or [None, None]) + [None, None])[:2]
+    b = v.get("bounds") or [None, None]
+    note = []
+    if lo is not None and b[0] is not None and lo < b[0]:
+        lo, _ = b[0], note.append("interval clipped at the lower bound")
+    if hi is not None and b[1] is not None and hi > b[1]:
+        hi, _ = b[1], note.append("interval clipped at the upper bound")
+    val = v.get("value")
+    if val is not None and b[0] is not None and b[1] is not None and (
+            abs(val - b[0]) <= 1e-6 * abs(b[0]) or abs(val - b[1]) <= 1e-6 * abs(b[1])):
+        note.append("estimate at a bound: not identified")
+    bounds = f"{b[0]:.4g} .. {b[1]:.4g}" if b[0] is not None and b[1] is not None else None
+    return (name, val, lo, hi, bounds, "; ".join(note) or None)
 
 
 def _ours(path: Path) -> bool:

@@ -307,18 +307,22 @@ def _stage_firmware():
             q.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(p, q)
         shutil.copy2(header, ctx.out / "profiles.h")
-        cmd = "make -C firmware PROFILES=../profiles.h"
-        (ctx.out / "build.sh").write_text("#!/bin/sh\n# builds the sketch with the exported table (needs avr-gcc)\n"
+        cmd = "make -C firmware PROFILES=../profiles.h all hex"
+        flash = "make -C firmware PROFILES=../profiles.h flash PORT=/dev/ttyACM0"
+        (ctx.out / "build.sh").write_text("#!/bin/sh\n# builds the sketch with the exported table (needs avr-gcc):\n"
+                                          "# firmware/build/catapult_player.elf and .hex\n"
                                           "set -e\ncd \"$(dirname \"$0\")\"\n" + cmd + "\n")
         os.chmod(ctx.out / "build.sh", 0o755)
-        lines = [f"build command (from this folder): {cmd}", "the table: profiles.h (from export/)"]
+        lines = [f"build command (from this folder): {cmd}", "the table: profiles.h (from export/)",
+                 f"flash the board (avrdude; the port is yours): {flash}",
+                 "then: python -m learned.play --port PORT --table ../export --list"]
         info: dict[str, Any] = {"built": False, "command": cmd}
         if not ctx.settings["build"]:
             info["note"] = "build disabled in the settings"
         elif shutil.which("avr-gcc") is None:
             info["note"] = "avr-gcc is not installed: not built (apt-get install gcc-avr avr-libc binutils-avr)"
         else:
-            proc = subprocess.run(["make", "-C", "firmware", "PROFILES=../profiles.h"], cwd=ctx.out,
+            proc = subprocess.run(["make", "-C", "firmware", "PROFILES=../profiles.h", "all", "hex"], cwd=ctx.out,
                                   capture_output=True, text=True, timeout=ctx.settings["make_timeout_s"])
             (ctx.out / "build.log").write_text(proc.stdout + proc.stderr)
             info["make_status"] = proc.returncode
@@ -327,6 +331,9 @@ def _stage_firmware():
             else:
                 info["built"] = True
                 info.update(_avr_size(ctx.out / "firmware"))
+                hexes = sorted((ctx.out / "firmware").rglob("*.hex"))
+                if hexes:
+                    info["hex"] = hexes[0].relative_to(ctx.out).as_posix()
         lines.append(info.get("note", "built: " + ", ".join(f"{k}={v}" for k, v in info.items()
                                                          if k.endswith("_bytes"))))
         (ctx.out / "BUILD.txt").write_text("\n".join(lines) + "\n")
