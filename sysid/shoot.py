@@ -3,7 +3,7 @@
 Usage::
 
     python -m sysid.shoot [--config configs/catapult.yaml] [--model rotor]
-        (--target OMEGA T_LAUNCH | --grid W_LO W_HI NW T_LO T_HI NT --out DIR)
+        (--target OMEGA T_LAUNCH | --land RANGE_M T_ARRIVAL_S | --grid W_LO W_HI NW T_LO T_HI NT --out DIR)
         [--knot-dt 0.005] [--horizon 0.2] [--allow-fizzle | --min-theta RAD]
         [--max-iter N] [--restarts N] [--set key=value ...] [--json] [--plot PNG]
 
@@ -13,6 +13,13 @@ t_launch_s, theta_launch_rad}, error, distance, knots_N, knot_dt_s, converged, s
 peak_tension_N, min_tension_N, full_stroke, ...``. Re-simulating ``knots_N`` with ``python -m
 sysid.simulate --knots ... --knot-dt ...`` gives the same ``achieved`` values. ``--plot`` draws
 the launch panel of the solution.
+
+A landing target (``--land``, m and s): the full-stroke launch whose ball lands there then
+(:func:`sysid.control.landing.launch_for_landing`: the range fixes the launch rate, the flight time
+the launch time), solved as ``--target``; the JSON adds ``landing_target``, ``launch_target`` and
+``flight`` (the achieved launch flown again: ``range_m``, ``t_arrival_s``, ...) with the landing
+``landing_error``. A landing that no launch can give (too short, too far, too soon) is reported
+with ``converged: false`` and its ``reason``, exit status 0.
 
 A target map (``--grid``: ``NW`` launch rates from ``W_LO`` to ``W_HI`` rad/s times ``NT`` launch
 times from ``T_LO`` to ``T_HI`` s, one batched solve) writes to ``DIR``: ``targets.csv`` (target,
@@ -69,6 +76,9 @@ def build_parser() -> ArgumentParser:
     what = ap.add_mutually_exclusive_group(required=True)
     what.add_argument("--target", nargs=2, metavar=("OMEGA", "T_LAUNCH"),
                       help="target launch rate [rad/s] and launch time [s] (from the command start)")
+    what.add_argument("--land", nargs=2, metavar=("RANGE_M", "T_ARRIVAL_S"),
+                      help="landing target: the ball lands RANGE_M [m] from the knee at T_ARRIVAL_S [s] after the "
+                           "command start (a full-stroke launch; the flight of the launcher group)")
     what.add_argument("--grid", nargs=6, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
                       help="target map: NW rates in [W_LO, W_HI] rad/s times NT times in [T_LO, T_HI] s")
     ap.add_argument("--out", default=None, metavar="DIR", help="output folder of --grid")
@@ -108,6 +118,36 @@ def _parse_target(items: Sequence[str]) -> tuple[float, float]:
     if t <= 0:
         raise InputError(f"--target: T_LAUNCH must be > 0 s, got {items[1]}")
     return omega, t
+
+
+def _parse_land(items: Sequence[str]) -> tuple[float, float]:
+    r = parse_float(items[0], "--land: RANGE_M")
+    t = parse_float(items[1], "--land: T_ARRIVAL_S")
+    if r <= 0:
+        raise InputError(f"--land: RANGE_M must be > 0 m, got {items[0]}")
+    if t <= 0:
+        raise InputError(f"--land: T_ARRIVAL_S must be > 0 s, got {items[1]}")
+    return r, t
+
+
+def _landing_row(land: tuple[float, float], row: dict, params) -> dict:
+    """The landing part of a ``--land`` result: the targets and the achieved launch flown again."""
+    import torch
+
+    from sysid.solver.flight import fly
+
+    ach = row["achieved"]
+    out = {"landing_target": {"range_m": land[0], "t_arrival_s": land[1]},
+           "launch_target": dict(row["target"]), "flight": None, "landing_error": None}
+    if ach["omega_launch_rad_s"] is not None:
+        f = fly(torch.tensor([ach["omega_launch_rad_s"]], dtype=torch.float64),
+                torch.tensor([ach["theta_launch_rad"]], dtype=torch.float64),
+                torch.tensor([ach["t_launch_s"]], dtype=torch.float64), params)
+        out["flight"] = f.summary(0)
+        if out["flight"] is not None:
+            out["landing_error"] = {"range_m": out["flight"]["range_m"] - land[0],
+                                    "t_arrival_s": out["flight"]["t_arrival_s"] - land[1]}
+    return out
 
 
 def _parse_grid(items: Sequence[str]) -> np.ndarray:
@@ -154,7 +194,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     args = build_parser().parse_args(argv)
     model = make_model(args.model)
-    targets = np.array([_parse_target(args.target)]) if args.target is not None else _parse_grid(args.grid)
+    land = _parse_land(args.land) if args.land is not None else None
+    if land is not None and (args.allow_fizzle or args.min_theta is not None):
+        raise InputError("--land needs a full-stroke launch (the launch angle is theta_k): drop --allow-fizzle/--min-theta")
+    targets = (np.array([_parse_target(args.target)]) if args.target is not None else
+               np.array([[1.0, 1.0]]) if land is not None else _parse_grid(args.grid))
     knot_dt = DEFAULT_KNOT_DT if args.knot_dt is None else parse_float(args.knot_dt, "--knot-dt")
     if knot_dt <= 0:
         raise InputError(f"--knot-dt must be > 0, got {args.knot_dt}")
@@ -179,7 +223,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if args.out is None:
             raise InputError("--grid needs --out DIR")
         if args.plot is not None:
-            raise InputError("--plot applies to --target only (--grid writes its figures to --out)")
+            raise InputError("--plot applies to --target and --land only (--grid writes its figures to --out)")
         out_dir = check_out_dir(args.out)
     elif args.out is not None:
         raise InputError("--out applies to --grid only")
@@ -194,14 +238,27 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if overrides:
         params = params.with_overrides(overrides, source="--set")
     progress = not args.no_progress
+    if land is not None:
+        from sysid.control.landing import launch_for_landing
+
+        lt = launch_for_landing([land[0]], [land[1]], params)
+        if not lt.ok[0]:
+            row = {"landing_target": {"range_m": land[0], "t_arrival_s": land[1]}, "converged": False,
+                   "reason": lt.reasons[0], "model": model.name, "config": str(config), "overrides": overrides}
+            sys.stdout.write(json.dumps(row, allow_nan=False) + "\n" if args.json else
+                             f"landing target ({land[0]:g} m, {land[1]:g} s) cannot be reached: {lt.reasons[0]}\n")
+            return 0
+        targets = np.array([[float(lt.omega_rad_s[0]), float(lt.t_launch_s[0])]])
 
     with torch_threads(threads):
         problem = ShootingProblem(model, params, targets, knot_dt=knot_dt, horizon=horizon,
                                   full_stroke=not args.allow_fizzle, min_theta=min_theta, **kw)
-        if args.target is not None:
+        if args.target is not None or land is not None:
             result = problem.solve(progress=progress)
             row = result.row(0)
             row.update(model=model.name, config=str(config), overrides=overrides)
+            if land is not None:
+                row.update(_landing_row(land, row, params))
             if plot is not None:
                 import torch
 
