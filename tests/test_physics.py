@@ -173,12 +173,15 @@ def test_every_rotor_transition_reached():
     assert [m for m, _ in r.modes(0)] == ["pre", "spring_taut", "nospring_taut", "post"]
     assert [m for m, _ in r.modes(1)] == ["pre", "spring_taut", "post"]
     assert float(r.theta_launch[1]) < P.extensor.theta_k and float(r.omega_launch[1]) < 30.0
-    # released, comes to rest before arming, held mid-stroke by static friction, released again
+    # released, comes to rest before arming, held mid-stroke by static friction, pulled back onto
+    # the stop by the rising command (above F_hold + static), released again
     q = P.replace(**{"actuator.f_max": 10.0, "friction.static": P.friction.coulomb})
     lv = F_BAL - P.friction.coulomb
     r = simulate(R(), q, Knots([[lv + 0.2, lv - 0.001] + [10.0] * 3 + [0.0] * 36]), dense=True)
-    assert [m for m, _ in r.modes(0)] == ["pre", "spring_taut", "pre", "spring_taut", "nospring_taut", "post"]
-    assert _internal_sequence(r, 0) == [R.PRE, R.TAUT_UNARMED, R.PRE, R.TAUT_UNARMED, R.TAUT, POST]
+    assert [m for m, _ in r.modes(0)] == ["pre", "spring_taut", "pre", "spring_taut", "pre", "spring_taut",
+                                          "nospring_taut", "post"]
+    assert _internal_sequence(r, 0) == [R.PRE, R.TAUT_UNARMED, R.PRE, R.TAUT_BACK, R.PRE, R.TAUT_UNARMED, R.TAUT,
+                                        POST]
     # slack line: low friction and damping, rotor pushed ahead
     q = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
                      "leg.arm_inertia": 3e-4})

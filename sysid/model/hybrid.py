@@ -125,6 +125,19 @@ class AbstractHybridModel(ABC):
         ``x`` is the held state (``theta0`` on the stop, or a mid-stroke hold).
         """
 
+    #: mode entered when ``pre`` releases upward (:meth:`release_up_level`); None: never
+    release_up_mode: int | None = None
+
+    def release_up_level(self, x: torch.Tensor, p) -> Any:
+        """``pre`` also releases the first time the clipped command rises above this level [N].
+
+        Default ``inf``: a command can only press the held leg harder onto its stop. A model that
+        holds the leg mid-stroke (by static friction) releases it back the other way
+        (into :attr:`release_up_mode`) once the command exceeds the holding tension plus the
+        static friction.
+        """
+        return math.inf
+
     def default_f0(self, p) -> Any:
         """Default initial force of a polynomial decay [N]."""
         return p.actuator.f_max

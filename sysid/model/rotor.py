@@ -27,7 +27,8 @@ internal          public            leaves by
 ``pre``           ``pre``           ``f_fc < F_hold - static`` -> ``spring_taut``
                                     (``F_hold = tau_e / r``: F_bal on the stop; a
                                     leg that comes to rest before arming is held
-                                    where it stopped)
+                                    where it stopped, and there also released
+                                    back, ``taut_back``, by ``f_fc > F_hold + static``)
 ``taut_unarmed``  ``spring_taut``   just released, ``theta_dot < ARM_OMEGA``: arms when
                                     ``theta_dot`` reaches it (a located event); if the
                                     leg comes to rest first it is held (``pre``) or
@@ -124,6 +125,14 @@ class RotorModel(AbstractHybridModel):
     def release_level(self, x, p):
         # the rotor breaks free once the holding tension exceeds command + static friction
         return hold_force(x, p) - p.friction.law.static(p)
+
+    release_up_mode = _TAUT_BACK
+
+    def release_up_level(self, x, p):
+        # held mid-stroke (theta > theta0): a command above the holding tension plus static friction
+        # drags the rotor back and the leg with it (taut_back); on the stop it only presses harder
+        hold_up = hold_force(x, p) + p.friction.law.static(p)
+        return torch.where(x[:, 0] > p.leg.theta0, hold_up, torch.full_like(hold_up, math.inf))
 
     def initial_state(self, p, batch, dtype, device):
         th0 = torch.as_tensor(p.leg.theta0, dtype=dtype, device=device).expand(batch)

@@ -23,6 +23,9 @@ class AbstractStepper(ABC):
 
     order: int
     name: str
+    #: which call of ``vf`` inside :meth:`step` evaluates the midpoint ``t + h/2`` (None: no such
+    #: stage); the simulator reads the guards there to catch crossings that do not show at the ends
+    mid_stage: Optional[int] = None
 
     @abstractmethod
     def step(self, vf: VectorField, t: torch.Tensor, x: torch.Tensor, h: torch.Tensor,
@@ -46,7 +49,7 @@ class Euler(AbstractStepper):
 class Midpoint(AbstractStepper):
     """Explicit midpoint rule, order 2."""
 
-    order, name = 2, "midpoint"
+    order, name, mid_stage = 2, "midpoint", 0
 
     def step(self, vf, t, x, h, k1=None):
         k1 = vf(t, x) if k1 is None else k1
@@ -57,7 +60,7 @@ class Midpoint(AbstractStepper):
 class RK4(AbstractStepper):
     """The classical fourth-order Runge-Kutta method (Kutta 1901)."""
 
-    order, name = 4, "rk4"
+    order, name, mid_stage = 4, "rk4", 1   # k3: the second midpoint stage
 
     def step(self, vf, t, x, h, k1=None):
         k1 = vf(t, x) if k1 is None else k1

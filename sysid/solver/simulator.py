@@ -5,18 +5,27 @@ sets: any parameter may be a tensor of shape ``(B,)``) through the hybrid states
 (:mod:`sysid.model.simple`, :mod:`sysid.model.rotor`) with a fixed-step explicit Runge-Kutta method and
 per-row time, so that each row steps from its own release instant.
 
-Event handling (the torchdiffeq/diffrax pattern: flow + signed guard + reset):
+Event handling (the torchdiffeq/diffrax pattern: flow + signed guard + reset; the location itself
+is :mod:`sysid.solver.events`):
 
-* ``pre`` is jumped over exactly: the release time is the profile's exact first crossing of
-  the release level (:meth:`sysid.model.profiles.AbstractProfile.first_time_below`).
+* ``pre`` is jumped over exactly: the release time is the profile's exact first exit of the
+  model's hold band (:func:`sysid.solver.events.release_time`).
 * steps end on the profile's breakpoints (knot times, ``t_d``) so that the piecewise-smooth
   command never degrades the step's order;
-* after each step every active guard is compared at both ends; a sign change from ``< 0``
-  to ``>= 0`` is located on the cubic Hermite interpolant of the step (Illinois
-  regula falsi to round-off), the earliest crossing per row wins, and the model's reset
-  is applied at the interpolated crossing state;
-* the located time is refined by one Newton step carried by autograd, so that gradients of
-  event times follow the implicit function theorem: ``ds/dp = -(dg/dp) / (dg/ds)``.
+* after each step every active guard is compared at both ends, and at the step's midpoint stage
+  for crossings that rise through zero and back within the step; a crossing is located on the
+  cubic Hermite interpolant of the step, the earliest per row wins, and the model's reset is
+  applied at the interpolated crossing state (gradients of event times follow the implicit
+  function theorem).
+
+Failed rows. A row whose state goes non-finite, that exceeds ``max_events`` transitions or is
+still moving at the step limit *fails*: with ``throw=False`` it is frozen at its last finite state
+(its time and state stop changing, its later dense points are ``valid=False``) and reported with
+status ``"failed"`` and a reason (:attr:`SimResult.failure`). So that a failed row cannot poison the
+gradients of the others (``0 * NaN`` in a batched backward), the iteration in which a row went
+non-finite is run again without it: the row restarts from the iteration's start with its state
+detached and its parameters replaced by a healthy row's (detached), so nothing non-finite of it
+is left in the graph that the other rows' results hang on.
 
 Everything is batch-first torch (float64 by default) and device-agnostic.
 """
@@ -31,28 +40,35 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from sysid._errors import InputError, SimulationError
+from sysid._errors import SimulationError
 from sysid.model.hybrid import AbstractHybridModel, Aux
-from sysid.solver.integrators import RK4, AbstractStepper, hermite
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
+from sysid.solver.events import confirm_grazing, grazing_candidates, locate, release_time
+from sysid.solver.integrators import RK4, AbstractStepper
 
-__all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END"]
+__all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
 DEFAULT_DT = 1e-3     # s, nominal step (5 steps per 5 ms knot interval; see tests/test_reference.py)
 DEFAULT_T_END = 0.5   # s, simulation horizon
-_ILLINOIS_ITERS = 40
-_S_TOL = 1e-9
-_SLOPE_DS = 1e-5
+#: per-row outcomes of :func:`simulate` (:attr:`SimResult.status`)
+STATUSES = ("launched", "not_launched", "failed")
 
 
 @dataclass(frozen=True)
 class Trajectory:
-    """Dense output: one column per loop iteration, rows are the batch.
+    """Dense output: one column per recorded point, rows are the batch.
 
     Attributes (all ``(B, N)`` unless noted): ``t`` [s], ``x`` ``(B, N, n_state)``,
     ``command`` (clipped commanded force [N]), ``tension`` [N], ``delivered`` [N],
-    ``mode`` (internal mode index), ``valid`` (bool: the column is a new point of that row).
+    ``mode`` (internal mode index), ``valid`` (bool: the column is a new point of that row),
+    ``failed`` ``(B,)`` (bool, or None: the row failed; its points end at the failure).
+
+    A row's valid points are in time order. A hybrid transition located inside a step is two
+    points at the same time: first the state *before* the jump (the old mode, its tension),
+    then the reset state (the new mode). The launch rate is the first of the two (a re-tension
+    impact changes ``theta_dot``); sampling after an event wants the second. Invalid columns of
+    a row repeat its latest point (same time).
     """
 
     t: torch.Tensor
@@ -64,6 +80,7 @@ class Trajectory:
     valid: torch.Tensor
     state_names: tuple[str, ...]
     public_names: tuple[str, ...]
+    failed: Optional[torch.Tensor] = None
 
     def row(self, i: int) -> dict[str, np.ndarray]:
         """Numpy columns of row ``i`` (valid points only): ``t``, states, forces, ``state``."""
@@ -84,9 +101,12 @@ class SimResult:
     """Per-trajectory outcome of :func:`simulate` (tensors of shape ``(B,)``).
 
     ``t_launch`` [s], ``omega_launch`` [rad/s], ``theta_launch`` [rad] are NaN where the row
-    did not launch before ``t_end``. ``peak_tension``/``min_tension`` [N] are over the moving
+    did not launch before ``t_end`` (or failed). ``omega_launch`` is the rate just before the
+    launch event (``theta_dot^-``). ``peak_tension``/``min_tension`` [N] are over the moving
     phase (after release, up to launch). ``mode_log``/``mode_times`` ``(B, L)`` list the
     public states entered (index into ``public_names``, ``-1`` padding) with entry times.
+    ``failed`` (bool) marks rows that failed (``launched`` is False there) and ``failure`` gives
+    each row's reason (None where it did not fail); :attr:`status` combines the two.
     """
 
     model: str
@@ -103,10 +123,24 @@ class SimResult:
     public_names: tuple[str, ...]
     n_steps: int
     trajectory: Optional[Trajectory] = None
+    failed: Optional[torch.Tensor] = None
+    failure: tuple[Optional[str], ...] = ()
+
+    def __post_init__(self):
+        if self.failed is None:
+            object.__setattr__(self, "failed", torch.zeros_like(self.launched, dtype=torch.bool))
+        if not self.failure:
+            object.__setattr__(self, "failure", (None,) * self.batch)
 
     @property
     def batch(self) -> int:
         return int(self.launched.shape[0])
+
+    @property
+    def status(self) -> tuple[str, ...]:
+        """Per row: ``"launched"``, ``"not_launched"`` (no launch before ``t_end``) or ``"failed"``."""
+        f, la = self.failed.tolist(), self.launched.tolist()
+        return tuple("failed" if fi else "launched" if li else "not_launched" for fi, li in zip(f, la))
 
     def modes(self, i: int) -> list[tuple[str, float]]:
         """``[(state_name, t_enter_s), ...]`` of row ``i``."""
@@ -120,10 +154,12 @@ class SimResult:
     def summary(self, i: int = 0) -> dict[str, Any]:
         """JSON-ready dict of row ``i`` (the ``python -m sysid.simulate`` contract)."""
         def f(v):
-            v = float(v[i])
+            v = float(v[i].detach())
             return None if math.isnan(v) else v
         return {
             "model": self.model,
+            "status": self.status[i],
+            "failure": self.failure[i],
             "launched": bool(self.launched[i]),
             "t_launch_s": f(self.t_launch),
             "omega_launch_rad_s": f(self.omega_launch),
@@ -157,6 +193,13 @@ class _Ctx:
         out.finite_limits = [v[idx] if v.dim() else v for v in self.finite_limits]
         return out
 
+    def with_params(self, p: CatapultParams) -> "_Ctx":
+        """The same context with the parameter set ``p`` (same kink rule for the clipped command)."""
+        out = _Ctx(self.model, p, self.profile, self.lo)
+        if not self.finite_limits:
+            out.finite_limits = []
+        return out
+
     def command(self, t: torch.Tensor) -> torch.Tensor:
         return torch.minimum(torch.maximum(self.profile.value(t), self.lo), self.hi)
 
@@ -168,6 +211,17 @@ class _Ctx:
     def guards(self, t, x, mode):
         xdot, aux, u = self.evaluate(t, x, mode)
         return self.model.guards(t, x, u, aux, self.p, mode), xdot, aux, u
+
+
+class _State:
+    """The loop's per-row tensors (replaced, never modified in place, so a copy of ``vars`` is a snapshot)."""
+
+    def snapshot(self) -> dict:
+        return dict(vars(self))
+
+    def restore(self, snap: dict) -> None:
+        vars(self).clear()
+        vars(self).update(snap)
 
 
 def simulate(
@@ -207,8 +261,10 @@ def simulate(
     max_events
         Per-row limit on hybrid transitions (guards against chattering).
     throw
-        Raise :class:`SimulationError` on a row that hits the event limit or goes non-finite;
-        otherwise such rows are reported as not launched.
+        Raise :class:`SimulationError` on the first row that fails (non-finite state, more than
+        ``max_events`` transitions, the step limit); otherwise such rows are frozen and reported
+        with status ``"failed"`` (module notes), and the other rows' results and gradients are
+        those they have without them.
     compile
         Run the per-step hot path (step, flows, guards) through :func:`torch.compile` as one
         fused graph. The first call compiles (tens of seconds on a small CPU); afterwards a
@@ -233,138 +289,125 @@ def simulate(
     require_float64(ref.dtype, "simulate: profile")
     _require_float64_params(params)
     B = profile.batch
-    p = params.as_tensors(dtype=ref.dtype, device=ref.device)
+    dev = ref.device
+    p = params.as_tensors(dtype=ref.dtype, device=dev)
     ctx = _Ctx(model, p, profile, ref)
     POST, PRE = model.POST, model.PRE
-
-
-    t = torch.zeros(B, dtype=ref.dtype, device=ref.device)
-    x = model.initial_state(p, B, ref.dtype, ref.device)
-    mode = torch.full((B,), PRE, dtype=torch.long, device=ref.device)
-
-    nan = torch.full((B,), math.nan, dtype=ref.dtype, device=ref.device)
-    t_launch, om_launch, th_launch, t_release = nan.clone(), nan.clone(), nan.clone(), nan.clone()
-    peak_T = torch.full((B,), -math.inf, dtype=ref.dtype, device=ref.device)
-    min_T = torch.full((B,), math.inf, dtype=ref.dtype, device=ref.device)
-    public_idx = _public_index(model).to(ref.device)
-    L = max_events + 4
-    log_m = torch.full((B, L), -1, dtype=torch.long, device=ref.device)
-    log_t = torch.full((B, L), math.nan, dtype=ref.dtype, device=ref.device)
-    n_log = torch.zeros(B, dtype=torch.long, device=ref.device)
-    n_events = torch.zeros(B, dtype=torch.long, device=ref.device)
-    failed = torch.zeros(B, dtype=torch.bool, device=ref.device)
-
-    def log(rows: torch.Tensor, modes: torch.Tensor, times: torch.Tensor):
-        """Append public-state entries for boolean ``rows`` where the public state changes."""
-        nonlocal n_log
-        pub = public_idx[modes.clamp(min=0)]
-        last = log_m.gather(1, (n_log - 1).clamp(min=0)[:, None]).squeeze(1)
-        add = rows & (modes >= 0) & ((n_log == 0) | (pub != last)) & (n_log < L)
-        if bool(add.any()):
-            r = add.nonzero().squeeze(1)
-            log_m[r, n_log[r]] = pub[r]
-            log_t[r, n_log[r]] = times[r].detach()
-            n_log = n_log + add.long()
-
-    log(torch.ones(B, dtype=torch.bool, device=ref.device), mode, t)
 
     lo_raw, hi_raw = profile.bounds()
     clipped = (lo_raw < ctx.lo) | (hi_raw > ctx.hi)
     if not bool(clipped.any()):
         ctx.finite_limits = []  # the clipped command has no kinks beyond the profile's breakpoints
+    cx = ctx                    # the context the loop runs with (failed rows' parameters replaced)
+
+    nan = torch.full((B,), math.nan, dtype=ref.dtype, device=dev)
+    yes = torch.ones(B, dtype=torch.bool, device=dev)
+    public_idx = _public_index(model).to(dev)
+    L = max_events + 4
+    st = _State()
+    st.t = torch.zeros(B, dtype=ref.dtype, device=dev)
+    st.x = model.initial_state(p, B, ref.dtype, dev)
+    st.mode = torch.full((B,), PRE, dtype=torch.long, device=dev)
+    st.t_launch, st.om_launch, st.th_launch, st.t_release = nan.clone(), nan.clone(), nan.clone(), nan.clone()
+    st.peak_T = torch.full((B,), -math.inf, dtype=ref.dtype, device=dev)
+    st.min_T = torch.full((B,), math.inf, dtype=ref.dtype, device=dev)
+    st.log_m = torch.full((B, L), -1, dtype=torch.long, device=dev)
+    st.log_t = torch.full((B, L), math.nan, dtype=ref.dtype, device=dev)
+    st.n_log = torch.zeros(B, dtype=torch.long, device=dev)
+    st.n_events = torch.zeros(B, dtype=torch.long, device=dev)
+    st.n_steps = 0
+    failed = torch.zeros(B, dtype=torch.bool, device=dev)
+    any_failed = False
+    failure: list[Optional[str]] = [None] * B
+
+    def log(rows: torch.Tensor, modes: torch.Tensor, times: torch.Tensor):
+        """Append public-state entries for boolean ``rows`` where the public state changes."""
+        pub = public_idx[modes.clamp(min=0)]
+        last = st.log_m.gather(1, (st.n_log - 1).clamp(min=0)[:, None]).squeeze(1)
+        add = rows & (modes >= 0) & ((st.n_log == 0) | (pub != last)) & (st.n_log < L)
+        if bool(add.any()):
+            r = add.nonzero().squeeze(1)
+            st.log_m = st.log_m.index_put((r, st.n_log[r]), pub[r])
+            st.log_t = st.log_t.index_put((r, st.n_log[r]), times[r].detach())
+            st.n_log = st.n_log + add.long()
+
+    def fail(rows: torch.Tensor, why) -> None:
+        """Mark boolean ``rows`` failed with the reason ``why(i)`` (or raise, with ``throw``)."""
+        nonlocal failed, any_failed
+        idx = rows.nonzero().squeeze(1).tolist()
+        if throw:
+            raise SimulationError(f"simulate: {why(idx[0])} (row {idx[0]})")
+        for i in idx:
+            failure[i] = why(i)
+        failed = failed | rows
+        any_failed = True
 
     traj: list[tuple] = []
 
-    def record(valid: torch.Tensor, aux: Aux, u: torch.Tensor):
+    def record(valid: torch.Tensor, t=None, x=None, u=None, tension=None, delivered=None, mode=None):
         if dense:
-            traj.append((t, x, u, aux.tension, aux.delivered, mode.clone(), valid.clone()))
+            traj.append((st.t if t is None else t, st.x if x is None else x, st.u if u is None else u,
+                         st.aux.tension if tension is None else tension,
+                         st.aux.delivered if delivered is None else delivered,
+                         st.mode if mode is None else mode, valid))
 
-    k1, aux, u = ctx.evaluate(t, x, mode)
-    record(torch.ones(B, dtype=torch.bool, device=ref.device), aux, u)
-    g0 = None
+    log(yes, st.mode, st.t)
+    st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)
+    record(yes)
+    st.g0 = None
     max_steps = int(math.ceil(t_end / dt)) * 3 + 64 * (max_events + 1)
-    n_steps = 0
     while True:
+        snap, n_rec = st.snapshot(), len(traj)
+        touched = torch.zeros(B, dtype=torch.bool, device=dev)
         # ---- pre: jump to the exact release instant
-        in_pre = (mode == PRE) & (t < t_end) & ~failed
+        in_pre = (st.mode == PRE) & (st.t < t_end) & ~failed
         if bool(in_pre.any()):
-            t_rel = _release_time(ctx, t, x)
+            t_rel, m_rel = release_time(cx, st.t, st.x, t_end)
             released = in_pre & (t_rel <= t_end)
-            t = torch.where(released, t_rel, torch.where(in_pre, torch.full_like(t, t_end), t))
-            t_release = torch.where(released & torch.isnan(t_release), t, t_release)
-            mode = torch.where(released, torch.full_like(mode, model.release_mode), mode)
-            log(released, mode, t)
-            x, mode = _entry_checks(ctx, t, x, mode, released, log, n_events, max_events)
-            k1, aux, u = ctx.evaluate(t, x, mode)
-            g0 = None
-            moving_now = released & (mode != POST)
-            peak_T = torch.where(moving_now, torch.maximum(peak_T, aux.tension), peak_T)
-            min_T = torch.where(moving_now, torch.minimum(min_T, aux.tension), min_T)
-            record(released, aux, u)
-        active = (mode != PRE) & (mode != POST) & (t < t_end) & ~failed
-        if not bool(active.any()):
-            break
-        n_steps += 1
-        if n_steps > max_steps:
-            raise SimulationError(f"simulate: step limit {max_steps} reached (t_end={t_end}, dt={dt})")
-        if g0 is None:
-            g0 = model.guards(t, x, u, aux, p, mode)
-        x1, t1, h, f1, aux1, u1, g1, crossed = step_fn(model, stepper, ctx, t, x, k1, g0, mode, active, t_end, dt)
-        bad = active & ~torch.isfinite(x1).all(dim=1)
-        if bool(bad.any()):
-            if throw:
-                raise SimulationError(f"simulate: non-finite state at t={float(t[bad][0]):.6g} s (row {int(bad.nonzero()[0])})")
-            failed = failed | bad
-        any_event = bool(crossed.any())
-        if not any_event:
-            t, x, k1, aux, u, g0 = t1, x1, f1, aux1, u1, g1
-            moving = active
-            T_now = aux.tension
-        else:
-            rows = crossed.any(dim=1).nonzero().squeeze(1)
-            s, j, xe_r, aux_e = _locate(ctx, rows, t, h, x, k1, x1, f1, mode, g0, g1, crossed)
-            te_r = t[rows] + s * h[rows]
-            # tension bookkeeping at the located point
-            T_now = aux1.tension.index_put((rows,), aux_e.tension)
-            t = t1.index_put((rows,), te_r)
-            x_pre = x1.index_put((rows,), xe_r)
-            ev = torch.zeros(B, dtype=torch.bool, device=ref.device)
-            ev[rows] = True
-            moving = active
-            # apply resets on the event rows
-            sub = ctx.index(rows)
-            u_e = sub.command(te_r)
-            new_m, new_x, via = model.transition(j, te_r, xe_r, u_e, aux_e, sub.p, mode[rows])
-            launched_now = (new_m == POST) & (mode[rows] != POST)
-            t_launch = t_launch.index_put((rows,), torch.where(launched_now, te_r, t_launch[rows]))
-            om_launch = om_launch.index_put((rows,), torch.where(launched_now, xe_r[:, 1], om_launch[rows]))
-            th_launch = th_launch.index_put((rows,), torch.where(launched_now, xe_r[:, 0], th_launch[rows]))
-            via_full = torch.full_like(mode, -1).index_put((rows,), via)
-            mode = mode.index_put((rows,), new_m)
-            x = x_pre.index_put((rows,), new_x)
-            log(ev & (via_full >= 0), via_full, t)
-            log(ev, mode, t)
-            n_events = n_events + ev.long()
-            x, mode = _entry_checks(ctx, t, x, mode, ev, log, n_events, max_events)
-            over = n_events > max_events
+            st.t = torch.where(released, t_rel, torch.where(in_pre, torch.full_like(st.t, t_end), st.t))
+            st.t_release = torch.where(released & torch.isnan(st.t_release), st.t, st.t_release)
+            st.mode = torch.where(released, m_rel, st.mode)
+            log(released, st.mode, st.t)
+            st.x, st.mode = _entry_checks(cx, st.t, st.x, st.mode, released, log)
+            st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)
+            st.g0 = None
+            moving_now = released & (st.mode != POST)
+            st.peak_T = torch.where(moving_now, torch.maximum(st.peak_T, st.aux.tension), st.peak_T)
+            st.min_T = torch.where(moving_now, torch.minimum(st.min_T, st.aux.tension), st.min_T)
+            record(released)
+            touched = released
+        active = (st.mode != PRE) & (st.mode != POST) & (st.t < t_end) & ~failed
+        stepping = bool(active.any())
+        if stepping:
+            st.n_steps += 1
+            if st.n_steps > max_steps:
+                t_now = st.t.tolist()
+                fail(active, lambda i: f"step limit {max_steps} reached at t={t_now[i]:.6g} s (t_end={t_end}, dt={dt})")
+                break
+            _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record)
+            touched = touched | active
+            over = (st.n_events > max_events) & ~failed
             if bool(over.any()):
-                if throw:
-                    raise SimulationError(f"simulate: more than {max_events} hybrid transitions in row {int(over.nonzero()[0])} (chattering?)")
-                failed = failed | over
-            # refresh the cached flow and guards of the event rows only
-            sub = ctx.index(rows)
-            g_r, k_r, aux_r, u_r = sub.guards(t[rows], x[rows], mode[rows])
-            k1 = f1.index_put((rows,), k_r)
-            aux = Aux(*(a.index_put((rows,), ar) for a, ar in zip(aux1, aux_r)))
-            u = u1.index_put((rows,), u_r)
-            g0 = g1.index_put((rows,), g_r)
-        peak_T = torch.where(moving, torch.maximum(peak_T, T_now), peak_T)
-        min_T = torch.where(moving, torch.minimum(min_T, T_now), min_T)
-        record(active, aux, u)
+                fail(over, lambda i: f"more than {max_events} hybrid transitions (chattering?)")
+        # ---- a row that went non-finite: run the iteration again without it
+        vals = [st.x, st.k1] + ([st.g0] if st.g0 is not None else [])
+        bad = touched & ~failed & ~(torch.isfinite(torch.cat(vals, dim=1)).all(dim=1) & torch.isfinite(st.t))
+        if bool(bad.any()):
+            t_bad = st.t.tolist()
+            fail(bad, lambda i: f"non-finite state at t={t_bad[i]:.6g} s")
+            st.restore(snap)
+            del traj[n_rec:]
+            cx = ctx.with_params(_sanitized_params(ctx.p, failed))
+            st.x = torch.where(failed[:, None], st.x.detach(), st.x)
+            st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)   # a graph without the failed rows' values
+            st.g0 = None
+            continue
+        if not stepping:
+            break
 
-    launched = torch.isfinite(t_launch) & ~failed
-    peak_T = torch.where(torch.isfinite(peak_T), peak_T, nan)
-    min_T = torch.where(torch.isfinite(min_T), min_T, nan)
+    launched = torch.isfinite(st.t_launch) & ~failed
+    peak_T = torch.where(torch.isfinite(st.peak_T), st.peak_T, nan)
+    min_T = torch.where(torch.isfinite(st.min_T), st.min_T, nan)
     trajectory = None
     if dense:
         cols = list(zip(*traj))
@@ -372,15 +415,78 @@ def simulate(
             t=torch.stack(cols[0], 1), x=torch.stack(cols[1], 1), command=torch.stack(cols[2], 1),
             tension=torch.stack(cols[3], 1), delivered=torch.stack(cols[4], 1), mode=torch.stack(cols[5], 1),
             valid=torch.stack(cols[6], 1), state_names=model.state_names, public_names=model.public_names,
+            failed=failed,
         )
     return SimResult(
         model=model.name, launched=launched,
-        t_launch=torch.where(launched, t_launch, nan), omega_launch=torch.where(launched, om_launch, nan),
-        theta_launch=torch.where(launched, th_launch, nan), t_release=t_release,
+        t_launch=torch.where(launched, st.t_launch, nan), omega_launch=torch.where(launched, st.om_launch, nan),
+        theta_launch=torch.where(launched, st.th_launch, nan), t_release=st.t_release,
         peak_tension=peak_T, min_tension=min_T, command_clipped=clipped,
-        mode_log=log_m, mode_times=log_t, public_names=_public_names(model), n_steps=n_steps,
-        trajectory=trajectory,
+        mode_log=st.log_m, mode_times=st.log_t, public_names=_public_names(model), n_steps=st.n_steps,
+        trajectory=trajectory, failed=failed, failure=tuple(failure),
     )
+
+
+def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float, dt: float, any_failed: bool,
+             failed: torch.Tensor, log, record) -> None:
+    """One step of the active rows, with the located event and reset of each row that has one."""
+    B = st.t.shape[0]
+    POST = model.POST
+    if st.g0 is None:
+        st.g0 = model.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
+    x1, t1, h, f1, aux1, u1, g1, crossed, grazing = step_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, st.mode,
+                                                           active, t_end, dt)
+    if any_failed:   # failed rows stay where they are
+        x1 = torch.where(failed[:, None], st.x, x1)
+        t1 = torch.where(failed, st.t, t1)
+    event = bool((crossed | grazing).any())
+    if event and bool(grazing.any()):
+        crossed, s_hi, g_hi = confirm_grazing(cx, st.t, h, st.x, st.k1, x1, f1, st.mode, g1, crossed, grazing)
+        event = bool(crossed.any())
+    else:
+        s_hi, g_hi = torch.ones_like(g1), g1
+    if not event:
+        st.t, st.x, st.k1, st.aux, st.u, st.g0 = t1, x1, f1, aux1, u1, g1
+        T_now = st.aux.tension
+    else:
+        rows = crossed.any(dim=1).nonzero().squeeze(1)
+        s, j, xe_r, aux_e = locate(cx, rows, st.t, h, st.x, st.k1, x1, f1, st.mode, st.g0, g_hi, s_hi, crossed)
+        te_r = st.t[rows] + s * h[rows]
+        # tension bookkeeping at the located point
+        T_now = aux1.tension.index_put((rows,), aux_e.tension)
+        t = t1.index_put((rows,), te_r)
+        x_pre = x1.index_put((rows,), xe_r)
+        ev = torch.zeros(B, dtype=torch.bool, device=t.device)
+        ev[rows] = True
+        sub = cx.index(rows)
+        u_e = sub.command(te_r)
+        # the state before the jump (in the old mode) is a point of the dense output too
+        record(ev, t=t, x=x_pre, u=u1.index_put((rows,), u_e), tension=T_now,
+               delivered=aux1.delivered.index_put((rows,), aux_e.delivered), mode=st.mode)
+        # apply resets on the event rows
+        mode = st.mode
+        new_m, new_x, via = model.transition(j, te_r, xe_r, u_e, aux_e, sub.p, mode[rows])
+        launched_now = (new_m == POST) & (mode[rows] != POST)
+        st.t_launch = st.t_launch.index_put((rows,), torch.where(launched_now, te_r, st.t_launch[rows]))
+        st.om_launch = st.om_launch.index_put((rows,), torch.where(launched_now, xe_r[:, 1], st.om_launch[rows]))
+        st.th_launch = st.th_launch.index_put((rows,), torch.where(launched_now, xe_r[:, 0], st.th_launch[rows]))
+        via_full = torch.full_like(mode, -1).index_put((rows,), via)
+        st.t = t
+        st.mode = mode.index_put((rows,), new_m)
+        x = x_pre.index_put((rows,), new_x)
+        log(ev & (via_full >= 0), via_full, t)
+        log(ev, st.mode, t)
+        st.n_events = st.n_events + ev.long()
+        st.x, st.mode = _entry_checks(cx, t, x, st.mode, ev, log)
+        # refresh the cached flow and guards of the event rows only
+        g_r, k_r, aux_r, u_r = sub.guards(t[rows], st.x[rows], st.mode[rows])
+        st.k1 = f1.index_put((rows,), k_r)
+        st.aux = Aux(*(a.index_put((rows,), ar) for a, ar in zip(aux1, aux_r)))
+        st.u = u1.index_put((rows,), u_r)
+        st.g0 = g1.index_put((rows,), g_r)
+    st.peak_T = torch.where(active, torch.maximum(st.peak_T, T_now), st.peak_T)
+    st.min_T = torch.where(active, torch.minimum(st.min_T, T_now), st.min_T)
+    record(active)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -389,8 +495,10 @@ def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: flo
 
     The step ends at ``dt``, the profile's next breakpoint, a kink of the clipped command, the
     horizon, or the model's stability limit, whichever comes first. Returns the end state,
-    time, step, flow, :class:`Aux`, command and guards at the end, and the rows x guards
-    that crossed during the step.
+    time, step, flow, :class:`Aux`, command and guards at the end, the rows x guards that
+    crossed during the step, and those that may have crossed and recrossed inside it
+    (:func:`sysid.solver.events.grazing_candidates`, from the guards at the stepper's midpoint
+    stage: no extra flow evaluation).
     """
     profile, p = ctx.profile, ctx.p
     h = torch.minimum(torch.minimum(profile.next_breakpoint(t) - t, t_end - t), torch.full_like(t, dt))
@@ -398,14 +506,27 @@ def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: flo
         h = torch.minimum(h, profile.next_crossing(lim, t) - t)
     h = torch.minimum(h, _tensor(model.max_step(x, mode, p), t).expand_as(h))
     h = torch.where(active, h.clamp(min=0.0), torch.zeros_like(h))
-    vf = lambda tt, xx: ctx.evaluate(tt, xx, mode)[0]  # noqa: E731 - the frozen-mode vector field
+    stages = []
+
+    def vf(tt, xx):  # the frozen-mode vector field; keeps each stage for the midpoint guards
+        xdot, aux, u = ctx.evaluate(tt, xx, mode)
+        stages.append((tt, xx, u, aux))
+        return xdot
+
     x1 = model.project(stepper.step(vf, t, x, h, k1), mode, p)
     t1 = t + h
     g1, f1, aux1, u1 = ctx.guards(t1, x1, mode)
     # a guard fires when it crosses from < 0 to >= 0, or leaves 0 upward (e.g. a gap that is
     # exactly closed on entry and closes further)
     crossed = (((g0 < 0) & (g1 >= 0)) | ((g0 == 0) & (g1 > 0))) & active[:, None]
-    return x1, t1, h, f1, aux1, u1, g1, crossed
+    mid = stepper.mid_stage
+    if mid is not None and mid < len(stages):
+        tm, xm, um, auxm = stages[mid]
+        gm = model.guards(tm, xm, um, auxm, p, mode)
+        grazing = grazing_candidates(g0, gm, g1) & active[:, None]
+    else:
+        grazing = torch.zeros_like(crossed)
+    return x1, t1, h, f1, aux1, u1, g1, crossed, grazing
 
 
 _COMPILED_STEP = None
@@ -431,6 +552,34 @@ def _require_float64_params(params: CatapultParams) -> None:
                 require_float64(v.dtype, f"simulate: parameter '{group.name}.{field.name}'")
 
 
+def _sanitized_params(p: CatapultParams, failed: torch.Tensor) -> CatapultParams:
+    """``p`` with the failed rows' values replaced by detached finite placeholders.
+
+    Per-row fields take the first healthy row's value (detached); 0-d fields that require grad
+    become ``(B,)`` tensors, detached in the failed rows. The failed rows' flows then compute
+    with a healthy parameter set that carries no gradient, so their (frozen) lanes add exact
+    zeros to the gradients of shared tensors.
+    """
+    ok = (~failed).nonzero()
+    if ok.numel() == 0:
+        return p
+    ref = int(ok[0, 0])
+    groups = {}
+    for group in dataclasses.fields(p):
+        grp = getattr(p, group.name)
+        kw = {}
+        for field in dataclasses.fields(grp):
+            v = getattr(grp, field.name)
+            if isinstance(v, torch.Tensor) and v.is_floating_point():
+                if v.dim() > 0:
+                    v = torch.where(failed, v[ref].detach(), v)
+                elif v.requires_grad:
+                    v = torch.where(failed, v.detach(), v)
+            kw[field.name] = v
+        groups[group.name] = type(grp)(**kw)
+    return CatapultParams(**groups)._warm()
+
+
 def _profile_ref(profile: AbstractProfile) -> torch.Tensor:
     for name in ("values", "f0", "f"):
         v = getattr(profile, name, None)
@@ -452,16 +601,7 @@ def _public_index(model: AbstractHybridModel) -> torch.Tensor:
     return torch.tensor([names.index(n) for n in model.public_names], dtype=torch.long)
 
 
-def _release_time(ctx: _Ctx, t: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """First ``t' >= t`` at which the clipped command drops below the model's release level."""
-    level = _tensor(ctx.model.release_level(x, ctx.p), t).expand_as(t)
-    lo, hi = ctx.lo.expand_as(t), ctx.hi.expand_as(t)
-    t_raw = ctx.profile.first_time_below(torch.where(level > hi, hi, level), t)
-    inf = torch.full_like(t, math.inf)
-    return torch.where(level > hi, t, torch.where(level <= lo, inf, t_raw))
-
-
-def _entry_checks(ctx, t, x, mode, rows, log, n_events, max_events, passes: int = 4):
+def _entry_checks(ctx, t, x, mode, rows, log, passes: int = 4):
     """Fire guards that already hold (``g > 0``) on entry to a new mode (e.g. slack at release).
 
     Works on the rows of the boolean mask ``rows`` only.
@@ -490,81 +630,3 @@ def _entry_checks(ctx, t, x, mode, rows, log, n_events, max_events, passes: int 
         log(sel & (via_full >= 0), via_full, t)
         log(sel, mode, t)
     return x, mode
-
-
-def _locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g1, crossed):
-    """Earliest guard crossing in the step for each of ``rows``.
-
-    Returns the step fraction ``s`` (differentiable, IFT-refined), the guard index, the
-    interpolated state and its :class:`Aux`, all restricted to ``rows``.
-    """
-    sub = ctx.index(rows)
-    t0, hr = t[rows], h[rows]
-    x0r, f0r, x1r, f1r, mr = x0[rows], f0[rows], x1[rows], f1[rows], mode[rows]
-    R, G = crossed[rows].shape
-    cr = crossed[rows]
-
-    model = ctx.model
-
-    def g_at(s, j):
-        """Guard ``j`` (an int, or a per-row tensor) on the step's interpolant at fractions ``s``."""
-        xs = hermite(x0r, f0r, x1r, f1r, hr, s)
-        ts = t0 + s * hr
-        us = sub.command(ts)
-        if isinstance(j, int):
-            return model.guard_value(j, ts, xs, us, sub.p, mr)
-        g = torch.stack([model.guard_value(k, ts, xs, us, sub.p, mr) for k in range(G)], dim=1)
-        return g.gather(1, j[:, None]).squeeze(1)
-
-    # gradients wanted? then the located time gets an IFT (Newton) step carried by autograd
-    need_grad = torch.is_grad_enabled() and (
-        any(v.requires_grad for v in (x0r, f0r, x1r, f1r, t0, hr)) or sub.p.requires_grad())
-    s_best = torch.full((R,), math.inf, dtype=t.dtype, device=t.device)
-    j_best = torch.zeros(R, dtype=torch.long, device=t.device)
-    slope_best = torch.ones(R, dtype=t.dtype, device=t.device)
-    with torch.no_grad():
-        for j in range(G):
-            mask = cr[:, j]
-            if not bool(mask.any()):
-                continue
-            jj = torch.full((R,), j, dtype=torch.long, device=t.device)
-            a = torch.zeros(R, dtype=t.dtype, device=t.device)
-            b = torch.ones(R, dtype=t.dtype, device=t.device)
-            ga, gb = g0[rows, j].detach().clone(), g1[rows, j].detach().clone()
-            side = torch.zeros(R, dtype=torch.long, device=t.device)
-            for _ in range(_ILLINOIS_ITERS):
-                denom = gb - ga
-                s = torch.where(denom > 0, (a * gb - b * ga) / torch.where(denom > 0, denom, torch.ones_like(denom)), 0.5 * (a + b))
-                s = torch.where((s <= a) | (s >= b), 0.5 * (a + b), s)
-                gs = g_at(s, j)
-                fire = gs >= 0
-                # Illinois: halve the retained end's value when the same end is kept twice
-                ga = torch.where(fire & (side == 1), 0.5 * ga, ga)
-                gb = torch.where(~fire & (side == -1), 0.5 * gb, gb)
-                b, gb = torch.where(fire, s, b), torch.where(fire, gs, gb)
-                a, ga = torch.where(fire, a, s), torch.where(fire, ga, gs)
-                side = torch.where(fire, torch.ones_like(side), -torch.ones_like(side))
-                if not bool((mask & (b - a > _S_TOL) & (gs != 0)).any()):
-                    break
-            # dg/ds by a central difference on the (smooth) interpolant, for the IFT step below;
-            # the final bracket is too narrow to give it (its ends differ by round-off only)
-            if need_grad:
-                slope = (g_at(b + _SLOPE_DS, j) - g_at(b - _SLOPE_DS, j)) / (2 * _SLOPE_DS)
-            else:
-                slope = torch.ones_like(b)
-            better = mask & (b < s_best)
-            s_best = torch.where(better, b, s_best)
-            j_best = torch.where(better, jj, j_best)
-            slope_best = torch.where(better, slope, slope_best)
-    if need_grad:
-        # one Newton step with the graph: value unchanged to round-off, gradient = IFT
-        g_val = g_at(s_best, j_best) if not bool((j_best == j_best[0]).all()) else g_at(s_best, int(j_best[0]))
-        slope_ok = torch.isfinite(slope_best) & (slope_best.abs() > 0)
-        corr = torch.where(slope_ok, g_val / torch.where(slope_ok, slope_best, torch.ones_like(slope_best)),
-                           torch.zeros_like(g_val))
-        s = (s_best - corr).clamp(0.0, 1.0)
-    else:
-        s = s_best
-    xs = hermite(x0r, f0r, x1r, f1r, hr, s)
-    _, aux, _ = sub.evaluate(t0 + s * hr, xs, mr)
-    return s, j_best, xs, aux

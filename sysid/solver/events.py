@@ -1,0 +1,277 @@
+"""Event location for :func:`sysid.solver.simulator.simulate`: guard crossings inside a step, release times.
+
+A guard ``g`` fires when it rises through zero. Within one step the state is the cubic Hermite
+interpolant of the step's ends (:func:`sysid.solver.integrators.hermite`), projected onto the mode's
+constraint like every step's end (:meth:`~sysid.model.hybrid.AbstractHybridModel.project`), so each
+guard is a smooth function ``g(s)`` of the step fraction ``s`` in [0, 1]:
+
+* **end crossings** (``g(0) < 0 <= g(1)``) are bracketed by the step itself;
+* **grazing crossings** (``g(0) < 0``, ``g(1) < 0``, but ``g`` rises through zero and back within the
+  step: a brief slack, a grazing re-tension, ``theta_dot`` peaking near the arming level) are
+  flagged by the step (:func:`grazing_candidates`, from the guard at the step's midpoint stage) and
+  confirmed here by a search for the interpolant's maximum (:func:`confirm_grazing`); a confirmed
+  crossing is bracketed by ``[0, s_max]``;
+* :func:`locate` finds the first zero of each bracket (Illinois regula falsi to round-off); the
+  earliest crossing per row wins. The located fraction is refined by one Newton step carried by
+  autograd, so that gradients of event times follow the implicit function theorem:
+  ``ds/dp = -(dg/dp) / (dg/ds)``.
+
+Release from ``pre`` is not a guard: the simulator jumps to the exact first time the clipped command
+leaves the hold band ``[F_hold - static, F_hold + static]`` (:func:`release_time`), downward (the leg
+extends) or, for a leg held mid-stroke, upward (the rotor pulls it back).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from sysid.solver.integrators import hermite
+
+__all__ = ["grazing_candidates", "confirm_grazing", "locate", "release_time", "first_time_above"]
+
+_ILLINOIS_ITERS = 40
+_S_TOL = 1e-9
+_SLOPE_DS = 1e-5
+_SCAN_POINTS = 16      # interior samples of a grazing candidate's guard (then a golden-section refinement)
+_GOLDEN_ITERS = 24
+_GRAZE_MARGIN = 0.25   # a candidate's predicted peak lies within this fraction of its bulge below zero
+_SCAN_ITERS = 4096     # breakpoints walked by first_time_above (a profile has far fewer before t_end)
+
+
+def grazing_candidates(g0: torch.Tensor, gm: torch.Tensor, g1: torch.Tensor) -> torch.Tensor:
+    """Guards that may rise through zero and back inside a step, ``(B, G)`` bool.
+
+    ``g0``, ``gm``, ``g1`` ``(B, G)`` are the guards at the step's start, midpoint stage and end.
+    The parabola through the three values, ``q(s) = g0 + b s + c s^2``, predicts the guard's
+    interior maximum ``q(s*) = g0 - b^2 / (4 c)`` at ``s* = -b / (2 c)``; a guard negative at both
+    ends is a candidate when the midpoint value is ``>= 0`` or the predicted peak, inside the step,
+    is within ``_GRAZE_MARGIN`` of the parabola's bulge ``|c| / 4`` below zero (the midpoint stage is
+    an estimate of the state). Elementwise, branch-free (it runs in the compiled step).
+    """
+    c = 2.0 * (g0 + g1 - 2.0 * gm)
+    b = g1 - g0 - c
+    concave = c < 0
+    cs = torch.where(concave, c, -torch.ones_like(c))
+    s_star = -b / (2.0 * cs)
+    q_max = g0 - b * b / (4.0 * cs)
+    peak = concave & (s_star > 0) & (s_star < 1) & (q_max >= _GRAZE_MARGIN * c)
+    return (g0 < 0) & (g1 < 0) & ((gm >= 0) | peak)
+
+
+class _StepInterpolant:
+    """Guards of one step's rows on the cubic Hermite interpolant, at step fractions ``s`` ``(R,)``."""
+
+    def __init__(self, ctx, rows, t, h, x0, f0, x1, f1, mode):
+        self.sub = ctx.index(rows)
+        self.model = ctx.model
+        self.t0, self.h = t[rows], h[rows]
+        self.x0, self.f0, self.x1, self.f1, self.mode = x0[rows], f0[rows], x1[rows], f1[rows], mode[rows]
+
+    def state(self, s: torch.Tensor) -> torch.Tensor:
+        """The interpolated state, projected onto its mode's constraint (as every step's end is)."""
+        return self.model.project(hermite(self.x0, self.f0, self.x1, self.f1, self.h, s), self.mode, self.sub.p)
+
+    def guard(self, s: torch.Tensor, j, n_guards: int) -> torch.Tensor:
+        """Guard ``j`` (an int, or a per-row tensor of columns) at fractions ``s``."""
+        xs = self.state(s)
+        ts = self.t0 + s * self.h
+        us = self.sub.command(ts)
+        m, p = self.model, self.sub.p
+        if isinstance(j, int):
+            return m.guard_value(j, ts, xs, us, p, self.mode)
+        g = torch.stack([m.guard_value(k, ts, xs, us, p, self.mode) for k in range(n_guards)], dim=1)
+        return g.gather(1, j[:, None]).squeeze(1)
+
+
+def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
+    """Turn confirmed grazing candidates into crossings bracketed by ``[0, s_max]``.
+
+    For each candidate (row, guard) the interpolant's guard is sampled at ``_SCAN_POINTS`` interior
+    fractions and its largest sample refined by golden-section search; a maximum ``>= 0`` is a
+    crossing of the guard in ``[0, s_max]``.
+
+    Returns
+    -------
+    crossed : (B, G) bool
+        ``crossed`` with the confirmed candidates added.
+    s_hi, g_hi : (B, G)
+        Upper end of each crossing's bracket (1, or ``s_max``) and the guard's value there.
+    """
+    B, G = crossed.shape
+    s_hi = torch.ones_like(g1)
+    g_hi = g1.detach().clone()
+    crossed = crossed.clone()
+    with torch.no_grad():
+        for j in range(G):
+            cand = candidates[:, j] & ~crossed[:, j]
+            if not bool(cand.any()):
+                continue
+            rows = cand.nonzero().squeeze(1)
+            ip = _StepInterpolant(ctx, rows, t, h, x0, f0, x1, f1, mode)
+            R = rows.numel()
+            grid = (torch.arange(1, _SCAN_POINTS + 1, dtype=t.dtype, device=t.device) / (_SCAN_POINTS + 1))
+            vals = torch.stack([ip.guard(sv.expand(R), j, G) for sv in grid], dim=1)          # (R, S)
+            vals = torch.where(torch.isnan(vals), torch.full_like(vals, -math.inf), vals)
+            k = vals.argmax(dim=1)
+            dk = 1.0 / (_SCAN_POINTS + 1)
+            lo, hi = grid[k] - dk, grid[k] + dk
+            inv_phi = (math.sqrt(5.0) - 1.0) / 2.0
+            a, b = lo + (1 - inv_phi) * (hi - lo), lo + inv_phi * (hi - lo)
+            ga, gb = ip.guard(a, j, G), ip.guard(b, j, G)
+            for _ in range(_GOLDEN_ITERS):
+                left = ga >= gb                        # the maximum lies in [lo, b]
+                hi = torch.where(left, b, hi)
+                lo = torch.where(left, lo, a)
+                new = torch.where(left, lo + (1 - inv_phi) * (hi - lo), lo + inv_phi * (hi - lo))
+                gn = ip.guard(new, j, G)
+                a, b, ga, gb = (torch.where(left, new, b), torch.where(left, a, new),
+                                torch.where(left, gn, gb), torch.where(left, ga, gn))
+            s_best = torch.where(ga >= gb, a, b)
+            g_best = torch.maximum(ga, gb)
+            s_grid, g_grid = grid[k], vals.gather(1, k[:, None]).squeeze(1)
+            use_grid = g_grid > g_best
+            s_best = torch.where(use_grid, s_grid, s_best)
+            g_best = torch.where(use_grid, g_grid, g_best)
+            hit = g_best >= 0
+            if not bool(hit.any()):
+                continue
+            r = rows[hit]
+            crossed[r, j] = True
+            s_hi[r, j] = s_best[hit]
+            g_hi[r, j] = g_best[hit]
+    return crossed, s_hi, g_hi
+
+
+def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed):
+    """Earliest guard crossing in the step for each of ``rows``.
+
+    Each crossing of guard ``j`` is bracketed by ``[0, s_hi[:, j]]`` with the guard ``g0 < 0`` at 0
+    and ``g_hi >= 0`` at ``s_hi`` (1 for an end crossing). Returns the step fraction ``s``
+    (differentiable, IFT-refined), the guard index, the interpolated state and its :class:`Aux`,
+    all restricted to ``rows``.
+    """
+    ip = _StepInterpolant(ctx, rows, t, h, x0, f0, x1, f1, mode)
+    sub = ip.sub
+    R, G = crossed[rows].shape
+    cr = crossed[rows]
+
+    # gradients wanted? then the located time gets an IFT (Newton) step carried by autograd
+    need_grad = torch.is_grad_enabled() and (
+        any(v.requires_grad for v in (ip.x0, ip.f0, ip.x1, ip.f1, ip.t0, ip.h)) or sub.p.requires_grad())
+    s_best = torch.full((R,), math.inf, dtype=t.dtype, device=t.device)
+    j_best = torch.zeros(R, dtype=torch.long, device=t.device)
+    slope_best = torch.ones(R, dtype=t.dtype, device=t.device)
+    with torch.no_grad():
+        for j in range(G):
+            mask = cr[:, j]
+            if not bool(mask.any()):
+                continue
+            jj = torch.full((R,), j, dtype=torch.long, device=t.device)
+            a = torch.zeros(R, dtype=t.dtype, device=t.device)
+            b = s_hi[rows, j].detach().clone()
+            ga, gb = g0[rows, j].detach().clone(), g_hi[rows, j].detach().clone()
+            side = torch.zeros(R, dtype=torch.long, device=t.device)
+            for _ in range(_ILLINOIS_ITERS):
+                denom = gb - ga
+                s = torch.where(denom > 0, (a * gb - b * ga) / torch.where(denom > 0, denom, torch.ones_like(denom)), 0.5 * (a + b))
+                s = torch.where((s <= a) | (s >= b), 0.5 * (a + b), s)
+                gs = ip.guard(s, j, G)
+                fire = gs >= 0
+                # Illinois: halve the retained end's value when the same end is kept twice
+                ga = torch.where(fire & (side == 1), 0.5 * ga, ga)
+                gb = torch.where(~fire & (side == -1), 0.5 * gb, gb)
+                b, gb = torch.where(fire, s, b), torch.where(fire, gs, gb)
+                a, ga = torch.where(fire, a, s), torch.where(fire, ga, gs)
+                side = torch.where(fire, torch.ones_like(side), -torch.ones_like(side))
+                if not bool((mask & (b - a > _S_TOL) & (gs != 0)).any()):
+                    break
+            # dg/ds by a central difference on the (smooth) interpolant, for the IFT step below;
+            # the final bracket is too narrow to give it (its ends differ by round-off only)
+            if need_grad:
+                slope = (ip.guard(b + _SLOPE_DS, j, G) - ip.guard(b - _SLOPE_DS, j, G)) / (2 * _SLOPE_DS)
+            else:
+                slope = torch.ones_like(b)
+            better = mask & (b < s_best)
+            s_best = torch.where(better, b, s_best)
+            j_best = torch.where(better, jj, j_best)
+            slope_best = torch.where(better, slope, slope_best)
+    if need_grad:
+        # one Newton step with the graph: value unchanged to round-off, gradient = IFT
+        one = bool((j_best == j_best[0]).all())
+        g_val = ip.guard(s_best, int(j_best[0]), G) if one else ip.guard(s_best, j_best, G)
+        slope_ok = torch.isfinite(slope_best) & (slope_best.abs() > 0)
+        corr = torch.where(slope_ok, g_val / torch.where(slope_ok, slope_best, torch.ones_like(slope_best)),
+                           torch.zeros_like(g_val))
+        s = (s_best - corr).clamp(0.0, 1.0)
+    else:
+        s = s_best
+    xs = ip.state(s)
+    _, aux, _ = sub.evaluate(ip.t0 + s * ip.h, xs, ip.mode)
+    return s, j_best, xs, aux
+
+
+def first_time_above(ctx, level: torch.Tensor, t_from: torch.Tensor, t_end: float) -> torch.Tensor:
+    """Earliest ``t >= t_from`` (up to ``t_end``) with the clipped command ``> level`` (``inf`` if none), ``(R,)``.
+
+    Walks the profile's smooth pieces (between breakpoints) with its ``next_crossing``; the
+    located time gets one Newton step with the graph (differentiable where the crossing is
+    transversal).
+    """
+    prof = ctx.profile
+    inf = torch.full_like(t_from, math.inf)
+    with torch.no_grad():
+        lev = level.detach()
+        now = ctx.command(t_from) > lev
+        out = torch.where(now, t_from, inf)
+        todo = ~now & torch.isfinite(lev) & (lev < ctx.hi.expand_as(lev))
+        tt = t_from.detach().clone()
+        for _ in range(_SCAN_ITERS):
+            if not bool(todo.any()):
+                break
+            tb = prof.next_breakpoint(tt)
+            tc = prof.next_crossing(lev, tt)
+            hit = todo & torch.isfinite(tc) & (tc <= tb) & (tc <= t_end)
+            out = torch.where(hit, tc, out)
+            todo = todo & ~hit
+            tb_c = torch.where(torch.isfinite(tb), tb, tt)
+            at_b = todo & torch.isfinite(tb) & (tb <= t_end) & (ctx.command(tb_c) > lev)
+            out = torch.where(at_b, tb_c, out)
+            todo = todo & ~at_b & torch.isfinite(tb) & (tb < t_end)
+            tt = torch.where(todo, tb_c, tt)
+    # one Newton step on u(t) - level with the graph (slope by a central difference)
+    ok = torch.isfinite(out) & ~now
+    if torch.is_grad_enabled() and bool(ok.any()):
+        ts = torch.where(ok, out, t_from)
+        with torch.no_grad():
+            eps = 1e-7
+            slope = (ctx.command(ts + eps) - ctx.command(ts - eps)) / (2 * eps)
+        good = ok & (slope > 0)
+        corr = (ctx.command(ts) - level) / torch.where(good, slope, torch.ones_like(slope))
+        out = torch.where(good, ts - corr, out)
+    return out
+
+
+def release_time(ctx, t: torch.Tensor, x: torch.Tensor, t_end: float):
+    """First ``t' >= t`` at which the clipped command leaves the model's hold band, and the mode entered.
+
+    Down: the command drops below ``model.release_level`` (the leg extends: ``model.release_mode``).
+    Up: it rises above ``model.release_up_level`` (finite for a leg held mid-stroke: the rotor pulls
+    it back, ``model.release_up_mode``). Returns ``(t_release (B,), mode (B,))``, ``inf`` where never.
+    """
+    model = ctx.model
+    level = torch.as_tensor(model.release_level(x, ctx.p), dtype=t.dtype, device=t.device).expand_as(t)
+    lo, hi = ctx.lo.expand_as(t), ctx.hi.expand_as(t)
+    t_raw = ctx.profile.first_time_below(torch.where(level > hi, hi, level), t)
+    inf = torch.full_like(t, math.inf)
+    t_down = torch.where(level > hi, t, torch.where(level <= lo, inf, t_raw))
+    mode = torch.full(t.shape, model.release_mode, dtype=torch.long, device=t.device)
+    up = torch.as_tensor(model.release_up_level(x, ctx.p), dtype=t.dtype, device=t.device).expand_as(t)
+    cand = torch.isfinite(up) & (up < hi) & torch.isfinite(t)
+    if not bool(cand.any()):
+        return t_down, mode
+    r = cand.nonzero().squeeze(1)
+    t_up = inf.index_put((r,), first_time_above(ctx.index(r), up[r], t[r], t_end))
+    use_up = t_up < t_down
+    return torch.where(use_up, t_up, t_down), torch.where(use_up, torch.full_like(mode, model.release_up_mode), mode)
