@@ -6,12 +6,15 @@ Usage::
         (--poly T_D N [--f0 F] | --knots F1,F2,... [--knot-dt 0.005])
         [--set key.path=value ...] [--trajectory out.csv] [--plot out.png]
 
-Stdout is one JSON object: ``model, launched, t_launch_s, omega_launch_rad_s,
+Stdout is one JSON object: ``model, status, failure, launched, t_launch_s, omega_launch_rad_s,
 theta_launch_rad, t_release_s, modes`` (``[[state, t_enter_s], ...]``), ``peak_tension_N,
 min_tension_N, command_clipped`` (from :meth:`sysid.SimResult.summary`), ``f0_N`` (the
 initial raw command: ``--f0`` or the model's default for ``--poly``, the first knot for
-``--knots``), ``command`` (the command spec), ``config`` and ``overrides``. A warning line
-goes to stderr when the model clipped the command.
+``--knots``), ``command`` (the command spec), ``config`` and ``overrides``. ``status`` is
+``launched``, ``not_launched`` (no launch within the horizon) or ``failed`` (the simulation
+broke down: a non-finite state, too many hybrid transitions, the step limit), with the reason in
+``failure`` (else null); a failed simulation still prints its JSON (exit status 0) and a warning
+line on stderr. A warning line also goes to stderr when the model clipped the command.
 
 ``--trajectory`` writes a CSV with columns ``t_s, theta_rad, theta_dot_rad_s``, (rotor:
 ``x_m, x_dot_m_s``), ``command_N, delivered_N, tension_N, state``; ``--plot`` draws the
@@ -195,7 +198,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         f0 = spec["values_N"][0]
         profile = Knots(spec["values_N"], knot_dt=spec["knot_dt_s"])
     dense = args.trajectory is not None or args.plot is not None
-    result = simulate(model, params, profile, dense=dense)
+    result = simulate(model, params, profile, dense=dense, throw=False)
 
     summary = result.summary(0)
     summary["f0_N"] = float(f0)
@@ -220,6 +223,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         lo, hi = (float(v) for v in model.command_limits(params))
         limits = f"[{lo:g}, {hi:g}] N" if hi < float("inf") else f">= {lo:g} N"
         sys.stderr.write(f"warning: the {model.name} model clipped the command to {limits}\n")
+    if summary["status"] == "failed":
+        sys.stderr.write(f"warning: the simulation failed: {summary['failure']}\n")
     sys.stdout.write(json.dumps(summary, allow_nan=False) + "\n")
     return 0
 

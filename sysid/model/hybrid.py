@@ -77,6 +77,10 @@ class Guard:
     modes: tuple[int, ...]
     fn: Callable[..., torch.Tensor]
     needs_aux: bool = False
+    #: whether the guard can rise through 0 and back within one step (False: its maximum over a
+    #: step is at an end, e.g. a function of the command alone, which is linear or monotone between
+    #: the breakpoints the steps end on); the simulator checks only these at the step's midpoint
+    can_graze: bool = True
 
 
 class AbstractHybridModel(ABC):
@@ -170,22 +174,39 @@ class AbstractHybridModel(ABC):
         """Rows of ``j`` (fired guard columns, ``(rows,)``) where the guard ``name`` fired (bool)."""
         return j == self.guard_index(name)
 
-    def _active(self, j: int, mode: torch.Tensor) -> torch.Tensor:
-        """Rows whose mode activates guard ``j`` (a lookup in a per-device table)."""
+    def _active_table(self, device) -> torch.Tensor:
+        """``(n_modes, n_guards)`` bool: which guards each mode activates (one table per device)."""
         cache = self.__dict__.setdefault("_active_tables", {})
-        table = cache.get(mode.device)
+        table = cache.get(device)
         if table is None:
-            table = torch.zeros(len(self.guard_specs), len(self.mode_names), dtype=torch.bool, device=mode.device)
+            table = torch.zeros(len(self.mode_names), len(self.guard_specs), dtype=torch.bool, device=device)
             for k, g in enumerate(self.guard_specs):
-                table[k, list(g.modes)] = True
-            cache[mode.device] = table
-        return table[j][mode]
+                table[list(g.modes), k] = True
+            cache[device] = table
+        return table
+
+    def _active(self, j: int, mode: torch.Tensor) -> torch.Tensor:
+        """Rows whose mode activates guard ``j``."""
+        return self._active_table(mode.device)[:, j][mode]
 
     def guards(self, t: torch.Tensor, x: torch.Tensor, u: torch.Tensor, aux: Aux, p, mode: torch.Tensor) -> torch.Tensor:
         """Guard values ``(batch, n_guards)``; ``-1`` where a guard is inactive."""
-        neg = torch.full_like(x[:, 0], -1.0)
-        cols = [torch.where(self._active(j, mode), g.fn(t, x, u, aux, p, mode), neg) for j, g in enumerate(self.guard_specs)]
-        return torch.stack(cols, dim=1)
+        shape = x[:, 0].shape
+        vals = torch.stack([g.fn(t, x, u, aux, p, mode).expand(shape) for g in self.guard_specs], dim=1)
+        return torch.where(self._active_table(mode.device)[mode], vals, torch.full_like(vals, -1.0))
+
+    def stage_guards(self, t: torch.Tensor, x: torch.Tensor, u: torch.Tensor, aux: Aux, p,
+                     mode: torch.Tensor) -> torch.Tensor:
+        """Guards that :attr:`Guard.can_graze` at an integrator stage whose :class:`Aux` is known, ``(batch, n_guards)``.
+
+        ``-1`` where a guard is inactive or cannot graze. The stage's flow already computed
+        ``aux``, so no flow (nor, in a model with a learned force, network) is evaluated here.
+        """
+        shape = x[:, 0].shape
+        neg = torch.full(shape, -1.0, dtype=x.dtype, device=x.device)
+        vals = torch.stack([g.fn(t, x, u, aux, p, mode).expand(shape) if g.can_graze else neg
+                            for g in self.guard_specs], dim=1)
+        return torch.where(self._active_table(mode.device)[mode], vals, torch.full_like(vals, -1.0))
 
     def guard_value(self, j: int, t: torch.Tensor, x: torch.Tensor, u: torch.Tensor, p, mode: torch.Tensor) -> torch.Tensor:
         """Guard ``j`` alone (``-1`` where inactive), with a flow call only if it needs :class:`Aux`."""

@@ -112,7 +112,8 @@ class RotorModel(AbstractHybridModel):
         Guard("retension", _SLACK_MODES, lambda t, x, u, a, p, m: -mechanics.line_gap(x[:, 0], x[:, 2], p)),
         # the sliding rotor stops: -x_dot (sliding toward the lump) or +x_dot (sliding back)
         Guard("rotor_stop", (_FWD, _BACK), lambda t, x, u, a, p, m: torch.where(m == _BACK, x[:, 3], -x[:, 3])),
-        Guard("rotor_unstick", (_STUCK,), lambda t, x, u, a, p, m: u.abs() - p.friction.law.static(p)),
+        Guard("rotor_unstick", (_STUCK,), lambda t, x, u, a, p, m: u.abs() - p.friction.law.static(p),
+              can_graze=False),   # |command|: convex between breakpoints, its maximum at a step's end
         Guard("armed", (_TAUT_UNARMED,), lambda t, x, u, a, p, m: guard_armed(x)),
         # before arming the leg may come to rest with the rotor (x_dot through 0)
         Guard("comes_to_rest", (_TAUT_UNARMED, _TAUT_BACK),

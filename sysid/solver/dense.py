@@ -1,11 +1,16 @@
 """Sampling the simulator's dense output between its points: the cubic Hermite interpolant.
 
 The dense trajectory of :func:`sysid.solver.simulator.simulate` holds, per row, the state at
-every accepted step (about ``dt`` apart). Between two points the leg angle is interpolated by
-the cubic Hermite polynomial that matches theta and theta_dot at both ends, so the sampled angle
-is C1 and its time derivatives are available in closed form. Outside the simulated span the leg
-is at rest at ``theta0`` before the first point (the command starts at ``t = 0``), and after the
-last point (the launch, or the horizon) the angle is extrapolated at the last rate.
+every accepted step (about ``dt`` apart), and at each hybrid transition two points at the same
+time: the state before the jump, then the reset state. Between two points the leg angle is
+interpolated by the cubic Hermite polynomial that matches theta and theta_dot at both ends, so the
+sampled angle is C1 and its time derivatives are available in closed form; the interval that ends
+at a transition ends on the pre-jump point, the one that starts there starts on the reset state
+(a query at the transition's time takes the reset state). Outside the simulated span the leg is at
+rest at ``theta0`` before the first point (the command starts at ``t = 0``), and after the last
+point (the launch, or the horizon) the angle is extrapolated at the last rate *before* the last
+transition: at a launch that is the launch rate ``omega_launch`` (a re-tension impact's reset
+state has a lower ``theta_dot``). A failed row's samples after its last point are NaN.
 
 Two forms, for two kinds of caller:
 
@@ -31,7 +36,9 @@ def hermite(td: np.ndarray, y: np.ndarray, v: np.ndarray, tq: np.ndarray,
     Parameters
     ----------
     td : ndarray, shape (N,)
-        Strictly increasing sample times [s].
+        Non-decreasing sample times [s]; at a repeated time (a transition: pre-jump point, then
+        reset state) the interval before ends on the first point and queries at or after it use
+        the last.
     y, v : ndarray, shape (N,)
         Values and their time derivatives at ``td`` (theta [rad], theta_dot [rad/s]).
     tq : ndarray, shape (M,)
@@ -81,8 +88,10 @@ class DenseRows:
     Attributes
     ----------
     rows : list of tuple
-        Per row ``(t, theta, theta_dot, x_dot)``, each ``(N_i,)``, strictly increasing ``t``
-        (repeated times at events keep their last point).
+        Per row ``(t, theta, theta_dot, x_dot)``, each ``(N_i,)``, non-decreasing ``t``: a
+        transition inside the row is its pre-jump point and its reset state at the same time; at
+        the row's last time only the first point is kept (at a launch the pre-jump state, so that
+        the rate after the last point is the launch rate).
     launched : ndarray of bool, shape (B,)
     t_launch : ndarray, shape (B,)
         Simulated launch time [s] (command time).
@@ -98,8 +107,8 @@ class DenseRows:
         for i in range(t.shape[0]):
             v = valid[i]
             ti, th, om, xd = t[i][v], x[i][v, 0], x[i][v, 1], x[i][v, 3]
-            keep = np.append(np.diff(ti) > 0, True)
-            self.rows.append((ti[keep], th[keep], om[keep], xd[keep]))
+            n = int(np.searchsorted(ti, ti[-1], side="left")) + 1 if ti.size else 0
+            self.rows.append((ti[:n], th[:n], om[:n], xd[:n]))
         self.launched = result.launched.cpu().numpy()
         self.t_launch = result.t_launch.detach().cpu().numpy()
 
@@ -127,9 +136,12 @@ def sample_trajectory(traj, tq: torch.Tensor, theta0: float) -> tuple[torch.Tens
     ``traj`` is a dense :class:`sysid.solver.simulator.Trajectory` (``t`` ``(B, N)`` non-decreasing
     per row, ``x`` ``(B, N, 4)``). theta is the cubic Hermite interpolant of ``(theta, theta_dot)``
     (as :func:`hermite`), theta_dot the linear interpolant of the simulated rate (smooth in the
-    network's parameters, no second derivative of the interpolant). A zero-length interval (an
-    event) takes its left point. Before ``t = 0`` the leg rests at ``theta0``; after a row's last
-    point theta is extrapolated at the last rate.
+    network's parameters, no second derivative of the interpolant). An interval that ends at a
+    transition ends on its pre-jump point; a query at the transition's time takes the reset state
+    (a zero-length interval, where one is reached, takes its left point). Before ``t = 0`` the leg
+    rests at ``theta0``; after a row's last time theta is extrapolated at the rate of the first
+    point at that time (at a launch the pre-jump rate, ``omega_launch``), and a failed row
+    (``traj.failed``) gives NaN there.
     """
     t, th, om = traj.t, traj.x[..., 0], traj.x[..., 1]
     N = t.shape[1]
@@ -148,9 +160,15 @@ def sample_trajectory(traj, tq: torch.Tensor, theta0: float) -> tuple[torch.Tens
     val = torch.where(ok, val, y0)
     rate = torch.where(ok, rate, v0)
     after = tq >= t_last
-    th_l, om_l = th[:, -1:].expand_as(tq), om[:, -1:].expand_as(tq)
+    il = torch.searchsorted(t.contiguous(), t_last.contiguous(), right=False).clamp(max=N - 1)
+    th_l, om_l = th.gather(1, il).expand_as(tq), om.gather(1, il).expand_as(tq)
     val = torch.where(after, th_l + om_l * (tq - t_last), val)
     rate = torch.where(after, om_l, rate)
+    failed = getattr(traj, "failed", None)
+    if failed is not None and bool(failed.any()):
+        gone = failed[:, None] & (tq > t_last)
+        val = torch.where(gone, torch.full_like(val, float("nan")), val)
+        rate = torch.where(gone, torch.full_like(rate, float("nan")), rate)
     before = tq < t[:, :1]
     val = torch.where(before, torch.full_like(val, theta0), val)
     rate = torch.where(before, torch.zeros_like(rate), rate)

@@ -8,7 +8,7 @@ guard is a smooth function ``g(s)`` of the step fraction ``s`` in [0, 1]:
 * **end crossings** (``g(0) < 0 <= g(1)``) are bracketed by the step itself;
 * **grazing crossings** (``g(0) < 0``, ``g(1) < 0``, but ``g`` rises through zero and back within the
   step: a brief slack, a grazing re-tension, ``theta_dot`` peaking near the arming level) are
-  flagged by the step (:func:`grazing_candidates`, from the guard at the step's midpoint stage) and
+  flagged by the step (:func:`grazing_candidates`, from the guard at the step's midpoint) and
   confirmed here by a search for the interpolant's maximum (:func:`confirm_grazing`); a confirmed
   crossing is bracketed by ``[0, s_max]``;
 * :func:`locate` finds the first zero of each bracket (Illinois regula falsi to round-off); the
@@ -36,28 +36,26 @@ _S_TOL = 1e-9
 _SLOPE_DS = 1e-5
 _SCAN_POINTS = 16      # interior samples of a grazing candidate's guard (then a golden-section refinement)
 _GOLDEN_ITERS = 24
-_GRAZE_MARGIN = 0.25   # a candidate's predicted peak lies within this fraction of its bulge below zero
+_GRAZE_MARGIN = 0.5    # relative enlargement of a step's guard bulge in the grazing test
 _SCAN_ITERS = 4096     # breakpoints walked by first_time_above (a profile has far fewer before t_end)
 
 
 def grazing_candidates(g0: torch.Tensor, gm: torch.Tensor, g1: torch.Tensor) -> torch.Tensor:
     """Guards that may rise through zero and back inside a step, ``(B, G)`` bool.
 
-    ``g0``, ``gm``, ``g1`` ``(B, G)`` are the guards at the step's start, midpoint stage and end.
-    The parabola through the three values, ``q(s) = g0 + b s + c s^2``, predicts the guard's
-    interior maximum ``q(s*) = g0 - b^2 / (4 c)`` at ``s* = -b / (2 c)``; a guard negative at both
-    ends is a candidate when the midpoint value is ``>= 0`` or the predicted peak, inside the step,
-    is within ``_GRAZE_MARGIN`` of the parabola's bulge ``|c| / 4`` below zero (the midpoint stage is
-    an estimate of the state). Elementwise, branch-free (it runs in the compiled step).
+    ``g0``, ``gm``, ``g1`` ``(B, G)`` are the guards at the step's start, midpoint and end (state
+    guards on the step's interpolant, guards that read :class:`Aux` from the integrator's midpoint
+    stage).
+    The parabola through the three values is the chord plus ``4 d s (1 - s)``, with the bulge
+    ``d = gm - (g0 + g1) / 2``, so its maximum is at most ``max(g0, g1) + d``. A guard negative at
+    both ends is a candidate when that bound, with the bulge enlarged by ``_GRAZE_MARGIN`` (the
+    midpoint values are estimates), reaches zero. Inactive guards (``-1`` at all
+    three points) and rows that did not move (``h = 0``: the three values agree) never are.
+    Elementwise and branch-free (it runs in the compiled step).
     """
-    c = 2.0 * (g0 + g1 - 2.0 * gm)
-    b = g1 - g0 - c
-    concave = c < 0
-    cs = torch.where(concave, c, -torch.ones_like(c))
-    s_star = -b / (2.0 * cs)
-    q_max = g0 - b * b / (4.0 * cs)
-    peak = concave & (s_star > 0) & (s_star < 1) & (q_max >= _GRAZE_MARGIN * c)
-    return (g0 < 0) & (g1 < 0) & ((gm >= 0) | peak)
+    top = torch.maximum(g0, g1)
+    bulge = gm - 0.5 * (g0 + g1)
+    return (top < 0) & (top + (1.0 + _GRAZE_MARGIN) * bulge >= 0)
 
 
 class _StepInterpolant:

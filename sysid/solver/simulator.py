@@ -497,8 +497,8 @@ def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: flo
     horizon, or the model's stability limit, whichever comes first. Returns the end state,
     time, step, flow, :class:`Aux`, command and guards at the end, the rows x guards that
     crossed during the step, and those that may have crossed and recrossed inside it
-    (:func:`sysid.solver.events.grazing_candidates`, from the guards at the stepper's midpoint
-    stage: no extra flow evaluation).
+    (:func:`sysid.solver.events.grazing_candidates`, from the guards at the step's midpoint: no
+    extra flow evaluation).
     """
     profile, p = ctx.profile, ctx.p
     h = torch.minimum(torch.minimum(profile.next_breakpoint(t) - t, t_end - t), torch.full_like(t, dt))
@@ -521,9 +521,12 @@ def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: flo
     crossed = (((g0 < 0) & (g1 >= 0)) | ((g0 == 0) & (g1 > 0))) & active[:, None]
     mid = stepper.mid_stage
     if mid is not None and mid < len(stages):
-        tm, xm, um, auxm = stages[mid]
-        gm = model.guards(tm, xm, um, auxm, p, mode)
-        grazing = grazing_candidates(g0, gm, g1) & active[:, None]
+        # the guards at the midpoint: state guards on the step's Hermite interpolant (s = 1/2, the
+        # curve events are located on), those that read Aux from the midpoint stage's flow
+        tm, _, um, auxm = stages[mid]
+        xm = 0.5 * (x + x1) + (0.125 * h)[:, None] * (k1 - f1)
+        gm = model.stage_guards(tm, xm, um, auxm, p, mode)
+        grazing = grazing_candidates(g0, gm, g1)
     else:
         grazing = torch.zeros_like(crossed)
     return x1, t1, h, f1, aux1, u1, g1, crossed, grazing
