@@ -174,3 +174,25 @@ def test_a_leg_held_mid_stroke_is_pulled_back_by_a_rising_command():
         == pytest.approx(f_up, abs=1e-9)
     assert float(held[2]) > t_back and float(x_held[2, 0]) == P.leg.theta0   # back on the stop
     assert bool(r.launched[0])
+
+
+def test_a_failed_row_leaves_a_learned_force_finite_gradients():
+    """A network inside the flow sees the failed row's states: its gradient is still row 0's own."""
+    from learned.residual.network import HybridRotorModel, ResidualNet
+
+    torch.manual_seed(0)
+    net = ResidualNet((8,)).double()
+    degenerate = -P.leg.projectile_mass * P.leg.projectile_radius ** 2
+    grads = []
+    for arm in ([P.leg.arm_inertia, degenerate], [P.leg.arm_inertia]):
+        net.zero_grad()
+        B = len(arm)
+        q = P.replace(**{"leg.arm_inertia": torch.tensor(arm, dtype=F64)})
+        r = simulate(HybridRotorModel(net), q, PolyDecay(3.0, torch.full((B,), 0.1, dtype=F64), 2.0),
+                     throw=False, dense=True)
+        tq = torch.linspace(0.0, 0.2, 50, dtype=F64).expand(B, -1).contiguous()
+        th, _ = sample_trajectory(r.trajectory, tq, float(P.leg.theta0))
+        (r.omega_launch[0] + th[0].sum()).backward()
+        grads.append(torch.cat([p.grad.reshape(-1) for p in net.parameters()]))
+    assert bool(torch.isfinite(grads[0]).all()) and float(grads[1].abs().max()) > 0
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-9, atol=1e-12)

@@ -239,21 +239,13 @@ class ResidualSystem(L.LightningModule):
         return loss
 
     def training_step(self, batch: dict, batch_idx: int):
-        loss = self._common_step(batch, "train")
-        if not bool(torch.isfinite(loss)):
-            return None   # skip the step (a diverged simulation)
-        return loss
+        # a row whose simulation fails (non-finite, chattering, step limit) is frozen by the
+        # simulator outside the other rows' graph: it scores its points up to the failure and the
+        # step's loss and gradients stay finite, so no step is skipped
+        return self._common_step(batch, "train")
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         self._common_step(batch, "val")
-
-    def on_before_optimizer_step(self, optimizer) -> None:
-        # a chattering or stalled row can leave non-finite gradients: drop the step's update
-        grads = [p.grad for p in self.parameters() if p.grad is not None]
-        if grads and not all(bool(torch.isfinite(g).all()) for g in grads):
-            for g in grads:
-                g.zero_()
-            self.log("train/nonfinite_grad", 1.0, on_step=True, on_epoch=False)
 
     def configure_optimizers(self):
         opt = torch.optim.AdamW(self.net.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)

@@ -27,9 +27,10 @@ import math
 
 import torch
 
+from sysid.model.hybrid import Aux
 from sysid.solver.integrators import hermite
 
-__all__ = ["grazing_candidates", "confirm_grazing", "locate", "release_time", "first_time_above"]
+__all__ = ["grazing_candidates", "confirm_grazing", "locate", "release_time", "first_time_above", "entry_checks"]
 
 _ILLINOIS_ITERS = 40
 _S_TOL = 1e-9
@@ -273,3 +274,35 @@ def release_time(ctx, t: torch.Tensor, x: torch.Tensor, t_end: float):
     t_up = inf.index_put((r,), first_time_above(ctx.index(r), up[r], t[r], t_end))
     use_up = t_up < t_down
     return torch.where(use_up, t_up, t_down), torch.where(use_up, torch.full_like(mode, model.release_up_mode), mode)
+
+
+def entry_checks(ctx, t, x, mode, rows, log, passes: int = 4):
+    """Fire guards that already hold (``g > 0``) on entry to a new mode (e.g. slack at release).
+
+    Works on the rows of the boolean mask ``rows`` only; ``log(rows, modes, times)`` records the
+    public states entered. Returns the new ``(x, mode)``.
+    """
+    model = ctx.model
+    r = rows.nonzero().squeeze(1)
+    for _ in range(passes):
+        if r.numel() == 0:
+            break
+        sub = ctx.index(r)
+        tr, xr, mr = t[r], x[r], mode[r]
+        g, _, aux, u = sub.guards(tr, xr, mr)
+        fire = (g > 0) & (mr != model.POST)[:, None] & (mr != model.PRE)[:, None]
+        hit = fire.any(dim=1)
+        if not bool(hit.any()):
+            break
+        k = hit.nonzero().squeeze(1)
+        r = r[k]
+        j = torch.argmax(fire[k].to(torch.int8), dim=1)
+        new_m, new_x, via = model.transition(j, tr[k], xr[k], u[k], Aux(*(a[k] for a in aux)), sub.p.index(k), mr[k])
+        via_full = torch.full_like(mode, -1).index_put((r,), via)
+        sel = torch.zeros_like(rows)
+        sel[r] = True
+        mode = mode.index_put((r,), new_m)
+        x = x.index_put((r,), new_x)
+        log(sel & (via_full >= 0), via_full, t)
+        log(sel, mode, t)
+    return x, mode

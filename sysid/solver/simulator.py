@@ -18,14 +18,13 @@ is :mod:`sysid.solver.events`):
   applied at the interpolated crossing state (gradients of event times follow the implicit
   function theorem).
 
-Failed rows. A row whose state goes non-finite, that exceeds ``max_events`` transitions or is
-still moving at the step limit *fails*: with ``throw=False`` it is frozen at its last finite state
-(its time and state stop changing, its later dense points are ``valid=False``) and reported with
-status ``"failed"`` and a reason (:attr:`SimResult.failure`). So that a failed row cannot poison the
-gradients of the others (``0 * NaN`` in a batched backward), the iteration in which a row went
-non-finite is run again without it: the row restarts from the iteration's start with its state
-detached and its parameters replaced by a healthy row's (detached), so nothing non-finite of it
-is left in the graph that the other rows' results hang on.
+Failed rows (a non-finite state, more than ``max_events`` transitions, the step limit): with
+``throw=False`` a failed row is frozen at its last finite state (later dense points ``valid=False``)
+and reported with status ``"failed"`` and a reason (:attr:`SimResult.failure`). So that it cannot
+poison the other rows' gradients (``0 * NaN`` in a batched backward), the iteration in which a row
+went non-finite is run again with that row restarted from the iteration's start, its state
+detached and its parameters replaced by a healthy row's (detached): nothing non-finite of it is
+left in the graph.
 
 Everything is batch-first torch (float64 by default) and device-agnostic.
 """
@@ -44,7 +43,7 @@ from sysid._errors import SimulationError
 from sysid.model.hybrid import AbstractHybridModel, Aux
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
-from sysid.solver.events import confirm_grazing, grazing_candidates, locate, release_time
+from sysid.solver.events import confirm_grazing, entry_checks, grazing_candidates, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
@@ -220,8 +219,7 @@ class _State:
         return dict(vars(self))
 
     def restore(self, snap: dict) -> None:
-        vars(self).clear()
-        vars(self).update(snap)
+        vars(self).clear(), vars(self).update(snap)
 
 
 def simulate(
@@ -309,15 +307,12 @@ def simulate(
     st.x = model.initial_state(p, B, ref.dtype, dev)
     st.mode = torch.full((B,), PRE, dtype=torch.long, device=dev)
     st.t_launch, st.om_launch, st.th_launch, st.t_release = nan.clone(), nan.clone(), nan.clone(), nan.clone()
-    st.peak_T = torch.full((B,), -math.inf, dtype=ref.dtype, device=dev)
-    st.min_T = torch.full((B,), math.inf, dtype=ref.dtype, device=dev)
+    st.peak_T, st.min_T = torch.full_like(nan, -math.inf), torch.full_like(nan, math.inf)
     st.log_m = torch.full((B, L), -1, dtype=torch.long, device=dev)
     st.log_t = torch.full((B, L), math.nan, dtype=ref.dtype, device=dev)
     st.n_log = torch.zeros(B, dtype=torch.long, device=dev)
-    st.n_events = torch.zeros(B, dtype=torch.long, device=dev)
-    st.n_steps = 0
-    failed = torch.zeros(B, dtype=torch.bool, device=dev)
-    any_failed = False
+    st.n_events, st.n_steps = torch.zeros(B, dtype=torch.long, device=dev), 0
+    failed, any_failed = torch.zeros(B, dtype=torch.bool, device=dev), False
     failure: list[Optional[str]] = [None] * B
 
     def log(rows: torch.Tensor, modes: torch.Tensor, times: torch.Tensor):
@@ -368,7 +363,7 @@ def simulate(
             st.t_release = torch.where(released & torch.isnan(st.t_release), st.t, st.t_release)
             st.mode = torch.where(released, m_rel, st.mode)
             log(released, st.mode, st.t)
-            st.x, st.mode = _entry_checks(cx, st.t, st.x, st.mode, released, log)
+            st.x, st.mode = entry_checks(cx, st.t, st.x, st.mode, released, log)
             st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)
             st.g0 = None
             moving_now = released & (st.mode != POST)
@@ -477,7 +472,7 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         log(ev & (via_full >= 0), via_full, t)
         log(ev, st.mode, t)
         st.n_events = st.n_events + ev.long()
-        st.x, st.mode = _entry_checks(cx, t, x, st.mode, ev, log)
+        st.x, st.mode = entry_checks(cx, t, x, st.mode, ev, log)
         # refresh the cached flow and guards of the event rows only
         g_r, k_r, aux_r, u_r = sub.guards(t[rows], st.x[rows], st.mode[rows])
         st.k1 = f1.index_put((rows,), k_r)
@@ -602,34 +597,3 @@ def _public_names(model: AbstractHybridModel) -> tuple[str, ...]:
 def _public_index(model: AbstractHybridModel) -> torch.Tensor:
     names = _public_names(model)
     return torch.tensor([names.index(n) for n in model.public_names], dtype=torch.long)
-
-
-def _entry_checks(ctx, t, x, mode, rows, log, passes: int = 4):
-    """Fire guards that already hold (``g > 0``) on entry to a new mode (e.g. slack at release).
-
-    Works on the rows of the boolean mask ``rows`` only.
-    """
-    model = ctx.model
-    r = rows.nonzero().squeeze(1)
-    for _ in range(passes):
-        if r.numel() == 0:
-            break
-        sub = ctx.index(r)
-        tr, xr, mr = t[r], x[r], mode[r]
-        g, _, aux, u = sub.guards(tr, xr, mr)
-        fire = (g > 0) & (mr != model.POST)[:, None] & (mr != model.PRE)[:, None]
-        hit = fire.any(dim=1)
-        if not bool(hit.any()):
-            break
-        k = hit.nonzero().squeeze(1)
-        r = r[k]
-        j = torch.argmax(fire[k].to(torch.int8), dim=1)
-        new_m, new_x, via = model.transition(j, tr[k], xr[k], u[k], Aux(*(a[k] for a in aux)), sub.p.index(k), mr[k])
-        via_full = torch.full_like(mode, -1).index_put((r,), via)
-        sel = torch.zeros_like(rows)
-        sel[r] = True
-        mode = mode.index_put((r,), new_m)
-        x = x.index_put((r,), new_x)
-        log(sel & (via_full >= 0), via_full, t)
-        log(sel, mode, t)
-    return x, mode

@@ -188,6 +188,8 @@ def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int,
         summ = res.summary(i)
         launched = bool(summ["launched"])
         dense = dense_theta(res.trajectory.row(i))
+        if launched:   # the arm leaves at the launch rate (the pre-jump point; a re-tension reset is slower)
+            dense[2][-1] = summ["omega_launch_rad_s"]
         full = launched and summ["theta_launch_rad"] >= theta_k - FULL_STROKE_EPS   # a fizzle is recorded as stuck
         rec = (summ["t_launch_s"] + settings.post_launch_s) if full else settings.stuck_record_s
         duration = offsets[i] + min(rec, settings.t_end_s)
