@@ -38,6 +38,7 @@ _SLOPE_DS = 1e-5
 _SCAN_POINTS = 16      # interior samples of a grazing candidate's guard (then a golden-section refinement)
 _GOLDEN_ITERS = 24
 _GRAZE_MARGIN = 0.5    # relative enlargement of a step's guard bulge in the grazing test
+_GRAZE_TOL = 1e-9      # a grazing maximum must exceed this (guard units): below it is round-off of a flat guard
 _SCAN_ITERS = 4096     # breakpoints walked by first_time_above (a profile has far fewer before t_end)
 
 
@@ -88,8 +89,9 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
     """Turn confirmed grazing candidates into crossings bracketed by ``[0, s_max]``.
 
     For each candidate (row, guard) the interpolant's guard is sampled at ``_SCAN_POINTS`` interior
-    fractions and its largest sample refined by golden-section search; a maximum ``>= 0`` is a
-    crossing of the guard in ``[0, s_max]``.
+    fractions and its largest sample refined by golden-section search; a maximum above
+    ``_GRAZE_TOL`` (a guard that stays at zero to round-off, e.g. ``theta0 - theta`` of a leg
+    that barely moves, is not a crossing) is a crossing of the guard in ``[0, s_max]``.
 
     Returns
     -------
@@ -133,7 +135,7 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
             use_grid = g_grid > g_best
             s_best = torch.where(use_grid, s_grid, s_best)
             g_best = torch.where(use_grid, g_grid, g_best)
-            hit = g_best >= 0
+            hit = g_best > _GRAZE_TOL
             if not bool(hit.any()):
                 continue
             r = rows[hit]
