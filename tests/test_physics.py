@@ -105,12 +105,26 @@ def _random_rotor_profiles(n=48, seed=0):
     return Knots(k)
 
 
+def _pre_jump_points(tr):
+    """Valid dense points followed by a valid point at the same time: the located states before jumps."""
+    out = torch.zeros_like(tr.valid)
+    for i in range(tr.t.shape[0]):
+        idx = tr.valid[i].nonzero().squeeze(1)
+        same = tr.t[i, idx[:-1]] == tr.t[i, idx[1:]]
+        out[i, idx[:-1][same]] = True
+    return out
+
+
 def test_constraint_holds_and_tension_nonnegative():
     res = simulate(RotorModel(), P, _random_rotor_profiles(), dense=True)
     tr = res.trajectory
     taut = tr.valid & RotorModel().is_taut(tr.mode)
     gap = M.line_gap(tr.x[..., 0], tr.x[..., 2], P)
-    assert float(gap[taut].abs().max()) < 1e-9
+    # step ends are projected onto the constraint; a located event state lies on the step's
+    # interpolant, off the constraint by its O(h^4) error
+    located = _pre_jump_points(tr)
+    assert float(gap[taut & ~located].abs().max()) < 1e-9
+    assert float(gap[taut & located].abs().max()) < 1e-6
     slack = tr.valid & RotorModel().is_slack(tr.mode)
     if bool(slack.any()):
         assert float(gap[slack].min()) > -1e-9  # slack means line paid out, gap >= 0
@@ -124,7 +138,7 @@ def test_constraint_holds_and_tension_nonnegative():
 def test_constraint_velocity_consistent_while_taut():
     res = simulate(RotorModel(), P, PolyDecay(3.0, 0.1, 2.0), dense=True)
     tr = res.trajectory
-    taut = tr.valid[0] & RotorModel().is_taut(tr.mode[0])
+    taut = tr.valid[0] & RotorModel().is_taut(tr.mode[0]) & ~_pre_jump_points(tr)[0]   # step ends
     th, om, v = tr.x[0, :, 0][taut], tr.x[0, :, 1][taut], tr.x[0, :, 3][taut]
     jt, jx = M.line_jacobian(th, P)
     assert float((jt * om + jx * v).abs().max()) < 1e-9  # J q_dot = 0

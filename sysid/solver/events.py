@@ -1,9 +1,9 @@
 """Event location for :func:`sysid.solver.simulator.simulate`: guard crossings inside a step, release times.
 
 A guard ``g`` fires when it rises through zero. Within one step the state is the cubic Hermite
-interpolant of the step's ends (:func:`sysid.solver.integrators.hermite`), projected onto the mode's
-constraint like every step's end (:meth:`~sysid.model.hybrid.AbstractHybridModel.project`), so each
-guard is a smooth function ``g(s)`` of the step fraction ``s`` in [0, 1]:
+interpolant of the step's ends (:func:`sysid.solver.integrators.hermite`), so each guard is a smooth
+function ``g(s)`` of the step fraction ``s`` in [0, 1] (the interpolant is not projected onto a
+mode's constraint: a located state is off it by the interpolant's ``O(h^4)`` error):
 
 * **end crossings** (``g(0) < 0 <= g(1)``) are bracketed by the step itself;
 * **grazing crossings** (``g(0) < 0``, ``g(1) < 0``, but ``g`` rises through zero and back within the
@@ -70,8 +70,7 @@ class _StepInterpolant:
         self.x0, self.f0, self.x1, self.f1, self.mode = x0[rows], f0[rows], x1[rows], f1[rows], mode[rows]
 
     def state(self, s: torch.Tensor) -> torch.Tensor:
-        """The interpolated state, projected onto its mode's constraint (as every step's end is)."""
-        return self.model.project(hermite(self.x0, self.f0, self.x1, self.f1, self.h, s), self.mode, self.sub.p)
+        return hermite(self.x0, self.f0, self.x1, self.f1, self.h, s)
 
     def guard(self, s: torch.Tensor, j, n_guards: int) -> torch.Tensor:
         """Guard ``j`` (an int, or a per-row tensor of columns) at fractions ``s``."""
