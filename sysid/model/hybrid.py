@@ -204,9 +204,12 @@ class AbstractHybridModel(ABC):
         """
         shape = x[:, 0].shape
         neg = torch.full(shape, -1.0, dtype=x.dtype, device=x.device)
-        vals = torch.stack([g.fn(t, x, u, aux, p, mode).expand(shape) if g.can_graze else neg
-                            for g in self.guard_specs], dim=1)
-        return torch.where(self._active_table(mode.device)[mode], vals, torch.full_like(vals, -1.0))
+        act = self._active_table(mode.device)[mode]
+        # eager: skip the guards no row's mode activates (e.g. the slack guards while all are taut)
+        used = [True] * act.shape[1] if torch.compiler.is_compiling() else act.any(dim=0).tolist()
+        vals = torch.stack([g.fn(t, x, u, aux, p, mode).expand(shape) if g.can_graze and on else neg
+                            for g, on in zip(self.guard_specs, used)], dim=1)
+        return torch.where(act, vals, torch.full_like(vals, -1.0))
 
     def guard_value(self, j: int, t: torch.Tensor, x: torch.Tensor, u: torch.Tensor, p, mode: torch.Tensor) -> torch.Tensor:
         """Guard ``j`` alone (``-1`` where inactive), with a flow call only if it needs :class:`Aux`."""

@@ -51,13 +51,13 @@ def grazing_candidates(g0: torch.Tensor, gm: torch.Tensor, g1: torch.Tensor) -> 
     The parabola through the three values is the chord plus ``4 d s (1 - s)``, with the bulge
     ``d = gm - (g0 + g1) / 2``, so its maximum is at most ``max(g0, g1) + d``. A guard negative at
     both ends is a candidate when that bound, with the bulge enlarged by ``_GRAZE_MARGIN`` (the
-    midpoint values are estimates), reaches zero. Inactive guards (``-1`` at all
+    midpoint values are estimates), exceeds the round-off level ``_GRAZE_TOL``. Inactive guards (``-1`` at all
     three points) and rows that did not move (``h = 0``: the three values agree) never are.
     Elementwise and branch-free (it runs in the compiled step).
     """
     top = torch.maximum(g0, g1)
     bulge = gm - 0.5 * (g0 + g1)
-    return (top < 0) & (top + (1.0 + _GRAZE_MARGIN) * bulge >= 0)
+    return (top < 0) & (top + (1.0 + _GRAZE_MARGIN) * bulge > _GRAZE_TOL)
 
 
 class _StepInterpolant:

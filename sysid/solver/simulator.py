@@ -326,8 +326,7 @@ def simulate(
             st.log_t = st.log_t.index_put((r, st.n_log[r]), times[r].detach())
             st.n_log = st.n_log + add.long()
 
-    def fail(rows: torch.Tensor, why) -> None:
-        """Mark boolean ``rows`` failed with the reason ``why(i)`` (or raise, with ``throw``)."""
+    def fail(rows: torch.Tensor, why) -> None:  # mark boolean rows failed with reason why(i), or raise
         nonlocal failed, any_failed
         idx = rows.nonzero().squeeze(1).tolist()
         if throw:
@@ -345,6 +344,7 @@ def simulate(
                          st.aux.tension if tension is None else tension,
                          st.aux.delivered if delivered is None else delivered,
                          st.mode if mode is None else mode, valid))
+    record.dense = dense
 
     log(yes, st.mode, st.t)
     st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)
@@ -379,14 +379,14 @@ def simulate(
                 t_now = st.t.tolist()
                 fail(active, lambda i: f"step limit {max_steps} reached at t={t_now[i]:.6g} s (t_end={t_end}, dt={dt})")
                 break
-            _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record)
+            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record):
+                over = (st.n_events > max_events) & ~failed
+                if bool(over.any()):
+                    fail(over, lambda i: f"more than {max_events} hybrid transitions (chattering?)")
             touched = touched | active
-            over = (st.n_events > max_events) & ~failed
-            if bool(over.any()):
-                fail(over, lambda i: f"more than {max_events} hybrid transitions (chattering?)")
-        # ---- a row that went non-finite: run the iteration again without it
-        vals = [st.x, st.k1] + ([st.g0] if st.g0 is not None else [])
-        bad = touched & ~failed & ~(torch.isfinite(torch.cat(vals, dim=1)).all(dim=1) & torch.isfinite(st.t))
+        # ---- a row that went non-finite: run the iteration again without it (a sum is non-finite
+        # where any of its terms is)
+        bad = touched & ~failed & ~torch.isfinite(st.x.sum(dim=1) + st.k1.sum(dim=1) + st.t)
         if bool(bad.any()):
             t_bad = st.t.tolist()
             fail(bad, lambda i: f"non-finite state at t={t_bad[i]:.6g} s")
@@ -423,8 +423,8 @@ def simulate(
 
 
 def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float, dt: float, any_failed: bool,
-             failed: torch.Tensor, log, record) -> None:
-    """One step of the active rows, with the located event and reset of each row that has one."""
+             failed: torch.Tensor, log, record) -> bool:
+    """One step of the active rows, with the located event and reset of each row that has one (returns whether any)."""
     B = st.t.shape[0]
     POST = model.POST
     if st.g0 is None:
@@ -456,8 +456,9 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         sub = cx.index(rows)
         u_e = sub.command(te_r)
         # the state before the jump (in the old mode) is a point of the dense output too
-        record(ev, t=t, x=x_pre, u=u1.index_put((rows,), u_e), tension=T_now,
-               delivered=aux1.delivered.index_put((rows,), aux_e.delivered), mode=st.mode)
+        if record.dense:
+            record(ev, t=t, x=x_pre, u=u1.index_put((rows,), u_e), tension=T_now, mode=st.mode,
+                   delivered=aux1.delivered.index_put((rows,), aux_e.delivered))
         # apply resets on the event rows
         mode = st.mode
         new_m, new_x, via = model.transition(j, te_r, xe_r, u_e, aux_e, sub.p, mode[rows])
@@ -482,6 +483,7 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
     st.peak_T = torch.where(active, torch.maximum(st.peak_T, T_now), st.peak_T)
     st.min_T = torch.where(active, torch.minimum(st.min_T, T_now), st.min_T)
     record(active)
+    return event
 
 
 # ----------------------------------------------------------------------------- helpers
