@@ -214,7 +214,6 @@ class _Ctx:
 
 class _State:
     """The loop's per-row tensors (replaced, never modified in place, so a copy of ``vars`` is a snapshot)."""
-
     def snapshot(self) -> dict:
         return dict(vars(self))
 
