@@ -1,6 +1,6 @@
 """The hybrid-model interface and the launch rule shared by both models.
 
-A hybrid model (shared/PHYSICS.md, "Hybrid states") is described by
+A hybrid model (docs/physics.md, "Hybrid states") is described by
 
 * a set of internal modes (each mapped to a public state name: ``pre``, ``spring_taut``...),
 * one smooth flow per mode, ``flow(t, x, u, p, mode) -> (x_dot, aux)``: within a mode the
@@ -16,7 +16,7 @@ The simulator (:mod:`sysid.solver.simulator`) integrates flows, locates guard cr
 transitions; it never looks inside a model. State rows are ``(batch, n_state)`` with
 ``x[:, 0] = theta`` [rad] and ``x[:, 1] = theta_dot`` [rad/s] in every model.
 
-The launch rule (shared by the models, PHYSICS.md "Launch"): the projectile separates the
+The launch rule (shared by the models, docs/physics.md "Launch"): the projectile separates the
 first time ``theta_ddot <= 0`` once the leg moves (detection armed once
 ``theta_dot >= ARM_OMEGA``), which includes the spring's end at ``theta_k`` (``theta_ddot``
 jumps to ``<= 0``) and, in the rotordynamics model, a re-tension impact. A launch at
@@ -95,7 +95,7 @@ class AbstractHybridModel(ABC):
     mode_names : tuple of str
         Internal modes; index 0 is ``pre``, the last is ``post``.
     public_names : tuple of str
-        Public state name (shared/PHYSICS.md) of each internal mode.
+        Public state name (docs/physics.md) of each internal mode.
     guard_specs : tuple of Guard
         One :class:`Guard` per guard column (``guard_names`` lists their names).
     release_mode : int

@@ -19,7 +19,7 @@ the rotor slides in direction ``sigma``, ``x_ddot = 0`` while it sticks (``|f_fc
 Re-tension (gap closes) is a perfectly inelastic line impact conserving
 ``I theta_dot + m r x_dot``; before launch it *is* the launch, with ``omega = theta_dot^-``.
 
-Internal modes and their public names (shared/PHYSICS.md):
+Internal modes and their public names (docs/physics.md):
 
 ================  ================  ===============================================
 internal          public            leaves by

@@ -4,7 +4,7 @@ The delivered flexor force equals the command, ``f_f = max(f_fc, 0)``::
 
     I theta_ddot = tau_e(theta) - r(theta) f_f(t)                                  (eq. 1)
 
-State ``x = (theta, theta_dot)`` [rad, rad/s]. Modes (shared/PHYSICS.md):
+State ``x = (theta, theta_dot)`` [rad, rad/s]. Modes (docs/physics.md):
 
 =========  =====================================  ==========================================
 ``pre``    leg held at ``theta0``                 leaves when ``f_f(t) < F_bal``
