@@ -8,7 +8,10 @@ Usage::
 
 Stdout is one JSON object: ``model, status, failure, launched, t_launch_s, omega_launch_rad_s,
 theta_launch_rad, t_release_s, modes`` (``[[state, t_enter_s], ...]``), ``peak_tension_N,
-min_tension_N, command_clipped`` (from :meth:`sysid.SimResult.summary`), ``f0_N`` (the
+min_tension_N, command_clipped`` (from :meth:`sysid.SimResult.summary`), ``flight`` (the ball's
+flight from that launch, :func:`sysid.solver.flight.fly`: ``range_m, flight_time_s, t_arrival_s,
+apex_m, launch_speed_m_s, launch_angle_rad, release_x_m, release_y_m``; null without a launch),
+``f0_N`` (the
 initial raw command: ``--f0`` or the model's default for ``--poly``, the first knot for
 ``--knots``), ``command`` (the command spec), ``config`` and ``overrides``. ``status`` is
 ``launched``, ``not_launched`` (no launch within the horizon) or ``failed`` (the simulation
@@ -18,7 +21,8 @@ line on stderr. A warning line also goes to stderr when the model clipped the co
 
 ``--trajectory`` writes a CSV with columns ``t_s, theta_rad, theta_dot_rad_s``, (rotor:
 ``x_m, x_dot_m_s``), ``command_N, delivered_N, tension_N, state``; ``--plot`` draws the
-Fig. 4(c)/(f) panel (:func:`sysid.plotting.launch.launch_figure`). Both are written atomically,
+Fig. 4(c)/(f) panel with the ball's flight beside it (:func:`sysid.plotting.launch.launch_figure`).
+Both are written atomically,
 and only after the simulation succeeded, to a new path or over a regular file: an existing
 directory, FIFO, device node, socket or symbolic link, or the ``--config`` file itself, is
 refused before the simulation runs (:func:`sysid._cli.check_output_path`).
@@ -201,6 +205,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     result = simulate(model, params, profile, dense=dense, throw=False)
 
     summary = result.summary(0)
+    from sysid.solver.flight import fly
+
+    flight = fly(result.omega_launch.detach(), result.theta_launch.detach(), result.t_launch.detach(), params,
+                 trajectory=args.plot is not None)
+    summary["flight"] = flight.summary(0)
     summary["f0_N"] = float(f0)
     summary["command"] = spec
     summary["config"] = str(config)
@@ -215,7 +224,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if args.plot is not None:
                 from sysid.plotting.launch import launch_figure
 
-                fig = launch_figure(result, model, params, profile)
+                fig = launch_figure(result, model, params, profile, flight=flight)
                 out.stage(args.plot, lambda tmp: fig.savefig(tmp, format=_plot_format(args.plot), dpi=120),
                           what="--plot")
 

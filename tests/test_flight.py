@@ -128,3 +128,26 @@ def test_ball_diameter_and_trajectory_shape():
     assert float(f.xy[1, -1, 1]) == pytest.approx(0.0, abs=1e-9)
     assert float(f.xy[1, -1, 0]) == pytest.approx(float(f.range_m[1]), abs=1e-9)
     assert float(f.xy[..., 1].max()) <= float(f.apex_m.max()) + 1e-9
+
+
+def test_simulate_cli_reports_the_flight_of_its_launch(tmp_path, capsys):
+    import json
+
+    from sysid._cli import run_cli
+    from sysid.simulate import main
+
+    with pytest.raises(SystemExit) as e:
+        run_cli(main, ["--model", "rotor", "--poly", "0.1", "2", "--plot", str(tmp_path / "p.png")])
+    assert e.value.code == 0
+    doc = json.loads(capsys.readouterr().out)
+    f = fly(_t(doc["omega_launch_rad_s"]), _t(doc["theta_launch_rad"]), _t(doc["t_launch_s"]), P)
+    assert set(doc["flight"]) == {"range_m", "flight_time_s", "t_arrival_s", "apex_m", "launch_speed_m_s",
+                                  "launch_angle_rad", "release_x_m", "release_y_m"}
+    assert doc["flight"]["range_m"] == pytest.approx(float(f.range_m[0]), abs=1e-12)
+    assert doc["flight"]["t_arrival_s"] == pytest.approx(doc["t_launch_s"] + doc["flight"]["flight_time_s"], abs=1e-12)
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+    # no launch: the flight is null
+    with pytest.raises(SystemExit) as e:
+        run_cli(main, ["--model", "rotor", "--knots", "3,3,3"])
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["launched"] is False and doc["flight"] is None

@@ -78,7 +78,7 @@ def _segments(modes: list[tuple[str, float]], t_stop: float) -> list[tuple[str, 
 
 
 def launch_figure(result: SimResult, model: AbstractHybridModel, params: CatapultParams, profile: AbstractProfile,
-                  *, row: int = 0, title: Optional[str] = None, n_dense: int = 2000) -> Figure:
+                  *, row: int = 0, title: Optional[str] = None, n_dense: int = 2000, flight=None) -> Figure:
     """Fig. 4(c)/(f)-style panel of row ``row`` of a dense simulation.
 
     Parameters
@@ -93,6 +93,9 @@ def launch_figure(result: SimResult, model: AbstractHybridModel, params: Catapul
         Figure title (default: model name and launch values).
     n_dense
         Number of points of the dense command curve.
+    flight
+        Optional :class:`sysid.solver.flight.Flight` of the same rows with its trajectory: adds a
+        panel of the ball's flight (height against distance [m], apex and landing marked).
 
     Returns
     -------
@@ -115,9 +118,16 @@ def launch_figure(result: SimResult, model: AbstractHybridModel, params: Catapul
     t_dense = np.linspace(0.0, t_max, n_dense)
     raw, cmd = command_curve(model, params, profile, t_dense, row)
 
-    fig = Figure(figsize=(7.0, 7.5), layout="constrained")
+    fig = Figure(figsize=(7.0 if flight is None else 12.0, 7.5), layout="constrained")
     FigureCanvasAgg(fig)
-    ax_f, ax_th, ax_om = fig.subplots(3, 1, sharex=True)
+    if flight is None:
+        ax_f, ax_th, ax_om = fig.subplots(3, 1, sharex=True)
+    else:
+        grid = fig.add_gridspec(3, 2, width_ratios=(1.0, 0.8))
+        ax_f = fig.add_subplot(grid[0, 0])
+        ax_th = fig.add_subplot(grid[1, 0], sharex=ax_f)
+        ax_om = fig.add_subplot(grid[2, 0], sharex=ax_f)
+        _flight_axes(fig.add_subplot(grid[:, 1]), flight, row)
 
     # states: shaded spans (legend once per state)
     modes = result.modes(row)
@@ -163,3 +173,25 @@ def launch_figure(result: SimResult, model: AbstractHybridModel, params: Catapul
                  if launched else f"{result.model} model: no launch before t = {t_stop:.3f} s")
     fig.suptitle(title, fontsize=10)
     return fig
+
+
+def _flight_axes(ax, flight, row: int) -> None:
+    """The ball's path (``flight.xy`` of ``row``), the release point, apex and landing."""
+    ax.set_xlabel("distance from the knee [m]")
+    ax.set_ylabel("height [m]")
+    ax.set_title("flight", fontsize=9)
+    ax.axhline(0.0, color="0.3", lw=0.8)
+    if flight.xy is None or not bool(flight.landed[row]):
+        ax.text(0.5, 0.5, "no launch: no flight", ha="center", va="center", transform=ax.transAxes)
+        return
+    xy = flight.xy[row].detach().cpu().numpy()
+    ax.plot(xy[:, 0], xy[:, 1], color="C4", lw=1.6, label="drag" if flight.drag else "no drag")
+    ax.plot([float(flight.release_x_m[row])], [float(flight.release_y_m[row])], "ko", ms=4)
+    rng, apex = float(flight.range_m[row]), float(flight.apex_m[row])
+    ax.plot([rng], [float(xy[-1, 1])], "kv", ms=6)
+    ax.annotate(f"lands at {rng:.3f} m, t = {float(flight.t_arrival_s[row]):.3f} s", (rng, float(xy[-1, 1])),
+                xytext=(-4, 8), textcoords="offset points", ha="right", fontsize=8)
+    ax.axhline(apex, color="0.6", lw=0.6, ls=":")
+    ax.text(0.0, apex, f" apex {apex:.3f} m", va="bottom", fontsize=8, color="0.3")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="upper right", fontsize=8)
