@@ -48,7 +48,7 @@ __all__ = ["main", "build_parser", "import_tracks", "README_TITLE"]
 
 PROG = "python -m sysid.import_tracks"
 README_TITLE = "# Dataset imported from tracker files"
-FLOAT_FORMATS = {"t_s": "{:.8f}", "mm": "{:.6f}"}  # frame times to 10 ns, positions to 1 nm
+FLOAT_FORMATS = {"t_s": "{:.7f}", "mm": "{:.6f}"}  # frame times to 0.1 us (as sysid.rig writes them), positions to 1 nm
 
 
 def build_parser() -> ArgumentParser:

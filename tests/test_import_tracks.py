@@ -27,6 +27,12 @@ ROOT = Path(__file__).resolve().parents[1]
 V1 = ROOT / "datasets" / "virtual-rig-v1"
 MARKERS = ("pivot", "base", "arm")
 MM_PER_PX = 0.125
+
+
+def _fit_options():
+    from sysid.identify.runner import FitOptions
+
+    return FitOptions(fit=FIT_NAMES, n_starts=1)
 TRIALS = ("p03_t1", "p03_t2", "k07_t1", "k07_t2")
 
 
@@ -143,7 +149,7 @@ def test_each_format_imports_to_the_native_angles(fmt, tmp_path, capsys, native_
     assert [t.trial_id for t in a.trials] == [t.trial_id for t in b.trials]
     for ta, tb in zip(a.trials, b.trials):
         fa, fb = ta.frames, tb.frames
-        np.testing.assert_allclose(fb["t_s"], fa["t_s"], atol=6e-8)  # the native times carry 7 decimals
+        np.testing.assert_array_equal(fb["t_s"], fa["t_s"])  # both written to 7 decimals
         # written to 1e-6 mm (or 1e-9 m): the leg angle agrees to ~1e-7 rad on tracked frames; on frames
         # the loader fills in (PCHIP in time) the native times' 7-decimal rounding moves it by ~1e-6 rad
         tracked = ~fa["interpolated"].to_numpy()
@@ -170,25 +176,34 @@ def test_dlc_low_likelihood_frames_become_missing(tmp_path, capsys):
     assert not pd.read_csv(out / "trials" / "p03_t1.csv.gz").loc[100:102, "arm_x_mm"].isna().any()
 
 
-@pytest.mark.slow
-def test_imported_dataset_fits_to_the_native_estimates(tmp_path, capsys, native_subset):
-    from sysid.identify.runner import FitOptions, fit_dataset
+#: a short fit (two parameters, one start): identical inputs must give identical estimates, which
+#: does not need the full fit
+FIT_NAMES = ("actuator.damping", "friction.static")
+
+
+@pytest.fixture(scope="module")
+def native_fit(native_subset):
+    from sysid.identify.runner import fit_dataset
     from sysid.model.params import load_params
 
-    # Tracker's export carries the native time column (DeepLabCut's frame index gives exact i/fps times,
-    # while the native files round them to 7 decimals, which alone moves this 4-trial fit by a few %)
-    writer, suffix, flags = FORMATS["tracker"]
+    return fit_dataset(native_subset, load_params(), _fit_options()).report["estimates"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt", sorted(FORMATS))
+def test_imported_dataset_fits_to_the_native_estimates(fmt, tmp_path, capsys, native_fit):
+    from sysid.identify.runner import fit_dataset
+    from sysid.model.params import load_params
+
+    writer, suffix, flags = FORMATS[fmt]
     src = _source(tmp_path, {"suffix": suffix}, writer)
     out = tmp_path / "imported"
-    code, _, err = _import(["--format", "tracker", "--src", str(src), "--out", str(out), *flags], capsys)
+    code, _, err = _import(["--format", fmt, "--src", str(src), "--out", str(out), *flags], capsys)
     assert code == 0, err
-    opts = FitOptions(n_starts=1)
-    a = fit_dataset(native_subset, load_params(), opts)
-    b = fit_dataset(out, load_params(), opts)
-    ea, eb = a.report["estimates"], b.report["estimates"]
-    assert ea.keys() == eb.keys() and ea
-    for k in ea:
-        assert eb[k]["value"] == pytest.approx(ea[k]["value"], rel=1e-3), k
+    eb = fit_dataset(out, load_params(), _fit_options()).report["estimates"]
+    assert native_fit.keys() == eb.keys() and native_fit
+    for k in native_fit:
+        assert eb[k]["value"] == pytest.approx(native_fit[k]["value"], rel=1e-3), k
 
 
 def test_mirrored_import_is_not_silent(tmp_path, capsys):
