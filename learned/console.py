@@ -47,7 +47,12 @@ def _usage() -> str:
     width = max(len(n) for n in TOOLS)
     lines = ["usage: catapult TOOL [ARGS...]   (catapult TOOL --help for a tool's options)", "", "tools:"]
     lines += [f"  {name:<{width}}  {text}" for name, (_, text) in TOOLS.items()]
+    lines += ["", "aliases: " + ", ".join(f"{a} = {t}" for a, t in ALIASES.items())]
     return "\n".join(lines)
+
+
+#: other names a tool answers to
+ALIASES = {"import": "import-tracks"}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -56,7 +61,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(_usage())
         return 0
     name, rest = args[0], args[1:]
-    key = name.replace("_", "-")
+    key = ALIASES.get(name, name.replace("_", "-"))
     if key not in TOOLS:
         print(f"error: unknown tool {name!r} (catapult --help lists them)", file=sys.stderr)
         return 2

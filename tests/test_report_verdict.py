@@ -45,7 +45,8 @@ def test_checks_that_cannot_be_made_are_named_not_passed():
     v = verdict(_with(closed_loop=None, closed_loop_note="dataset has no truth.json", firmware={"built": False,
                                                                                              "note": "avr-gcc missing"}), TOL)
     assert v["ok"] and "not checked: firmware built, closed loop within tolerance" in v["summary"]
-    assert v["checks"][3]["detail"] == "dataset has no truth.json"
+    assert v["checks"][3]["detail"].startswith("not verified: no rig truth") and "dataset has no truth.json" in v["checks"][3]["detail"]
+    assert any("learned.play" in c for c in v["next_commands"])
 
 
 def test_interval_wider_than_the_bounds_is_clipped_and_said():

@@ -226,6 +226,7 @@ def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, da
     rep["export_report"] = _read_text(run_dir / FIRMWARE_TABLE / "report.txt")
     rep["firmware_table"] = f"{FIRMWARE_TABLE}/profiles.h (the hybrid model's table)"
     tol = (tables.get("hybrid") or {}).get("tolerances")
+    rep["run_dir"] = str(run_dir)
     rep["verdict"] = verdict(rep, tol)
     rep["_figures_src"] = {"data": rep["data"], "fit": fit, "ev": ev, "tables": tables, "cl": cl}
     return rep
@@ -283,14 +284,22 @@ def verdict(rep: Mapping[str, Any], tolerances: Optional[Mapping[str, Any]] = No
                                  f"rad/s, {float(allm.get('p95_abs_dt_s', math.nan)) * 1e3:.1f} ms"})
     else:
         checks.append({"name": "closed loop within tolerance", "ok": None,
-                       "detail": rep.get("closed_loop_note") or "no closed-loop check (no virtual rig for this dataset)"})
+                       "detail": "not verified: no rig truth (real recordings). Record the table (the next commands "
+                                 "below) and run the pipeline again with the recordings"
+                                 + (f" ({rep['closed_loop_note']})" if rep.get("closed_loop_note") else "")})
     failed = [c["name"] for c in checks if c["ok"] is False]
     unknown = [c["name"] for c in checks if c["ok"] is None]
     ok = not failed
     summary = ("GOOD TO SEND: " if ok else "NOT READY: ") + (
         f"{', '.join(failed)} failed" if failed else "every check passed") + (
         f"; not checked: {', '.join(unknown)}" if unknown else "")
-    return {"ok": ok, "summary": summary, "checks": checks, "tolerances": {"omega_rad_s": tol_w, "t_s": tol_t}}
+    run = rep.get("run_dir") or "RUN_DIR"
+    nxt = [f"make -C {run}/firmware/firmware flash PROFILES={run}/firmware/profiles.h PORT=/dev/ttyACM0",
+           f"python -m learned.play --port /dev/ttyACM0 --table {run}/{FIRMWARE_TABLE} --list",
+           f"python -m learned.play --port /dev/ttyACM0 --table {run}/{FIRMWARE_TABLE} --profile 0   "
+           "(film each profile, then import the films: python -m sysid.import_tracks)"]
+    return {"ok": ok, "summary": summary, "checks": checks, "tolerances": {"omega_rad_s": tol_w, "t_s": tol_t},
+            "next_commands": nxt}
 
 
 def _table(rows: Sequence[Sequence[Any]], head: Sequence[str]) -> str:
@@ -368,8 +377,9 @@ def _verdict_html(v: Optional[Mapping[str, Any]]) -> str:
         return ""
     colour = "#1a7f37" if v["ok"] else "#b42318"
     rows = [(c["name"], {True: "pass", False: "FAIL", None: "not checked"}[c["ok"]], c["detail"]) for c in v["checks"]]
+    nxt = "".join(f"<li><code>{html.escape(c)}</code></li>" for c in v.get("next_commands", []))
     return (f"<h2>Verdict</h2><p style='font-size:18px;color:{colour}'><b>{html.escape(v['summary'])}</b></p>"
-            + _table(rows, ["check", "result", "detail"]))
+            + _table(rows, ["check", "result", "detail"]) + (f"<p>Next:</p><ol>{nxt}</ol>" if nxt else ""))
 
 
 def _estimate_row(name: str, v: Mapping[str, Any]) -> tuple:
