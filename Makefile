@@ -41,6 +41,7 @@ bench: setup
 	$(PY) benchmarks/bench_load.py
 	$(PY) benchmarks/bench_fit.py
 	$(PY) benchmarks/bench_shoot.py
+	$(PY) benchmarks/bench_help.py
 	$(if $(INVERSE_CKPT),$(PY) benchmarks/bench_inverse.py --checkpoint $(INVERSE_CKPT),@echo "bench_inverse.py skipped: make bench INVERSE_CKPT=path/to/inverse.ckpt")
 
 # build artefacts and caches only: out/ (runs, checkpoints, tables) and .venv stay; `make clean-runs` asks first
