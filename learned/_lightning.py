@@ -216,6 +216,10 @@ def _check_matches(path, got: dict, want: dict) -> None:
         raise InputError(f"--ckpt_path: {path}: not a checkpoint of this model ({extra[0]!r} is not the model's)")
 
 
+#: the LightningCLI subcommands the training tools accept (``fit`` is also the default)
+SUBCOMMANDS = ("fit", "validate")
+
+
 def run_training_cli(model_class, datamodule_class, default_config: str, args: Sequence[str] | None = None, *,
                      links: Sequence[tuple[str, str]] = (), checkpoint_reader=None) -> LightningCLI:
     """Build the CLI (``run=False``) and fit, resuming from ``--ckpt_path`` if given; returns the CLI.
@@ -232,6 +236,12 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
     if "OMP_NUM_THREADS" not in os.environ:
         torch.set_num_threads(1)
     argv = list(sys.argv[1:] if args is None else args)
+    # LightningCLI's subcommand form: `fit` (the default) or `validate` (of --ckpt_path's weights)
+    sub = "fit"
+    if argv and not argv[0].startswith("-"):
+        if argv[0] not in SUBCOMMANDS:
+            raise InputError(f"unknown subcommand {argv[0]!r} (use {' or '.join(SUBCOMMANDS)}, or none for fit)")
+        sub, argv = argv[0], argv[1:]
     default_cfg = resolve_path(default_config)
     _check_config_files(argv, default_cfg)
     cls = type("CLI", (_CLI,), {"links": tuple(links)})
@@ -268,12 +278,23 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
                 created.remove()
             raise
     sys.stderr.write(held.getvalue())          # the build worked: what Lightning said is shown
+    if sub == "validate" and not ckpt_path:
+        if created is not None:
+            created.remove()
+        raise InputError("validate needs --ckpt_path CKPT (the weights to validate)")
     try:
-        cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=ckpt_path)
+        if sub == "validate":
+            cli.trainer.validate(cli.model, datamodule=cli.datamodule, ckpt_path=ckpt_path)
+        else:
+            cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=ckpt_path)
     except BaseException:
         if created is not None:
             created.remove()
         raise
+    cb = getattr(cli.trainer, "checkpoint_callback", None)
+    if sub == "fit" and cb is not None and getattr(cb, "dirpath", None):
+        best = getattr(cb, "best_model_path", "") or "none saved"
+        sys.stderr.write(f"checkpoints in {cb.dirpath} (best: {best})\n")
     return cli
 
 

@@ -2,7 +2,7 @@
 
 Usage (LightningCLI's own syntax)::
 
-    python -m learned.train [--config configs/residual.yaml] [--data.dataset DIR] [--model.physics FILE]
+    python -m learned.train [fit | validate] [--config configs/residual.yaml] [--data.dataset DIR] [--model.physics FILE]
         [--trainer.max_epochs N] [--trainer.default_root_dir DIR] [--ckpt_path CKPT]
 
 Without ``--config`` the defaults are those of ``configs/residual.yaml`` (the bundled dataset,
@@ -13,6 +13,9 @@ Without ``--config`` the defaults are those of ``configs/residual.yaml`` (the bu
 (``--trainer.accelerator gpu --trainer.devices 2``); there is no distribution code here.
 The saved ``config.yaml`` (in the log folder) reproduces a run. The library function is
 :func:`learned.residual.training.train_residual`.
+
+`fit` (the default) trains; `validate` evaluates the weights of ``--ckpt_path`` on the validation
+split. After training the command says where the checkpoints went (``--trainer.default_root_dir``).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Usage (LightningCLI's own syntax)::
 
-    python -m learned.train_inverse [--config configs/inverse.yaml] [--model.physics FILE] [--model.hybrid CKPT]
+    python -m learned.train_inverse [fit | validate] [--config configs/inverse.yaml] [--model.physics FILE] [--model.hybrid CKPT]
         [--trainer.max_epochs N] [--trainer.default_root_dir DIR] [--ckpt_path CKPT]
 
 Defaults (``configs/inverse.yaml``): the rotordynamics physics of ``configs/catapult.yaml``, a
@@ -13,6 +13,9 @@ dir), warm start, then amortised epochs through the simulator; CSV logs, checkpo
 for the hybrid model). ``--model.box`` is linked to ``--data.box``. ``--ckpt_path`` resumes.
 Accelerator, devices and strategy are Lightning's (``--trainer.accelerator gpu``). The library function
 is :func:`learned.inversion.training.train_inverse`.
+
+`fit` (the default) trains; `validate` evaluates the weights of ``--ckpt_path`` on the validation
+split. After training the command says where the checkpoints went (``--trainer.default_root_dir``).
 """
 
 from __future__ import annotations

@@ -81,6 +81,10 @@ GRID = ["90", "95", "2", "0.09", "0.12", "2"]
 CASES = [
     ("train-missing-dataset", "learned.train", ["--data.dataset", "{missing}", "--trainer.default_root_dir", "OUT"],
      "--data.dataset"),
+    ("train-fit-missing-dataset", "learned.train", ["fit", "--data.dataset", "{missing}",
+                                                    "--trainer.default_root_dir", "OUT"], "--data.dataset"),
+    ("train-unknown-subcommand", "learned.train", ["test", "--trainer.default_root_dir", "OUT"],
+     "unknown subcommand 'test' (use fit or validate"),
     ("train-physics-file", "learned.train", ["--model.physics", "{physics_bad.yaml}", "--trainer.default_root_dir",
                                             "OUT"], "physics_bad.yaml"),
     ("train-bad-ckpt-path", "learned.train", ["--ckpt_path", "{one.ckpt}", "--trainer.default_root_dir", "OUT",
