@@ -164,6 +164,7 @@ def run_rig(params: CatapultParams, profiles: Sequence[RigProfile], trials: int,
     B = P * trials
     rows = [(prof, k) for prof in profiles for k in range(trials)]
     base = params.to_dict()
+    base.pop("launcher", None)  # the ball's flight after launch is not part of what the rig films
     # ---- random draws, in a fixed order
     overrides: dict[str, np.ndarray] = {}
     for key in sorted(settings.variation):
