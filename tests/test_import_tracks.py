@@ -176,9 +176,9 @@ def test_dlc_low_likelihood_frames_become_missing(tmp_path, capsys):
     assert not pd.read_csv(out / "trials" / "p03_t1.csv.gz").loc[100:102, "arm_x_mm"].isna().any()
 
 
-#: a short fit (two parameters, one start): identical inputs must give identical estimates, which
-#: does not need the full fit
-FIT_NAMES = ("actuator.damping", "friction.static")
+#: the default fit with one start (fewer parameters leave some unidentified on four trials, and an
+#: unidentified estimate moves with the last digits of its input)
+FIT_NAMES = ("actuator.mass", "actuator.damping", "friction.coulomb", "friction.static")
 
 
 @pytest.fixture(scope="module")
