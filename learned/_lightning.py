@@ -291,10 +291,7 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
         if created is not None:
             created.remove()
         raise
-    cb = getattr(cli.trainer, "checkpoint_callback", None)
-    if sub == "fit" and cb is not None and getattr(cb, "dirpath", None):
-        best = getattr(cb, "best_model_path", "") or "none saved"
-        sys.stderr.write(f"checkpoints in {cb.dirpath} (best: {best})\n")
+    cli.subcommand = sub
     return cli
 
 
@@ -309,9 +306,14 @@ def training_main(cli_main, argv: Sequence[str] | None = None) -> int:
     from lightning.fabric.utilities.exceptions import MisconfigurationException
 
     try:
-        cli_main(argv)
+        cli = cli_main(argv)
     except FileNotFoundError as exc:
         raise InputError(str(exc)) from None
     except MisconfigurationException as exc:
         raise InputError(f"trainer: {_flat(exc)}") from None
+    # the command says where its checkpoints went (the library, e.g. the pipeline's stages, does not)
+    cb = getattr(getattr(cli, "trainer", None), "checkpoint_callback", None)
+    if getattr(cli, "subcommand", "fit") == "fit" and cb is not None and getattr(cb, "dirpath", None):
+        best = getattr(cb, "best_model_path", "") or "none saved"
+        sys.stderr.write(f"checkpoints in {cb.dirpath} (best: {best})\n")
     return 0
