@@ -27,10 +27,15 @@ def test_good_table_is_good_to_send():
     assert "median |dω| 0.47 rad/s (tolerance 1.5)" in v["checks"][3]["detail"]
 
 
-def test_unconverged_fit_fails_and_is_said():
-    v = verdict(_with(fit={"converged": False}), TOL)
+def test_unconverged_fit_fails_unless_the_closed_loop_verified_the_table():
+    v = verdict(_with(fit={"converged": False}, closed_loop=None), TOL)
     assert not v["ok"] and v["summary"].startswith("NOT READY: fit converged failed")
     assert "did NOT converge" in v["checks"][0]["detail"]
+    v = verdict(_with(fit={"converged": False}), TOL)
+    assert v["ok"] and v["summary"] == "GOOD TO SEND: every check passed; warning: the physics fit did not converge"
+    cl = {"hybrid": {"all": {"median_abs_domega_rad_s": 2.0, "median_abs_dt_s": 1e-3}}}
+    v = verdict(_with(fit={"converged": False}, closed_loop=cl), TOL)
+    assert not v["ok"] and "fit converged" in v["summary"] and "closed loop within tolerance" in v["summary"]
 
 
 def test_closed_loop_beyond_tolerance_fails():

@@ -251,7 +251,8 @@ def verdict(rep: Mapping[str, Any], tolerances: Optional[Mapping[str, Any]] = No
       table's median |d omega| and |d t| are within the export's tolerances (default 1.5 rad/s, 3 ms).
 
     ``ok`` is True when no check failed (a check that could not be made does not fail the table,
-    but the summary says so).
+    but the summary says so). A fit that did not converge fails the table unless the closed loop
+    verified it; then it is a warning.
     """
     tol_w, tol_t = 1.5, 3e-3
     if tolerances:
@@ -287,12 +288,21 @@ def verdict(rep: Mapping[str, Any], tolerances: Optional[Mapping[str, Any]] = No
                        "detail": "not verified: no rig truth (real recordings). Record the table (the next commands "
                                  "below) and run the pipeline again with the recordings"
                                  + (f" ({rep['closed_loop_note']})" if rep.get("closed_loop_note") else "")})
+    # a table verified on the rig is good to send even when the physics fit did not converge: the
+    # fit's failure is then a warning (the residual network corrects the physics it left)
+    verified = checks[-1]["ok"] is True
+    warnings_ = []
+    if verified and checks[0]["ok"] is False:
+        checks[0]["ok"] = None
+        checks[0]["detail"] += "; the closed loop below verifies the table anyway"
+        warnings_.append("the physics fit did not converge")
     failed = [c["name"] for c in checks if c["ok"] is False]
-    unknown = [c["name"] for c in checks if c["ok"] is None]
+    unknown = [c["name"] for c in checks if c["ok"] is None and not (c["name"] == "fit converged" and warnings_)]
     ok = not failed
     summary = ("GOOD TO SEND: " if ok else "NOT READY: ") + (
         f"{', '.join(failed)} failed" if failed else "every check passed") + (
-        f"; not checked: {', '.join(unknown)}" if unknown else "")
+        f"; not checked: {', '.join(unknown)}" if unknown else "") + (
+        f"; warning: {', '.join(warnings_)}" if warnings_ else "")
     run = rep.get("run_dir") or "RUN_DIR"
     nxt = [f"make -C {run}/firmware/firmware flash PROFILES={run}/firmware/profiles.h PORT=/dev/ttyACM0",
            f"python -m learned.play --port /dev/ttyACM0 --table {run}/{FIRMWARE_TABLE} --list",
