@@ -110,24 +110,23 @@ def _count(text: str, what: str, hi: int) -> int:
     return parse_count(text, what, lo=1, hi=hi)
 
 
+def _positive_pair(items: Sequence[str], flag: str, names: tuple[str, str], units: tuple[str, str]) -> tuple[float, float]:
+    """Two numbers of ``flag``, each > 0, or a one-line :class:`~sysid.InputError` naming the flag and the value."""
+    out = []
+    for text, name, unit in zip(items, names, units):
+        v = parse_float(text, f"{flag}: {name}")
+        if v <= 0:
+            raise InputError(f"{flag}: {name} must be > 0 {unit}, got {text}")
+        out.append(v)
+    return out[0], out[1]
+
+
 def _parse_target(items: Sequence[str]) -> tuple[float, float]:
-    omega = parse_float(items[0], "--target: OMEGA")
-    t = parse_float(items[1], "--target: T_LAUNCH")
-    if omega <= 0:
-        raise InputError(f"--target: OMEGA must be > 0 rad/s, got {items[0]}")
-    if t <= 0:
-        raise InputError(f"--target: T_LAUNCH must be > 0 s, got {items[1]}")
-    return omega, t
+    return _positive_pair(items, "--target", ("OMEGA", "T_LAUNCH"), ("rad/s", "s"))
 
 
 def _parse_land(items: Sequence[str]) -> tuple[float, float]:
-    r = parse_float(items[0], "--land: RANGE_M")
-    t = parse_float(items[1], "--land: T_ARRIVAL_S")
-    if r <= 0:
-        raise InputError(f"--land: RANGE_M must be > 0 m, got {items[0]}")
-    if t <= 0:
-        raise InputError(f"--land: T_ARRIVAL_S must be > 0 s, got {items[1]}")
-    return r, t
+    return _positive_pair(items, "--land", ("RANGE_M", "T_ARRIVAL_S"), ("m", "s"))
 
 
 def _landing_row(land: tuple[float, float], row: dict, params) -> dict:

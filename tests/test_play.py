@@ -28,20 +28,8 @@ from learned.deploy import board as bd
 from learned.deploy.firmware_model import play
 from learned.play import main as play_main
 
-ROOT = Path(__file__).resolve().parents[1]
-FIRMWARE = ROOT / "firmware"
-PACKAGES = "gcc-avr avr-libc binutils-avr simavr libsimavr-dev arduino-core-avr"
+from test_firmware import FIRMWARE, PACKAGES, _toolchain_missing
 GRID = ["--grid", "85", "95", "2", "0.08", "0.15", "2"]
-
-
-def _missing() -> str | None:
-    for tool in ("avr-gcc", "avr-g++", "avr-gcc-ar", "avr-objcopy", "make", "cc"):
-        if shutil.which(tool) is None:
-            return tool
-    for path in ("/usr/include/simavr/sim_avr.h", "/usr/share/arduino/hardware/arduino/avr/cores/arduino/Arduino.h"):
-        if not os.path.exists(path):
-            return path
-    return None
 
 
 def _cli(argv, capsys) -> tuple[int, str, str]:
@@ -73,7 +61,7 @@ def exported(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def firmware(exported, tmp_path_factory):
-    missing = _missing()
+    missing = _toolchain_missing()
     if missing and os.environ.get("CI") == "true":
         pytest.fail(f"CI=true but the AVR toolchain is incomplete ({missing}); .ci/run must install {PACKAGES}")
     if missing:
