@@ -48,3 +48,24 @@ def _float64_and_seeds():
 def params() -> sysid.CatapultParams:
     """The validated parameter set of ``configs/catapult.yaml`` (immutable, shared)."""
     return sysid.load_params()
+
+
+@pytest.fixture(scope="session")
+def tiny_pipeline_run(tmp_path_factory):
+    """One `learned.pipeline --preset tiny` run on a tiny rig dataset (4 profiles x 2 trials), shared by the
+    tests that check what a user does with a run (its stages, its report in a browser, its table on the
+    simulated board). Returns ``(run_dir, dataset_dir, wall_s, completed_process)``."""
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    base = tmp_path_factory.mktemp("tiny_pipeline")
+    ds, run = base / "tiny", base / "run"
+    subprocess.run([sys.executable, "-m", "sysid.rig", "--profiles", "knots:3;-3,knots:3;0,knots:3;1.8,poly:0.05:2",
+                    "--trials", "2", "--seed", "1", "--out", str(ds)], check=True, cwd=repo, capture_output=True)
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "learned.pipeline", "--dataset", str(ds), "--out", str(run),
+                           "--preset", "tiny", "--no-progress"], capture_output=True, text=True, cwd=repo)
+    return run, ds, time.perf_counter() - t0, proc

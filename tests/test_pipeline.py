@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -177,16 +176,9 @@ def test_cli_errors(tmp_path):
 
 
 @pytest.mark.slow
-def test_end_to_end_tiny(tmp_path):
+def test_end_to_end_tiny(tiny_pipeline_run):
     """Every stage on a tiny rig dataset (1 epoch each, 3 x 3 grid); then --resume skips them all."""
-    ds = tmp_path / "tiny"
-    subprocess.run([sys.executable, "-m", "sysid.rig", "--profiles", "knots:3;-3,knots:3;0,knots:3;1.8,poly:0.05:2",
-                    "--trials", "2", "--seed", "1", "--out", str(ds)], check=True, cwd=REPO, capture_output=True)
-    run = tmp_path / "run"
-    t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "learned.pipeline", "--dataset", str(ds), "--out", str(run),
-                           "--preset", "tiny", "--no-progress"], capture_output=True, text=True, cwd=REPO)
-    wall = time.perf_counter() - t0
+    run, ds, wall, proc = tiny_pipeline_run
     assert proc.returncode == 0, proc.stderr[-3000:]
     rep = json.loads((run / "report.json").read_text())
     names = [s["name"] for s in rep["stages"]]
