@@ -1,4 +1,4 @@
-"""Generate ``docs/reproduction.md``: the paper's numbers beside ours, measured by the project's commands.
+"""Generate ``docs/reproduction.md`` and its figures: the paper's numbers beside ours, measured by the project's code.
 
 Runs, with ``configs/catapult.yaml`` (outputs under ``--out``, default ``out/reproduction``)::
 
@@ -6,20 +6,32 @@ Runs, with ``configs/catapult.yaml`` (outputs under ``--out``, default ``out/rep
     python -m sysid.sweep --model rotor  --out OUT/sweep_rotor
     python -m sysid.shoot --model rotor --grid 76 104 21 0.04 0.2 21 --out OUT/map --json
     python -m sysid.shoot --model rotor --grid 80 98 2 0.045 0.06 4 --reachable grid --out OUT/fast_end --json
-    python -m sysid.shoot --model rotor --target 99 0.1 --json      (and 80 0.1, 120 0.1, and 5 0.1 --allow-fizzle)
+    python -m sysid.shoot --model rotor --target 99 0.1 --json      (and 80 0.1, 120 0.1, 5 0.1 --allow-fizzle,
+                                                                     and the target box's corners 105 0.1, 75 0.1, 90 0.02)
 
-then writes the report from their JSON outputs (nothing in it is typed by hand except the paper's
-numbers, docs/physics.md's reference values and the explanations, which name the measured values they
-rest on). ``--bench`` also runs ``benchmarks/bench_shoot.py`` (``quick`` or ``full``) and adds its
-figures. Usage::
+then, in this process through the library API (:mod:`sysid.control.sweep`, :mod:`sysid.solver.flight`,
+:mod:`sysid.plotting.reproduction`): the ``(t_d, n)`` sweeps again (checked against the commands'
+numbers) and the simple model held to the actuator's 3 N, three representative profiles of both
+models (Fig. 4 c/f), the paper's target box over the reachable set, the ball's flights of those
+launches (ranges with and without drag) and of eight profiles of the target map (Fig. 7). It writes
+the figures into ``--figures`` (default ``docs/figures``) and the report from what all of these
+computed (nothing in it is typed by hand except the paper's numbers, docs/physics.md's reference
+values and the explanations, which name the measured values they rest on). ``--bench`` also runs
+``benchmarks/bench_shoot.py`` (``quick`` or ``full``) and adds its figures; ``--reuse`` takes the
+commands' outputs from an earlier run in ``--out`` instead of running them again (for work on the
+report itself; the report says so). Usage::
 
-    python scripts/make_reproduction.py [--out out/reproduction] [--doc docs/reproduction.md] [--bench quick]
+    python scripts/make_reproduction.py [--out out/reproduction] [--doc docs/reproduction.md]
+        [--figures docs/figures] [--bench quick] [--reuse]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import math
+import os
 import platform
 import subprocess
 import sys
@@ -30,16 +42,29 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = "configs/catapult.yaml"
 
 
-def run(args: list[str], log: list) -> tuple[str, float]:
-    """Run ``python ARGS`` in the repository; return stdout and the wall time, log the command."""
+def run(args: list[str], log: list, cache_dir: Path, reuse: bool = False) -> tuple[str, float]:
+    """Run ``python ARGS`` in the repository; return stdout and the wall time, log the command.
+
+    Every run leaves its stdout and wall time in ``cache_dir/<key>.json``; with ``reuse`` and that
+    file present (``--reuse``), the command is not run again and its record is returned.
+    """
+    key = hashlib.sha1("\0".join(args).encode()).hexdigest()[:16]
+    cache = cache_dir / f"{key}.json"
+    if reuse and cache.is_file():
+        rec = json.loads(cache.read_text())
+        log.append(("python " + " ".join(args), rec["wall_s"], True))
+        print(f"[reused {rec['wall_s']:6.1f} s] python {' '.join(args)}", flush=True)
+        return rec["stdout"], rec["wall_s"]
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable] + args, cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         sys.stderr.write(proc.stderr)
         raise SystemExit(f"make_reproduction: command failed: python {' '.join(args)}")
-    log.append(("python " + " ".join(args), wall))
+    log.append(("python " + " ".join(args), wall, False))
     print(f"[{wall:6.1f} s] python {' '.join(args)}", flush=True)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps({"args": args, "stdout": proc.stdout, "wall_s": wall}))
     return proc.stdout, wall
 
 
@@ -47,37 +72,415 @@ def fmt(v, nd=2):
     return "-" if v is None else f"{v:.{nd}f}"
 
 
+def _stats(v) -> dict:
+    """min, max, spread, standard deviation of the finite entries of ``v`` (None when there are none)."""
+    import numpy as np
+
+    v = np.asarray(v, dtype=float).reshape(-1)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"min": None, "max": None, "spread": None, "std": None, "n": 0}
+    return {"min": float(v.min()), "max": float(v.max()), "spread": float(v.max() - v.min()), "std": float(v.std()),
+            "n": int(v.size)}
+
+
+def _save(fig, fig_dir: Path, name: str, doc_dir: Path, dpi: int = 100) -> str:
+    """Write ``fig`` to ``fig_dir/name`` (through a temporary file); return its link relative to the doc."""
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    tmp = fig_dir / f".{name}.tmp"
+    fig.savefig(tmp, format="png", dpi=dpi)
+    os.replace(tmp, fig_dir / name)
+    return os.path.relpath(fig_dir / name, doc_dir)
+
+
+def _band_nodes(rs: dict):
+    """The full-stroke band of a reachable set's summary as ``(t, omega_min, omega_max)`` nodes
+    (as :meth:`sysid.control.reachable.ReachableSet._nodes`: fastest launch, grid, latest launch)."""
+    import numpy as np
+
+    pts = [(b["t_s"], b["omega_min_rad_s"], b["omega_max_rad_s"]) for b in rs["boundary"]
+           if b["omega_min_rad_s"] is not None and b["omega_max_rad_s"] is not None and b["t_s"] >= rs["t_fastest_s"]]
+    pts += [(rs["t_fastest_s"], rs["omega_at_fastest_rad_s"], rs["omega_at_fastest_rad_s"]),
+            (rs["t_latest_s"], rs["omega_at_latest_rad_s"], rs["omega_at_latest_rad_s"])]
+    pts.sort(key=lambda q: q[0])
+    t, lo, hi = (np.array(c, dtype=float) for c in zip(*pts))
+    fz = [(b["t_s"], b["fizzle_min_rad_s"], b["fizzle_max_rad_s"]) for b in rs["boundary"]]
+    ft, flo, fhi = (np.array([np.nan if v is None else v for v in c], dtype=float) for c in zip(*fz))
+    return (t, lo, hi), (ft, flo, fhi)
+
+
+def _pick_spread(rows: list[dict], n: int) -> list[dict]:
+    """``n`` of the map's converged rows spread over launch rate and launch time (rate levels paired with
+    launch-time levels in an interleaved order, the nearest unused row to each pair)."""
+    import numpy as np
+
+    om = np.array([r["omega"] for r in rows])
+    tl = np.array([r["t"] for r in rows])
+    w_lv = np.linspace(om.min(), om.max(), n)
+    order = [i // 2 + (n // 2) * (i % 2) for i in range(n)]   # 0, n/2, 1, n/2 + 1, ...
+    t_lv = np.linspace(tl.min(), tl.max(), n)[order]
+    used: set[int] = set()
+    out = []
+    for w, t in zip(w_lv, t_lv):
+        d = ((om - w) / np.ptp(om)) ** 2 + ((tl - t) / np.ptp(tl)) ** 2
+        d[list(used)] = np.inf
+        k = int(np.argmin(d))
+        used.add(k)
+        out.append(rows[k])
+    return sorted(out, key=lambda r: r["omega"])
+
+
+def library_part(out: Path, fig_dir: Path, doc_dir: Path, sw_s: dict, sw_r: dict, mp: dict, shots: dict) -> dict:
+    """The figures and numbers computed in this process through the library API (module notes)."""
+    import csv as csv_mod
+
+    import numpy as np
+    import torch
+
+    from sysid import RotorModel, SimpleModel, load_params
+    from sysid.control.sweep import DEFAULT_GRID, DEFAULT_N_RANGE, DEFAULT_TD_RANGE, sweep_poly
+    from sysid.control.targets import linear_axis
+    from sysid.model.profiles import DEFAULT_KNOT_DT, Knots, PolyDecay
+    from sysid.plotting import reproduction as rp
+    from sysid.plotting.sweep import sweep_figure
+    from sysid.solver.flight import fly
+    from sysid.solver.simulator import simulate
+
+    t0 = time.perf_counter()
+    params = load_params(REPO / CONFIG)
+    theta_k = float(params.extensor.theta_k)
+    res: dict = {"figures": {}}
+
+    # ---- sweeps again (the commands' grid), and the simple model held to the actuator's limit
+    td = linear_axis(*DEFAULT_TD_RANGE, DEFAULT_GRID[0])
+    nn = linear_axis(*DEFAULT_N_RANGE, DEFAULT_GRID[1])
+    models = {"simple": SimpleModel(), "simple_3N": SimpleModel(limit_force=True), "rotor": RotorModel()}
+    sweeps = {k: sweep_poly(m, params, td, nn) for k, m in models.items()}
+    for k, cmd in (("simple", sw_s), ("rotor", sw_r)):
+        mine = sweeps[k].summary()["omega_launch_rad_s"]
+        if not (abs(mine["min"] - cmd["omega_launch_rad_s"]["min"]) < 1e-9
+                and abs(mine["max"] - cmd["omega_launch_rad_s"]["max"]) < 1e-9):
+            raise SystemExit(f"make_reproduction: the {k} sweep in this process differs from the command's")
+    res["sweeps"] = {k: {"omega": _stats(sw.omega_launch), "t": _stats(sw.t_launch), "f0_N": sw.f0,
+                         "n_points": int(sw.launched.size), "n_launched": int(sw.launched.sum()),
+                         "n_full_stroke": int(sw.full_stroke.sum()), "area_rad": sw.area()}
+                     for k, sw in sweeps.items()}
+    res["f_max_N"] = float(params.actuator.f_max)
+    labels = {"simple": "simple (ideal, f0 = F_bal)", "simple_3N": f"simple held to {res['f_max_N']:g} N",
+              "rotor": f"rotordynamics (f0 = {sweeps['rotor'].f0:g} N)"}
+    fams = {labels[k]: (sw.t_launch, sw.omega_launch) for k, sw in sweeps.items()}
+    res["figures"]["families"] = _save(rp.families_figure(fams, title=(
+        f"(t_d, n) families on the {td.size} x {nn.size} grid: the simple model with and without the "
+        f"{res['f_max_N']:g} N limit, and the rotordynamics model")), fig_dir, "families.png", doc_dir)
+    res["figures"]["sweep_simple_3N"] = _save(sweep_figure(sweeps["simple_3N"], title=(
+        f"simple model held to f_max = {res['f_max_N']:g} N: command min(f_max, F_bal (1 - (t/t_d)^n)), "
+        f"{td.size} x {nn.size} grid")), fig_dir, "sweep_simple_3N.png", doc_dir, dpi=80)
+
+    # ---- Fig. 4(c)/(f): the earliest, the median and the latest launch of the simple model's family
+    ss = sweeps["simple"]
+    ok = np.argwhere(ss.launched)
+    tl_ok = ss.t_launch[ss.launched]
+    order = np.argsort(tl_ok)
+    picks = [tuple(ok[order[0]]), tuple(ok[order[len(order) // 2]]), tuple(ok[order[-1]])]
+    prof_td = np.array([ss.t_d[i] for i, _ in picks])
+    prof_n = np.array([ss.n[j] for _, j in picks])
+    plabels = [f"t_d = {a:.3f} s, n = {b:.2f}" for a, b in zip(prof_td, prof_n)]
+    panels, res["profiles"] = {}, []
+    for k in ("simple", "simple_3N", "rotor"):
+        m = models[k]
+        f0 = float(m.default_f0(params))
+        prof = PolyDecay(torch.full((3,), f0, dtype=torch.float64), torch.as_tensor(prof_td),
+                         torch.as_tensor(prof_n))
+        with torch.no_grad():
+            r = simulate(m, params, prof, dense=True, throw=False)
+            fl = fly(r.omega_launch, r.theta_launch, r.t_launch, params)
+        panels[f"{labels[k]}: f0 = {f0:.2f} N"] = rp.runs_from_result(r, plabels)
+        for i in range(3):
+            res["profiles"].append({"model": k, "t_d": float(prof_td[i]), "n": float(prof_n[i]), "f0": f0,
+                                    "t": float(r.t_launch[i]), "omega": float(r.omega_launch[i]),
+                                    "theta": float(r.theta_launch[i]), "range": float(fl.range_m[i]),
+                                    "t_release": float(r.t_release[i])})
+    res["figures"]["profiles"] = _save(rp.profiles_figure(panels, theta_k, title=(
+        "Fig. 4(c)/(f): three polynomial-decay profiles (the simple family's earliest, median and latest launch) "
+        "on the simple model, the simple model held to the actuator's limit and the rotordynamics model")),
+        fig_dir, "profiles.png", doc_dir)
+
+    # ---- the paper's target box over the reachable set
+    band, fizzle = _band_nodes(mp["reachable"])
+    res["box"] = {"box": rp.PAPER_BOX, "coverage": rp.box_coverage(*band, rp.PAPER_BOX)}
+    res["figures"]["target_box"] = _save(rp.target_box_figure(band, fizzle, families={
+        f"{labels[k]} family": (sw.t_launch, sw.omega_launch) for k, sw in sweeps.items()}),
+        fig_dir, "target_box.png", doc_dir)
+
+    # ---- ranges: every launch of the families flown, with and without drag, and the reachable set's ends
+    def flown(om, th, tl, drag=True, trajectory=False):
+        a = [torch.as_tensor(np.asarray(v, dtype=float).reshape(-1), dtype=torch.float64) for v in (om, th, tl)]
+        with torch.no_grad():
+            return fly(*a, params, drag=drag, trajectory=trajectory)
+
+    res["drag_coefficient"] = float(params.launcher.drag_coefficient)
+    res["ranges"] = {}
+    for k, sw in sweeps.items():
+        row = {}
+        for drag in (True, False):
+            f = flown(sw.omega_launch, sw.theta_launch, sw.t_launch, drag)
+            rng = f.range_m.numpy()
+            i = int(np.nanargmax(rng))
+            row["drag" if drag else "vacuum"] = {"min": float(np.nanmin(rng)), "max": float(rng[i]),
+                                                 "omega_at_max": float(sw.omega_launch.reshape(-1)[i])}
+        res["ranges"][k] = row
+    rs = mp["reachable"]
+    row = {}
+    for drag in (True, False):
+        f = flown([rs["omega_min_rad_s"], rs["omega_max_rad_s"]], [theta_k, theta_k], [0.1, 0.1], drag)
+        row["drag" if drag else "vacuum"] = {"min": float(f.range_m[0]), "max": float(f.range_m[1]),
+                                             "flight_min": float(f.flight_time_s[0]),
+                                             "flight_max": float(f.flight_time_s[1])}
+    res["ranges"]["reachable"] = row
+    fz = shots["fizzle"]["achieved"]
+    f = flown([fz["omega_launch_rad_s"]], [fz["theta_launch_rad"]], [fz["t_launch_s"]])
+    res["fizzle_flight"] = f.summary(0)
+
+    # ---- Fig. 7: eight profiles of the target map flown (their knots simulated again)
+    with open(out / "map" / "targets.csv", newline="") as fh:
+        rows = [r for r in csv_mod.DictReader(fh) if r["converged"] == "true" and r["full_stroke"] == "true"]
+    knot_cols = [c for c in rows[0] if c.startswith("knot_")]
+    rows = [{"omega": float(r["omega_launch_rad_s"]), "t": float(r["t_launch_s"]), "theta": float(r["theta_launch_rad"]),
+             "target": (float(r["target_omega_rad_s"]), float(r["target_t_launch_s"])),
+             "knots": [float(r[c]) for c in knot_cols]} for r in rows]
+    chosen = _pick_spread(rows, 8)
+    prof = Knots(torch.tensor([r["knots"] for r in chosen], dtype=torch.float64), DEFAULT_KNOT_DT)
+    with torch.no_grad():
+        sim = simulate(RotorModel(), params, prof, throw=False)
+    om, th, tl = sim.omega_launch.numpy(), sim.theta_launch.numpy(), sim.t_launch.numpy()
+    res["resim"] = {"omega": float(np.max(np.abs(om - [r["omega"] for r in chosen]))),
+                    "t": float(np.max(np.abs(tl - [r["t"] for r in chosen])))}
+    f8 = flown(om, th, tl, trajectory=True)
+    res["flights"] = [{"target": r["target"], "omega": float(om[i]), "t": float(tl[i]), **f8.summary(i)}
+                      for i, r in enumerate(chosen)]
+    paths = rp.paths_from_flight(f8, tl, [f"({r['target'][0]:.1f} rad/s, {r['target'][1]:.3f} s)" for r in chosen])
+    i_max = int(np.nanargmax(ss.omega_launch))
+    om_s, th_s, tl_s = (v.reshape(-1)[i_max] for v in (ss.omega_launch, ss.theta_launch, ss.t_launch))
+    fs = flown([om_s], [th_s], [tl_s], trajectory=True)
+    paths += rp.paths_from_flight(fs, [tl_s], [f"simple model's fastest ({om_s:.1f} rad/s)"], style="--")
+    ff = flown([fz["omega_launch_rad_s"]], [fz["theta_launch_rad"]], [fz["t_launch_s"]], trajectory=True)
+    paths += rp.paths_from_flight(ff, [fz["t_launch_s"]], [f"fizzle ({fz['omega_launch_rad_s']:.1f} rad/s)"],
+                                  style=":")
+    res["simple_fastest_flight"] = {"omega": float(om_s), **fs.summary(0)}
+    res["figures"]["flights"] = _save(rp.flights_figure(
+        paths, landing_height=float(params.launcher.landing_height), pivot_height=float(params.launcher.pivot_height),
+        title="Fig. 7: the ball's flights for eight profiles of the target map (rotordynamics), with the simple "
+              "model's fastest and a fizzle launch"), fig_dir, "flights.png", doc_dir)
+    res["wall_s"] = time.perf_counter() - t0
+    return res
+
+
+def write_new_sections(w, lib: dict, shots: dict, rs: dict, sw_s: dict) -> None:
+    """The report's sections on Fig. 4(c)/(f), the 3 N simple model, the target box, the ranges and Fig. 7."""
+    sw, fmax, f_bal = lib["sweeps"], lib["f_max_N"], sw_s["f0_N"]
+    names = {"simple": "simple (ideal)", "simple_3N": f"simple held to {fmax:g} N", "rotor": "rotordynamics"}
+    prof = lib["profiles"]
+    w("## Fig. 4(c)/(f): three representative profiles")
+    w("")
+    p0 = [q for q in prof if q["model"] == "simple"]
+    w("The simple family's earliest, median and latest launch on the default grid ("
+      + "; ".join(f"t_d = {q['t_d']:.3f} s, n = {q['n']:.2f}" for q in p0) + "), the same three decays on the simple "
+      f"model held to {fmax:g} N and on the rotordynamics model (f0 = {prof[-1]['f0']:g} N). Release is when the "
+      "leg leaves its stop, the stroke lasts from there to the launch; the range is the ball's (with drag).")
+    w("")
+    w(f"![Fig. 4(c)/(f)]({lib['figures']['profiles']})")
+    w("")
+    w("| profile | model | f0 [N] | release [ms] | launch [ms] | stroke [ms] | omega [rad/s] | theta [rad] | range [m] |")
+    w("|---|---|---|---|---|---|---|---|---|")
+    for k in ("simple", "simple_3N", "rotor"):
+        for q in (q for q in prof if q["model"] == k):
+            w(f"| t_d = {q['t_d']:.3f} s, n = {q['n']:.2f} | {names[k]} | {q['f0']:.2f} | {1e3 * q['t_release']:.1f} | "
+              f"{1e3 * q['t']:.1f} | {1e3 * (q['t'] - q['t_release']):.1f} | {q['omega']:.2f} | {q['theta']:.3f} | "
+              f"{q['range']:.3f} |")
+    w("")
+    ps = [q for q in prof if q["model"] == "simple"]
+    w(f"On the simple model the command F_bal (1 - (t/t_d)^n) starts at the balance force F_bal = {f_bal:.2f} N, so "
+      "the decay's shape decides when the leg is released (here at "
+      + ", ".join(f"{1e3 * q['t_release']:.1f}" for q in ps) + " ms) and how much force still pulls during the "
+      "stroke: the launch time follows the release, the launch rate the force left. The rotordynamics model starts "
+      f"from {prof[-1]['f0']:g} N, below F_bal, and the rotor's mass, friction and damping shape the delivered force.")
+    w("")
+    w(f"## The simple model held to {fmax:g} N")
+    w("")
+    w(f"`SimpleModel(limit_force=True)` clips the command to f_max = {fmax:g} N like the actuator: the sweep's command "
+      f"becomes min(f_max, F_bal (1 - (t/t_d)^n)), below F_bal = {f_bal:.2f} N from the start, so every profile "
+      "releases the leg at once (the leg leaves its stop when the command falls below F_bal) and the decay acts only "
+      "during the stroke. Same grid as the commands' sweeps.")
+    w("")
+    w(f"![the families]({lib['figures']['families']})")
+    w("")
+    w("| family (t_d, n grid) | f0 [N] | launch rate [rad/s] | spread (std) [rad/s] | launch time [s] | "
+      "variation (std) [ms] | full strokes | area [rad] |")
+    w("|---|---|---|---|---|---|---|---|")
+    for k in ("simple", "simple_3N", "rotor"):
+        q = sw[k]
+        w(f"| {names[k]} | {q['f0_N']:.2f} | {fmt(q['omega']['min'])}-{fmt(q['omega']['max'])} | "
+          f"{fmt(q['omega']['spread'])} ({fmt(q['omega']['std'])}) | {fmt(q['t']['min'], 4)}-{fmt(q['t']['max'], 4)} | "
+          f"{fmt(1e3 * q['t']['spread'], 1)} ({fmt(1e3 * q['t']['std'], 1)}) | {q['n_full_stroke']}/{q['n_points']} | "
+          f"{fmt(q['area_rad'], 2)} |")
+    w("")
+    s, s3 = sw["simple"], sw["simple_3N"]
+    w(f"Held to {fmax:g} N the launch times cluster within {fmt(1e3 * s3['t']['spread'], 1)} ms (against "
+      f"{fmt(1e3 * s['t']['spread'], 1)} ms unlimited) and the launch rate varies by {fmt(s3['omega']['spread'])} rad/s "
+      f"(against {fmt(s['omega']['spread'])}): the paper's point that the ideal model's variation comes from a force "
+      "above what the actuator can give. The heat maps of this sweep: "
+      f"[`{Path(lib['figures']['sweep_simple_3N']).name}`]({lib['figures']['sweep_simple_3N']}).")
+    w("")
+    bx = lib["box"]
+    w_lo, w_hi, t_lo, t_hi = bx["box"]
+    w(f"## The paper's target box ({w_lo:g}-{w_hi:g} rad/s x {t_lo:g}-{t_hi:g} s)")
+    w("")
+    w(f"The reachable set (rotordynamics, 41 knots within +-{fmax:g} N, the map's search) over the box; "
+      f"**{fmt(100 * bx['coverage'], 1)} % of the box's area is reachable** with a full stroke. The rest, and why:")
+    w("")
+    w(f"![target box]({lib['figures']['target_box']})")
+    w("")
+
+    def shot(name):
+        q = shots[name]
+        a = q["achieved"]
+        tg = q["target"]
+        return (f"`--target {tg['omega_launch_rad_s']:g} {tg['t_launch_s']:g}`: converged "
+                f"{str(q['converged']).lower()}, closest {fmt(a['omega_launch_rad_s'])} rad/s at "
+                f"{fmt(1e3 * a['t_launch_s'], 1)} ms")
+
+    w("| part of the box | reachable | why (measured) |")
+    w("|---|---|---|")
+    w(f"| launch before {fmt(1e3 * rs['t_fastest_s'], 1)} ms ({fmt(100 * (rs['t_fastest_s'] - t_lo) / (t_hi - t_lo), 0)} "
+      f"% of the box's width) | no | launch times earlier than the fastest full stroke: -{fmax:g} N from the first "
+      f"knot launches at {fmt(1e3 * rs['t_fastest_s'], 1)} ms ({fmt(rs['omega_at_fastest_rad_s'])} rad/s); the spring "
+      f"cannot extend the leg faster. {shot('box_early')} |")
+    w(f"| above {fmt(rs['omega_max_rad_s'])} rad/s | no | the fastest stroke's rate: pulling the line out at -{fmax:g} N "
+      f"is the most the actuator can help, the rotor still takes part of the spring's energy. {shot('box_above')} |")
+    w(f"| below {fmt(rs['omega_min_rad_s'])} rad/s | not with a full stroke | the slowest full stroke: +{fmax:g} N "
+      f"after the release cannot hold the leg against the spring's balance force ({f_bal:.2f} N at theta0, ~24 N "
+      f"mid-stroke); braking harder launches it mid-stroke (the fizzle branch). {shot('box_below')} |")
+    w(f"| the lower edge just after {fmt(1e3 * rs['t_fastest_s'], 1)} ms | partly | a short stroke cannot brake for "
+      "long: the lowest rate falls steeply from the fastest stroke's to the flat floor by ~0.06 s (table above) |")
+    w(f"| the fizzle branch, {fmt(rs['fizzle_omega_min_rad_s'])}-{fmt(rs['fizzle_omega_max_rad_s'])} rad/s | below "
+      f"the box | launches at theta < theta_k (`--allow-fizzle`), all far below {w_lo:g} rad/s |")
+    w(f"| after {t_hi:g} s | outside the box | the set goes on to {fmt(1e3 * rs['t_latest_s'], 1)} ms (the last knot "
+      "holds after the horizon) |")
+    w("")
+    w(f"The simple model's families lie above the box ({fmt(s['omega']['min'])}-{fmt(s['omega']['max'])} and "
+      f"{fmt(s3['omega']['min'])}-{fmt(s3['omega']['max'])} rad/s), the rotordynamics family inside it, on a curve "
+      f"({fmt(sw['rotor']['omega']['min'])}-{fmt(sw['rotor']['omega']['max'])} rad/s).")
+    w("")
+    rg = lib["ranges"]
+    w("## Ranges: the paper's next to the model's")
+    w("")
+    w(f"Every launch flown under gravity and quadratic drag (the `launcher` group: C_d = {lib['drag_coefficient']:g}, "
+      "docs/physics.md \"Projectile flight\") and in vacuum; a full stroke leaves at 45 degrees, so the range grows "
+      "with the launch rate alone.")
+    w("")
+    w("| launches | paper | range with drag [m] | without drag [m] | fastest launch [rad/s] |")
+    w("|---|---|---|---|---|")
+    w(f"| simple (ideal) family | over 6 m under ideal conditions | {fmt(rg['simple']['drag']['min'], 3)}-"
+      f"{fmt(rg['simple']['drag']['max'], 3)} | {fmt(rg['simple']['vacuum']['min'], 3)}-"
+      f"{fmt(rg['simple']['vacuum']['max'], 3)} | {fmt(rg['simple']['drag']['omega_at_max'])} |")
+    w(f"| simple family held to {fmax:g} N | - | {fmt(rg['simple_3N']['drag']['min'], 3)}-"
+      f"{fmt(rg['simple_3N']['drag']['max'], 3)} | {fmt(rg['simple_3N']['vacuum']['min'], 3)}-"
+      f"{fmt(rg['simple_3N']['vacuum']['max'], 3)} | {fmt(rg['simple_3N']['drag']['omega_at_max'])} |")
+    w(f"| rotordynamics family | less than 3 m | {fmt(rg['rotor']['drag']['min'], 3)}-{fmt(rg['rotor']['drag']['max'], 3)} "
+      f"| {fmt(rg['rotor']['vacuum']['min'], 3)}-{fmt(rg['rotor']['vacuum']['max'], 3)} | "
+      f"{fmt(rg['rotor']['drag']['omega_at_max'])} |")
+    w(f"| reachable set (shooting, full stroke) | - | {fmt(rg['reachable']['drag']['min'], 3)}-"
+      f"{fmt(rg['reachable']['drag']['max'], 3)} | {fmt(rg['reachable']['vacuum']['min'], 3)}-"
+      f"{fmt(rg['reachable']['vacuum']['max'], 3)} | {fmt(rs['omega_max_rad_s'])} |")
+    ffz = lib["fizzle_flight"]
+    if ffz is not None:
+        w(f"| fizzle launch (target (5, 0.1)) | - | {fmt(ffz['range_m'], 3)} | - | "
+          f"{fmt(shots['fizzle']['achieved']['omega_launch_rad_s'])} |")
+    w("")
+    w(f"The paper's \"over 6 m\" is the ideal model's {fmt(rg['simple']['drag']['max'], 2)} m "
+      f"({fmt(rg['simple']['vacuum']['max'], 2)} m without drag; v^2/g alone is the paper's 6.2 m, the release point "
+      "adds the rest). Its \"less than 3 m\" with rotordynamics is the (t_d, n) family's "
+      f"{fmt(rg['rotor']['drag']['max'], 2)} m, at the edge of the claim; shooting reaches "
+      f"{fmt(rg['reachable']['drag']['max'], 2)} m, because its fastest profiles command -{fmax:g} N (the polynomial "
+      "decays never push), which relieves the leg of part of the rotor's friction and damping. Drag costs "
+      f"{fmt(100 * (1 - rg['simple']['drag']['max'] / rg['simple']['vacuum']['max']), 1)} % at the ideal model's "
+      f"fastest and {fmt(100 * (1 - rg['reachable']['drag']['max'] / rg['reachable']['vacuum']['max']), 1)} % at "
+      "the set's. A launch on the fizzle branch leaves mid-stroke, slowly and pointing down: the ball drops beside "
+      "the knee.")
+    w("")
+    fl = lib["flights"]
+    w("## Fig. 7: the ball's flights")
+    w("")
+    w("Eight converged profiles of the 21 x 21 target map, spread over launch rate and launch time, their knots "
+      "simulated again (launch agrees with the map's to "
+      f"{lib['resim']['omega']:.1e} rad/s and {lib['resim']['t']:.1e} s) and flown with drag; dashed the simple "
+      "model's fastest sweep launch, dotted a fizzle launch.")
+    w("")
+    w(f"![Fig. 7]({lib['figures']['flights']})")
+    w("")
+    w("| map target (omega, t_launch) | launch [rad/s] | launch [ms] | angle [deg] | range [m] | flight [s] | "
+      "arrival [s] | apex [m] |")
+    w("|---|---|---|---|---|---|---|---|")
+    for q in fl:
+        w(f"| ({q['target'][0]:.1f}, {q['target'][1]:.3f}) | {q['omega']:.2f} | {1e3 * q['t']:.1f} | "
+          f"{math.degrees(q['launch_angle_rad']):.1f} | {q['range_m']:.3f} | {q['flight_time_s']:.3f} | "
+          f"{q['t_arrival_s']:.3f} | {q['apex_m']:.3f} |")
+    sf = lib["simple_fastest_flight"]
+    w(f"| simple model's fastest (sweep) | {sf['omega']:.2f} | {1e3 * (sf['t_arrival_s'] - sf['flight_time_s']):.1f} | "
+      f"{math.degrees(sf['launch_angle_rad']):.1f} | {sf['range_m']:.3f} | {sf['flight_time_s']:.3f} | "
+      f"{sf['t_arrival_s']:.3f} | {sf['apex_m']:.3f} |")
+    w("")
+    w("All full strokes leave from the same point in the same direction, so the paths are nested and the range is "
+      "set by the launch rate; the launch time moves the arrival (right panel) independently within the set, "
+      "which is what a landing target (`sysid.shoot --land RANGE T_ARRIVAL`) uses.")
+    w("")
+
+
 def main() -> None:
+    t_start = time.perf_counter()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/reproduction")
     ap.add_argument("--doc", default="docs/reproduction.md")
+    ap.add_argument("--figures", default="docs/figures")
     ap.add_argument("--bench", choices=("off", "quick", "full"), default="off")
+    ap.add_argument("--reuse", action="store_true",
+                    help="take the commands' outputs from an earlier run in --out (the report says so)")
     args = ap.parse_args()
     out = Path(args.out)
+    doc = REPO / args.doc
+    fig_dir = REPO / args.figures
     log: list = []
     common = ["--config", CONFIG]
+    cache = (REPO / out) / "commands"
 
-    run(["-m", "sysid.sweep"] + common + ["--model", "simple", "--out", str(out / "sweep_simple"), "--no-progress"], log)
-    run(["-m", "sysid.sweep"] + common + ["--model", "rotor", "--out", str(out / "sweep_rotor"), "--no-progress"], log)
-    sw_s = json.loads((out / "sweep_simple" / "summary.json").read_text())
-    sw_r = json.loads((out / "sweep_rotor" / "summary.json").read_text())
-    _, map_wall = run(["-m", "sysid.shoot"] + common + ["--model", "rotor", "--grid", "76", "104", "21", "0.04", "0.2",
-                                                         "21", "--out", str(out / "map"), "--json", "--no-progress"], log)
-    mp = json.loads((out / "map" / "summary.json").read_text())
-    run(["-m", "sysid.shoot"] + common + ["--model", "rotor", "--grid", "80", "98", "2", "0.045", "0.06", "4",
+    def cmd(a):
+        return run(a, log, cache, args.reuse)
+
+    cmd(["-m", "sysid.sweep"] + common + ["--model", "simple", "--out", str(out / "sweep_simple"), "--no-progress"])
+    cmd(["-m", "sysid.sweep"] + common + ["--model", "rotor", "--out", str(out / "sweep_rotor"), "--no-progress"])
+    sw_s = json.loads((REPO / out / "sweep_simple" / "summary.json").read_text())
+    sw_r = json.loads((REPO / out / "sweep_rotor" / "summary.json").read_text())
+    _, map_wall = cmd(["-m", "sysid.shoot"] + common + ["--model", "rotor", "--grid", "76", "104", "21", "0.04", "0.2",
+                                                       "21", "--out", str(out / "map"), "--json", "--no-progress"])
+    mp = json.loads((REPO / out / "map" / "summary.json").read_text())
+    cmd(["-m", "sysid.shoot"] + common + ["--model", "rotor", "--grid", "80", "98", "2", "0.045", "0.06", "4",
                                           "--reachable", "grid", "--out", str(out / "fast_end"), "--json",
-                                          "--no-progress"], log)
-    fe = json.loads((out / "fast_end" / "summary.json").read_text())
+                                          "--no-progress"])
+    fe = json.loads((REPO / out / "fast_end" / "summary.json").read_text())
     shots = {}
     for name, extra in (("high", ["--target", "99", "0.1"]), ("low", ["--target", "80", "0.1"]),
                         ("unreachable", ["--target", "120", "0.1"]),
-                        ("fizzle", ["--target", "5", "0.1", "--allow-fizzle"])):
-        text, wall = run(["-m", "sysid.shoot"] + common + ["--model", "rotor", "--json", "--no-progress"] + extra, log)
+                        ("fizzle", ["--target", "5", "0.1", "--allow-fizzle"]),
+                        ("box_above", ["--target", "105", "0.1"]), ("box_below", ["--target", "75", "0.1"]),
+                        ("box_early", ["--target", "90", "0.02"])):
+        text, wall = cmd(["-m", "sysid.shoot"] + common + ["--model", "rotor", "--json", "--no-progress"] + extra)
         shots[name] = json.loads(text)
     bench = None
     if args.bench != "off":
-        text, _ = run(["benchmarks/bench_shoot.py"] + (["--quick"] if args.bench == "quick" else []), log)
+        text, _ = cmd(["benchmarks/bench_shoot.py"] + (["--quick"] if args.bench == "quick" else []))
         bench = json.loads(text.strip().splitlines()[-1])
+    lib = library_part(REPO / out, fig_dir, doc.parent, sw_s, sw_r, mp, shots)
+    print(f"[{lib['wall_s']:6.1f} s] library: sweeps, profiles, target box, flights, figures", flush=True)
 
     rs = mp["reachable"]
     s_om, s_t = sw_s["omega_launch_rad_s"], sw_s["t_launch_s"]
@@ -101,14 +504,22 @@ def main() -> None:
     flat_max = (min(b["omega_max_rad_s"] for b in flat), max(b["omega_max_rad_s"] for b in flat))
     gains = [g for b in flat for g in (b["gain_min_rad_s"], b["gain_max_rad_s"]) if g is not None]
 
+    reused = any(r for _, _, r in log)
+    cmd_wall = sum(wl for _, wl, _ in log)
+    total_wall = time.perf_counter() - t_start
     L = []
     w = L.append
-    w("# Reproduction report: trajectory variation and direct single shooting (issue 3)")
+    w("# Reproduction report: trajectory variation, direct single shooting and the ball's flight")
     w("")
     w("Generated by `scripts/make_reproduction.py` (do not edit by hand); parameters `configs/catapult.yaml`; "
       f"Python {platform.python_version()}, {platform.machine()}. Every number in the *ours* column is read from the "
       "JSON written by the commands listed at the end; the paper's numbers are from the seed paper and the "
-      "reference values from docs/physics.md.")
+      "reference values from docs/physics.md." + (" **The commands' outputs were reused from an earlier run "
+      "(`--reuse`)**; their times are those of that run." if reused else ""))
+    w("")
+    w(f"The whole script took **{total_wall:.0f} s** ({total_wall / 60:.1f} min) on this machine: the commands "
+      f"{cmd_wall:.0f} s, the in-process part (sweeps again, the simple model held to {lib['f_max_N']:g} N, profiles, "
+      f"flights, figures) {lib['wall_s']:.0f} s; each command's time is listed at the end.")
     w("")
     w("## Headline numbers")
     w("")
@@ -132,6 +543,20 @@ def main() -> None:
       "`sysid.shoot --target 99 0.1` |")
     w(f"| fizzle branch (launch before theta_k) | - | down to ~3.2 rad/s | {fmt(rs['fizzle_omega_min_rad_s'])}-"
       f"{fmt(rs['fizzle_omega_max_rad_s'])} rad/s | `sysid.shoot --grid ...` |")
+    s3 = lib["sweeps"]["simple_3N"]
+    w(f"| simple model held to {lib['f_max_N']:g} N: launch times [s] | clustered, less variation | - | "
+      f"{fmt(s3['t']['min'], 4)}-{fmt(s3['t']['max'], 4)} (variation {fmt(s3['t']['spread'], 4)}; "
+      f"{fmt(s3['omega']['min'])}-{fmt(s3['omega']['max'])} rad/s) | library sweep, `SimpleModel(limit_force=True)` |")
+    rg = lib["ranges"]
+    w(f"| maximum range, simple model [m] | over 6 (ideal conditions) | 6.230 (no drag 6.323) at 130.2 rad/s | "
+      f"{fmt(rg['simple']['drag']['max'], 3)} (no drag {fmt(rg['simple']['vacuum']['max'], 3)}) at "
+      f"{fmt(rg['simple']['drag']['omega_at_max'])} rad/s | the sweep's launches flown |")
+    w(f"| maximum range, rotordynamics [m] | less than 3 | 3.666 at 99.0 rad/s (shooting) | (t_d, n) family "
+      f"{fmt(rg['rotor']['drag']['max'], 3)}; shooting (reachable set) {fmt(rg['reachable']['drag']['max'], 3)} "
+      f"(no drag {fmt(rg['rotor']['vacuum']['max'], 3)} / {fmt(rg['reachable']['vacuum']['max'], 3)}) | "
+      "the sweep's and the set's launches flown |")
+    w(f"| the paper's target box 70-110 rad/s x 0-0.2 s | covered by the optimisation | - | "
+      f"{fmt(100 * lib['box']['coverage'], 1)} % of its area reachable | reachable set of `sysid.shoot --grid ...` |")
     w("")
     w("## Where ours differ from the paper, and why")
     w("")
@@ -208,6 +633,7 @@ def main() -> None:
       f"{fmt(shots['fizzle']['achieved']['theta_launch_rad'], 3)} rad, converged "
       f"{str(shots['fizzle']['converged']).lower()}).")
     w("")
+    write_new_sections(w, lib, shots, rs, sw_s)
     w("## Shooting")
     w("")
     w(f"* 21 x 21 target map (76-104 rad/s x 0.04-0.2 s, full stroke): {mp['n_converged']}/{mp['n_targets']} "
@@ -232,20 +658,25 @@ def main() -> None:
           f"{fmt(bench.get('speedup_batched_vs_baseline'), 0)}x faster batched, "
           f"{fmt(bench.get('speedup_sequential_vs_baseline'), 0)}x one at a time.")
     w("")
-    w("## Figures (written by the commands, not committed)")
+    w("## Figures")
     w("")
-    for f_ in ("sweep_simple/sweep.png", "sweep_rotor/sweep.png", "map/targets.png", "map/reachable.png"):
-        w(f"* `{out / f_}`")
+    w(f"Committed, written by this script into `{args.figures}`: "
+      + ", ".join(f"[`{Path(v).name}`]({v})" for v in lib["figures"].values()) + ". Written by the commands "
+      "(not committed): " + ", ".join(f"`{out / f_}`" for f_ in ("sweep_simple/sweep.png", "sweep_rotor/sweep.png",
+                                                                "map/targets.png", "map/reachable.png")) + ".")
     w("")
     w("## Commands")
     w("")
     w("```")
-    for cmd, wall in log:
-        w(f"{cmd}    # {wall:.1f} s")
+    for line, wall, was_reused in log:
+        w(f"{line}    # {wall:.1f} s" + (" (reused)" if was_reused else ""))
+    w(f"# in this process: sweeps, profiles, target box, flights, figures    # {lib['wall_s']:.1f} s")
+    w(f"# total: {total_wall:.1f} s")
     w("```")
-    doc = REPO / args.doc
     doc.parent.mkdir(parents=True, exist_ok=True)
-    doc.write_text("\n".join(L) + "\n")
+    tmp = doc.with_name(f".{doc.name}.tmp")
+    tmp.write_text("\n".join(L) + "\n")
+    os.replace(tmp, doc)
     print(f"wrote {doc}")
 
 
