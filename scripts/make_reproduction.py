@@ -166,6 +166,7 @@ def library_part(out: Path, fig_dir: Path, doc_dir: Path, sw_s: dict, sw_r: dict
                          "n_full_stroke": int(sw.full_stroke.sum()), "area_rad": sw.area()}
                      for k, sw in sweeps.items()}
     res["f_max_N"] = float(params.actuator.f_max)
+    res["static_friction_N"] = float(params.friction.static)
     labels = {"simple": "simple (ideal, f0 = F_bal)", "simple_3N": f"simple held to {res['f_max_N']:g} N",
               "rotor": f"rotordynamics (f0 = {sweeps['rotor'].f0:g} N)"}
     fams = {labels[k]: (sw.t_launch, sw.omega_launch) for k, sw in sweeps.items()}
@@ -195,15 +196,18 @@ def library_part(out: Path, fig_dir: Path, doc_dir: Path, sw_s: dict, sw_r: dict
             r = simulate(m, params, prof, dense=True, throw=False)
             fl = fly(r.omega_launch, r.theta_launch, r.t_launch, params)
         panels[f"{labels[k]}: f0 = {f0:.2f} N"] = rp.runs_from_result(r, plabels)
+        lo_c, hi_c = m.command_limits(params)
         for i in range(3):
+            t_rel = float(r.t_release[i])
+            c_rel = min(max(f0 * (1.0 - (t_rel / float(prof_td[i])) ** float(prof_n[i])), float(lo_c)), float(hi_c))
             res["profiles"].append({"model": k, "t_d": float(prof_td[i]), "n": float(prof_n[i]), "f0": f0,
                                     "t": float(r.t_launch[i]), "omega": float(r.omega_launch[i]),
                                     "theta": float(r.theta_launch[i]), "range": float(fl.range_m[i]),
-                                    "t_release": float(r.t_release[i])})
+                                    "t_release": t_rel, "command_at_release": c_rel})
     res["figures"]["profiles"] = _save(rp.profiles_figure(panels, theta_k, title=(
         "Fig. 4(c)/(f): three polynomial-decay profiles (the simple family's earliest, median and latest launch) "
         "on the simple model, the simple model held to the actuator's limit and the rotordynamics model")),
-        fig_dir, "profiles.png", doc_dir)
+        fig_dir, "profiles.png", doc_dir, dpi=85)
 
     # ---- the paper's target box over the reachable set
     band, fizzle = _band_nodes(mp["reachable"])
@@ -290,27 +294,36 @@ def write_new_sections(w, lib: dict, shots: dict, rs: dict, sw_s: dict) -> None:
     w("")
     w(f"![Fig. 4(c)/(f)]({lib['figures']['profiles']})")
     w("")
-    w("| profile | model | f0 [N] | release [ms] | launch [ms] | stroke [ms] | omega [rad/s] | theta [rad] | range [m] |")
-    w("|---|---|---|---|---|---|---|---|---|")
+    w("| profile | model | f0 [N] | release [ms] | command at release [N] | launch [ms] | stroke [ms] | "
+      "omega [rad/s] | theta [rad] | range [m] |")
+    w("|---|---|---|---|---|---|---|---|---|---|")
     for k in ("simple", "simple_3N", "rotor"):
         for q in (q for q in prof if q["model"] == k):
             w(f"| t_d = {q['t_d']:.3f} s, n = {q['n']:.2f} | {names[k]} | {q['f0']:.2f} | {1e3 * q['t_release']:.1f} | "
+              f"{q['command_at_release']:.2f} | "
               f"{1e3 * q['t']:.1f} | {1e3 * (q['t'] - q['t_release']):.1f} | {q['omega']:.2f} | {q['theta']:.3f} | "
               f"{q['range']:.3f} |")
     w("")
     ps = [q for q in prof if q["model"] == "simple"]
-    w(f"On the simple model the command F_bal (1 - (t/t_d)^n) starts at the balance force F_bal = {f_bal:.2f} N, so "
-      "the decay's shape decides when the leg is released (here at "
-      + ", ".join(f"{1e3 * q['t_release']:.1f}" for q in ps) + " ms) and how much force still pulls during the "
-      "stroke: the launch time follows the release, the launch rate the force left. The rotordynamics model starts "
-      f"from {prof[-1]['f0']:g} N, below F_bal, and the rotor's mass, friction and damping shape the delivered force.")
+    pr = [q for q in prof if q["model"] == "rotor"]
+    strokes = [q["t"] - q["t_release"] for q in pr]
+    w(f"On the simple model the command F_bal (1 - (t/t_d)^n) starts at the balance force F_bal = {f_bal:.2f} N and "
+      "falls below it at once, so the leg leaves its stop at t = 0 (release "
+      + ", ".join(f"{1e3 * q['t_release']:.1f}" for q in ps) + " ms) but creeps while the command stays near F_bal: "
+      "the slower the decay, the later the launch and the more force still pulls when the spring ends, so the lower "
+      "the rate. On the rotordynamics model the leg stays on its stop until the command has fallen to "
+      + ", ".join(f"{q['command_at_release']:.2f}" for q in pr) + f" N, about F_bal minus the rotor's static friction "
+      f"({f_bal - lib['static_friction_N']:.2f} N): the decay sets the release ("
+      + ", ".join(f"{1e3 * q['t_release']:.1f}" for q in pr) + f" ms), and the strokes that follow last "
+      f"{1e3 * min(strokes):.1f}-{1e3 * max(strokes):.1f} ms and end at nearly the same rate "
+      f"({min(q['omega'] for q in pr):.2f}-{max(q['omega'] for q in pr):.2f} rad/s): the paper's small variation.")
     w("")
     w(f"## The simple model held to {fmax:g} N")
     w("")
     w(f"`SimpleModel(limit_force=True)` clips the command to f_max = {fmax:g} N like the actuator: the sweep's command "
       f"becomes min(f_max, F_bal (1 - (t/t_d)^n)), below F_bal = {f_bal:.2f} N from the start, so every profile "
-      "releases the leg at once (the leg leaves its stop when the command falls below F_bal) and the decay acts only "
-      "during the stroke. Same grid as the commands' sweeps.")
+      "releases the leg at once and none holds it near balance: against the spring every stroke is short, and "
+      f"the decay only sets how much of the {fmax:g} N is left during it. Same grid as the commands' sweeps.")
     w("")
     w(f"![the families]({lib['figures']['families']})")
     w("")
@@ -327,8 +340,8 @@ def write_new_sections(w, lib: dict, shots: dict, rs: dict, sw_s: dict) -> None:
     s, s3 = sw["simple"], sw["simple_3N"]
     w(f"Held to {fmax:g} N the launch times cluster within {fmt(1e3 * s3['t']['spread'], 1)} ms (against "
       f"{fmt(1e3 * s['t']['spread'], 1)} ms unlimited) and the launch rate varies by {fmt(s3['omega']['spread'])} rad/s "
-      f"(against {fmt(s['omega']['spread'])}): the paper's point that the ideal model's variation comes from a force "
-      "above what the actuator can give. The heat maps of this sweep: "
+      f"(against {fmt(s['omega']['spread'])}): the paper's clustered launch times and smaller variation. The ideal "
+      "model's spread of launch times needs a command held near F_bal, above what the actuator can give. The heat maps of this sweep: "
       f"[`{Path(lib['figures']['sweep_simple_3N']).name}`]({lib['figures']['sweep_simple_3N']}).")
     w("")
     bx = lib["box"]
@@ -378,7 +391,7 @@ def write_new_sections(w, lib: dict, shots: dict, rs: dict, sw_s: dict) -> None:
       "docs/physics.md \"Projectile flight\") and in vacuum; a full stroke leaves at 45 degrees, so the range grows "
       "with the launch rate alone.")
     w("")
-    w("| launches | paper | range with drag [m] | without drag [m] | fastest launch [rad/s] |")
+    w("| launches | paper | range with drag [m] | without drag [m] | launch rate of the longest [rad/s] |")
     w("|---|---|---|---|---|")
     w(f"| simple (ideal) family | over 6 m under ideal conditions | {fmt(rg['simple']['drag']['min'], 3)}-"
       f"{fmt(rg['simple']['drag']['max'], 3)} | {fmt(rg['simple']['vacuum']['min'], 3)}-"
@@ -405,8 +418,8 @@ def write_new_sections(w, lib: dict, shots: dict, rs: dict, sw_s: dict) -> None:
       "decays never push), which relieves the leg of part of the rotor's friction and damping. Drag costs "
       f"{fmt(100 * (1 - rg['simple']['drag']['max'] / rg['simple']['vacuum']['max']), 1)} % at the ideal model's "
       f"fastest and {fmt(100 * (1 - rg['reachable']['drag']['max'] / rg['reachable']['vacuum']['max']), 1)} % at "
-      "the set's. A launch on the fizzle branch leaves mid-stroke, slowly and pointing down: the ball drops beside "
-      "the knee.")
+      "the set's. A launch on the fizzle branch leaves mid-stroke, slowly and pointing down: the ball drops by the "
+      + (f"knee (x = {ffz['range_m']:.3f} m)." if ffz is not None else "knee."))
     w("")
     fl = lib["flights"]
     w("## Fig. 7: the ball's flights")
@@ -438,6 +451,7 @@ def write_new_sections(w, lib: dict, shots: dict, rs: dict, sw_s: dict) -> None:
 
 def main() -> None:
     t_start = time.perf_counter()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/reproduction")
     ap.add_argument("--doc", default="docs/reproduction.md")
@@ -517,7 +531,9 @@ def main() -> None:
       "reference values from docs/physics.md." + (" **The commands' outputs were reused from an earlier run "
       "(`--reuse`)**; their times are those of that run." if reused else ""))
     w("")
-    w(f"The whole script took **{total_wall:.0f} s** ({total_wall / 60:.1f} min) on this machine: the commands "
+    w(f"The whole script took **{total_wall:.0f} s** ({total_wall / 60:.1f} min) on this machine ({os.cpu_count()} "
+      f"CPUs" + (f", load average {load:.1f} when it started: the times are under that load" if load is not None
+                 else "") + "): the commands "
       f"{cmd_wall:.0f} s, the in-process part (sweeps again, the simple model held to {lib['f_max_N']:g} N, profiles, "
       f"flights, figures) {lib['wall_s']:.0f} s; each command's time is listed at the end.")
     w("")
@@ -548,14 +564,14 @@ def main() -> None:
       f"{fmt(s3['t']['min'], 4)}-{fmt(s3['t']['max'], 4)} (variation {fmt(s3['t']['spread'], 4)}; "
       f"{fmt(s3['omega']['min'])}-{fmt(s3['omega']['max'])} rad/s) | library sweep, `SimpleModel(limit_force=True)` |")
     rg = lib["ranges"]
-    w(f"| maximum range, simple model [m] | over 6 (ideal conditions) | 6.230 (no drag 6.323) at 130.2 rad/s | "
+    w(f"| maximum range, simple model [m] | over 6 (ideal conditions) | 6.32 without drag at 130.2 rad/s | "
       f"{fmt(rg['simple']['drag']['max'], 3)} (no drag {fmt(rg['simple']['vacuum']['max'], 3)}) at "
       f"{fmt(rg['simple']['drag']['omega_at_max'])} rad/s | the sweep's launches flown |")
-    w(f"| maximum range, rotordynamics [m] | less than 3 | 3.666 at 99.0 rad/s (shooting) | (t_d, n) family "
+    w(f"| maximum range, rotordynamics [m] | less than 3 | - | (t_d, n) family "
       f"{fmt(rg['rotor']['drag']['max'], 3)}; shooting (reachable set) {fmt(rg['reachable']['drag']['max'], 3)} "
       f"(no drag {fmt(rg['rotor']['vacuum']['max'], 3)} / {fmt(rg['reachable']['vacuum']['max'], 3)}) | "
       "the sweep's and the set's launches flown |")
-    w(f"| the paper's target box 70-110 rad/s x 0-0.2 s | covered by the optimisation | - | "
+    w(f"| the paper's target box 70-110 rad/s x 0-0.2 s | the box of targets | - | "
       f"{fmt(100 * lib['box']['coverage'], 1)} % of its area reachable | reachable set of `sysid.shoot --grid ...` |")
     w("")
     w("## Where ours differ from the paper, and why")

@@ -298,10 +298,11 @@ def target_box_figure(band: tuple, fizzle: Optional[tuple] = None, *, box: tuple
             ax.fill_between(ft[ok], flo[ok], fhi[ok], color="C4", alpha=0.4, lw=0, zorder=3,
                             label=rf"fizzle branch ($\theta < \theta_k$): {np.min(flo[ok]):.1f}-"
                                   rf"{np.max(fhi[ok]):.1f} rad/s")
+    fam_colors = ("C1", "C6", "k", "C8", "C9")
     for k, (label, (ft, fo)) in enumerate((families or {}).items()):
         ft, fo = np.asarray(ft, dtype=float).reshape(-1), np.asarray(fo, dtype=float).reshape(-1)
         ok = np.isfinite(ft) & np.isfinite(fo)
-        ax.plot(ft[ok], fo[ok], ".", ms=2.5, alpha=0.7, color=f"C{k + 5}", zorder=5, label=label)
+        ax.plot(ft[ok], fo[ok], ".", ms=3, alpha=0.7, color=fam_colors[k % len(fam_colors)], zorder=5, label=label)
     ax.set_xlabel(r"launch time $t_{launch}$ [s] (command start at 0)")
     ax.set_ylabel(r"launch rate $\omega_{launch}$ [rad/s]")
     ax.set_xlim(min(t_lo, t[0]) - 0.005, max(t_hi, t[-1]) + 0.01)
@@ -326,7 +327,7 @@ def flights_figure(paths: Sequence[FlightPath], *, landing_height: float = 0.0, 
     Parameters
     ----------
     paths
-        The flights; path ``k`` with the default style ``"-"`` gets colour ``Ck``, reference paths
+        The flights; those with the default style ``"-"`` are the profiles (coloured in order), reference paths
         (other styles) are grey.
     landing_height
         Height of the landing plane [m] (a horizontal line on both panels).
@@ -336,17 +337,24 @@ def flights_figure(paths: Sequence[FlightPath], *, landing_height: float = 0.0, 
     Returns
     -------
     matplotlib.figure.Figure
-        Left: height [m] against distance from the knee [m], equal axes, landings marked; right:
+        Left: height [m] against distance from the knee [m] (axes not to scale), landings marked;
+        the profiles' paths coloured along viridis in their order, references grey; right:
         height against time from the command start [s], where the launch-time differences show.
     """
     if not paths:
         raise InputError("flights_figure: no flights")
+    from matplotlib import colormaps
+
     fig = _canvas((12.0, 4.8))
     ax, axt = fig.subplots(1, 2, width_ratios=(1.6, 1.0))
+    n_main = sum(p.style == "-" for p in paths)
+    cmap = colormaps["viridis"]
     k = 0
+    y_top = landing_height
     for p in paths:
+        y_top = max(y_top, float(np.max(p.xy[:, 1])) if p.xy.size else landing_height)
         if p.style == "-":
-            col, k = f"C{k % 10}", k + 1
+            col, k = cmap(0.9 * k / max(n_main - 1, 1)), k + 1
         else:
             col = "0.45"
         lab = f"{p.label}: {p.range_m:.2f} m at {p.t_arrival_s:.3f} s"
@@ -357,10 +365,14 @@ def flights_figure(paths: Sequence[FlightPath], *, landing_height: float = 0.0, 
     for a in (ax, axt):
         a.axhline(landing_height, color="0.2", lw=1.2)
         a.grid(alpha=0.3)
-    ax.text(0.0, landing_height, " landing plane", va="bottom", fontsize=7.5, color="0.2")
+    ax.text(0.75, landing_height, "landing plane", transform=ax.get_yaxis_transform(), ha="center", va="bottom",
+            fontsize=7.5, color="0.2")
     if pivot_height is not None:
         ax.plot([0.0], [pivot_height], "ks", ms=4, label=f"knee ({pivot_height:g} m)")
-    ax.set_aspect("equal", adjustable="datalim")
+        y_top = max(y_top, pivot_height)
+    span = y_top - landing_height or 1.0
+    for a in (ax, axt):
+        a.set_ylim(landing_height - 0.05 * span, y_top + 0.45 * span)   # room for the legend above the paths
     ax.set_xlabel("distance from the knee [m]")
     ax.set_ylabel("height [m]")
     ax.legend(loc="upper left", fontsize=7, ncol=2)
