@@ -34,7 +34,7 @@ demo-simulate: setup
 	@echo "wrote out/demo.png, out/demo.csv, out/demo_simple.png, out/demo_simple.csv"
 
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=25
 
 bench: setup
 	$(PY) benchmarks/bench_simulate.py
