@@ -3,7 +3,8 @@
 Usage::
 
     python -m sysid.shoot [--config configs/catapult.yaml] [--model rotor]
-        (--target OMEGA T_LAUNCH | --land RANGE_M T_ARRIVAL_S | --grid W_LO W_HI NW T_LO T_HI NT --out DIR)
+        (--target OMEGA T_LAUNCH | --land RANGE_M T_ARRIVAL_S | --grid W_LO W_HI NW T_LO T_HI NT --out DIR
+         | --land-grid R_LO R_HI NR T_LO T_HI NT --out DIR)
         [--knot-dt 0.005] [--horizon 0.2] [--allow-fizzle | --min-theta RAD]
         [--max-iter N] [--restarts N] [--set key=value ...] [--json] [--plot PNG]
 
@@ -15,11 +16,22 @@ sysid.simulate --knots ... --knot-dt ...`` gives the same ``achieved`` values. `
 the launch panel of the solution.
 
 A landing target (``--land``, m and s): the full-stroke launch whose ball lands there then
-(:func:`sysid.control.landing.launch_for_landing`: the range fixes the launch rate, the flight time
-the launch time), solved as ``--target``; the JSON adds ``landing_target``, ``launch_target`` and
-``flight`` (the achieved launch flown again: ``range_m``, ``t_arrival_s``, ...) with the landing
-``landing_error``. A landing that no launch can give (too short, too far, too soon) is reported
-with ``converged: false`` and its ``reason``, exit status 0.
+(:func:`sysid.control.landing.solve_landings`: the range fixes the launch rate, the flight time
+the launch time), solved as ``--target`` with launch tolerances derived from the landing's, 1 cm
+and 1 ms; the JSON adds ``landing_target``, ``launch_target`` and ``flight`` (the achieved launch
+flown again: ``range_m``, ``t_arrival_s``, ...) with the landing ``landing_error`` and
+``landing_tolerance``; ``converged`` means the flown landing is within them. A landing that no
+launch can give (too short, too far, too soon) is reported with ``converged: false`` and its
+``reason``, exit status 0.
+
+A landing map (``--land-grid``: ``NR`` ranges from ``R_LO`` to ``R_HI`` m times ``NT`` arrival times
+from ``T_LO`` to ``T_HI`` s, one batched solve with the rules of ``--land``;
+:func:`sysid.control.landing_map.solve_landing_map`) writes to ``DIR`` the files of ``--grid`` in
+landing form: ``targets.csv`` (landing target, launch target, achieved launch and landing,
+errors, converged, reachable, reason, knots), ``targets.png``, ``reachable.csv`` and
+``reachable.png`` (the reachable set in landing form, range x arrival time, with the flown
+``(t_d, n)`` families of the simple and rotordynamics models; ``--model simple`` draws the simple
+model's set) and ``summary.json``. ``--reachable`` works as for ``--grid``.
 
 A target map (``--grid``: ``NW`` launch rates from ``W_LO`` to ``W_HI`` rad/s times ``NT`` launch
 times from ``T_LO`` to ``T_HI`` s, one batched solve) writes to ``DIR``: ``targets.csv`` (target,
@@ -55,7 +67,7 @@ from sysid.control.targets import grid_targets
 from sysid.model.params import default_config_path
 from sysid.model.profiles import DEFAULT_KNOT_DT
 
-__all__ = ["main", "build_parser", "MAX_TARGETS"]
+__all__ = ["main", "build_parser", "parse_land_grid", "MAX_TARGETS"]
 
 PROG = "python -m sysid.shoot"
 MAX_TARGETS = 10_000
@@ -81,7 +93,9 @@ def build_parser() -> ArgumentParser:
                            "command start (a full-stroke launch; the flight of the launcher group)")
     what.add_argument("--grid", nargs=6, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
                       help="target map: NW rates in [W_LO, W_HI] rad/s times NT times in [T_LO, T_HI] s")
-    ap.add_argument("--out", default=None, metavar="DIR", help="output folder of --grid")
+    what.add_argument("--land-grid", nargs=6, metavar=("R_LO", "R_HI", "NR", "T_LO", "T_HI", "NT"),
+                      help="landing map: NR ranges in [R_LO, R_HI] m times NT arrival times in [T_LO, T_HI] s")
+    ap.add_argument("--out", default=None, metavar="DIR", help="output folder of --grid and --land-grid")
     ap.add_argument("--knot-dt", default=None, metavar="DT", help=f"knot interval [s] (default {DEFAULT_KNOT_DT})")
     ap.add_argument("--horizon", default=None, metavar="T",
                     help=f"time of the last knot [s] (default {DEFAULT_HORIZON}: 41 knots at 5 ms)")
@@ -129,15 +143,19 @@ def _parse_land(items: Sequence[str]) -> tuple[float, float]:
     return _positive_pair(items, "--land", ("RANGE_M", "T_ARRIVAL_S"), ("m", "s"))
 
 
-def _landing_row(land: tuple[float, float], row: dict, params) -> dict:
-    """The landing part of a ``--land`` result: the targets and the achieved launch flown again."""
+def _landing_row(land: tuple[float, float], row: dict, params, lr) -> dict:
+    """The landing part of a ``--land`` result: the targets, the achieved launch flown again, the verdict."""
     import torch
 
     from sysid.solver.flight import fly
 
     ach = row["achieved"]
     out = {"landing_target": {"range_m": land[0], "t_arrival_s": land[1]},
-           "launch_target": dict(row["target"]), "flight": None, "landing_error": None}
+           "launch_target": dict(row["target"]), "flight": None, "landing_error": None,
+           "landing_tolerance": {"range_m": lr.tolerances["range_m"], "t_arrival_s": lr.tolerances["t_arrival_s"]},
+           "converged": bool(lr.converged[0])}
+    if not lr.converged[0]:
+        out["reason"] = lr.reasons[0]
     if ach["omega_launch_rad_s"] is not None:
         f = fly(torch.tensor([ach["omega_launch_rad_s"]], dtype=torch.float64),
                 torch.tensor([ach["theta_launch_rad"]], dtype=torch.float64),
@@ -147,6 +165,24 @@ def _landing_row(land: tuple[float, float], row: dict, params) -> dict:
             out["landing_error"] = {"range_m": out["flight"]["range_m"] - land[0],
                                     "t_arrival_s": out["flight"]["t_arrival_s"] - land[1]}
     return out
+
+
+def parse_land_grid(items: Sequence[str], flag: str = "--land-grid", max_targets: int = MAX_TARGETS,
+                    max_count: int = 1000) -> tuple[np.ndarray, np.ndarray]:
+    """``R_LO R_HI NR T_LO T_HI NT`` of ``flag`` as its axes ``(ranges (NR,) [m], arrival times (NT,) [s])``.
+
+    One-line :class:`~sysid.InputError` naming the flag and the field, with the rules of ``--grid``
+    (:func:`sysid._cli.parse_target_grid`): numbers, ``R_LO > 0`` and ``T_LO > 0``, ordered ends,
+    counts in ``[1, max_count]``, at most ``max_targets`` targets.
+    """
+    names = {"W_LO": "R_LO", "W_HI": "R_HI", "NW": "NR", "rad/s": "m"}
+    try:
+        return parse_target_grid(items, max_targets, max_count)
+    except InputError as exc:
+        msg = str(exc).replace("--grid", flag)
+        for a, b in names.items():
+            msg = msg.replace(a, b)
+        raise InputError(msg) from None
 
 
 def _parse_grid(items: Sequence[str]) -> np.ndarray:
@@ -194,10 +230,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     model = make_model(args.model)
     land = _parse_land(args.land) if args.land is not None else None
-    if land is not None and (args.allow_fizzle or args.min_theta is not None):
-        raise InputError("--land needs a full-stroke launch (the launch angle is theta_k): drop --allow-fizzle/--min-theta")
+    if (args.land is not None or args.land_grid is not None) and (args.allow_fizzle or args.min_theta is not None):
+        flag = "--land" if args.land is not None else "--land-grid"
+        raise InputError(f"{flag} needs a full-stroke launch (the launch angle is theta_k): drop --allow-fizzle/--min-theta")
+    land_axes = parse_land_grid(args.land_grid) if args.land_grid is not None else None
     targets = (np.array([_parse_target(args.target)]) if args.target is not None else
-               np.array([[1.0, 1.0]]) if land is not None else _parse_grid(args.grid))
+               np.array([[1.0, 1.0]]) if (land is not None or land_axes is not None) else _parse_grid(args.grid))
     knot_dt = DEFAULT_KNOT_DT if args.knot_dt is None else parse_float(args.knot_dt, "--knot-dt")
     if knot_dt <= 0:
         raise InputError(f"--knot-dt must be > 0, got {args.knot_dt}")
@@ -218,18 +256,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         kw["restarts"] = parse_count(args.restarts, "--restarts", lo=0, hi=100)
     threads = _count(args.threads, "--threads", 256)
     overrides = parse_overrides(args.overrides)
-    if args.grid is not None:
+    if args.grid is not None or args.land_grid is not None:
+        flag = "--grid" if args.grid is not None else "--land-grid"
         if args.out is None:
-            raise InputError("--grid needs --out DIR")
+            raise InputError(f"{flag} needs --out DIR")
         if args.plot is not None:
-            raise InputError("--plot applies to --target and --land only (--grid writes its figures to --out)")
+            raise InputError(f"--plot applies to --target and --land only ({flag} writes its figures to --out)")
         out_dir = check_out_dir(args.out)
     elif args.out is not None:
-        raise InputError("--out applies to --grid only")
+        raise InputError("--out applies to --grid and --land-grid only")
     plot = _plot_path(args.plot) if args.plot is not None else None
     config = Path(args.config) if args.config is not None else default_config_path()
     inputs = {"--config": config}
-    if args.grid is not None:
+    if args.grid is not None or args.land_grid is not None:
         check_output_files(out_dir, MAP_OUTPUTS, "--out", inputs)
     if plot is not None:
         check_output_path(plot, "--plot", inputs)
@@ -237,27 +276,42 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if overrides:
         params = params.with_overrides(overrides, source="--set")
     progress = not args.no_progress
-    if land is not None:
-        from sysid.control.landing import launch_for_landing
+    if land_axes is not None:
+        from sysid.control.landing_map import solve_landing_map
 
-        lt = launch_for_landing([land[0]], [land[1]], params)
-        if not lt.ok[0]:
+        with torch_threads(threads):
+            lm = solve_landing_map(model, params, *land_axes, reachable=args.reachable, progress=progress,
+                                   knot_dt=knot_dt, horizon=horizon, **kw)
+            summary = lm.summary({"config": str(config), "overrides": overrides})
+            lm.write(out_dir, summary, what="--out")
+        if args.json:
+            sys.stdout.write(json.dumps(summary, allow_nan=False) + "\n")
+        else:
+            sys.stdout.write(_land_map_text(lm, summary, out_dir))
+        return 0
+    landing = None
+    if land is not None:
+        from sysid.control.landing import solve_landings
+
+        with torch_threads(threads):
+            landing = solve_landings(model, params, [land], knot_dt=knot_dt, horizon=horizon, progress=progress, **kw)
+        if not landing.launch.ok[0]:
             row = {"landing_target": {"range_m": land[0], "t_arrival_s": land[1]}, "converged": False,
-                   "reason": lt.reasons[0], "model": model.name, "config": str(config), "overrides": overrides}
+                   "reason": landing.reasons[0], "model": model.name, "config": str(config), "overrides": overrides}
             sys.stdout.write(json.dumps(row, allow_nan=False) + "\n" if args.json else
-                             f"landing target ({land[0]:g} m, {land[1]:g} s) cannot be reached: {lt.reasons[0]}\n")
+                             f"landing target ({land[0]:g} m, {land[1]:g} s) cannot be reached: {landing.reasons[0]}\n")
             return 0
-        targets = np.array([[float(lt.omega_rad_s[0]), float(lt.t_launch_s[0])]])
+        targets = np.array([[float(landing.launch.omega_rad_s[0]), float(landing.launch.t_launch_s[0])]])
 
     with torch_threads(threads):
         problem = ShootingProblem(model, params, targets, knot_dt=knot_dt, horizon=horizon,
                                   full_stroke=not args.allow_fizzle, min_theta=min_theta, **kw)
         if args.target is not None or land is not None:
-            result = problem.solve(progress=progress)
+            result = problem.solve(progress=progress) if landing is None else landing.shooting
             row = result.row(0)
             row.update(model=model.name, config=str(config), overrides=overrides)
             if land is not None:
-                row.update(_landing_row(land, row, params))
+                row.update(_landing_row(land, row, params, landing))
             if plot is not None:
                 import torch
 
@@ -284,6 +338,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     else:
         sys.stdout.write(_map_text(tm, summary, out_dir))
     return 0
+
+
+def _land_map_text(lm, summary: dict, out_dir: Path) -> str:
+    """The one-line report of ``--land-grid`` on stdout."""
+    n, tol = summary["n_targets"], summary["tolerance"]
+    text = (f"{summary['n_converged']}/{n} landing targets hit within {tol['range_m'] * 100:g} cm and "
+            f"{tol['t_arrival_s'] * 1e3:g} ms ({summary['n_without_launch']} without a launch); map "
+            f"{summary['map_wall_time_s']:.1f} s, total {summary['total_wall_time_s']:.1f} s")
+    ls = summary["landing_set"]
+    if ls is not None:
+        text += (f"; {summary['n_reachable_converged']}/{summary['n_reachable']} of the reachable ones; reachable "
+                 f"ranges {ls['range_min_m']:.3f}-{ls['range_max_m']:.3f} m, arrival {ls['t_arrival_min_s']:.3f}-"
+                 f"{ls['t_arrival_max_s']:.3f} s")
+    names = ", ".join(sorted(p.name for p in out_dir.iterdir() if p.suffix in (".csv", ".png", ".json")))
+    return text + f"; wrote {names} in {out_dir}\n"
 
 
 def _map_text(tm, summary: dict, out_dir: Path) -> str:

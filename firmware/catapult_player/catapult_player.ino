@@ -14,10 +14,14 @@
  * spike per period in fast PWM). Negative duty: DIR high, |duty| to OCR1A.
  *
  * Serial, 115200 baud, one command per line (LF or CR LF):
- *   ?                         -> "profiles v=<ver> n=<count> k=<knots> hash=<hash> crc=<ok|bad> table=<crc16>"
- *                                (<crc16>: the CRC the board computed over its table, 4 hex digits)
+ *   ?                         -> "profiles v=<ver> n=<count> k=<knots> hash=<hash> crc=<ok|bad> table=<crc16>
+ *                                 key=<launch|landing>"  (one line; <crc16>: the CRC the board computed over
+ *                                its table, 4 hex digits; key: what the table's targets were chosen by)
  *   p <index>                 -> "play <i>", the profile, "done <i>"
- *   n <omega_crad_s> <t_10us> -> plays the profile with the nearest target (as p)
+ *   n <omega_crad_s> <t_10us> -> plays the profile with the nearest launch target (as p)
+ *   L <range_mm> <t_10us>     -> landing-keyed tables: plays the profile with the nearest landing target
+ *                                (range from the knee in mm, arrival time from the command start in 10 us,
+ *                                at most 999999; distance (10 * d_range_mm)^2 + d_t^2: 1 cm weighs as 1 ms)
  *   anything else             -> "err <reason>"
  * Do not send while a profile plays (0.2 s): the RX interrupt would add jitter.
  */
@@ -28,6 +32,12 @@
 
 #if PROFILES_FORMAT_VERSION != 1
 #error "profiles.h: unsupported PROFILES_FORMAT_VERSION"
+#endif
+#ifndef PROFILES_KEY
+#define PROFILES_KEY 0                  /* headers from before the key: launch targets */
+#endif
+#if PROFILES_KEY != 0 && PROFILES_KEY != 1
+#error "profiles.h: PROFILES_KEY must be 0 (launch) or 1 (landing)"
 #endif
 #if PROFILES_TICK_US < 1 || PROFILES_TICK_US > 127
 #error "profiles.h: PROFILES_TICK_US must be 1..127 (Timer2 CTC at clk/8)"
@@ -204,6 +214,25 @@ static uint16_t nearest(int32_t omega, int32_t t) {
   return best;
 }
 
+#if PROFILES_KEY == 1
+/* The profile whose landing target is nearest: (10 * d_range_mm)^2 + d_t_10us^2, ties to the lowest index. */
+static uint16_t nearest_landing(int32_t range_mm, int32_t t) {
+  uint16_t best = 0;
+  uint64_t best_d = UINT64_MAX;
+  for (uint16_t i = 0; i < PROFILES_COUNT; i++) {
+    int32_t dr = 10 * (range_mm - (int32_t)pgm_read_word(&PROFILES_TARGET_RANGE_MM[i]));  /* |.| <= 655350 */
+    int32_t dt = t - (int32_t)pgm_read_dword(&PROFILES_TARGET_T_ARRIVAL_10US[i]);          /* |.| <= 999999 */
+    uint32_t ar = (uint32_t)(dr < 0 ? -dr : dr), at = (uint32_t)(dt < 0 ? -dt : dt);
+    uint64_t d = (uint64_t)ar * ar + (uint64_t)at * at;
+    if (d < best_d) {
+      best_d = d;
+      best = i;
+    }
+  }
+  return best;
+}
+#endif
+
 /* Parse a signed decimal integer (at most 6 digits) after optional spaces; false if none. */
 static bool parse_int(const char **s, int32_t *out) {
   const char *p = *s;
@@ -239,7 +268,7 @@ static void print_info(void) {
   Serial.print(g_crc_ok ? F("ok") : F("bad"));
   Serial.print(F(" table="));
   print_hex4(g_crc);
-  Serial.println();
+  Serial.println(PROFILES_KEY == 1 ? F(" key=landing") : F(" key=launch"));
 }
 
 static void command(const char *line) {
@@ -252,17 +281,30 @@ static void command(const char *line) {
     print_info();
     return;
   }
-  if (cmd != 'p' && cmd != 'n') { Serial.println(F("err unknown command (use ?, p <index>, n <omega_crad_s> <t_10us>)")); return; }
-  if (*p != ' ' && *p != '\0') { Serial.println(F("err unknown command (use ?, p <index>, n <omega_crad_s> <t_10us>)")); return; }
+  if ((cmd != 'p' && cmd != 'n' && cmd != 'L') || (*p != ' ' && *p != '\0')) {
+    Serial.println(F("err unknown command (use ?, p <index>, n <omega_crad_s> <t_10us>, L <range_mm> <t_10us>)"));
+    return;
+  }
   int32_t a, b;
   if (cmd == 'p') {
     if (!parse_int(&p, &a) || !at_end(p)) { Serial.println(F("err p: expected one integer index")); return; }
     if (a < 0 || a >= PROFILES_COUNT) { Serial.println(F("err p: index out of range")); return; }
-  } else {
+  } else if (cmd == 'n') {
     if (!parse_int(&p, &a) || !parse_int(&p, &b) || !at_end(p)) { Serial.println(F("err n: expected two integers <omega_crad_s> <t_10us>")); return; }
     if (a < -32768 || a > 32767 || b < 0 || b > 65535) { Serial.println(F("err n: target out of range")); return; }
+  } else {
+#if PROFILES_KEY == 1
+    if (!parse_int(&p, &a) || !parse_int(&p, &b) || !at_end(p)) { Serial.println(F("err L: expected two integers <range_mm> <t_10us>")); return; }
+    if (a < 0 || a > 65535 || b < 0) { Serial.println(F("err L: target out of range")); return; }
+#else
+    Serial.println(F("err L: the table is keyed by launch targets (use n)"));
+    return;
+#endif
   }
   if (!g_crc_ok) { Serial.println(F("err crc mismatch: table corrupt, refusing to play")); return; }
+#if PROFILES_KEY == 1
+  if (cmd == 'L') { play(nearest_landing(a, b)); return; }
+#endif
   play(cmd == 'p' ? (uint16_t)a : nearest(a, b));
 }
 

@@ -3,11 +3,14 @@
 The firmware (``firmware/catapult_player``, protocol in ``firmware/README.md``) answers one
 command per line at 115200 baud:
 
-* ``?`` -> ``profiles v=<format> n=<count> k=<knots> hash=<model hash> crc=<ok|bad> table=<crc16>``
-  (:class:`BoardInfo`; ``table`` is the CRC-16 the board computed over the table it holds);
+* ``?`` -> ``profiles v=<format> n=<count> k=<knots> hash=<model hash> crc=<ok|bad> table=<crc16>
+  key=<launch|landing>`` (:class:`BoardInfo`; ``table`` is the CRC-16 the board computed over the
+  table it holds, ``key`` what the table's targets were chosen by);
 * ``p <index>`` -> ``play <index>``, the profile (``(K - 1) * knot_dt``, 0.2 s), ``done <index>``;
-* ``n <omega_crad_s> <t_10us>`` -> plays the profile whose target is nearest in those integer units
-  (0.01 rad/s and 10 us), replying as ``p``;
+* ``n <omega_crad_s> <t_10us>`` -> plays the profile whose launch target is nearest in those
+  integer units (0.01 rad/s and 10 us), replying as ``p``;
+* ``L <range_mm> <t_10us>`` (a landing-keyed table) -> plays the profile whose landing target is
+  nearest (mm and 10 us, 1 cm weighing as 1 ms), replying as ``p``;
 * anything else -> ``err <reason>``.
 
 :class:`Board` wraps any object with pyserial's ``write``/``readline``/``reset_input_buffer``
@@ -36,13 +39,14 @@ from sysid._errors import InputError
 from sysid._io import read_text
 
 from learned.deploy import table_format
-from learned.deploy.firmware_model import nearest_index
+from learned.deploy.firmware_model import nearest_index, nearest_landing_index
 from learned.deploy.table_format import ProfileTable
 
-__all__ = ["BoardError", "BoardInfo", "ExportedTable", "Board", "PlayAck", "target_units", "BAUD"]
+__all__ = ["BoardError", "BoardInfo", "ExportedTable", "Board", "PlayAck", "target_units", "landing_units", "BAUD"]
 
 BAUD = 115200
-_INFO = re.compile(r"^profiles v=(\d+) n=(\d+) k=(\d+) hash=([0-9a-fA-F]{1,64}) crc=(ok|bad)(?: table=([0-9a-fA-F]{4}))?$")
+_INFO = re.compile(r"^profiles v=(\d+) n=(\d+) k=(\d+) hash=([0-9a-fA-F]{1,64}) crc=(ok|bad)(?: table=([0-9a-fA-F]{4}))?"
+                   r"(?: key=(launch|landing))?$")
 MAX_LINE = 256  # bytes: the longest reply is ~80
 
 
@@ -61,7 +65,8 @@ class BoardInfo:
     """The reply to ``?``: what the board holds.
 
     ``table_crc`` is the CRC-16 the board computed over its table (``None`` from firmware that
-    does not report it); ``crc_ok`` whether it equals the CRC built into the firmware.
+    does not report it); ``crc_ok`` whether it equals the CRC built into the firmware; ``key``
+    ``"launch"`` or ``"landing"`` (``None`` from firmware that does not report it: launch).
     """
 
     format_version: int
@@ -70,6 +75,7 @@ class BoardInfo:
     model_hash: str
     crc_ok: bool
     table_crc: Optional[int]
+    key: Optional[str] = None
 
     @classmethod
     def parse(cls, line: str, where: str = "board") -> "BoardInfo":
@@ -78,7 +84,7 @@ class BoardInfo:
             raise BoardError(f"{where}: not a reply to '?': {line.strip()[:80]!r}")
         crc = m.group(6)
         return cls(int(m.group(1)), int(m.group(2)), int(m.group(3)), m.group(4).lower(), m.group(5) == "ok",
-                   int(crc, 16) if crc else None)
+                   int(crc, 16) if crc else None, m.group(7))
 
 
 @dataclass(frozen=True)
@@ -101,6 +107,19 @@ def target_units(omega_rad_s: float, t_launch_s: float) -> tuple[int, int]:
     if not 0 <= t <= 65535:
         raise InputError(f"target t_launch {t_launch_s} s is outside the firmware's range (0-0.65535 s)")
     return w, t
+
+
+def landing_units(range_m: float, t_arrival_s: float) -> tuple[int, int]:
+    """A landing target in the firmware's integer units: ``(range [mm], t_arrival [10 us])``, range-checked."""
+    for v, name in ((range_m, "range"), (t_arrival_s, "t_arrival")):
+        if not math.isfinite(v):
+            raise InputError(f"landing target {name} must be finite, got {v!r}")
+    r, t = int(round(range_m * 1e3)), int(round(t_arrival_s * 1e5))
+    if not 0 <= r <= 65535:
+        raise InputError(f"landing target range {range_m} m is outside the firmware's range (0-65.535 m)")
+    if not 0 <= t <= 999_999:
+        raise InputError(f"landing target t_arrival {t_arrival_s} s is outside the firmware's range (0-9.99999 s)")
+    return r, t
 
 
 @dataclass(frozen=True)
@@ -144,7 +163,19 @@ class ExportedTable:
         return cls(folder, table, crc, profiles)
 
     def describe(self, index: int) -> str:
-        """One line about profile ``index``: its target and the predicted launch."""
+        """One line about profile ``index``: its target (and landing target) and the predicted launch."""
+        line = self._describe_launch(index)
+        if self.table.key != "landing":
+            return line
+        p = self.profiles[index] if self.profiles else {}
+        land = (f"landing target {self.table.target_range_m[index]:.3f} m at "
+                f"{self.table.target_t_arrival_s[index]:.4f} s")
+        pl = p.get("predicted_landing")
+        if pl:
+            land += f", predicted {pl['range_m']:.3f} m at {pl['t_arrival_s']:.4f} s"
+        return f"{line}; {land}"
+
+    def _describe_launch(self, index: int) -> str:
         if not self.profiles:
             return (f"profile {index}: target {self.table.target_omega_rad_s[index]:.2f} rad/s at "
                     f"{self.table.target_t_launch_s[index] * 1e3:.1f} ms")
@@ -285,6 +316,8 @@ class Board:
             raise BoardError(f"{self.name}: the firmware does not report its table's CRC; rebuild it from this project")
         if info.table_crc != exported.crc16:
             raise BoardError(f"{where} (table CRC {info.table_crc:04x}, expected {exported.crc16:04x})")
+        if (info.key or "launch") != t.key:
+            raise BoardError(f"{where} (keyed by {info.key or 'launch'} targets, expected {t.key})")
         return info
 
     def _play(self, command: str, play_s: float, expect: Optional[int] = None) -> PlayAck:
@@ -310,6 +343,17 @@ class Board:
         """Play the profile whose target is nearest to ``(omega, t_launch)`` (the board chooses)."""
         w, t = target_units(omega_rad_s, t_launch_s)
         return self._play(f"n {w} {t}", play_s)
+
+
+    def play_landing(self, range_m: float, t_arrival_s: float, play_s: float = 0.2) -> PlayAck:
+        """Play the profile whose landing target is nearest to ``(range, t_arrival)`` (the board chooses)."""
+        r, t = landing_units(range_m, t_arrival_s)
+        return self._play(f"L {r} {t}", play_s)
+
+
+def expected_landing_index(exported: ExportedTable, range_m: float, t_arrival_s: float) -> int:
+    """The profile the firmware's ``L`` command picks for that landing target (its own integer metric)."""
+    return nearest_landing_index(exported.table, *landing_units(range_m, t_arrival_s))
 
 
 def expected_index(exported: ExportedTable, omega_rad_s: float, t_launch_s: float) -> int:

@@ -35,7 +35,8 @@ from sysid._errors import InputError
 
 from learned.deploy.table_format import ProfileTable
 
-__all__ = ["recip_q16", "play", "exact", "play_table", "duty_to_force", "tick_times", "nearest_index"]
+__all__ = ["recip_q16", "play", "exact", "play_table", "duty_to_force", "tick_times", "nearest_index",
+           "nearest_landing_index"]
 
 _INT32 = (-(2**31), 2**31 - 1)
 
@@ -137,4 +138,18 @@ def nearest_index(table: ProfileTable, omega_crad_s: int, t_10us: int) -> int:
     w = np.round(table.target_omega_rad_s * 100).astype(np.int64)
     tt = np.round(table.target_t_launch_s * 1e5).astype(np.int64)
     d = (w - int(omega_crad_s)) ** 2 + (tt - int(t_10us)) ** 2
+    return int(np.argmin(d))
+
+
+def nearest_landing_index(table: ProfileTable, range_mm: int, t_10us: int) -> int:
+    """Profile that the firmware's ``L <range_mm> <t_10us>`` command plays (landing-keyed tables).
+
+    Minimises the integer ``(10 * (range - target_range))**2 + (t - target_t_arrival)**2`` over the
+    stored landing targets (mm and 10 us, so 1 cm weighs as much as 1 ms); ties go to the lowest index.
+    """
+    if table.key != "landing":
+        raise InputError("L: the table is keyed by launch targets (use n)")
+    r = np.round(table.target_range_m * 1e3).astype(np.int64)
+    tt = np.round(table.target_t_arrival_s * 1e5).astype(np.int64)
+    d = (10 * (r - int(range_mm))) ** 2 + (tt - int(t_10us)) ** 2
     return int(np.argmin(d))

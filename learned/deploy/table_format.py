@@ -6,9 +6,18 @@ the sign is the direction (DIR pin high for negative counts) and ``|count|`` is 
 ``OCR1A`` (Timer1 fast PWM, clk/1, ``ICR1 = pwm_top``). Knots are ``knot_dt_s`` apart; the
 firmware interpolates linearly between them every ``tick_s`` (see :mod:`learned.deploy.firmware_model`).
 
-Each profile was made for one launch target (``target_omega_rad_s``, ``target_t_launch_s``) taken
-from a grid (``grid_omega_rad_s`` x ``grid_t_launch_s``); the firmware's ``n`` command plays the
-profile whose target is nearest to a requested one.
+Each profile was made for one launch target (``target_omega_rad_s``, ``target_t_launch_s``); the
+firmware's ``n`` command plays the profile whose launch target is nearest to a requested one.
+
+The table's *key* (``key``, ``PROFILES_KEY`` in the header) says what its targets were chosen by:
+
+* ``"launch"`` (0): a grid of launch targets (``grid_omega_rad_s`` x ``grid_t_launch_s``);
+* ``"landing"`` (1): a grid of landing targets (``grid_range_m`` x ``grid_t_arrival_s``: where the
+  ball lands [m, from the knee] and when [s, from the command start]); each profile also records
+  its landing target (``target_range_m``, ``target_t_arrival_s``), and the firmware's ``L``
+  command plays the profile whose landing target is nearest to a requested one. The launch
+  targets are still those each profile was solved for (``n`` works too), and the launch axes
+  hold their extremes ``[min, max]``.
 
 Functions
 ---------
@@ -22,10 +31,15 @@ Functions
 Stored resolution in the header: counts exactly; ``knot_dt_s`` and ``tick_s`` in whole
 microseconds; ``newtons_per_count`` and ``pwm_hz`` as ``repr`` text (exact); target and grid
 angular velocities in 0.01 rad/s (int16, so |omega| <= 327.67 rad/s) and launch times in 10 us
-(uint16, so 0 <= t <= 0.65535 s).
+(uint16, so 0 <= t <= 0.65535 s); landing ranges in whole millimetres (uint16, 0..65.535 m) and
+arrival times in 10 us (uint32, at most 9.99999 s: the six digits the firmware's parser reads).
 
 Calibration: ``count * newtons_per_count`` is the actuator's *stall* force in N (coil at rest);
 back-EMF is part of the dynamic model's damping, not of this table.
+
+The module is a little over 600 lines because the format is one contract: the table, its
+invariants, the header writer and its exact inverse change together (the landing key touches all
+four), and splitting them would let one drift from the others.
 """
 
 from __future__ import annotations
@@ -34,6 +48,7 @@ import binascii
 import math
 import re
 from dataclasses import dataclass, fields, replace
+from typing import Optional
 
 import numpy as np
 
@@ -51,12 +66,17 @@ __all__ = [
     "quantized",
     "max_abs_delta_for_1lsb",
     "FORMAT_VERSION",
+    "KEYS",
 ]
 
 FORMAT_VERSION = 1
 F_CPU_HZ = 16e6  # ATmega328P on the Uno
 OMEGA_SCALE = 100.0  # stored angular velocities: counts of 0.01 rad/s (int16)
 T_SCALE = 1e5  # stored launch times: counts of 10 us (uint16)
+RANGE_SCALE = 1e3  # stored landing ranges: whole mm (uint16)
+ARRIVAL_MAX_10US = 999_999  # stored arrival times: counts of 10 us, six decimal digits (uint32)
+KEYS = ("launch", "landing")  # PROFILES_KEY 0 and 1
+_LANDING_FIELDS = ("target_range_m", "target_t_arrival_s", "grid_range_m", "grid_t_arrival_s")
 Q = 16  # fraction bits of the firmware's interpolation accumulator (see learned.firmware_model)
 _HASH = re.compile(r"^[0-9a-f]{16}$")
 
@@ -97,6 +117,12 @@ class ProfileTable:
         Firmware update period in s (a whole number of microseconds), default 20e-6.
     format_version
         Version of this format (1).
+    key
+        ``"launch"`` (default) or ``"landing"``: what the targets were chosen by (module notes).
+    target_range_m, target_t_arrival_s
+        ``(N,)`` landing target of each profile [m], [s] (``key="landing"`` only; else None).
+    grid_range_m, grid_t_arrival_s
+        ``(NR,)`` and ``(NT,)`` axes of the landing grid [m], [s] (``key="landing"`` only).
 
     Notes
     -----
@@ -118,6 +144,11 @@ class ProfileTable:
     grid_t_launch_s: np.ndarray
     tick_s: float = 20e-6
     format_version: int = FORMAT_VERSION
+    key: str = "launch"
+    target_range_m: Optional[np.ndarray] = None
+    target_t_arrival_s: Optional[np.ndarray] = None
+    grid_range_m: Optional[np.ndarray] = None
+    grid_t_arrival_s: Optional[np.ndarray] = None
 
     def __post_init__(self) -> None:
         counts = np.asarray(self.counts)
@@ -130,6 +161,13 @@ class ProfileTable:
             raise InputError("counts: value out of range")
         object.__setattr__(self, "counts", _ro(counts.astype(np.int64)))
         for name in ("target_omega_rad_s", "target_t_launch_s", "grid_omega_rad_s", "grid_t_launch_s"):
+            a = np.asarray(getattr(self, name))
+            if a.dtype.kind not in "iuf":
+                raise InputError(f"{name}: expected a numeric array, got dtype {a.dtype}")
+            object.__setattr__(self, name, _ro(a.astype(np.float64)))
+        for name in _LANDING_FIELDS:
+            if getattr(self, name) is None:
+                continue
             a = np.asarray(getattr(self, name))
             if a.dtype.kind not in "iuf":
                 raise InputError(f"{name}: expected a numeric array, got dtype {a.dtype}")
@@ -187,8 +225,8 @@ class ProfileTable:
             return NotImplemented
         for f in fields(self):
             a, b = getattr(self, f.name), getattr(other, f.name)
-            if isinstance(a, np.ndarray):
-                if a.shape != b.shape or not np.array_equal(a, b):
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if a is None or b is None or a.shape != b.shape or not np.array_equal(a, b):
                     return False
             elif a != b:
                 return False
@@ -259,10 +297,19 @@ def validate(table: ProfileTable) -> None:
     finite and > 0; ``model_hash`` 16 lowercase hex characters; targets ``(N,)`` and grids
     (non-empty 1-D) finite and inside the stored ranges (|omega| <= 327.67 rad/s,
     0 <= t <= 0.65535 s).
+    A landing-keyed table (``key="landing"``) also needs its landing targets ``(N,)`` and grid axes
+    (non-empty 1-D), finite, ranges in 0..65.535 m and arrival times in 0..9.99999 s; a
+    launch-keyed table has none.
     """
     t = table
     if t.format_version != FORMAT_VERSION:
         raise InputError(f"format_version: expected {FORMAT_VERSION}, got {t.format_version}")
+    if t.key not in KEYS:
+        raise InputError(f"key: must be one of {', '.join(KEYS)}, got {t.key!r}")
+    for name in _LANDING_FIELDS:
+        if (getattr(t, name) is None) == (t.key == "landing"):
+            raise InputError(f"{name}: {'required by' if t.key == 'landing' else 'not allowed in'} a "
+                             f"{t.key}-keyed table")
     c = t.counts
     if c.ndim != 2:
         raise InputError(f"counts: expected a 2-D array (N profiles, K knots), got shape {c.shape}")
@@ -327,6 +374,25 @@ def validate(table: ProfileTable) -> None:
             q = np.round(a * T_SCALE)
             if np.any(q < 0) or np.any(q > 65535):
                 raise InputError(f"{name}: launch time must be in 0..0.65535 s (stored as uint16 in 10 us)")
+    if t.key == "landing":
+        for name, size in (("target_range_m", n), ("target_t_arrival_s", n), ("grid_range_m", None),
+                           ("grid_t_arrival_s", None)):
+            a = getattr(t, name)
+            if a.ndim != 1 or (size is not None and a.shape[0] != size) or a.shape[0] == 0:
+                want = f"({size},)" if size is not None else "a non-empty 1-D array"
+                raise InputError(f"{name}: expected shape {want}, got {a.shape}")
+            if a.shape[0] > 65535:
+                raise InputError(f"{name}: at most 65535 values, got {a.shape[0]}")
+            if not np.all(np.isfinite(a)):
+                raise InputError(f"{name}: contains NaN or infinite values")
+            if "range" in name:
+                q = np.round(a * RANGE_SCALE)
+                if np.any(q < 0) or np.any(q > 65535):
+                    raise InputError(f"{name}: range must be in 0..65.535 m (stored as uint16 in mm)")
+            else:
+                q = np.round(a * T_SCALE)
+                if np.any(q < 0) or np.any(q > ARRIVAL_MAX_10US):
+                    raise InputError(f"{name}: arrival time must be in 0..9.99999 s (stored in 10 us, six digits)")
 
 
 def table_bytes(table: ProfileTable) -> bytes:
@@ -349,8 +415,13 @@ def quantized(table: ProfileTable) -> ProfileTable:
 
     ``parse_header(render_header(t)) == quantized(t)`` for every valid ``t``.
     """
+    land = {}
+    if table.key == "landing":
+        land = {name: np.round(getattr(table, name) * (RANGE_SCALE if "range" in name else T_SCALE))
+                / (RANGE_SCALE if "range" in name else T_SCALE) for name in _LANDING_FIELDS}
     return replace(
         table,
+        **land,
         knot_dt_s=table.knot_dt_us / 1e6,
         tick_s=table.tick_us / 1e6,
         target_omega_rad_s=np.round(table.target_omega_rad_s * OMEGA_SCALE) / OMEGA_SCALE,
@@ -414,6 +485,8 @@ def render_header(table: ProfileTable) -> str:
         f"#define PROFILES_BITS {t.bits}",
         f"typedef {ctype} profile_count_t;",
         f"#define PROFILES_CRC16 0x{crc:04X}u",
+        f"#define PROFILES_KEY {KEYS.index(t.key)}   /* targets chosen by: 0 launch (omega, t_launch), 1 landing "
+        "(range, t_arrival) */",
         f"#define PROFILES_GRID_NW {t.grid_omega_rad_s.shape[0]}",
         f"#define PROFILES_GRID_NT {t.grid_t_launch_s.shape[0]}",
         "/* 0.01 rad/s */",
@@ -430,8 +503,28 @@ def render_header(table: ProfileTable) -> str:
         "static const uint16_t PROFILES_TARGET_T_10US[PROFILES_COUNT] PROGMEM = {",
         _c_array(time_c(t.target_t_launch_s)),
         "};",
-        "static const profile_count_t PROFILES_TABLE[PROFILES_COUNT][PROFILES_KNOTS] PROGMEM = {",
     ]
+    if t.key == "landing":
+        mm = lambda a: np.round(a * RANGE_SCALE).astype(np.int64)  # noqa: E731
+        out += [
+            f"#define PROFILES_LAND_GRID_NR {t.grid_range_m.shape[0]}",
+            f"#define PROFILES_LAND_GRID_NT {t.grid_t_arrival_s.shape[0]}",
+            "/* mm */",
+            "static const uint16_t PROFILES_LAND_GRID_RANGE_MM[PROFILES_LAND_GRID_NR] PROGMEM = {",
+            _c_array(mm(t.grid_range_m)),
+            "};",
+            "/* 10 us */",
+            "static const uint32_t PROFILES_LAND_GRID_T_10US[PROFILES_LAND_GRID_NT] PROGMEM = {",
+            _c_array(time_c(t.grid_t_arrival_s)),
+            "};",
+            "static const uint16_t PROFILES_TARGET_RANGE_MM[PROFILES_COUNT] PROGMEM = {",
+            _c_array(mm(t.target_range_m)),
+            "};",
+            "static const uint32_t PROFILES_TARGET_T_ARRIVAL_10US[PROFILES_COUNT] PROGMEM = {",
+            _c_array(time_c(t.target_t_arrival_s)),
+            "};",
+        ]
+    out.append("static const profile_count_t PROFILES_TABLE[PROFILES_COUNT][PROFILES_KNOTS] PROGMEM = {")
     rows = [f"  /* {i} */ {{\n{_c_array(row, '    ')}\n  }}" for i, row in enumerate(t.counts)]
     out.append(",\n".join(rows))
     out.append("};")
@@ -499,6 +592,16 @@ def parse_header(text: str) -> ProfileTable:
     except ValueError:
         raise InputError(f"profiles.h: PROFILES_CRC16 is not a hex number: {crc_text!r}") from None
     counts = arr("PROFILES_TABLE", n * k).reshape(n, k) if n >= 0 and k >= 0 else None
+    key_no = int_def("PROFILES_KEY") if "PROFILES_KEY" in defs else 0   # headers from before the key: launch
+    if not 0 <= key_no < len(KEYS):
+        raise InputError(f"profiles.h: PROFILES_KEY = {key_no} is not one of 0 (launch), 1 (landing)")
+    land = {}
+    if KEYS[key_no] == "landing":
+        nr, ntl = int_def("PROFILES_LAND_GRID_NR"), int_def("PROFILES_LAND_GRID_NT")
+        land = {"target_range_m": arr("PROFILES_TARGET_RANGE_MM", n) / RANGE_SCALE,
+                "target_t_arrival_s": arr("PROFILES_TARGET_T_ARRIVAL_10US", n) / T_SCALE,
+                "grid_range_m": arr("PROFILES_LAND_GRID_RANGE_MM", nr) / RANGE_SCALE,
+                "grid_t_arrival_s": arr("PROFILES_LAND_GRID_T_10US", ntl) / T_SCALE}
     table = ProfileTable(
         counts=counts,
         knot_dt_s=int_def("PROFILES_KNOT_DT_US") / 1e6,
@@ -513,6 +616,8 @@ def parse_header(text: str) -> ProfileTable:
         grid_t_launch_s=arr("PROFILES_GRID_T_10US", nt) / T_SCALE,
         tick_s=int_def("PROFILES_TICK_US") / 1e6,
         format_version=int_def("PROFILES_FORMAT_VERSION"),
+        key=KEYS[key_no],
+        **land,
     )
     if int_def("PROFILES_BITS") != table.bits:
         raise InputError(f"profiles.h: PROFILES_BITS = {defs['PROFILES_BITS']} but count_max = {table.count_max} needs {table.bits}")

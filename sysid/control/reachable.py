@@ -25,6 +25,19 @@ The fastest and latest launches are found the same way (shooting toward ``t_fast
 
 Public API: :func:`reachable_set` -> :class:`ReachableSet` (``contains``, ``summary``,
 ``csv_text``), :func:`family_area`; its figure is :func:`sysid.plotting.reachable.reachable_figure`.
+
+The landing form
+----------------
+A full-stroke launch leaves at ``theta_k``, so its landing depends on ``omega`` alone apart from
+the launch time: ``(t_launch, omega) -> (t_arrival, R) = (t_launch + T(omega), R(omega))``
+(:mod:`sysid.control.landing`). The map is one to one (``R`` grows with ``omega``) and continuous,
+so the image of the set is bounded by the image of its boundary. :meth:`ReachableSet.landing_form`
+(:func:`sysid.control.landing_map.landing_set`) flies the boundary polygon (fastest launch,
+``omega_max(t)``, latest launch, ``omega_min(t)`` back, each segment subdivided) and returns a
+:class:`~sysid.control.landing_map.LandingSet` (range x arrival time) whose ``contains`` maps a
+landing target back to its launch target and asks this set: exact for the set as found, with no
+polygon test in the landing plane. It holds for either model (simple or rotordynamics); the
+figure is :func:`sysid.plotting.landing.landing_set_figure`.
 """
 
 from __future__ import annotations
@@ -140,6 +153,13 @@ class ReachableSet:
             fhi = np.interp(t, self.t[ok], self.fizzle_max[ok], left=-np.inf, right=-np.inf)
             inside = inside | ((omega >= flo) & (omega <= fhi))
         return inside
+
+    def landing_form(self, params: CatapultParams, *, drag: bool = True):
+        """The set in landing form, range x arrival time (module notes; a
+        :class:`sysid.control.landing_map.LandingSet`)."""
+        from sysid.control.landing_map import landing_set
+
+        return landing_set(self, params, drag=drag)
 
     def area(self, t_max: Optional[float] = None) -> float:
         """Area of the full-stroke set [rad/s * s], optionally only up to ``t_max`` [s]."""
