@@ -22,6 +22,7 @@
 #define PROFILES_BITS 16
 typedef int16_t profile_count_t;
 #define PROFILES_CRC16 0x8CA8u
+#define PROFILES_KEY 0   /* targets chosen by: 0 launch (omega, t_launch), 1 landing (range, t_arrival) */
 #define PROFILES_GRID_NW 4
 #define PROFILES_GRID_NT 4
 /* 0.01 rad/s */

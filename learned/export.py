@@ -3,8 +3,9 @@
 Usage::
 
     python -m learned.export (--checkpoint CKPT | --shoot-grid) [--config configs/catapult.yaml] [--model rotor]
-        [--grid W_LO W_HI NW T_LO T_HI NT] [--refine] [--pwm-hz 62500] [--supply-v V]
-        [--tol-omega 1.5] [--tol-t 0.003] [--out DIR] [--force] [--no-progress]
+        [--grid W_LO W_HI NW T_LO T_HI NT | --land-grid R_LO R_HI NR T_LO T_HI NT] [--refine]
+        [--pwm-hz 62500] [--supply-v V] [--tol-omega 1.5] [--tol-range 0.01] [--tol-t 0.003]
+        [--out DIR] [--force] [--no-progress]
 
 For a grid of targets ``(omega* [rad/s], t_launch* [s])`` (default ``--grid 80 98 15 0.06 0.19 15``,
 inside the rotordynamics model's full-stroke reachable set, 79.8-99.0 rad/s from 0.06 s on) the
@@ -15,6 +16,15 @@ force knots [N] come from
 * the inverse model (``--checkpoint``: :func:`learned.inversion.network.load_inverse` and
   :func:`learned.deploy.sources.inverse_source`, source ``"inverse"``), optionally refined by the
   shooting solver warm-started from its knots (``--refine``, source ``"inverse+shooting"``).
+
+A landing grid (``--land-grid``: ``NR`` ranges from ``R_LO`` to ``R_HI`` m times ``NT`` arrival
+times from ``T_LO`` to ``T_HI`` s) keys the table by landing targets instead (``PROFILES_KEY 1``;
+the firmware's ``L <range_mm> <t_10us>`` command, ``python -m learned.play --land``): each landing
+target becomes its full-stroke launch target (:func:`sysid.control.landing.launch_for_landing`),
+which the source solves (the shooting solver with the launch tolerances of
+:func:`sysid.control.landing.launch_tolerances`), and a profile is kept when its quantised knots,
+re-simulated and flown, land within ``--tol-range`` [m] (default 0.01) and ``--tol-t`` [s] (default
+0.001 with ``--land-grid``) of the landing target (:func:`learned.deploy.export.export_table`, "Landing-keyed tables").
 
 Hardware limits: the force limit ``actuator.f_max`` and the driver values behind ``count_max``
 are those of ``--config`` (default ``configs/catapult.yaml``), never the checkpoint's; a
@@ -44,8 +54,8 @@ import numpy as np
 from sysid._cli import ArgumentParser, parse_float, parse_target_grid, run_cli
 from sysid._errors import InputError
 
-from learned.deploy.export import (DEFAULT_GRID, DEFAULT_TOLERANCES, MAX_TARGETS, OUTPUT_FILES,
-                                   check_checkpoint_limits, export_table)
+from learned.deploy.export import (DEFAULT_GRID, DEFAULT_LANDING_TOLERANCES, DEFAULT_TOLERANCES, MAX_TARGETS,
+                                   OUTPUT_FILES, check_checkpoint_limits, export_table)
 from learned.deploy.sources import inverse_source, shooting_source
 
 __all__ = ["main", "build_parser"]
@@ -65,16 +75,24 @@ def build_parser() -> ArgumentParser:
                          "configs/catapult.yaml, and the checkpoint's model)")
     ap.add_argument("--model", default=None, metavar="{simple,rotor}",
                     help="hybrid model of --shoot-grid (default rotor; with --checkpoint: the checkpoint's)")
-    ap.add_argument("--grid", nargs=6, default=None, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
-                    help="targets: NW rates in [W_LO, W_HI] rad/s times NT launch times in [T_LO, T_HI] s "
-                         "(default 80 98 15 0.06 0.19 15)")
+    grids = ap.add_mutually_exclusive_group()
+    grids.add_argument("--grid", nargs=6, default=None, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
+                       help="targets: NW rates in [W_LO, W_HI] rad/s times NT launch times in [T_LO, T_HI] s "
+                            "(default 80 98 15 0.06 0.19 15)")
+    grids.add_argument("--land-grid", nargs=6, default=None, metavar=("R_LO", "R_HI", "NR", "T_LO", "T_HI", "NT"),
+                       help="landing targets: NR ranges in [R_LO, R_HI] m times NT arrival times in [T_LO, T_HI] s "
+                            "(a landing-keyed table)")
     ap.add_argument("--refine", action="store_true", help="--checkpoint: refine with the shooting solver")
     ap.add_argument("--pwm-hz", default=None, metavar="HZ", help="PWM frequency [Hz] (default: driver.pwm_hz)")
     ap.add_argument("--supply-v", default=None, metavar="V", help="driver supply [V] (default: driver.supply_voltage)")
     ap.add_argument("--tol-omega", default=None, metavar="RAD_S",
                     help=f"keep a quantised profile within this of the target rate (default {DEFAULT_TOLERANCES[0]})")
+    ap.add_argument("--tol-range", default=None, metavar="M",
+                    help=f"--land-grid: keep a profile whose flown landing is within this of the target range [m] "
+                         f"(default {DEFAULT_LANDING_TOLERANCES[0]})")
     ap.add_argument("--tol-t", default=None, metavar="S",
-                    help=f"... and within this of the target time [s] (default {DEFAULT_TOLERANCES[1]})")
+                    help=f"... and within this of the target time [s] (launch time, default {DEFAULT_TOLERANCES[1]}; "
+                         f"with --land-grid the arrival time, default {DEFAULT_LANDING_TOLERANCES[1]})")
     ap.add_argument("--out", default="out/export", metavar="DIR", help="output folder (default out/export)")
     ap.add_argument("--force", action="store_true", help="replace the files of an existing --out folder")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -93,6 +111,18 @@ def _load_inverse(path: Path):
     return load_inverse(path)
 
 
+def _landing_shooting_tolerances(land, params, tol_r: float, tol_ta: float) -> dict:
+    """The shooting source's launch tolerances for a landing grid: half of the landing budget each
+    (:func:`sysid.control.landing.launch_tolerances`), so that quantisation has the other half."""
+    from sysid.control.landing import launch_for_landing, launch_tolerances
+    from sysid.control.targets import grid_targets
+
+    tg = grid_targets(*land)
+    lt = launch_for_landing(tg[:, 0], tg[:, 1], params)
+    w, t = launch_tolerances(lt.omega_rad_s[lt.ok], params, range_tol=0.5 * tol_r, t_tol=0.5 * tol_ta)
+    return {"omega_tol": w, "t_tol": t}
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m learned.export`` (see the module docstring)."""
     from sysid import load_params, make_model
@@ -100,8 +130,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from sysid.model.params import default_config_path
     from sysid.model.profiles import DEFAULT_KNOT_DT
 
+    from sysid.shoot import parse_land_grid
+
     args = build_parser().parse_args(argv)
-    W, T = _parse_grid(args.grid if args.grid is not None else [str(v) for v in DEFAULT_GRID])
+    land = parse_land_grid(args.land_grid, max_targets=MAX_TARGETS) if args.land_grid is not None else None
+    W, T = (None, None) if land is not None else _parse_grid(args.grid if args.grid is not None
+                                                             else [str(v) for v in DEFAULT_GRID])
     pwm_hz = None if args.pwm_hz is None else parse_float(args.pwm_hz, "--pwm-hz")
     supply_v = None if args.supply_v is None else parse_float(args.supply_v, "--supply-v")
     if pwm_hz is not None and pwm_hz <= 0:
@@ -112,6 +146,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     tol_t = DEFAULT_TOLERANCES[1] if args.tol_t is None else parse_float(args.tol_t, "--tol-t")
     if tol_w <= 0 or tol_t <= 0:
         raise InputError("--tol-omega and --tol-t must be > 0")
+    if land is None and args.tol_range is not None:
+        raise InputError("--tol-range applies to --land-grid only")
+    if land is not None and args.tol_omega is not None:
+        raise InputError("--tol-omega applies to launch grids only (--land-grid: --tol-range and --tol-t)")
+    tol_r = DEFAULT_LANDING_TOLERANCES[0] if args.tol_range is None else parse_float(args.tol_range, "--tol-range")
+    if tol_r <= 0:
+        raise InputError("--tol-range must be > 0")
+    tol_ta = DEFAULT_LANDING_TOLERANCES[1] if args.tol_t is None else tol_t
     if args.refine and args.checkpoint is None:
         raise InputError("--refine applies to --checkpoint only")
     if not args.out.strip():
@@ -135,7 +177,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             model = make_model(args.model or "rotor")
             params = hardware
             kind, knot_dt, n_knots = "shooting", DEFAULT_KNOT_DT, 41
-            fn = shooting_source(model, params, knot_dt=knot_dt, n_knots=n_knots, progress=progress)
+            kw = {} if land is None else _landing_shooting_tolerances(land, params, tol_r, tol_ta)
+            fn = shooting_source(model, params, knot_dt=knot_dt, n_knots=n_knots, progress=progress, **kw)
         else:
             policy = _load_inverse(ckpt)
             model = policy.model
@@ -148,7 +191,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             fn = inverse_source(policy, refine=args.refine, model=model, params=params, progress=progress)
         res = export_table(kind, fn, model, params, W, T, pwm_hz=pwm_hz, supply_v=supply_v,
                            tolerances=(tol_w, tol_t), progress=progress, knot_dt=knot_dt, n_knots=n_knots,
-                           checkpoint=ckpt, hardware=hardware, hardware_source=str(hw_file))
+                           checkpoint=ckpt, hardware=hardware, hardware_source=str(hw_file), landing_grid=land,
+                           landing_tolerances=(tol_r, tol_ta))
         res.write(out, force=args.force, what="--out")
     doc = res.doc
     wall = time.perf_counter() - t0

@@ -256,7 +256,7 @@ def small_build(fw):
 def test_plays_profiles_bit_exact(fw, small_build):
     t, b = small_build
     trace = fw.run(b.elf, 480, [(8, "?"), (10, "p 0"), (240, "p 2")])
-    info = f"profiles v=1 n=3 k=41 hash=0123456789abcdef crc=ok table={table_crc16(t):04x}"
+    info = f"profiles v=1 n=3 k=41 hash=0123456789abcdef crc=ok table={table_crc16(t):04x} key=launch"
     assert trace.lines()[:2] == [info, info]  # boot banner, then the reply to '?'
     for i in (0, 2):
         check_playback(trace, t, i)
@@ -322,7 +322,7 @@ def test_crc_mismatch_refuses_to_play(fw):
     counts[1, 5] = v + 1 if v < 186 else v - 1
     got = binascii.crc_hqx(np.ascontiguousarray(counts, dtype="<i1" if t.bits == 8 else "<i2").tobytes(), 0xFFFF)
     assert got != table_crc16(t)
-    assert trace.lines() == [f"profiles v=1 n=3 k=41 hash=0123456789abcdef crc=bad table={got:04x}"] * 2 + \
+    assert trace.lines() == [f"profiles v=1 n=3 k=41 hash=0123456789abcdef crc=bad table={got:04x} key=launch"] * 2 + \
         ["err crc mismatch: table corrupt, refusing to play"] * 2
     assert np.all(trace.writes[:, 1] == 0)
 

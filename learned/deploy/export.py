@@ -31,6 +31,18 @@ quantisation clips every count to ``+-count_max`` (and to the model's command ra
 ``>= 0`` for the simple model), and a final, independent check (:func:`learned.deploy.table_format.validate`
 plus ``|knots_N| <= f_max``, ``|counts| <= count_max <= TOP``) refuses the table otherwise.
 
+Landing-keyed tables
+--------------------
+With ``landing_grid = (ranges (NR,) [m], arrival times (NT,) [s])`` instead of a launch grid, the
+targets are landing targets (rows range major) and the table is keyed by them
+(:mod:`learned.deploy.table_format`, ``key="landing"``): each is first turned into its full-stroke
+launch target (:func:`sysid.control.landing.launch_for_landing`; a landing no launch gives, or
+whose launch comes after the knot horizon, is left out with the reason), the knot source solves
+those launch targets, and a profile is kept when its quantised knots, re-simulated, launch at full
+stroke and the ball, flown (:func:`sysid.control.landing.landing_of`), lands within
+``landing_tolerances`` (range [m], arrival time [s]) of the landing target. The hardware limits
+and the final safety check are those of every table.
+
 ``model_hash`` is the first 16 hex digits of the SHA-256 of a canonical JSON description of
 what produced the table (source kind, model, the full parameter set as loaded, knot grid, target
 grid, calibration, tolerances) followed by the checkpoint file's bytes (if any).
@@ -59,10 +71,11 @@ from learned.deploy.calibration import CLOCK_HZ, Calibration, calibrate, check_h
 from learned.deploy.sources import KnotsFn
 
 __all__ = ["ExportResult", "check_checkpoint_limits", "export_table", "model_hash", "DEFAULT_GRID", "DEFAULT_TOLERANCES", "UNO_FLASH_B",
-           "UNO_RAM_B", "PLAYER_FLASH_B", "PLAYER_RAM_B", "OUTPUT_FILES", "MAX_TARGETS"]
+           "UNO_RAM_B", "PLAYER_FLASH_B", "PLAYER_RAM_B", "OUTPUT_FILES", "MAX_TARGETS", "DEFAULT_LANDING_TOLERANCES"]
 
 DEFAULT_GRID = (80.0, 98.0, 15, 0.06, 0.19, 15)   # inside the rotor model's full-stroke set (79.8-99 rad/s)
 DEFAULT_TOLERANCES = (1.5, 3e-3)           # rad/s, s: quantised profile must land this close
+DEFAULT_LANDING_TOLERANCES = (0.01, 1e-3)  # m, s: a landing-keyed profile's flown landing, this close
 UNO_FLASH_B = 32_256                       # usable flash (bootloader takes the rest)
 UNO_RAM_B = 2_048
 PLAYER_FLASH_B = 4_096                     # player + Arduino core + Serial, upper estimate (docs/firmware.md)
@@ -177,10 +190,13 @@ def _budget(table, n_profiles: int, n_knots: int) -> dict[str, Any]:
     """Flash/RAM of the table on an Uno, as :func:`learned.deploy.table_format.render_header` lays it out.
 
     PROGMEM: the counts (``N K bits / 8`` B, :func:`table_format.table_bytes`), the per-profile
-    targets (int16 omega + uint16 t: 4 B each) and the grid axes (2 B per value). Nothing in RAM.
+    targets (int16 omega + uint16 t: 4 B each; a landing-keyed table adds uint16 range + uint32
+    arrival time, 6 B each) and the grid axes (2 B per value, 4 B per arrival time). Nothing in RAM.
     """
     counts_b = len(table_format.table_bytes(table))
     axes_b = 2 * (2 * n_profiles + len(table.grid_omega_rad_s) + len(table.grid_t_launch_s))
+    if table.key == "landing":
+        axes_b += 6 * n_profiles + 2 * len(table.grid_range_m) + 4 * len(table.grid_t_arrival_s)
     total = counts_b + axes_b
     flash = total + PLAYER_FLASH_B
     return {"counts_bytes": counts_b, "axes_bytes": axes_b, "table_bytes": total,
@@ -190,16 +206,33 @@ def _budget(table, n_profiles: int, n_knots: int) -> dict[str, Any]:
             "ram_fits": PLAYER_RAM_B <= UNO_RAM_B}
 
 
+def _grid_line(doc: dict) -> str:
+    g = doc["grid"]
+    if doc.get("key") == "landing":
+        text = (f"grid (landing targets): range {len(g['range_m'])} values {g['range_m'][0]:.4f}..{g['range_m'][-1]:.4f} m"
+                f" x t_arrival {len(g['t_arrival_s'])} values {g['t_arrival_s'][0]:.5f}..{g['t_arrival_s'][-1]:.5f} s")
+    else:
+        text = (f"grid: omega {len(g['omega_rad_s'])} values {g['omega_rad_s'][0]:.4f}..{g['omega_rad_s'][-1]:.4f} rad/s"
+                f" x t_launch {len(g['t_launch_s'])} values {g['t_launch_s'][0]:.5f}..{g['t_launch_s'][-1]:.5f} s")
+    return text + f"; {doc['n_knots']} knots every {doc['knot_dt_s'] * 1e3:g} ms"
+
+
+def _left_out_line(lo: dict) -> str:
+    def num(v, fmt):
+        return "-" if v is None else format(v, fmt)
+    text = f"omega {num(lo['target_omega_rad_s'], '.4f')} rad/s, t_launch {num(lo['target_t_launch_s'], '.5f')} s"
+    if "target_range_m" in lo:
+        text = f"landing {lo['target_range_m']:.4f} m at {lo['target_t_arrival_s']:.5f} s (launch {text})"
+    return f"  {text}: {lo['reason']}"
+
+
 def _report_text(doc: dict, extra: dict) -> str:
     cal, b, st = doc["calibration"], doc["budget"], doc["statistics"]
     L = [f"catapult-sysid profile table export (format {doc['format_version']}, model_hash {doc['model_hash']}, "
          f"crc16 0x{doc['crc16']:04x})",
          f"source: {doc['source']}; model {doc['model']}; {len(doc['profiles'])} profiles kept of {doc['n_targets']} "
          f"targets ({len(doc['left_out'])} left out)",
-         f"grid: omega {len(doc['grid']['omega_rad_s'])} values {doc['grid']['omega_rad_s'][0]:.4f}.."
-         f"{doc['grid']['omega_rad_s'][-1]:.4f} rad/s x t_launch {len(doc['grid']['t_launch_s'])} values "
-         f"{doc['grid']['t_launch_s'][0]:.5f}..{doc['grid']['t_launch_s'][-1]:.5f} s; {doc['n_knots']} knots every "
-         f"{doc['knot_dt_s'] * 1e3:g} ms",
+         _grid_line(doc),
          "",
          "calibration",
          f"  PWM {cal['pwm_hz']} Hz fast PWM clk/1: TOP = {CLOCK_HZ} / {cal['pwm_hz']} - 1 = {cal['pwm_top']}; "
@@ -226,6 +259,15 @@ def _report_text(doc: dict, extra: dict) -> str:
         L.append(f"  worst error {q['max_abs_N']:.6f} N = {q['max_abs_counts']:.4f} counts; RMS {q['rms_N']:.6f} N")
         L.append(f"  knots the source put outside the command range (clipped): {q['n_clipped_knots']}, "
                  f"worst excess {q['max_excess_N']:.6f} N")
+    if doc.get("key") == "landing":
+        L += ["", f"landing (quantised knots re-simulated and flown; tolerance {doc['tolerances']['range_m'] * 100:g} cm, "
+                  f"{doc['tolerances']['t_arrival_s'] * 1e3:g} ms)"]
+        for key, name, unit, scale in (("range_error_m", "range - target", "cm", 100.0),
+                                       ("t_arrival_error_s", "t_arrival - target", "ms", 1e3)):
+            s_ = st[key]
+            L.append(f"  {name}: -" if s_["max_abs"] is None else
+                     f"  {name}: mean {s_['mean'] * scale:+.4f}, RMS {s_['rms'] * scale:.4f}, max |.| "
+                     f"{s_['max_abs'] * scale:.4f} {unit}")
     L += ["", f"prediction (quantised knots re-simulated; tolerance {doc['tolerances']['omega_rad_s']:g} rad/s, "
               f"{doc['tolerances']['t_s'] * 1e3:g} ms)"]
     for key, name, unit, scale in (("omega_error_rad_s", "omega - target", "rad/s", 1.0),
@@ -240,7 +282,7 @@ def _report_text(doc: dict, extra: dict) -> str:
                      f"{s['max_abs'] * scale:.4f} {unit}")
     L += ["", f"left out ({len(doc['left_out'])})"]
     for lo in doc["left_out"]:
-        L.append(f"  omega {lo['target_omega_rad_s']:.4f} rad/s, t_launch {lo['target_t_launch_s']:.5f} s: {lo['reason']}")
+        L.append(_left_out_line(lo))
     return "\n".join(L) + "\n"
 
 
@@ -268,7 +310,9 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
                  progress: bool = True, knot_dt: Optional[float] = None, n_knots: int = 41,
                  checkpoint: Union[str, Path, None] = None,
                  extra_description: Optional[Mapping[str, Any]] = None, hardware=None,
-                 hardware_source: str = "the hardware's parameter file") -> ExportResult:
+                 hardware_source: str = "the hardware's parameter file",
+                 landing_grid: Optional[tuple[Sequence[float], Sequence[float]]] = None,
+                 landing_tolerances: tuple[float, float] = DEFAULT_LANDING_TOLERANCES) -> ExportResult:
     """Build and check the profile table of a target grid (module notes); writes nothing.
 
     Parameters
@@ -300,6 +344,12 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
     hardware, hardware_source
         The hardware's parameter set (its ``actuator.f_max`` and ``driver.*`` make the calibration;
         None: those of ``params``) and how errors name it.
+    landing_grid : (ranges (NR,), arrival times (NT,)), optional
+        Landing targets [m], [s] instead of the launch grid (``grid_omega`` and ``grid_t`` None): a
+        landing-keyed table (module notes).
+    landing_tolerances
+        ``(range [m], t_arrival [s])``: with ``landing_grid``, a quantised profile's flown landing
+        must be this close to its landing target.
 
     Returns
     -------
@@ -324,17 +374,24 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
     if not (knot_dt > 0 and n_knots >= 2):
         raise InputError(f"export: need knot_dt > 0 and at least 2 knots, got {knot_dt:g} s, {n_knots}")
     horizon = (n_knots - 1) * knot_dt
-    W, T = np.asarray(grid_omega, dtype=float).reshape(-1), np.asarray(grid_t, dtype=float).reshape(-1)
-    for name, a, unit in (("omega", W, "rad/s"), ("t_launch", T, "s")):
+    land = landing_grid is not None
+    if land and (grid_omega is not None or grid_t is not None):
+        raise InputError("export: give a launch grid or a landing grid, not both")
+    axes = ((("range", "m"), ("t_arrival", "s")) if land else (("omega", "rad/s"), ("t_launch", "s")))
+    W, T = (np.asarray(a, dtype=float).reshape(-1) for a in (landing_grid if land else (grid_omega, grid_t)))
+    for (name, unit), a in zip(axes, (W, T)):
         if a.size < 1 or not np.all(np.isfinite(a)) or np.any(a <= 0):
             raise InputError(f"export: grid {name} values must be finite and > 0 {unit}")
         if np.any(np.diff(a) <= 0):
             raise InputError(f"export: grid {name} values must be strictly increasing")
-    if T.max() > horizon + 1e-12:
+    if not land and T.max() > horizon + 1e-12:
         raise InputError(f"export: target t_launch {T.max():g} s is past the knot horizon {horizon:g} s "
                          "(the player brakes after the last knot)")
     if W.size * T.size > MAX_TARGETS:
         raise InputError(f"export: at most {MAX_TARGETS} targets, got {W.size * T.size}")
+    tol_r, tol_ta = (float(v) for v in landing_tolerances)
+    if land and not (tol_r > 0 and tol_ta > 0 and math.isfinite(tol_r) and math.isfinite(tol_ta)):
+        raise InputError(f"export: landing tolerances must be > 0, got {landing_tolerances}")
     tol_w, tol_t = (float(v) for v in tolerances)
     if not (tol_w > 0 and tol_t > 0 and math.isfinite(tol_w) and math.isfinite(tol_t)):
         raise InputError(f"export: tolerances must be > 0, got {tolerances}")
@@ -350,21 +407,45 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
                               hardware_source=hardware_source)
     cal = calibrate(params, pwm_hz=pwm_hz, supply_v=supply_v, hardware=hardware)
     lo, hi = knot_bounds(model, params)
-    targets = grid_targets(W, T)
+    landing_targets = None
+    if land:
+        from sysid.control.landing import launch_for_landing
+
+        landing_targets = grid_targets(W, T)
+        lt = launch_for_landing(landing_targets[:, 0], landing_targets[:, 1], params)
+        targets = np.stack([lt.omega_rad_s, lt.t_launch_s], 1)
+        has = lt.ok & (np.nan_to_num(lt.t_launch_s, nan=np.inf) <= horizon + 1e-12)
+        pre = [None if has[i] else (lt.reasons[i] or f"its launch at {lt.t_launch_s[i]:.4f} s is past the knot "
+                                    f"horizon {horizon:g} s") for i in range(len(has))]
+    else:
+        targets = grid_targets(W, T)
+        has = np.ones(targets.shape[0], dtype=bool)
+        pre = [None] * targets.shape[0]
     N = targets.shape[0]
 
-    # --- the source
-    knots_raw, reach, info = knots_fn(targets)
-    knots_raw = np.asarray(knots_raw, dtype=np.float64)
-    reach = np.asarray(reach, dtype=bool).reshape(-1)
+    # --- the source (on the targets that have a launch target)
+    sub = np.nonzero(has)[0]
+    if sub.size == 0:
+        raise InputError(f"export: none of the {N} landing targets has a launch (first: {pre[0]}); nothing to write")
+    k_sub, r_sub, info = knots_fn(targets[sub])
+    k_sub = np.asarray(k_sub, dtype=np.float64)
+    r_sub = np.asarray(r_sub, dtype=bool).reshape(-1)
     info = dict(info or {})
-    if knots_raw.shape != (N, n_knots) or reach.shape != (N,):
-        raise InputError(f"export: the knot source returned knots {knots_raw.shape} and a mask {reach.shape}; "
-                         f"expected ({N}, {n_knots}) and ({N},)")
-    reasons = list(info.get("reasons") or [None] * N)
+    if k_sub.shape != (sub.size, n_knots) or r_sub.shape != (sub.size,):
+        raise InputError(f"export: the knot source returned knots {k_sub.shape} and a mask {r_sub.shape}; "
+                         f"expected ({sub.size}, {n_knots}) and ({sub.size},)")
+    knots_raw = np.full((N, n_knots), np.nan)
+    knots_raw[sub] = k_sub
+    reach = np.zeros(N, dtype=bool)
+    reach[sub] = r_sub
+    reasons = list(pre)
+    for j, i in enumerate(sub):
+        reasons[i] = (info.get("reasons") or [None] * sub.size)[j]
     finite = np.all(np.isfinite(knots_raw), axis=1)
     for i in np.nonzero(reach & ~finite)[0]:
         reasons[i] = "source returned non-finite knots"
+    knots_raw = np.where(has[:, None], knots_raw, 0.0)
+    finite = finite | ~has
     reach = reach & finite
     knots_src = np.where(finite[:, None], knots_raw, 0.0)
 
@@ -378,18 +459,29 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
     t_q = np.full(N, np.nan)
     om_u = np.full(N, np.nan)
     t_u = np.full(N, np.nan)
+    r_q = np.full(N, np.nan)
+    ta_q = np.full(N, np.nan)
     if idx.size:
         batch = torch.as_tensor(np.concatenate([knots_q_all[idx], clipped_src[idx]]), dtype=torch.float64)
         ev = evaluate_knots(model, params, batch, knot_dt)
         om, tl, th, la = (ev.omega.numpy(), ev.t.numpy(), ev.theta.numpy(), ev.launched.numpy())
         m = idx.size
+        if land:
+            from sysid.control.landing import landing_of
+
+            full_q = la[:m] & (np.nan_to_num(th[:m], nan=-np.inf) >= theta_k - FULL_STROKE_EPS)
+            r_q[idx], ta_q[idx] = landing_of(np.where(full_q, om[:m], np.nan), th[:m], tl[:m], params)
         for j, i in enumerate(idx):
             if not la[j]:
                 reach[i], reasons[i] = False, "quantised profile does not launch"
             elif not th[j] >= theta_k - FULL_STROKE_EPS:
                 reach[i], reasons[i] = False, (f"quantised profile launches before the spring's end (theta "
                                                f"{th[j]:.4f} < theta_k {theta_k:g} rad)")
-            elif abs(om[j] - targets[i, 0]) > tol_w or abs(tl[j] - targets[i, 1]) > tol_t:
+            elif land and not (abs(r_q[i] - landing_targets[i, 0]) <= tol_r
+                               and abs(ta_q[i] - landing_targets[i, 1]) <= tol_ta):
+                reach[i], reasons[i] = False, (f"quantised profile misses the landing: {r_q[i]:.4f} m at "
+                                               f"{ta_q[i]:.5f} s (tolerance {tol_r * 100:g} cm, {tol_ta * 1e3:g} ms)")
+            elif not land and (abs(om[j] - targets[i, 0]) > tol_w or abs(tl[j] - targets[i, 1]) > tol_t):
                 reach[i], reasons[i] = False, (f"quantised profile misses the target: {om[j]:.3f} rad/s at "
                                                f"{tl[j]:.5f} s (tolerance {tol_w:g} rad/s, {tol_t * 1e3:g} ms)")
             om_q[i], t_q[i] = om[j], tl[j]
@@ -405,17 +497,30 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
 
     counts = counts_all[keep]
     knots_q = knots_q_all[keep]
-    grid = {"omega_rad_s": [float(v) for v in W], "t_launch_s": [float(v) for v in T]}
-    tol = {"omega_rad_s": tol_w, "t_s": tol_t}
+    if land:
+        grid = {"range_m": [float(v) for v in W], "t_arrival_s": [float(v) for v in T]}
+        tol = {"range_m": tol_r, "t_arrival_s": tol_ta, "omega_rad_s": tol_w, "t_s": tol_t}
+    else:
+        grid = {"omega_rad_s": [float(v) for v in W], "t_launch_s": [float(v) for v in T]}
+        tol = {"omega_rad_s": tol_w, "t_s": tol_t}
     source_info = json_ready(info.get("summary") or {})
     description = {"export": "learned.export", "format_version": 1, "source": source_kind, "model": model.name,
                    "params": params.to_dict(), "knot_dt_s": knot_dt, "n_knots": n_knots, "grid": grid,
                    "calibration": cal.to_dict(), "tolerances": tol, "extra": json_ready(dict(extra_description or {}))}
     mhash = model_hash(description, ckpt_bytes)
+    if land:
+        kw_key = {"key": "landing", "target_range_m": landing_targets[keep, 0].copy(),
+                  "target_t_arrival_s": landing_targets[keep, 1].copy(), "grid_range_m": W.copy(),
+                  "grid_t_arrival_s": T.copy(),
+                  # the launch "axes" of a landing-keyed table: the extremes of its launch targets
+                  "grid_omega_rad_s": np.array([targets[keep, 0].min(), targets[keep, 0].max()]),
+                  "grid_t_launch_s": np.array([targets[keep, 1].min(), targets[keep, 1].max()])}
+    else:
+        kw_key = {"grid_omega_rad_s": W.copy(), "grid_t_launch_s": T.copy()}
     table = table_format.ProfileTable(
         counts=counts, knot_dt_s=knot_dt, pwm_hz=cal.pwm_hz, pwm_top=cal.pwm_top, count_max=cal.count_max,
         newtons_per_count=cal.newtons_per_count, model_hash=mhash, target_omega_rad_s=targets[keep, 0].copy(),
-        target_t_launch_s=targets[keep, 1].copy(), grid_omega_rad_s=W.copy(), grid_t_launch_s=T.copy())
+        target_t_launch_s=targets[keep, 1].copy(), **kw_key)
     _final_check(table, cal, knots_q)
     header = table_format.render_header(table)
     crc = int(table_format.table_crc16(table))
@@ -440,12 +545,21 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
                 for r, i in enumerate(keep)]
     left_out = [{"target_omega_rad_s": float(targets[i, 0]), "target_t_launch_s": float(targets[i, 1]),
                  "reason": reasons[i]} for i in left]
+    if land:
+        for pr, i in zip(profiles, keep):
+            pr.update(target_range_m=float(landing_targets[i, 0]), target_t_arrival_s=float(landing_targets[i, 1]),
+                      predicted_landing={"range_m": float(r_q[i]), "t_arrival_s": float(ta_q[i])})
+        for lo_, i in zip(left_out, left):
+            lo_.update(target_range_m=float(landing_targets[i, 0]), target_t_arrival_s=float(landing_targets[i, 1]))
     doc = {"format_version": int(getattr(table, "format_version", 1)), "knot_dt_s": knot_dt, "n_knots": n_knots,
            "pwm_hz": cal.pwm_hz, "pwm_top": cal.pwm_top, "count_max": cal.count_max,
            "newtons_per_count": cal.newtons_per_count, "bits": int(table.bits), "model_hash": mhash, "crc16": crc,
-           "source": source_kind, "source_info": source_info, "model": model.name, "grid": grid,
+           "source": source_kind, "source_info": source_info, "model": model.name, "key": table.key, "grid": grid,
            "calibration": cal.to_dict(), "tolerances": tol, "n_targets": N, "statistics": stats,
            "budget": _budget(table, keep.size, n_knots), "profiles": profiles, "left_out": left_out}
+    if land:
+        doc["statistics"]["range_error_m"] = _stats(r_q[keep] - landing_targets[keep, 0])
+        doc["statistics"]["t_arrival_error_s"] = _stats(ta_q[keep] - landing_targets[keep, 1])
     doc = json_ready(doc)
     json_text = json.dumps(doc, indent=2, sort_keys=True, allow_nan=False) + "\n"
     csv_text = _csv_text(doc)
