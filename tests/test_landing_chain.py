@@ -200,7 +200,7 @@ def test_firmware_plays_the_nearest_landing_entry_bit_exact(fw):  # noqa: F811
     assert np.all(bad.writes[:, 1] == 0)
     # a launch-keyed table refuses the landing request
     plain = fw.build("plain_for_L", render_header(small_table()))
-    tr = fw.run(plain.elf, 14, [(8, "L 3000 90000")])
+    tr = fw.run(plain.elf, 30, [(8, "L 3000 90000")])
     assert tr.lines()[1] == "err L: the table is keyed by launch targets (use n)"
 
 
