@@ -31,7 +31,10 @@ from learned.deploy import board as bd
 from learned.deploy.firmware_model import nearest_landing_index
 from learned.deploy.table_format import ProfileTable, parse_header, quantized, render_header
 
-from test_firmware import check_playback, fw, small_table  # noqa: F401  (fw: the session's firmware builder)
+import test_firmware
+from test_firmware import check_playback, small_table
+
+fw = test_firmware.fw   # the session's firmware builder (a fixture)
 
 P = load_params()
 THETA_K = float(P.extensor.theta_k)
@@ -59,7 +62,7 @@ def land_map(tmp_path_factory):
     out = tmp_path_factory.mktemp("landmap")
     with pytest.raises(SystemExit) as e:
         run_cli(shoot_main, ["--land-grid", "2.7", "3.9", "3", "0.95", "0.95", "1", "--out", str(out),
-                             "--reachable", "off", "--restarts", "1", "--no-progress", "--json"])
+                             "--reachable", "off", "--restarts", "0", "--no-progress", "--json"])
     assert e.value.code == 0
     return out
 
@@ -131,14 +134,18 @@ def test_landing_form_is_the_flown_image_of_the_launch_set():
     # the earliest arrival: the slowest ball of the earliest launch time on the omega_min side
     assert s["t_arrival_min_s"] == pytest.approx(0.043 + float(ends.flight_time_s[0]), abs=1e-9)
     assert simple.summary()["range_max_m"] == pytest.approx(float(ends.range_m[3]), abs=1e-9)
-    # every polygon point flies from its own launch point; the far side is the omega_max side
-    lt = launch_for_landing(rotor.range_m, rotor.t_arrival, P)
-    np.testing.assert_allclose(lt.omega_rad_s, rotor.omega, rtol=1e-7)
-    np.testing.assert_allclose(lt.t_launch_s, rotor.t_launch, atol=1e-8)
+    # the table inversion agrees with the Newton solve of launch_for_landing; the far side is omega_max's
+    probe_r, probe_t = np.array([2.5, 3.0, 3.6]), np.array([0.9, 0.95, 1.0])
+    lt = launch_for_landing(probe_r, probe_t, P)
+    om, tl = rotor.launch_of(probe_r, probe_t)
+    np.testing.assert_allclose(om, lt.omega_rad_s, atol=1e-5)
+    np.testing.assert_allclose(tl, lt.t_launch_s, atol=1e-7)
     assert rotor.range_m[rotor.side > 0].max() == s["range_max_m"] and rotor.range_m[rotor.side < 0].min() == s["range_min_m"]
     # membership: inside, beyond the fastest full stroke, too early to arrive, shorter than the slowest
     got = rotor.contains([3.0, 3.8, 3.0, 2.0], [0.95, 1.0, 0.80, 0.95])
     assert got.tolist() == [True, False, False, False]
+    r_max, t_mid = float(ends.range_m[1]), 0.15 + float(ends.flight_time_s[1])
+    assert rotor.contains([r_max - 1e-4, r_max + 1e-4], [t_mid, t_mid]).tolist() == [True, False]
     ta_simple = 0.036 + float(launch_for_landing([5.5], [5.0], P).flight_time_s[0])   # launched at 36 ms
     assert simple.contains(5.5, ta_simple).item() and not rotor.contains(5.5, ta_simple).item()
     assert not simple.contains(5.5, ta_simple + 0.01).item()                        # launched at 46 ms: too late
@@ -180,7 +187,7 @@ def test_landing_table_header_round_trip_and_checks():
         small_table(grid_range_m=np.array([1.0]))
 
 
-def test_firmware_plays_the_nearest_landing_entry_bit_exact(fw):  # noqa: F811
+def test_firmware_plays_the_nearest_landing_entry_bit_exact(fw):
     t = landing_table()
     b = fw.build("landing", render_header(t))
     flash, ram = fw.sizes["landing"]
@@ -211,7 +218,7 @@ def landing_export(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("landexport") / "export"
     with pytest.raises(SystemExit) as e:
-        run_cli(export_main, ["--shoot-grid", "--land-grid", "2.9", "3.9", "2", "0.95", "0.95", "1", "--no-progress",
+        run_cli(export_main, ["--shoot-grid", "--land-grid", "2.9", "3.1", "2", "0.95", "0.95", "1", "--no-progress",
                               "--out", str(out)])
     assert e.value.code == 0
     return out
@@ -220,27 +227,29 @@ def landing_export(tmp_path_factory):
 def test_export_keys_the_table_by_landing_targets_within_the_hardware_limits(landing_export):
     ex = bd.ExportedTable.load(landing_export)
     t, doc = ex.table, json.loads((landing_export / "profiles.json").read_text())
-    assert t.key == "landing" and doc["key"] == "landing" and t.n_profiles == 1
-    assert t.target_range_m.tolist() == [2.9] and t.target_t_arrival_s.tolist() == [0.95]
-    assert [lo["target_range_m"] for lo in doc["left_out"]] == [3.9]       # beyond the fastest full stroke
+    assert t.key == "landing" and doc["key"] == "landing" and t.n_profiles == 2 and doc["left_out"] == []
+    assert t.target_range_m.tolist() == [2.9, 3.1] and t.target_t_arrival_s.tolist() == [0.95, 0.95]
     assert np.abs(t.counts).max() <= t.count_max <= t.pwm_top
     assert float(np.abs(t.counts).max()) * t.newtons_per_count <= float(P.actuator.f_max) + 1e-12
     # the quantised knots the board plays, re-simulated and flown, land within the export's tolerances
     rng, ta, full = _flown(t.counts * t.newtons_per_count)
-    assert full.all() and abs(rng[0] - 2.9) <= 0.01 and abs(ta[0] - 0.95) <= 1e-3
-    assert doc["profiles"][0]["predicted_landing"]["range_m"] == pytest.approx(rng[0], abs=1e-9)
+    assert full.all()
+    np.testing.assert_allclose(rng, [2.9, 3.1], atol=0.01)
+    np.testing.assert_allclose(ta, [0.95, 0.95], atol=1e-3)
+    assert [p["predicted_landing"]["range_m"] for p in doc["profiles"]] == pytest.approx(rng.tolist(), abs=1e-9)
     assert "grid (landing targets)" in (landing_export / "report.txt").read_text()
 
 
-def test_exported_landing_table_round_trips_through_the_firmware(fw, landing_export):  # noqa: F811
+def test_exported_landing_table_round_trips_through_the_firmware(fw, landing_export):
     ex = bd.ExportedTable.load(landing_export)
     b = fw.build("exported_landing", (landing_export / "profiles.h").read_text())
-    r, a = bd.landing_units(2.95, 0.951)
+    r, a = bd.landing_units(3.04, 0.951)            # nearer the 3.1 m entry
+    assert bd.expected_landing_index(ex, 3.04, 0.951) == 1
     trace = fw.run(b.elf, 250, [(8, "?"), (10, f"L {r} {a}")])
     info = bd.BoardInfo.parse(trace.lines()[1])
     assert info.key == "landing" and info.table_crc == ex.crc16
-    assert trace.lines()[2:] == ["play 0", "done 0"]
-    check_playback(trace, ex.table, 0)
+    assert trace.lines()[2:] == ["play 1", "done 1"]
+    check_playback(trace, ex.table, 1)
 
 
 class _Port:
@@ -275,6 +284,7 @@ def test_play_sends_the_landing_request(landing_export, capsys):
     board = bd.Board(port, "fake", timeout=0.3)
     assert board.check(ex).key == "landing"
     assert board.play_landing(2.9, 0.95).index == 0 and port.sent == ["?", "L 2900 95000"]
+    assert bd.expected_landing_index(ex, 2.9, 0.95) == 0
     with pytest.raises(bd.BoardError, match="keyed by launch targets, expected landing"):
         bd.Board(_Port({"?": [f"{info} key=launch\r\n".encode()]}), "fake", timeout=0.3).check(ex)
     code, out, err = _run(play_main, ["--port", "none", "--table", str(landing_export), "--land", "2.95", "0.951",

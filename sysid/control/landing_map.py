@@ -37,6 +37,7 @@ __all__ = ["LandingSet", "landing_set", "LandingMap", "solve_landing_map", "land
 #: Where :func:`solve_landing_map` searches the reachable set (as ``python -m sysid.shoot --reachable``).
 LANDING_REACHABLE_MODES = ("extend", "grid", "off")
 _GRID_SEARCH_TIMES = 12   # launch times of the "grid" search (over the launch targets' times)
+_TABLE_POINTS = 513       # rates of a LandingSet's inversion table (0.04 rad/s apart for the rotor model)
 @dataclass(frozen=True)
 class LandingSet:
     """The full-stroke reachable set in landing form: range x arrival time (:func:`landing_set`).
@@ -57,6 +58,12 @@ class LandingSet:
         The model of the reachable set.
     drag : bool
         Quadratic air drag in the flight.
+    omega_table, range_table, flight_table : numpy.ndarray, shape ``(M,)``
+        ``R(omega)`` [m] and ``T(omega)`` [s] of full-stroke launches on a fine grid of rates
+        [rad/s] a little beyond the set's (one batched flight): how :meth:`contains` maps a
+        landing target back to its launch target (linear interpolation of the monotone ``R``:
+        within ~1e-7 m and ~1e-8 s of :func:`~sysid.control.landing.launch_for_landing`'s Newton
+        solve, at a fraction of its cost).
     """
 
     reachable: ReachableSet
@@ -67,23 +74,27 @@ class LandingSet:
     range_m: np.ndarray
     side: np.ndarray
     model: str
-    drag: bool = True
+    drag: bool
+    omega_table: np.ndarray
+    range_table: np.ndarray
+    flight_table: np.ndarray
+
+    def launch_of(self, range_m: Any, t_arrival: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Launch targets ``(omega [rad/s], t_launch [s])`` of landing targets, from the tables
+        (NaN outside the tables' ranges)."""
+        r = np.asarray(range_m, dtype=float)
+        ta = np.asarray(t_arrival, dtype=float)
+        R, W, T = self.range_table, self.omega_table, self.flight_table
+        om = np.interp(r, R, W, left=np.nan, right=np.nan)
+        return om, ta - np.interp(om, W, T)
 
     def contains(self, range_m: Any, t_arrival: Any) -> np.ndarray:
         """Whether landing targets ``(range [m], t_arrival [s])`` lie in the set (module notes)."""
-        from sysid.control.landing import launch_for_landing
-
         r, ta = np.broadcast_arrays(np.asarray(range_m, dtype=float), np.asarray(t_arrival, dtype=float))
-        shape = r.shape
-        r, ta = r.reshape(-1), ta.reshape(-1)
-        ok = np.isfinite(r) & np.isfinite(ta)
-        out = np.zeros(r.shape, dtype=bool)
-        if ok.any():
-            lt = launch_for_landing(r[ok], ta[ok], self.params, drag=self.drag)
-            inside = lt.ok & self.reachable.contains(np.nan_to_num(lt.omega_rad_s, nan=-1.0),
-                                                     np.nan_to_num(lt.t_launch_s, nan=-1.0))
-            out[ok] = inside
-        return out.reshape(shape)
+        om, tl = self.launch_of(r, ta)
+        ok = np.isfinite(om) & np.isfinite(tl)
+        inside = self.reachable.contains(np.where(ok, om, -1.0), np.where(ok, tl, -1.0))
+        return np.asarray(ok & inside).reshape(r.shape)
 
     def area(self) -> float:
         """Area of the set in the landing plane [m s] (shoelace formula on the polygon)."""
@@ -149,9 +160,18 @@ def landing_set(rs: ReachableSet, params: CatapultParams, *, subdivide: int = 4,
     side = np.concatenate([np.ones(t_up.size, dtype=int), -np.ones(t_dn.size - 1, dtype=int), [1]])
     ok = np.isfinite(t_poly) & np.isfinite(w_poly)
     t_poly, w_poly, side = t_poly[ok], w_poly[ok], side[ok]
-    r, ta = landing_of(w_poly, float(params.extensor.theta_k), t_poly, params, drag=drag)
-    return LandingSet(reachable=rs, params=params, t_launch=t_poly, omega=w_poly, t_arrival=ta, range_m=r,
-                      side=side, model=str(rs.info.get("model", "")), drag=drag)
+    w_tab = np.linspace(max(float(np.min(w_poly)) - 1.0, 1e-3), float(np.max(w_poly)) + 1.0, _TABLE_POINTS)
+    n = w_poly.size
+    # the polygon and the inversion table in one batched flight (launched at t = 0 for the table)
+    r, ta = landing_of(np.concatenate([w_poly, w_tab]), float(params.extensor.theta_k),
+                       np.concatenate([t_poly, np.zeros(_TABLE_POINTS)]), params, drag=drag)
+    r_tab, T_tab = r[n:], ta[n:]
+    if not (np.all(np.isfinite(r_tab)) and np.all(np.diff(r_tab) > 0)):
+        raise InputError("landing set: the range does not grow with the launch rate over the set (check the "
+                         "launcher group)")
+    return LandingSet(reachable=rs, params=params, t_launch=t_poly, omega=w_poly, t_arrival=ta[:n], range_m=r[:n],
+                      side=side, model=str(rs.info.get("model", "")), drag=drag, omega_table=w_tab,
+                      range_table=r_tab, flight_table=T_tab)
 
 
 # ============================================================================ the landing map
