@@ -109,8 +109,8 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                     help="override a parameter by its dotted name, e.g. actuator.f_max=4 (repeatable)")
     ap.add_argument("--reachable", default="extend", choices=REACHABLE_MODES,
-                    help="--grid: search the reachable set at the map's launch times and beyond, over its whole "
-                         "time range (extend, default), at the map's launch times only (grid), or not at all (off)")
+                    help="--grid, --land-grid: search the reachable set at the map's launch times and beyond, over its "
+                         "whole time range (extend, default), at the map's launch times only (grid), or not at all (off)")
     ap.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     ap.add_argument("--plot", default=None, metavar="PNG", help="--target: draw the launch panel of the solution")
     ap.add_argument("--threads", default="1", metavar="N",
