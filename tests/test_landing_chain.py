@@ -113,10 +113,10 @@ def test_land_grid_bad_input_is_one_line(argv, message, capsys, tmp_path, monkey
 def _box_set(w_lo: float, w_hi: float, t0: float, t1: float, model: str) -> ReachableSet:
     """A reachable set whose full-stroke band is ``[w_lo, w_hi]`` from ``t0`` to ``t1`` (a box)."""
     t = np.linspace(t0 + 1e-3, t1 - 1e-3, 5)
-    nan = np.full(t.size, np.nan)
+    nan, zero = np.full(t.size, np.nan), np.zeros(t.size)
     return ReachableSet(t=t, omega_min=np.full(t.size, w_lo), omega_max=np.full(t.size, w_hi), t_at_min=t, t_at_max=t,
-                        knots_min=np.zeros((t.size, 3)), knots_max=np.zeros((t.size, 3)), gain_min=nan, gain_max=nan,
-                        active_min=nan, active_max=nan, tension_min_at_max=nan, t_fastest=t0, omega_fastest=w_hi,
+                        knots_min=np.zeros((t.size, 3)), knots_max=np.zeros((t.size, 3)), gain_min=zero, gain_max=zero,
+                        active_min=zero, active_max=zero, tension_min_at_max=zero + 1.0, t_fastest=t0, omega_fastest=w_hi,
                         t_latest=t1, omega_latest=w_lo, fizzle_min=nan, fizzle_max=nan, knot_dt=0.005,
                         library={}, wall_time_s=0.0, n_simulations=0, info={"model": model})
 
@@ -154,6 +154,32 @@ def test_landing_form_is_the_flown_image_of_the_launch_set():
 
     fig = landing_set_figure({"rotor model": rotor, "simple model": simple})
     assert len(fig.axes) == 1 and len(fig.axes[0].patches) == 2
+
+
+def test_landing_map_writes_the_landing_form(tmp_path):
+    """A LandingMap with its landing set writes the files of --grid (the solve itself is tested above)."""
+    from sysid.control.landing import LandingResult, LaunchTargets
+    from sysid.control.landing_map import LandingMap
+
+    rs = _box_set(79.8, 99.0, 0.042, 0.287, "rotor")
+    land = rs.landing_form(P)
+    tg = np.array([[3.0, 0.95], [3.9, 0.95]])
+    nan2 = np.full(2, np.nan)
+    res = LandingResult(landing_targets=tg, launch=LaunchTargets(nan2, nan2, nan2, ("x", "y")), shooting=None,
+                        rows=np.zeros(0, dtype=int), knots=np.full((2, 41), np.nan), range_m=nan2, t_arrival_s=nan2,
+                        converged=np.zeros(2, dtype=bool), reasons=("x", "y"),
+                        tolerances={"range_m": 0.01, "t_arrival_s": 1e-3, "omega_rad_s": 0.06, "t_launch_s": 5e-4},
+                        wall_time_s=0.0)
+    lm = LandingMap(model=make_model("rotor"), params=P, result=res, grid={"range_m": [3.0, 3.9, 2]},
+                    reachable_set=rs, landing=land, reachable=land.contains(tg[:, 0], tg[:, 1]),
+                    families={"rotor model": (np.array([0.9]), np.array([3.0]))})
+    summary = lm.summary()
+    assert lm.reachable.tolist() == [True, False] and summary["n_reachable"] == 1
+    assert summary["landing_set"]["range_max_m"] == pytest.approx(land.summary()["range_max_m"])
+    names = lm.write(tmp_path, summary)
+    assert sorted(names) == sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["targets.csv", "targets.png", "reachable.csv", "reachable.png", "summary.json"])
+    assert json.loads((tmp_path / "summary.json").read_text())["n_targets"] == 2
 
 
 # ============================================================ landing-keyed tables
