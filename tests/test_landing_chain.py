@@ -327,3 +327,24 @@ def test_play_sends_the_landing_request(landing_export, capsys):
     assert math.isfinite(bd.landing_units(65.535, 9.99999)[1])
     with pytest.raises(Exception, match="outside the firmware's range"):
         bd.landing_units(3.0, 10.0)
+
+
+def test_export_names_the_landings_without_a_launch():
+    """A landing no launch can give never reaches the knot source, and is named with its reason."""
+    from learned.deploy.export import export_table
+
+    seen = []
+
+    def source(targets):
+        seen.append(np.array(targets))
+        return np.zeros((len(targets), 41)), np.zeros(len(targets), dtype=bool), {"reasons": ["fake: unreachable"] * len(targets)}
+
+    with pytest.raises(Exception, match="none of the 2 targets was kept .first: the flight alone takes"):
+        export_table("shooting", source, make_model("rotor"), P, None, None, landing_grid=([3.0], [0.3, 0.95]))
+    assert len(seen) == 1 and seen[0].shape == (1, 2)              # only (3.0 m, 0.95 s) has a launch target
+    assert seen[0][0, 0] == pytest.approx(float(launch_for_landing([3.0], [0.95], P).omega_rad_s[0]))
+    with pytest.raises(Exception, match="landing tolerances must be > 0"):
+        export_table("shooting", source, make_model("rotor"), P, None, None, landing_grid=([3.0], [0.95]),
+                     landing_tolerances=(0.0, 1e-3))
+    with pytest.raises(Exception, match="a launch grid or a landing grid, not both"):
+        export_table("shooting", source, make_model("rotor"), P, [90.0], [0.1], landing_grid=([3.0], [0.95]))
