@@ -348,3 +348,17 @@ def test_export_names_the_landings_without_a_launch():
                      landing_tolerances=(0.0, 1e-3))
     with pytest.raises(Exception, match="a launch grid or a landing grid, not both"):
         export_table("shooting", source, make_model("rotor"), P, [90.0], [0.1], landing_grid=([3.0], [0.95]))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--land-grid", "0", "3", "2", "0.9", "1", "2"], "--land-grid: R_LO must be > 0 m"),
+    (["--tol-range", "0.01"], "--tol-range applies to --land-grid only"),
+    (["--land-grid", "2", "3", "2", "0.9", "1", "2", "--tol-omega", "1"], "--tol-omega applies to launch grids only"),
+    (["--land-grid", "2", "3", "2", "0.9", "1", "2", "--tol-range", "-1"], "--tol-range must be > 0"),
+])
+def test_export_land_grid_bad_input_is_one_line(argv, message, capsys, tmp_path):
+    from learned.export import main as export_main
+
+    code, out, err = _run(export_main, ["--shoot-grid", "--no-progress", "--out", str(tmp_path / "x"), *argv], capsys)
+    assert code == 2 and out == "" and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
