@@ -231,6 +231,17 @@ def test_firmware_plays_the_nearest_landing_entry_bit_exact(fw):
     bad = fw.run(b.elf, 30, [(8, "L 1"), (11, "L -1 5"), (14, "L 70000 5"), (17, "L 10 1234567")])
     assert all(line.startswith("err L") for line in bad.lines()[1:3]) and len(bad.lines()) == 5
     assert np.all(bad.writes[:, 1] == 0)
+    # 256 landing-keyed int16 profiles (21 KB of counts, 1.5 KB of landing targets) still fit the Uno
+    big = test_firmware.big_table(186)
+    big = ProfileTable(**{**{f: getattr(big, f) for f in ("counts", "knot_dt_s", "pwm_hz", "pwm_top", "count_max",
+                                                          "newtons_per_count", "model_hash", "target_omega_rad_s",
+                                                          "target_t_launch_s", "grid_omega_rad_s", "grid_t_launch_s")},
+                          "key": "landing", "target_range_m": np.linspace(2.4, 3.6, 256),
+                          "target_t_arrival_s": np.linspace(0.75, 1.1, 256), "grid_range_m": np.linspace(2.4, 3.6, 16),
+                          "grid_t_arrival_s": np.linspace(0.75, 1.1, 16)})
+    fw.build("big_landing", render_header(big))
+    flash_big, ram_big = fw.sizes["big_landing"]
+    assert flash_big <= 32256 - 2048 and ram_big <= 512, (flash_big, ram_big)
     # a launch-keyed table refuses the landing request
     plain = fw.build("plain_for_L", render_header(small_table()))
     tr = fw.run(plain.elf, 30, [(8, "L 3000 90000")])
