@@ -21,10 +21,6 @@ from typing import Optional, Sequence
 from sysid import InputError
 from sysid._cli import ArgumentParser, parse_target_grid, run_cli
 
-from learned.inversion.compare import compare, write_comparison
-from sysid.control.targets import grid_targets
-from learned.inversion.network import load_inverse
-
 __all__ = ["main", "build_parser"]
 
 PROG = "python -m learned.compare_inverse"
@@ -53,6 +49,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise InputError(f"--out: {out} exists (use --force to write into it)")
     if not 0 <= args.per_target <= MAX_PER_TARGET:
         raise InputError(f"--per-target must be between 0 and {MAX_PER_TARGET}, got {args.per_target}")
+    from sysid.control.targets import grid_targets   # the library (torch): after the arguments parsed
+
+    from learned.inversion.compare import compare, write_comparison
+    from learned.inversion.network import load_inverse
+
     try:
         policy = load_inverse(args.checkpoint)
     except InputError as exc:

@@ -18,12 +18,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import torch
-
 from sysid._cli import ArgumentParser, check_run_folder, flag_names, run_cli
 from sysid._errors import InputError
-
-from learned.residual.evaluate import evaluate_checkpoint
 
 __all__ = ["build_parser", "main"]
 
@@ -45,6 +41,10 @@ def build_parser() -> ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m learned.evaluate`` (module notes)."""
     args = build_parser().parse_args(argv)
+    import torch   # the library: after the arguments parsed
+
+    from learned.residual.evaluate import evaluate_checkpoint
+
     if "OMP_NUM_THREADS" not in os.environ:
         torch.set_num_threads(1)
     out, dataset_dir = Path(args.out), Path(args.dataset)

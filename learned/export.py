@@ -44,9 +44,10 @@ import numpy as np
 from sysid._cli import ArgumentParser, parse_float, parse_target_grid, run_cli
 from sysid._errors import InputError
 
-from learned.deploy.export import (DEFAULT_GRID, DEFAULT_TOLERANCES, MAX_TARGETS, OUTPUT_FILES,
-                                   check_checkpoint_limits, export_table)
-from learned.deploy.sources import inverse_source, shooting_source
+from sysid._defaults import DEFAULT_MODEL, MODEL_NAMES
+
+from learned._defaults import DEFAULT_EXPORT_GRID as DEFAULT_GRID
+from learned._defaults import DEFAULT_TOLERANCES, MAX_TARGETS, OUTPUT_FILES
 
 __all__ = ["main", "build_parser"]
 
@@ -63,8 +64,9 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--config", default=None, metavar="PATH",
                     help="parameter file of the hardware (and, with --checkpoint, of the model; default: "
                          "configs/catapult.yaml, and the checkpoint's model)")
-    ap.add_argument("--model", default=None, metavar="{simple,rotor}",
-                    help="hybrid model of --shoot-grid (default rotor; with --checkpoint: the checkpoint's)")
+    ap.add_argument("--model", default=None, metavar="{" + ",".join(MODEL_NAMES) + "}",
+                    help=f"hybrid model: 'simple' (ideal actuator) or 'rotor' (rotordynamics; default {DEFAULT_MODEL}; "
+                         "with --checkpoint: the checkpoint's)")
     ap.add_argument("--grid", nargs=6, default=None, metavar=("W_LO", "W_HI", "NW", "T_LO", "T_HI", "NT"),
                     help="targets: NW rates in [W_LO, W_HI] rad/s times NT launch times in [T_LO, T_HI] s "
                          "(default 80 98 15 0.06 0.19 15)")
@@ -95,12 +97,14 @@ def _load_inverse(path: Path):
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m learned.export`` (see the module docstring)."""
-    from sysid import load_params, make_model
-    from sysid._threads import torch_threads
-    from sysid.model.params import default_config_path
-    from sysid.model.profiles import DEFAULT_KNOT_DT
-
     args = build_parser().parse_args(argv)
+    from sysid import load_params, make_model   # torch: after the arguments parsed
+    from sysid._threads import torch_threads
+    from sysid._defaults import DEFAULT_KNOT_DT, default_config_path
+
+    from learned.deploy.export import check_checkpoint_limits, export_table
+    from learned.deploy.sources import inverse_source, shooting_source
+
     W, T = _parse_grid(args.grid if args.grid is not None else [str(v) for v in DEFAULT_GRID])
     pwm_hz = None if args.pwm_hz is None else parse_float(args.pwm_hz, "--pwm-hz")
     supply_v = None if args.supply_v is None else parse_float(args.supply_v, "--supply-v")
@@ -132,7 +136,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     t0 = time.perf_counter()
     with torch_threads(1):
         if ckpt is None:
-            model = make_model(args.model or "rotor")
+            model = make_model(args.model or DEFAULT_MODEL)
             params = hardware
             kind, knot_dt, n_knots = "shooting", DEFAULT_KNOT_DT, 41
             fn = shooting_source(model, params, knot_dt=knot_dt, n_knots=n_knots, progress=progress)

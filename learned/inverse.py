@@ -22,8 +22,6 @@ from typing import Optional, Sequence
 from sysid import InputError
 from sysid._cli import ArgumentParser, json_ready, parse_float, run_cli
 
-from learned.inversion.network import load_inverse
-
 __all__ = ["main", "build_parser"]
 
 PROG = "python -m learned.inverse"
@@ -46,6 +44,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise InputError(f"--target: OMEGA must be > 0 rad/s, got {omega:g}")
     if t_launch <= 0:
         raise InputError(f"--target: T_LAUNCH must be > 0 s, got {t_launch:g}")
+    from learned.inversion.network import load_inverse   # torch: after the arguments parsed
+
     try:
         policy = load_inverse(args.checkpoint)
     except InputError as exc:

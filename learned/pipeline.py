@@ -32,10 +32,7 @@ from typing import Optional, Sequence
 from sysid._cli import ArgumentParser, run_cli
 from sysid._errors import InputError
 
-from learned.orchestration.engine import Pipeline
-from learned.orchestration.report import retire_report, write_report
 from learned.orchestration.settings import DEFAULT_SETTINGS_FILE, load_settings
-from learned.orchestration.stages import build_stages
 
 __all__ = ["main", "build_parser"]
 
@@ -60,10 +57,15 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m learned.pipeline`` (module notes)."""
-    from sysid.data.format import MANIFEST
-    from sysid.model.params import default_config_path, load_params
-
     args = build_parser().parse_args(argv)
+    from sysid._defaults import default_config_path   # the library (torch, pandas): after the arguments parsed
+    from sysid.data.format import MANIFEST
+    from sysid.model.params import load_params
+
+    from learned.orchestration.engine import Pipeline
+    from learned.orchestration.report import retire_report, write_report
+    from learned.orchestration.stages import build_stages
+
     settings = load_settings(args.settings, args.preset)
     dataset = Path(args.dataset).resolve()
     if not dataset.is_dir():

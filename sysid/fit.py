@@ -22,10 +22,8 @@ from pathlib import Path
 from typing import Optional
 
 from sysid._cli import ArgumentParser, check_output_files, check_run_folder, flag_names, parse_float, run_cli
+from sysid._defaults import DEFAULT_FIT, FRICTION_LAWS, default_config_path
 from sysid._errors import InputError
-from sysid.identify.runner import FitOptions, fit_dataset
-from sysid.identify.trial_fit import DEFAULT_FIT
-from sysid.model.params import default_config_path, load_params
 
 __all__ = ["build_parser", "main"]
 
@@ -43,7 +41,8 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--dataset", required=True, metavar="DIR", help="dataset folder (manifest.csv)")
     ap.add_argument("--config", default=None, metavar="PATH", help=f"start parameters (default {default_config_path()})")
     ap.add_argument("--fit", default=",".join(DEFAULT_FIT), metavar="NAMES", help="comma-separated dotted names")
-    ap.add_argument("--friction", default=None, metavar="{coulomb,stribeck}", help="friction law of the model")
+    ap.add_argument("--friction", default=None, metavar="{" + ",".join(FRICTION_LAWS) + "}",
+                    help="friction law (default: the parameter file's friction.law)")
     ap.add_argument("--exclude-below", default=None, metavar="OMEGA",
                     help="leave out profiles whose recorded launch rate is below OMEGA [rad/s]")
     ap.add_argument("--bounds", default=None, metavar="NAME=LO:HI,...", help="bounds (default start/5 .. start*5)")
@@ -70,6 +69,9 @@ def parse_bounds(text: Optional[str]) -> dict[str, tuple[float, float]]:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.fit`` (module notes)."""
     args = build_parser().parse_args(argv)
+    from sysid.identify.runner import FitOptions, fit_dataset   # torch: after the arguments parsed
+    from sysid.model.params import load_params
+
     names = tuple(n.strip() for n in args.fit.split(",") if n.strip())
     exclude = parse_float(args.exclude_below, "--exclude-below") if args.exclude_below is not None else None
     try:

@@ -35,13 +35,15 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Optional, Sequence
 
 from sysid._cli import ArgumentParser, AtomicOutputs, check_output_files, parse_float, run_cli
 from sysid._errors import InputError
-from sysid.identify.actuator import (EMPS_REFERENCE, PARAM_UNITS, ActuatorIdentifier, ActuatorRecord, Butterworth,
-                                     ColumnsError, SavitzkyGolay, load_record)
-from sysid.plotting.actuator import fit_figure
+from sysid._defaults import FRICTION_LAWS
+
+# the library (scipy, torch) is imported by the functions that use it, after the arguments parsed
+if TYPE_CHECKING:
+    from sysid.identify.actuator import ActuatorIdentifier, ActuatorRecord
 
 __all__ = ["main", "build_parser", "build_report", "PROG"]
 
@@ -57,7 +59,7 @@ def build_parser() -> ArgumentParser:
     src.add_argument("--mat", metavar="FILE", help="the record as a MATLAB .mat file (EMPS layout or --columns)")
     ap.add_argument("--columns", default=None, metavar="T,F,X",
                     help="time [s], force [N] and position [m] column names (default t_s,force_N,position_m)")
-    ap.add_argument("--friction", choices=("coulomb", "stribeck"), default="coulomb", help="dry-friction law")
+    ap.add_argument("--friction", choices=FRICTION_LAWS, default="coulomb", help="friction law (default coulomb)")
     ap.add_argument("--asymmetric", action="store_true",
                     help="separate friction coefficients for positive and negative velocity (no offset)")
     ap.add_argument("--no-offset", action="store_true", help="fit no constant force offset")
@@ -106,6 +108,8 @@ def _out_dir(text: str, force: bool) -> Path:
 
 def _load(path: str, columns: Optional[str]) -> ActuatorRecord:
     """:func:`load_record`, its advice on missing columns given as this command's flag."""
+    from sysid.identify.actuator import ColumnsError, load_record
+
     try:
         return load_record(path, columns)
     except ColumnsError as exc:
@@ -114,6 +118,8 @@ def _load(path: str, columns: Optional[str]) -> ActuatorRecord:
 
 
 def _estimator(args) -> ActuatorIdentifier:
+    from sysid.identify.actuator import ActuatorIdentifier, Butterworth, SavitzkyGolay
+
     if args.filter == "butterworth":
         if args.window is not None:
             raise InputError("--window applies to --filter savgol only")
@@ -137,6 +143,8 @@ def _record_info(rec: ActuatorRecord, path: str) -> dict:
 
 
 def _reference(est: ActuatorIdentifier, fit_errors: dict, cross: Optional[dict]) -> dict:
+    from sysid.identify.actuator import EMPS_REFERENCE
+
     key = "asymmetric" if est.asymmetric else "symmetric"
     ref = EMPS_REFERENCE[key]
     common = [k for k in est.param_names_ if k in ref["estimates"]]
@@ -194,6 +202,8 @@ def build_report(est: ActuatorIdentifier, record: ActuatorRecord, record_path: s
     if est.refine != "none":
         method["ls_estimates"] = est.ls_params_
         method["refine_history"] = est.refine_history_
+    from sysid.identify.actuator import PARAM_UNITS
+
     report = {
         "tool": PROG,
         "record": _record_info(record, record_path),
@@ -215,6 +225,9 @@ def build_report(est: ActuatorIdentifier, record: ActuatorRecord, record_path: s
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.fit_actuator`` (see the module docstring)."""
     args = build_parser().parse_args(argv)
+    from sysid.identify.actuator import PARAM_UNITS
+    from sysid.plotting.actuator import fit_figure
+
     out_dir = _out_dir(args.out, args.force)
     est = _estimator(args)
     path = args.csv if args.csv is not None else args.mat

@@ -22,14 +22,8 @@ import warnings
 from pathlib import Path
 from typing import Optional, Sequence
 
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-
 from sysid._cli import ArgumentParser, AtomicOutputs, check_output_path, run_cli
 from sysid._errors import InputError
-from sysid.data.dataset import Dataset, DatasetWarning, load_dataset
-from sysid.data.format import DatasetError
-from sysid.data.preprocess import process_trials
-from sysid.plotting.trials import trials_figure
 
 __all__ = ["main", "build_parser"]
 
@@ -48,6 +42,13 @@ def build_parser() -> ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.plot_trials`` (module notes)."""
     args = build_parser().parse_args(argv)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg   # the library: after the arguments parsed
+
+    from sysid.data.dataset import DatasetWarning, load_dataset
+    from sysid.data.format import DatasetError
+    from sysid.data.preprocess import process_trials
+    from sysid.plotting.trials import trials_figure
+
     out = args.out
     if not out.strip():
         raise InputError("--out: empty path")
@@ -60,7 +61,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DatasetWarning)
-            ds: Dataset = load_dataset(args.dataset, profile_id=args.profile, progress=True)
+            ds = load_dataset(args.dataset, profile_id=args.profile, progress=True)
     except DatasetError as exc:
         raise InputError(str(exc)) from None
     if args.profile is not None and args.profile not in ds.profile_ids:

@@ -37,14 +37,8 @@ from pathlib import Path
 from typing import Optional
 
 from sysid._cli import ArgumentParser, parse_count, parse_float, run_cli
+from sysid._defaults import MAX_TRIALS, TRIAL_FORMATS, default_config_path
 from sysid._errors import InputError
-from sysid.data.format import MAX_TRIALS
-from sysid.model.hybrid import FULL_STROKE_EPS
-from sysid.model.params import default_config_path, load_params
-from sysid.synth.profile_sets import parse_profiles
-from sysid.synth.rig import run_rig
-from sysid.synth.settings import RigSettings
-from sysid.synth.writer import TRIAL_FORMATS, check_destination, parquet_available, write_dataset
 
 __all__ = ["main", "build_parser"]
 
@@ -67,7 +61,8 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--post-launch", default=None, metavar="NAME[:V...]",
                     help="what the unloaded arm does after the launch: gentle (default), hard-stop[:STOP_S], "
                          "bounce[:GAP:RESTITUTION...], free[:DECEL]")
-    ap.add_argument("--format", default="csv.gz", metavar="{csv.gz,csv,parquet}", help="trial table format")
+    ap.add_argument("--format", default="csv.gz", metavar="{" + ",".join(TRIAL_FORMATS) + "}",
+                    help="trial table format (default csv.gz)")
     ap.add_argument("--kappa", default=None, metavar="K",
                     help="film drag in units of actuator.damping (default 5; datasets/virtual-rig-v2: 2.5)")
     ap.add_argument("--lam", default=None, metavar="L",
@@ -78,6 +73,13 @@ def build_parser() -> ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.rig`` (module notes): parse, check, simulate, write, summarise."""
     args = build_parser().parse_args(argv)
+    from sysid.model.hybrid import FULL_STROKE_EPS   # torch: after the arguments parsed
+    from sysid.model.params import load_params
+    from sysid.synth.profile_sets import parse_profiles
+    from sysid.synth.rig import run_rig
+    from sysid.synth.settings import RigSettings
+    from sysid.synth.writer import check_destination, parquet_available, write_dataset
+
     trials = parse_count(args.trials, "--trials", lo=1, hi=MAX_TRIALS_PER_PROFILE)
     seed = parse_count(args.seed, "--seed", lo=0, hi=MAX_SEED)
     if args.format not in TRIAL_FORMATS:

@@ -49,11 +49,9 @@ import numpy as np
 
 from sysid._cli import (ArgumentParser, AtomicOutputs, check_out_dir, check_output_files, check_output_path,
                         parse_count, parse_float, parse_overrides, parse_target_grid, run_cli)
+from sysid._defaults import (DEFAULT_HORIZON, DEFAULT_KNOT_DT, DEFAULT_MODEL, MODEL_NAMES, REACHABLE_MODES,
+                             default_config_path)
 from sysid._errors import InputError
-from sysid.control.target_map import REACHABLE_MODES, solve_target_map
-from sysid.control.targets import grid_targets
-from sysid.model.params import default_config_path
-from sysid.model.profiles import DEFAULT_KNOT_DT
 
 __all__ = ["main", "build_parser", "MAX_TARGETS"]
 
@@ -65,14 +63,11 @@ MAP_OUTPUTS = ("targets.csv", "targets.png", "reachable.csv", "reachable.png", "
 
 def build_parser() -> ArgumentParser:
     """The argument parser of ``python -m sysid.shoot``."""
-    from sysid import MODELS
-    from sysid.control.shooting import DEFAULT_HORIZON
-
     ap = ArgumentParser(prog=PROG, description="Direct single shooting over force knots: hit a target launch "
                                                "rate and time, or map a grid of targets and the reachable set.")
     ap.add_argument("--config", default=None, metavar="PATH", help=f"parameter file (default: {default_config_path()})")
-    ap.add_argument("--model", default="rotor", metavar="{" + ",".join(MODELS) + "}",
-                    help="hybrid model (default rotor: rotordynamics with the f_max limit)")
+    ap.add_argument("--model", default=DEFAULT_MODEL, metavar="{" + ",".join(MODEL_NAMES) + "}",
+                    help=f"hybrid model: 'simple' (ideal actuator) or 'rotor' (rotordynamics; default {DEFAULT_MODEL})")
     what = ap.add_mutually_exclusive_group(required=True)
     what.add_argument("--target", nargs=2, metavar=("OMEGA", "T_LAUNCH"),
                       help="target launch rate [rad/s] and launch time [s] (from the command start)")
@@ -150,6 +145,8 @@ def _landing_row(land: tuple[float, float], row: dict, params) -> dict:
 
 
 def _parse_grid(items: Sequence[str]) -> np.ndarray:
+    from sysid.control.targets import grid_targets
+
     W, T = parse_target_grid(items, MAX_TARGETS)
     return grid_targets(W, T)
 
@@ -186,12 +183,13 @@ def _text_summary(row: dict) -> str:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.shoot`` (see the module docstring)."""
-    from sysid import load_params, make_model
-    from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem
+    args = build_parser().parse_args(argv)
+    from sysid import load_params, make_model   # torch: after the arguments parsed
+    from sysid.control.shooting import ShootingProblem
+    from sysid.control.target_map import solve_target_map
     from sysid.control.evaluation import n_knots_for
     from sysid._threads import torch_threads
 
-    args = build_parser().parse_args(argv)
     model = make_model(args.model)
     land = _parse_land(args.land) if args.land is not None else None
     if land is not None and (args.allow_fizzle or args.min_theta is not None):

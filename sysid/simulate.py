@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m sysid.simulate [--config configs/catapult.yaml] --model {simple,rotor}
+    python -m sysid.simulate [--config configs/catapult.yaml] [--model {simple,rotor}]
         (--poly T_D N [--f0 F] | --knots F1,F2,... [--knot-dt 0.005])
         [--set key.path=value ...] [--trajectory out.csv] [--plot out.png]
 
@@ -45,12 +45,9 @@ import sys
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
-from sysid import Knots, MODELS, PolyDecay, load_params, make_model
-from sysid.solver.simulator import simulate
 from sysid._cli import ArgumentParser, AtomicOutputs, check_output_path, parse_float, parse_overrides, run_cli
+from sysid._defaults import DEFAULT_KNOT_DT, DEFAULT_MODEL, MODEL_NAMES, default_config_path
 from sysid._errors import InputError
-from sysid.model.params import default_config_path
-from sysid.model.profiles import DEFAULT_KNOT_DT
 
 __all__ = ["main", "build_parser", "MAX_KNOTS", "trajectory_csv"]
 
@@ -79,8 +76,8 @@ def build_parser() -> ArgumentParser:
     )
     ap.add_argument("--config", default=None, metavar="PATH",
                     help=f"parameter file (default: {default_config_path()})")
-    ap.add_argument("--model", required=True, metavar="{" + ",".join(MODELS) + "}",
-                    help="hybrid model: 'simple' (ideal actuator) or 'rotor' (rotordynamics)")
+    ap.add_argument("--model", default=DEFAULT_MODEL, metavar="{" + ",".join(MODEL_NAMES) + "}",
+                    help=f"hybrid model: 'simple' (ideal actuator) or 'rotor' (rotordynamics; default {DEFAULT_MODEL})")
     cmd = ap.add_mutually_exclusive_group(required=True)
     cmd.add_argument("--poly", nargs=2, metavar=("T_D", "N"),
                      help="polynomial decay f0 (1 - (t/T_D)^N) for t < T_D [s], else 0 (eq. 7)")
@@ -180,6 +177,9 @@ def trajectory_csv(row: dict, fmt=repr) -> str:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.simulate`` (see the module docstring)."""
     args = build_parser().parse_args(argv)
+    from sysid import Knots, PolyDecay, load_params, make_model   # torch: after the arguments parsed
+    from sysid.solver.simulator import simulate
+
 
     # --- everything the user typed is checked before anything runs or is written
     model = make_model(args.model)

@@ -2,8 +2,8 @@
 
 Usage::
 
-    python -m sysid.sweep [--config configs/catapult.yaml] --model {simple,rotor}
-        [--td-range LO HI] [--n-range LO HI] [--grid NT NN] [--f0 F] [--set key=value ...]
+    python -m sysid.sweep [--config configs/catapult.yaml] [--model {simple,rotor}]
+        [--td-range LO HI] [--n-range LO HI] [--points NT NN] [--f0 F] [--set key=value ...]
         --out DIR [--no-progress]
 
 Simulates the grid in one batched call (:func:`sysid.control.sweep.sweep_poly`) and writes
@@ -16,6 +16,7 @@ and one line on stderr.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -25,11 +26,9 @@ import numpy as np
 
 from sysid._cli import (ArgumentParser, AtomicOutputs, check_out_dir, check_output_files, parse_count, parse_float,
                         parse_overrides, parse_range, run_cli)
+from sysid._defaults import (DEFAULT_MODEL, DEFAULT_N_RANGE, DEFAULT_SWEEP_POINTS, DEFAULT_TD_RANGE, MODEL_NAMES,
+                             default_config_path)
 from sysid._errors import InputError
-from sysid.control.sweep import DEFAULT_GRID, DEFAULT_N_RANGE, DEFAULT_TD_RANGE, sweep_poly
-from sysid.plotting.sweep import sweep_figure
-from sysid.control.targets import linear_axis
-from sysid.model.params import default_config_path
 
 __all__ = ["main", "build_parser", "MAX_POINTS"]
 
@@ -42,20 +41,21 @@ OUTPUTS = ("sweep.csv", "sweep.png", "summary.json")
 
 def build_parser() -> ArgumentParser:
     """The argument parser of ``python -m sysid.sweep``."""
-    from sysid import MODELS
-
     ap = ArgumentParser(prog=PROG, description="Sweep the polynomial force decay over (t_d, n) in one batched "
                                                "simulation; write sweep.csv, sweep.png and summary.json.")
     ap.add_argument("--config", default=None, metavar="PATH",
                     help=f"parameter file (default: {default_config_path()})")
-    ap.add_argument("--model", required=True, metavar="{" + ",".join(MODELS) + "}",
-                    help="hybrid model: 'simple' (ideal actuator) or 'rotor' (rotordynamics)")
+    ap.add_argument("--model", default=DEFAULT_MODEL, metavar="{" + ",".join(MODEL_NAMES) + "}",
+                    help=f"hybrid model: 'simple' (ideal actuator) or 'rotor' (rotordynamics; default {DEFAULT_MODEL})")
     ap.add_argument("--td-range", nargs=2, metavar=("LO", "HI"), default=None,
                     help=f"decay-time range [s] (default {DEFAULT_TD_RANGE[0]} {DEFAULT_TD_RANGE[1]})")
     ap.add_argument("--n-range", nargs=2, metavar=("LO", "HI"), default=None,
                     help=f"exponent range (default {DEFAULT_N_RANGE[0]} {DEFAULT_N_RANGE[1]})")
-    ap.add_argument("--grid", nargs=2, metavar=("NT", "NN"), default=None,
-                    help=f"grid points in t_d and n (default {DEFAULT_GRID[0]} {DEFAULT_GRID[1]}), linearly spaced")
+    ap.add_argument("--points", nargs=2, metavar=("NT", "NN"), default=None,
+                    help=f"sweep points in t_d and n (default {DEFAULT_SWEEP_POINTS[0]} {DEFAULT_SWEEP_POINTS[1]}), "
+                         "linearly spaced")
+    # the old spelling of --points (--grid is a grid of launch targets in shoot, export, compare-inverse)
+    ap.add_argument("--grid", nargs=2, dest="old_grid", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--f0", default=None, metavar="F",
                     help="initial force [N] (default: the model's, F_bal for simple, f_max for rotor)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
@@ -66,26 +66,35 @@ def build_parser() -> ArgumentParser:
 
 
 def _grid_values(lo: float, hi: float, count: int, what: str) -> np.ndarray:
+    from sysid.control.targets import linear_axis
+
     if count > 1 and hi == lo:
-        raise InputError(f"{what}: LO and HI are equal; use a grid of 1 point or a wider range")
+        raise InputError(f"{what}: LO and HI are equal; use 1 point or a wider range")
     return linear_axis(lo, hi, count)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.sweep`` (see the module docstring)."""
-    from sysid import load_params, make_model
-
     args = build_parser().parse_args(argv)
+    if args.old_grid is not None:
+        if args.points is not None:
+            raise InputError("--grid is the old spelling of --points: give one of them")
+        sys.stderr.write("warning: sweep --grid NT NN is now --points NT NN (--grid is deprecated here)\n")
+        args.points = args.old_grid
+    from sysid import load_params, make_model   # torch: after the arguments parsed
+    from sysid.control.sweep import sweep_poly
+    from sysid.plotting.sweep import sweep_figure
+
     model = make_model(args.model)
     td_lo, td_hi = parse_range(args.td_range, DEFAULT_TD_RANGE, "--td-range")
     n_lo, n_hi = parse_range(args.n_range, DEFAULT_N_RANGE, "--n-range")
-    if args.grid is None:
-        nt, nn = DEFAULT_GRID
+    if args.points is None:
+        nt, nn = DEFAULT_SWEEP_POINTS
     else:
-        nt = parse_count(args.grid[0], "--grid: NT", hi=MAX_POINTS)
-        nn = parse_count(args.grid[1], "--grid: NN", hi=MAX_POINTS)
+        nt = parse_count(args.points[0], "--points: NT", hi=MAX_POINTS)
+        nn = parse_count(args.points[1], "--points: NN", hi=MAX_POINTS)
     if nt * nn > MAX_POINTS:
-        raise InputError(f"--grid: NT * NN must be at most {MAX_POINTS}, got {nt * nn}")
+        raise InputError(f"--points: NT * NN must be at most {MAX_POINTS}, got {nt * nn}")
     td = _grid_values(td_lo, td_hi, nt, "--td-range")
     n = _grid_values(n_lo, n_hi, nn, "--n-range")
     f0 = None if args.f0 is None else parse_float(args.f0, "--f0")

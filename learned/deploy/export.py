@@ -54,6 +54,7 @@ from sysid._errors import InputError
 from sysid.model.hybrid import FULL_STROKE_EPS
 from sysid.control.targets import grid_targets
 
+from learned._defaults import DEFAULT_EXPORT_GRID, DEFAULT_TOLERANCES, MAX_TARGETS, OUTPUT_FILES
 from learned.deploy import table_format
 from learned.deploy.calibration import CLOCK_HZ, Calibration, calibrate, check_hardware_limits, quantise
 from learned.deploy.sources import KnotsFn
@@ -61,14 +62,11 @@ from learned.deploy.sources import KnotsFn
 __all__ = ["ExportResult", "check_checkpoint_limits", "export_table", "model_hash", "DEFAULT_GRID", "DEFAULT_TOLERANCES", "UNO_FLASH_B",
            "UNO_RAM_B", "PLAYER_FLASH_B", "PLAYER_RAM_B", "OUTPUT_FILES", "MAX_TARGETS"]
 
-DEFAULT_GRID = (80.0, 98.0, 15, 0.06, 0.19, 15)   # inside the rotor model's full-stroke set (79.8-99 rad/s)
-DEFAULT_TOLERANCES = (1.5, 3e-3)           # rad/s, s: quantised profile must land this close
+DEFAULT_GRID = DEFAULT_EXPORT_GRID   # inside the rotor model's full-stroke set; with DEFAULT_TOLERANCES: learned._defaults
 UNO_FLASH_B = 32_256                       # usable flash (bootloader takes the rest)
 UNO_RAM_B = 2_048
 PLAYER_FLASH_B = 4_096                     # player + Arduino core + Serial, upper estimate (docs/firmware.md)
 PLAYER_RAM_B = 256                         # player + core RAM, upper estimate (docs/firmware.md: ~203 B)
-OUTPUT_FILES = ("profiles.h", "profiles.csv", "profiles.json", "report.txt")
-MAX_TARGETS = 10_000
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,7 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
+from sysid._defaults import DEFAULT_HORIZON  # 0.2 s: 41 knots at 5 ms
 from sysid._errors import InputError
 from sysid.control.evaluation import Evaluation, evaluate_knots, knot_bounds, n_knots_for
 from sysid.control.levenberg_marquardt import LMEvaluation, LMOptions, levenberg_marquardt
@@ -71,7 +72,6 @@ __all__ = [
     "DEFAULT_HORIZON", "OMEGA_TOL", "T_TOL", "OMEGA_SCALE", "T_SCALE", "SMOOTH_WEIGHT",
 ]
 
-DEFAULT_HORIZON = 0.2   # s: 41 knots at 5 ms
 OMEGA_TOL = 0.5         # rad/s: converged if |omega - omega*| <= this ...
 T_TOL = 1e-3            # s: ... and |t - t*| <= this
 OMEGA_SCALE = 1.0       # rad/s: cost unit of the launch-rate error

@@ -23,6 +23,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 import torch
 
+from sysid._defaults import DEFAULT_N_RANGE, DEFAULT_SWEEP_POINTS, DEFAULT_TD_RANGE
 from sysid._errors import InputError
 from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
 from sysid.model.params import CatapultParams
@@ -32,9 +33,8 @@ from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
 __all__ = ["SweepResult", "sweep_poly", "DEFAULT_TD_RANGE", "DEFAULT_N_RANGE", "DEFAULT_GRID",
            "CSV_COLUMNS"]
 
-DEFAULT_TD_RANGE = (0.01, 0.2)   # s, the paper's Fig. 4 range (docs/physics.md, "Reference values")
-DEFAULT_N_RANGE = (0.5, 8.0)     # exponent range
-DEFAULT_GRID = (20, 16)          # (NT, NN) grid points
+# the t_d range [s] (the paper's Fig. 4), the exponent range and the (NT, NN) points: sysid._defaults
+DEFAULT_GRID = DEFAULT_SWEEP_POINTS
 DEFAULT_CHUNK = 8192             # rows per simulate() call (one call for every grid up to this size)
 CSV_COLUMNS = ("t_d_s", "n", "launched", "t_launch_s", "omega_launch_rad_s")
 

@@ -29,6 +29,7 @@ from typing import Any, Mapping, Optional
 
 import numpy as np
 
+from sysid._defaults import REACHABLE_MODES
 from sysid._errors import InputError
 from sysid.control.reachable import ReachableSet, family_area, reachable_set
 from sysid.control.shooting import DEFAULT_HORIZON, ShootingProblem, ShootingResult
@@ -41,8 +42,8 @@ __all__ = ["TargetMap", "solve_target_map", "targets_csv", "ReachableGrid", "rea
 
 #: Launch times [s] of the export grid's first boundary search (extended beyond, see reachable_set).
 SEARCH_T_RANGE = (0.03, 0.15)
-#: Where :func:`solve_target_map` searches the reachable set (module notes of sysid.shoot).
-REACHABLE_MODES = ("extend", "grid", "off")
+#: Where :func:`solve_target_map` searches the reachable set (module notes of sysid.shoot):
+#: ``REACHABLE_MODES`` of :mod:`sysid._defaults`, imported above.
 
 
 # ============================================================================ the shooting map

@@ -31,6 +31,7 @@ from typing import Optional, Union
 
 import pandas as pd
 
+from sysid._defaults import MAX_TRIALS
 from sysid._errors import InputError
 from sysid._io import read_bytes
 
@@ -64,8 +65,7 @@ MARKERS = ("pivot", "base", "arm")
 MARKER_COLUMNS = tuple(f"{m}_{c}_mm" for m in MARKERS for c in ("x", "y"))
 THETA_COLUMN = "theta_rad"
 TABLE_SUFFIXES = (".csv", ".csv.gz", ".parquet")
-#: Most trials (data rows) a manifest may list.
-MAX_TRIALS = 100_000
+#: Most trials (data rows) a manifest may list: ``MAX_TRIALS`` of :mod:`sysid._defaults`, imported above.
 #: Largest manifest file: room for :data:`MAX_TRIALS` rows of a few hundred bytes (a knots command).
 MAX_MANIFEST_BYTES = 32 * 2**20
 

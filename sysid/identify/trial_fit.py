@@ -51,6 +51,7 @@ from typing import Optional
 
 import numpy as np
 
+from sysid._defaults import DEFAULT_FIT
 from sysid._errors import InputError, NotFittedError
 from sysid.data.dataset import Dataset
 from sysid.data.preprocess import PreprocessConfig
@@ -64,7 +65,7 @@ from sysid.solver.dense import DenseRows
 
 __all__ = ["TrialFitter", "NotFittedError", "FitError", "DEFAULT_FIT", "FITTABLE"]
 
-DEFAULT_FIT = ("actuator.mass", "actuator.damping", "friction.coulomb", "friction.static")
+# DEFAULT_FIT (mass, damping, Coulomb and static friction) is defined in sysid._defaults, imported above
 #: Parameters the trial fit can estimate (all positive: fitted in log space).
 FITTABLE = ("actuator.mass", "actuator.damping", "friction.coulomb", "friction.static", "friction.stribeck_velocity",
             "extensor.k", "extensor.f_pl", "leg.arm_inertia")

@@ -26,6 +26,7 @@ from typing import Any, Union
 
 import torch
 
+from sysid._defaults import default_config_path
 from sysid._errors import ConfigError, finite_float
 from sysid._io import load_yaml
 from sysid.model.friction import LAW_NAMES, AbstractFriction, law_from_name
@@ -445,16 +446,6 @@ def _coerce(value: Any, f: dataclasses.Field, dotted: str, source: str) -> Any:
         raise ConfigError(f"{source}: '{dotted}' must be a number, got {value!r}")
     return finite_float(value, f"{source}: '{dotted}'", ConfigError)
 
-
-def default_config_path(name: str = "catapult.yaml") -> Path:
-    """The default configuration ``name``: ``configs/<name>`` of this checkout, else the installed package's copy.
-
-    In a checkout (or an editable install) that is the repository's ``configs/``; a non-editable
-    install carries the same files as package data (``sysid/configs/``).
-    """
-    here = Path(__file__).resolve()
-    checkout = here.parents[2] / "configs" / name
-    return checkout if checkout.is_file() else here.parents[1] / "configs" / name
 
 
 def load_params(path: Union[str, Path, None] = None, overrides: Mapping[str, Any] | None = None) -> CatapultParams:

@@ -27,12 +27,12 @@ from typing import Sequence, Union
 
 import torch
 
+from sysid._defaults import DEFAULT_KNOT_DT
 from sysid._errors import InputError
 
 __all__ = ["AbstractProfile", "PolyDecay", "Knots", "Constant", "MixedProfile", "DEFAULT_KNOT_DT", "batch_profile",
            "require_float64"]
 
-DEFAULT_KNOT_DT = 0.005
 Num = Union[float, Sequence[float], torch.Tensor]
 _INF = math.inf
 FLOAT64_REASON = ("the event tolerances (knot breakpoints to 1e-12 relative, crossings to 1e-9 of a step) "

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from sysid._cli import AtomicOutputs
+from sysid._defaults import TRIAL_FORMATS
 from sysid._errors import InputError
 from sysid.data.format import MANIFEST, MANIFEST_COLUMNS, MARKER_COLUMNS, TIME_COLUMN
 from sysid.synth.post_launch import GentleStop
@@ -28,7 +29,6 @@ __all__ = ["FLOAT_FORMATS", "TRIAL_FORMATS", "trial_csv", "manifest_csv", "readm
            "check_destination", "parquet_available"]
 
 FLOAT_FORMATS = {TIME_COLUMN: "%.7f", **{c: "%.4f" for c in MARKER_COLUMNS}}
-TRIAL_FORMATS = ("csv.gz", "csv", "parquet")
 
 
 def trial_csv(table: pd.DataFrame) -> str:

@@ -1,0 +1,20 @@
+"""The defaults that the ``learned`` commands' argument parsers print, in a module that imports no torch.
+
+``python -m learned.export --help`` lists its target grid, tolerances and output files; they are
+defined here and re-exported by :mod:`learned.deploy.export` under the names they always had, so
+that the parser (and ``--help``) needs neither torch nor the deployment library.
+"""
+
+from __future__ import annotations
+
+__all__ = ["DEFAULT_EXPORT_GRID", "DEFAULT_TOLERANCES", "MAX_TARGETS", "OUTPUT_FILES"]
+
+#: Export targets ``W_LO W_HI NW T_LO T_HI NT`` [rad/s, -, s, s, -]: inside the rotor model's
+#: full-stroke reachable set (79.8-99 rad/s from 0.06 s on); ``learned.deploy.export.DEFAULT_GRID``.
+DEFAULT_EXPORT_GRID = (80.0, 98.0, 15, 0.06, 0.19, 15)
+#: Largest misses of a kept, quantised profile: launch rate [rad/s], launch time [s].
+DEFAULT_TOLERANCES = (1.5, 3e-3)
+#: The files of an export folder.
+OUTPUT_FILES = ("profiles.h", "profiles.csv", "profiles.json", "report.txt")
+#: Most targets of one export.
+MAX_TARGETS = 10_000
