@@ -7,7 +7,12 @@ that the parser (and ``--help``) needs neither torch nor the deployment library.
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_EXPORT_GRID", "DEFAULT_TOLERANCES", "MAX_TARGETS", "OUTPUT_FILES"]
+__all__ = ["DEFAULT_EXPORT_GRID", "DEFAULT_TOLERANCES", "MAX_TARGETS", "OUTPUT_FILES", "RESIDUAL_CONFIG",
+           "INVERSE_CONFIG"]
+
+#: The default settings of ``python -m learned.train`` and ``python -m learned.train_inverse`` (LightningCLI YAML).
+RESIDUAL_CONFIG = "configs/residual.yaml"
+INVERSE_CONFIG = "configs/inverse.yaml"
 
 #: Export targets ``W_LO W_HI NW T_LO T_HI NT`` [rad/s, -, s, s, -]: inside the rotor model's
 #: full-stroke reachable set (79.8-99 rad/s from 0.06 s on); ``learned.deploy.export.DEFAULT_GRID``.

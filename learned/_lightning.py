@@ -58,9 +58,27 @@ __all__ = ["run_training_cli", "training_main", "parse_error_line"]
 _LOG_PARTS = ("csv", "lightning_logs", "checkpoints", "config.yaml")
 
 
+#: What ``--help`` of a training tool says first (in place of "Lightning Trainer command line tool").
+DESCRIPTION = ("[fit | validate]: fit (the default) trains, validate evaluates the weights of --ckpt_path on the "
+               "validation split; checkpoints go under --trainer.default_root_dir. --settings is this tool's YAML "
+               "(LightningCLI's --config; --config is the catapult parameter file in the other tools).")
+
+
 class _CLI(LightningCLI):
     links: tuple[tuple[str, str], ...] = ()
     created: Optional["_Created"] = None
+
+    def init_parser(self, **kwargs):
+        # LightningCLI's own parser, its config-file option spelt --settings (as the pipeline's settings file):
+        # in every other tool of the project --config is the catapult parameter file
+        from jsonargparse import ActionConfigFile
+        from lightning.pytorch import __version__
+
+        kwargs.setdefault("dump_header", [f"lightning.pytorch=={__version__}"])
+        parser = self.parser_class(**kwargs)
+        parser.add_argument("-c", "--settings", action=ActionConfigFile,
+                            help="this tool's settings, a LightningCLI YAML file (default: the config file named above)")
+        return parser
 
     def add_arguments_to_parser(self, parser) -> None:
         for src, dst in self.links:
@@ -165,13 +183,32 @@ def _held_stderr() -> Iterator[io.StringIO]:
             h.setStream(old)
 
 
-def _config_files(argv: Sequence[str]) -> list[str]:
+#: the settings file's option (LightningCLI's ``--config``), its short form, and the old spelling
+SETTINGS_FLAGS = ("--settings", "-c")
+OLD_SETTINGS_FLAG = "--config"
+
+
+def _config_files(argv: Sequence[str]) -> list[tuple[str, str]]:
+    """``(flag, file)`` of every settings file on the command line."""
     out = []
     for i, a in enumerate(argv):
-        if a == "--config" and i + 1 < len(argv):
-            out.append(argv[i + 1])
-        elif a.startswith("--config="):
-            out.append(a.split("=", 1)[1])
+        if a in SETTINGS_FLAGS and i + 1 < len(argv):
+            out.append((a, argv[i + 1]))
+        elif a.startswith("--settings="):
+            out.append(("--settings", a.split("=", 1)[1]))
+    return out
+
+
+def _renamed_settings(argv: Sequence[str]) -> list[str]:
+    """``argv`` with the old ``--config FILE`` spelt ``--settings FILE`` (a one-line warning on stderr when it was)."""
+    out, old = [], False
+    for a in argv:
+        if a == OLD_SETTINGS_FLAG or a.startswith(OLD_SETTINGS_FLAG + "="):
+            a, old = "--settings" + a[len(OLD_SETTINGS_FLAG):], True
+        out.append(a)
+    if old:
+        sys.stderr.write("warning: --config of the training tools is now --settings (--config is the catapult "
+                         "parameter file in the other tools)\n")
     return out
 
 
@@ -179,16 +216,16 @@ def _check_config_files(argv: Sequence[str], default_cfg: Path) -> None:
     """Each ``--config`` file (and the default one) parses as a bounded YAML mapping."""
     if default_cfg.is_file():
         load_yaml(default_cfg, "default config file")
-    for value in _config_files(argv):
+    for flag, value in _config_files(argv):
         p = Path(value)
         if not p.exists():
-            raise InputError(f"--config: {value} does not exist")
+            raise InputError(f"{flag}: {value} does not exist")
         try:
-            data = load_yaml(p, "config file")
+            data = load_yaml(p, "settings file")
         except InputError as exc:
-            raise InputError(f"--config: {exc}") from None
+            raise InputError(f"{flag}: {exc}") from None
         if data is not None and not isinstance(data, dict):
-            raise InputError(f"--config: {value}: expected a mapping of settings, got {type(data).__name__}")
+            raise InputError(f"{flag}: {value}: expected a mapping of settings, got {type(data).__name__}")
 
 
 def _read_plain(path) -> dict:
@@ -235,7 +272,7 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
 
     if "OMP_NUM_THREADS" not in os.environ:
         torch.set_num_threads(1)
-    argv = list(sys.argv[1:] if args is None else args)
+    argv = _renamed_settings(sys.argv[1:] if args is None else args)
     # LightningCLI's subcommand form: `fit` (the default) or `validate` (of --ckpt_path's weights)
     sub = "fit"
     if argv and not argv[0].startswith("-"):
@@ -249,7 +286,7 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
         try:
             cli = cls(model_class, datamodule_class, run=False, args=argv, seed_everything_default=0,
                       parser_kwargs={"default_config_files": [str(default_cfg)] if default_cfg.is_file() else [],
-                                     "exit_on_error": False},
+                                     "exit_on_error": False, "description": DESCRIPTION},
                       save_config_kwargs={"overwrite": True})
         except argparse.ArgumentError as exc:
             raise InputError(parse_error_line(str(exc))) from None

@@ -20,21 +20,37 @@ split. After training the command says where the checkpoints went (``--trainer.d
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 
-from learned.residual.training import DEFAULT_CONFIG, residual_cli
+from learned._defaults import RESIDUAL_CONFIG as DEFAULT_CONFIG
+from learned._help import is_help_request, print_help
 
-__all__ = ["DEFAULT_CONFIG", "cli_main"]
+__all__ = ["DEFAULT_CONFIG", "cli_main", "main"]
 
 
 def cli_main(args: Sequence[str] | None = None):
     """Build the CLI (``run=False``), then fit (and resume from ``--ckpt_path`` if given); returns the CLI."""
+    from learned.residual.training import residual_cli
+
     return residual_cli(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m learned.train`` and ``catapult train`` (module notes).
+
+    A request for help and nothing else (``--help``, ``fit -h``) prints the stored help of the live
+    parser (:mod:`learned._help`) without importing torch or Lightning; anything else builds the CLI.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if is_help_request(args):
+        return print_help("train")
+    from learned._lightning import training_main
+
+    return training_main(cli_main, args)
 
 
 if __name__ == "__main__":
     from sysid._cli import run_cli
 
-    from learned._lightning import training_main
-
-    run_cli(lambda argv: training_main(cli_main))   # LightningCLI reads sys.argv itself
+    run_cli(main)

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Optional, Union
 
+from learned._defaults import INVERSE_CONFIG
 from learned._lightning import run_training_cli
 from learned.residual.checkpoint import read_checkpoint
 from learned.inversion.data import InverseDataModule
@@ -22,7 +23,7 @@ from learned.residual.training import TrainingResult, trainer_args, training_res
 
 __all__ = ["DEFAULT_CONFIG", "LINKS", "inverse_cli", "train_inverse"]
 
-DEFAULT_CONFIG = "configs/inverse.yaml"
+DEFAULT_CONFIG = INVERSE_CONFIG
 #: LightningCLI argument links: the data module's target box is the model's.
 LINKS = (("model.box", "data.box"),)
 

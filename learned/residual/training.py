@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Union
 
+from learned._defaults import RESIDUAL_CONFIG
 from learned._lightning import run_training_cli
 from learned.residual.checkpoint import read_checkpoint
 from learned.residual.data import TrialDataModule
@@ -25,7 +26,7 @@ from learned.residual.system import ResidualSystem
 __all__ = ["DEFAULT_CONFIG", "LINKS", "TrainingResult", "residual_cli", "train_residual", "training_result",
            "trainer_args"]
 
-DEFAULT_CONFIG = "configs/residual.yaml"
+DEFAULT_CONFIG = RESIDUAL_CONFIG
 #: LightningCLI argument links: the data module follows the model's physics and friction law.
 LINKS = (("model.physics", "data.physics"), ("model.friction_law", "data.friction_law"))
 

@@ -1,0 +1,85 @@
+"""``--help`` of the LightningCLI training tools without Lightning: the live parser's help, stored.
+
+LightningCLI builds its parser from the signatures of the LightningModule and LightningDataModule,
+so printing ``python -m learned.train --help`` from the live parser means importing torch and
+Lightning (seconds). The two training tools therefore print a stored copy of that help text,
+``learned/help/<tool>.txt``, when (and only when) the arguments ask for help and nothing else:
+``--help``, ``-h``, ``fit --help``, ``validate -h``. Any other command line builds the real parser.
+
+The stored text is what the live parser prints (:func:`live_help`) with ``COLUMNS=100``, the
+program name ``python -m learned.<tool>`` and the working directory at the repository root (the
+default config file is shown relative to it). ``python scripts/training_help.py`` rewrites the
+files; ``tests/test_flags.py`` fails when a stored text differs from the live parser's, so it
+cannot go stale.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import sys
+from collections.abc import Sequence
+from importlib import import_module
+from pathlib import Path
+
+__all__ = ["TOOLS", "HELP_COLUMNS", "is_help_request", "help_path", "stored_help", "live_help", "print_help"]
+
+#: training tool (module name under ``learned``) -> the module whose ``cli_main(args)`` builds its CLI
+TOOLS = {"train": "learned.train", "train_inverse": "learned.train_inverse"}
+#: terminal width of the stored texts
+HELP_COLUMNS = 100
+#: the subcommands that may precede ``--help`` (``learned._lightning.SUBCOMMANDS``, checked by a test)
+_SUBCOMMANDS = ("fit", "validate")
+_FOLDER = Path(__file__).resolve().parent / "help"
+
+
+def is_help_request(argv: Sequence[str]) -> bool:
+    """``argv`` is ``[-h | --help]`` or ``[fit | validate] [-h | --help]``: a request for help and nothing else."""
+    args = list(argv)
+    if args and args[0] in _SUBCOMMANDS:
+        args = args[1:]
+    return len(args) == 1 and args[0] in ("-h", "--help")
+
+
+def help_path(tool: str) -> Path:
+    """The stored help text of ``tool`` (``"train"`` or ``"train_inverse"``)."""
+    return _FOLDER / f"{tool}.txt"
+
+
+def stored_help(tool: str) -> str:
+    """The stored help text of ``tool``."""
+    return help_path(tool).read_text(encoding="utf-8")
+
+
+def print_help(tool: str) -> int:
+    """Write the stored help of ``tool`` to stdout; returns the exit status 0."""
+    sys.stdout.write(stored_help(tool))
+    sys.stdout.flush()
+    return 0
+
+
+def live_help(tool: str) -> str:
+    """The help text of ``tool``'s live LightningCLI parser, as :func:`stored_help` stores it (imports Lightning).
+
+    Built in this process with ``COLUMNS`` set to :data:`HELP_COLUMNS`, ``sys.argv[0]`` set to the
+    program name and the repository root as the working directory (all three restored after).
+    """
+    module = import_module(TOOLS[tool])
+    root = Path(__file__).resolve().parents[1]
+    out = io.StringIO()
+    old_argv0, old_cwd, old_cols = sys.argv[0], os.getcwd(), os.environ.get("COLUMNS")
+    try:
+        sys.argv[0] = f"python -m {TOOLS[tool]}"
+        os.environ["COLUMNS"] = str(HELP_COLUMNS)
+        os.chdir(root)
+        with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):
+            module.cli_main(["--help"])
+    finally:
+        sys.argv[0] = old_argv0
+        os.chdir(old_cwd)
+        if old_cols is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = old_cols
+    return out.getvalue()
