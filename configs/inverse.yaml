@@ -1,4 +1,4 @@
-# python -m learned.train_inverse --config configs/inverse.yaml  (LightningCLI; see learned/train_inverse.py)
+# python -m learned.train_inverse --settings configs/inverse.yaml  (LightningCLI; see learned/train_inverse.py)
 # The inverse model (target omega, t_launch -> 41 force knots) for the rotordynamics physics, CPU.
 seed_everything: 0
 trainer:

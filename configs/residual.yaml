@@ -1,4 +1,4 @@
-# python -m learned.train --config configs/residual.yaml  (LightningCLI; see learned/train.py)
+# python -m learned.train --settings configs/residual.yaml  (LightningCLI; see learned/train.py)
 # The residual rotor force network trained on the bundled synthetic dataset datasets/virtual-rig-v2
 # (launches from 76 to 97 rad/s, 8 profiles below 80 by the median over trials), CPU, about 9-14 minutes.
 seed_everything: 0

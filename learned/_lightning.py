@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import inspect
 import io
 import logging
 import os
@@ -84,6 +85,17 @@ class _CLI(LightningCLI):
         for src, dst in self.links:
             parser.link_arguments(src, dst)
         parser.add_argument("--ckpt_path", type=str | None, default=None, help="resume from this checkpoint")
+        if "friction_law" in inspect.signature(self.model_class).parameters:
+            parser.add_argument("--friction", type=str | None, default=None,
+                                help="friction law, as in sysid.fit (sets --model.friction_law)")
+
+    def before_instantiate_classes(self) -> None:
+        # --friction is the project's spelling of the friction law (sysid.fit, sysid.fit_actuator)
+        law = self.config.get("friction") if "friction" in self.config else None
+        if law is not None:
+            self.config["model.friction_law"] = law
+            if "data.friction_law" in self.config:
+                self.config["data.friction_law"] = law
 
     def instantiate_trainer(self, **kwargs):
         # the default logger: CSV logs under --trainer.default_root_dir (checkpoints follow the logger's folder)

@@ -3,7 +3,7 @@
 Command line::
 
     python -m sysid.rig --config configs/catapult.yaml --profiles SPEC --trials 5 --seed S --out DIR
-        [--format csv.gz|csv|parquet] [--kappa K] [--lam L] [--sync] [--post-launch NAME[:V...]]
+        [--table-format csv.gz|csv|parquet] [--kappa K] [--lam L] [--sync] [--post-launch NAME[:V...]]
 
 ``SPEC`` is ``v1`` or ``v2`` (the 20 and 30 profiles of ``datasets/virtual-rig-v1``, ``-v2``), a
 YAML file (a list of ``{id, kind: poly, f0_N, t_d_s, n}`` / ``{id, kind: knots, knot_dt_s,
@@ -30,6 +30,7 @@ Every input is checked before the simulation; an error is one line on stderr, ex
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import sys
 from collections.abc import Sequence
@@ -61,8 +62,10 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--post-launch", default=None, metavar="NAME[:V...]",
                     help="what the unloaded arm does after the launch: gentle (default), hard-stop[:STOP_S], "
                          "bounce[:GAP:RESTITUTION...], free[:DECEL]")
-    ap.add_argument("--format", default="csv.gz", metavar="{" + ",".join(TRIAL_FORMATS) + "}",
-                    help="trial table format (default csv.gz)")
+    ap.add_argument("--table-format", default=None, metavar="{" + ",".join(TRIAL_FORMATS) + "}",
+                    help="format of the trial tables written (default csv.gz)")
+    # the old spelling of --table-format (--format is the tracker's file format read by import-tracks)
+    ap.add_argument("--format", dest="old_format", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--kappa", default=None, metavar="K",
                     help="film drag in units of actuator.damping (default 5; datasets/virtual-rig-v2: 2.5)")
     ap.add_argument("--lam", default=None, metavar="L",
@@ -73,6 +76,11 @@ def build_parser() -> ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.rig`` (module notes): parse, check, simulate, write, summarise."""
     args = build_parser().parse_args(argv)
+    if args.old_format is not None:
+        if args.table_format is not None:
+            raise InputError("--format is the old spelling of --table-format: give one of them")
+        sys.stderr.write("warning: rig --format is now --table-format (--format is deprecated here)\n")
+    args.format = args.table_format or args.old_format or "csv.gz"
     from sysid.model.hybrid import FULL_STROKE_EPS   # torch: after the arguments parsed
     from sysid.model.params import load_params
     from sysid.synth.profile_sets import parse_profiles
@@ -83,7 +91,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     trials = parse_count(args.trials, "--trials", lo=1, hi=MAX_TRIALS_PER_PROFILE)
     seed = parse_count(args.seed, "--seed", lo=0, hi=MAX_SEED)
     if args.format not in TRIAL_FORMATS:
-        raise InputError(f"--format must be csv.gz, csv or parquet, got {args.format!r}")
+        raise InputError(f"--table-format must be csv.gz, csv or parquet, got {args.format!r}")
     if not args.out.strip():
         raise InputError("--out: empty path")
     profiles = parse_profiles(args.profiles, what="--profiles")
@@ -95,7 +103,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out = Path(args.out)
     check_destination(out, what="--out")  # refuse early, before simulating
     if args.format == "parquet" and not parquet_available():
-        raise InputError("--format parquet needs pyarrow (pip install pyarrow)")
+        raise InputError("--table-format parquet needs pyarrow (pip install pyarrow)")
     settings = RigSettings()
     if args.kappa is not None or args.lam is not None:
         kappa = parse_float(args.kappa, "--kappa") if args.kappa is not None else settings.kappa
@@ -109,7 +117,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parts = [PROG, "--config", str(args.config if args.config is not None else "configs/catapult.yaml"),
              "--profiles", args.profiles, "--trials", str(trials), "--seed", str(seed), "--out", args.out]
     if args.format != "csv.gz":
-        parts += ["--format", args.format]
+        parts += ["--table-format", args.format]
     if args.kappa is not None:
         parts += ["--kappa", args.kappa]
     if args.lam is not None:

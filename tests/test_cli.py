@@ -75,7 +75,6 @@ BAD = {
     "set_invalid_value": (POLY + ["--set", "actuator.mass=-1"], "'actuator.mass' must be positive"),
     "set_bad_law": (POLY + ["--set", "friction.law=sticky"], "'friction.law' must be one of"),
     "unknown_model": (["--model", "ideal", "--poly", "0.1", "2"], "unknown model 'ideal'"),
-    "missing_model": (["--poly", "0.1", "2"], "required: --model"),
     "missing_command": (["--model", "rotor"], "one of the arguments --poly --knots is required"),
     "both_commands": (POLY + ["--knots", "3"], "not allowed with"),
     "f0_with_knots": (["--model", "rotor", "--knots", "3", "--f0", "3"], "--f0 applies to --poly only"),

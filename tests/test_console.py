@@ -46,7 +46,7 @@ def test_dispatch_runs_the_tool(capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["launched"] and doc["omega_launch_rad_s"] == pytest.approx(88.290, abs=0.05)
     with pytest.raises(SystemExit) as e:
-        main(["sweep", "--grid", "x"])
+        main(["sweep", "--points", "x"])
     assert e.value.code == 2
 
 

@@ -204,8 +204,8 @@ def _rig_too_many_in_all(d):
 
 
 def _sweep_huge_grid(d):
-    return Case("sysid.sweep", ["--model", "simple", "--grid", "100000", "100000", "--out", str(d / "out")],
-                "--grid: NT * NN must be at most 100000, got 10000000000", outputs=["out"])
+    return Case("sysid.sweep", ["--model", "simple", "--points", "100000", "100000", "--out", str(d / "out")],
+                "--points: NT * NN must be at most 100000, got 10000000000", outputs=["out"])
 
 
 def _shoot_huge_grid(d):
@@ -228,8 +228,8 @@ def _negative_decay_time(d):
 
 
 def _zero_grid_count(d):
-    return Case("sysid.sweep", ["--model", "simple", "--grid", "0", "4", "--out", str(d / "out")],
-                "--grid: NT must be between 1 and 100000, got 0", outputs=["out"])
+    return Case("sysid.sweep", ["--model", "simple", "--points", "0", "4", "--out", str(d / "out")],
+                "--points: NT must be between 1 and 100000, got 0", outputs=["out"])
 
 
 def _fit_many_starts(d):
@@ -325,7 +325,7 @@ def _symlink_in_sweep_out(d):
     (d / "out").mkdir()
     (d / "elsewhere.csv").write_text("keep\n")
     (d / "out" / "sweep.csv").symlink_to(d / "elsewhere.csv")
-    return Case("sysid.sweep", ["--model", "simple", "--grid", "2", "2", "--out", str(d / "out")],
+    return Case("sysid.sweep", ["--model", "simple", "--points", "2", "2", "--out", str(d / "out")],
                 f"--out: {str(d / 'out' / 'sweep.csv')!r} exists and is a symbolic link")
 
 

@@ -69,7 +69,7 @@ def test_sweep_matches_single_simulations(params):
 
 def test_sweep_cli_writes_csv_png_summary(tmp_path):
     out = tmp_path / "sw"
-    proc = subprocess.run([sys.executable, "-m", "sysid.sweep", "--model", "rotor", "--grid", "3", "2",
+    proc = subprocess.run([sys.executable, "-m", "sysid.sweep", "--model", "rotor", "--points", "3", "2",
                            "--td-range", "0.05", "0.15", "--n-range", "1", "4", "--out", str(out)],
                           capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -89,9 +89,9 @@ BAD = {
     "td_negative": (["--td-range", "-0.1", "0.1"], "--td-range: LO must be > 0"),
     "n_unparsable": (["--n-range", "one", "2"], "--n-range: LO must be a number"),
     "n_nan": (["--n-range", "1", "nan"], "--n-range: HI must be finite"),
-    "grid_zero": (["--grid", "0", "4"], "--grid: NT must be between 1 and"),
-    "grid_float": (["--grid", "4", "2.5"], "--grid: NN must be an integer"),
-    "grid_degenerate": (["--grid", "3", "3", "--td-range", "0.1", "0.1"], "LO and HI are equal"),
+    "grid_zero": (["--points", "0", "4"], "--points: NT must be between 1 and"),
+    "grid_float": (["--points", "4", "2.5"], "--points: NN must be an integer"),
+    "grid_degenerate": (["--points", "3", "3", "--td-range", "0.1", "0.1"], "LO and HI are equal"),
     "unknown_set": (["--set", "actuator.colour=3"], "--set: unknown parameter"),
     "model": (["--model", "stiff"], "unknown model 'stiff'"),
 }
