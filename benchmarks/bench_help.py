@@ -2,10 +2,12 @@
 
     .venv/bin/python benchmarks/bench_help.py [--repeat 3]
 
-Runs ``python -m <module> --help`` for every tool of the ``catapult`` console command
-(:data:`learned.console.TOOLS`) in a fresh interpreter, best of ``--repeat`` runs, and the baseline
-``python -c pass`` the same way; prints a table and, last, one JSON line. The time a ``--help``
-spends beyond the baseline is what the tool imports before it parses its arguments.
+Runs ``python -m <module> --help`` and ``catapult <tool> --help`` (as ``python -m learned.console
+<tool> --help``) for every tool of the ``catapult`` console command (:data:`learned.console.TOOLS`)
+in a fresh interpreter, best of ``--repeat`` runs, and the baseline ``python -c pass`` the same way;
+prints a table and, last, one JSON line. The time a ``--help`` spends beyond the baseline is what
+the tool imports before it parses its arguments (``tests/test_flags.py`` checks that none imports
+torch; the training tools print their stored LightningCLI help, :mod:`learned._help`).
 """
 
 from __future__ import annotations
@@ -41,12 +43,18 @@ def main() -> None:
     base = best([sys.executable, "-c", "pass"], args.repeat)
     rows = {name: best([sys.executable, "-m", mod, "--help"], args.repeat) for name, (mod, _) in TOOLS.items()}
     rows["catapult (listing)"] = best([sys.executable, "-m", "learned.console"], args.repeat)
-    print(f"{'tool':<20} {'--help [s]':>10} {'beyond python -c pass [s]':>26} {'under 1 s':>10}")
-    print(f"{'python -c pass':<20} {base:>10.2f} {'':>26} {'':>10}")
+    via = {name: best([sys.executable, "-m", "learned.console", name, "--help"], args.repeat) for name in TOOLS}
+    print(f"{'tool':<20} {'python -m [s]':>13} {'catapult [s]':>13} {'beyond python -c pass [s]':>26} "
+          f"{'under 1 s':>10}")
+    print(f"{'python -c pass':<20} {base:>13.2f} {'':>13} {'':>26} {'':>10}")
     for name, t in rows.items():
-        print(f"{name:<20} {t:>10.2f} {t - base:>26.2f} {'yes' if t < 1.0 else 'NO':>10}")
-    print(json.dumps({"baseline_s": base, "help_s": rows, "under_1s": sum(t < 1.0 for t in rows.values()),
-                      "n": len(rows)}))
+        c = via.get(name)
+        worst = max(t, c if c is not None else 0.0)
+        print(f"{name:<20} {t:>13.2f} {'' if c is None else f'{c:.2f}':>13} {worst - base:>26.2f} "
+              f"{'yes' if worst < 1.0 else 'NO':>10}")
+    times = list(rows.values()) + list(via.values())
+    print(json.dumps({"baseline_s": base, "help_s": rows, "catapult_help_s": via,
+                      "under_1s": sum(t < 1.0 for t in times), "n": len(times)}))
 
 
 if __name__ == "__main__":

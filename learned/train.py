@@ -2,16 +2,20 @@
 
 Usage (LightningCLI's own syntax)::
 
-    python -m learned.train [fit | validate] [--config configs/residual.yaml] [--data.dataset DIR] [--model.physics FILE]
-        [--trainer.max_epochs N] [--trainer.default_root_dir DIR] [--ckpt_path CKPT]
+    python -m learned.train [fit | validate] [--settings configs/residual.yaml] [--data.dataset DIR] [--model.physics FILE]
+        [--friction LAW] [--trainer.max_epochs N] [--trainer.default_root_dir DIR] [--ckpt_path CKPT]
 
-Without ``--config`` the defaults are those of ``configs/residual.yaml`` (the bundled dataset,
+``--settings`` (``-c``) is LightningCLI's ``--config``, spelt as the pipeline's settings file because
+``--config`` is the catapult parameter file in every other tool (the old spelling still works, with
+a warning). Without ``--settings`` the defaults are those of ``configs/residual.yaml`` (the bundled dataset,
 ``configs/catapult.yaml`` physics, CSV logs, checkpoints and early stopping on ``val/loss``).
 ``--model.physics`` is linked to ``--data.physics`` (theta0 and the onset-based trigger offsets), and
-``--model.friction_law`` (replaces the file's ``friction.law``, e.g. ``stribeck``) to ``--data.friction_law``.
+``--model.friction_law`` (replaces the file's ``friction.law``, e.g. ``stribeck``) to ``--data.friction_law``;
+``--friction LAW`` sets both, as ``--friction`` does in ``sysid.fit``.
 ``--ckpt_path`` resumes from a checkpoint. Accelerator, devices and strategy are Lightning's
 (``--trainer.accelerator gpu --trainer.devices 2``); there is no distribution code here.
-The saved ``config.yaml`` (in the log folder) reproduces a run. The library function is
+The saved ``config.yaml`` (in the log folder) reproduces a run (``--settings config.yaml``).
+``--help`` prints the live parser's help stored in ``learned/help/train.txt`` (:mod:`learned._help`). The library function is
 :func:`learned.residual.training.train_residual`.
 
 `fit` (the default) trains; `validate` evaluates the weights of ``--ckpt_path`` on the validation

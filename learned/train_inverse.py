@@ -2,7 +2,7 @@
 
 Usage (LightningCLI's own syntax)::
 
-    python -m learned.train_inverse [fit | validate] [--config configs/inverse.yaml] [--model.physics FILE] [--model.hybrid CKPT]
+    python -m learned.train_inverse [fit | validate] [--settings configs/inverse.yaml] [--model.physics FILE] [--model.hybrid CKPT]
         [--trainer.max_epochs N] [--trainer.default_root_dir DIR] [--ckpt_path CKPT]
 
 Defaults (``configs/inverse.yaml``): the rotordynamics physics of ``configs/catapult.yaml``, a
@@ -11,7 +11,9 @@ dir), warm start, then amortised epochs through the simulator; CSV logs, checkpo
 ``val/loss`` (``last.ckpt`` too), early stopping. ``--model.physics`` takes a ``sysid.fit``
 ``params.yaml``; ``--model.hybrid`` a ``learned.train`` checkpoint (the inverse is then trained
 for the hybrid model). ``--model.box`` is linked to ``--data.box``. ``--ckpt_path`` resumes.
-Accelerator, devices and strategy are Lightning's (``--trainer.accelerator gpu``). The library function
+Accelerator, devices and strategy are Lightning's (``--trainer.accelerator gpu``). ``--settings``
+(``-c``) is LightningCLI's ``--config`` (module notes of :mod:`learned.train`); ``--help`` prints the
+live parser's help stored in ``learned/help/train_inverse.txt`` (:mod:`learned._help`). The library function
 is :func:`learned.inversion.training.train_inverse`.
 
 `fit` (the default) trains; `validate` evaluates the weights of ``--ckpt_path`` on the validation

@@ -238,3 +238,26 @@ def test_simulate_and_sweep_default_to_the_rotor_model(capsys):
     assert main(["--poly", "0.1", "2"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["model"] == "rotor" and doc["omega_launch_rad_s"] == pytest.approx(88.290, abs=0.05)
+
+
+def test_train_friction_sets_the_law_of_the_model_and_the_data(tmp_path):
+    """``learned.train --friction coulomb`` trains with the Coulomb law (configs/residual.yaml says stribeck)."""
+    import torch
+
+    from sysid.model.params import load_params
+    from sysid.synth.profile_sets import V1_PROFILES
+    from sysid.synth.rig import run_rig
+    from sysid.synth.settings import RigSettings
+    from sysid.synth.writer import write_dataset
+
+    root, out = tmp_path / "data", tmp_path / "run"
+    write_dataset(root, run_rig(load_params(), [V1_PROFILES[i] for i in (0, 11, 1)], 2, seed=11, settings=RigSettings()))
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
+    res = subprocess.run([sys.executable, "-m", "learned.train", "--data.dataset", str(root), "--friction", "coulomb",
+                          "--model.hidden", "[8]", "--trainer.default_root_dir", str(out), "--trainer.max_epochs", "1",
+                          "--trainer.enable_progress_bar", "false"], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    ck = torch.load(next(out.rglob("last.ckpt")), weights_only=True)
+    assert ck["hyper_parameters"]["friction_law"] == "coulomb"
+    assert ck["datamodule_hyper_parameters"]["friction_law"] == "coulomb"
