@@ -6,24 +6,20 @@ Lightning (seconds). The two training tools therefore print a stored copy of tha
 ``learned/help/<tool>.txt``, when (and only when) the arguments ask for help and nothing else:
 ``--help``, ``-h``, ``fit --help``, ``validate -h``. Any other command line builds the real parser.
 
-The stored text is what the live parser prints (:func:`live_help`) with ``COLUMNS=100``, the
+The stored text is what the live parser prints with ``COLUMNS=100`` (:data:`HELP_COLUMNS`), the
 program name ``python -m learned.<tool>`` and the working directory at the repository root (the
 default config file is shown relative to it). ``python scripts/training_help.py`` rewrites the
-files; ``tests/test_flags.py`` fails when a stored text differs from the live parser's, so it
-cannot go stale.
+files from the live parsers; ``--check`` compares, and ``tests/test_flags.py`` runs it, so a stored
+text cannot go stale.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
-import os
 import sys
 from collections.abc import Sequence
-from importlib import import_module
 from pathlib import Path
 
-__all__ = ["TOOLS", "HELP_COLUMNS", "is_help_request", "help_path", "stored_help", "live_help", "print_help"]
+__all__ = ["TOOLS", "HELP_COLUMNS", "is_help_request", "help_path", "stored_help", "print_help"]
 
 #: training tool (module name under ``learned``) -> the module whose ``cli_main(args)`` builds its CLI
 TOOLS = {"train": "learned.train", "train_inverse": "learned.train_inverse"}
@@ -57,29 +53,3 @@ def print_help(tool: str) -> int:
     sys.stdout.write(stored_help(tool))
     sys.stdout.flush()
     return 0
-
-
-def live_help(tool: str) -> str:
-    """The help text of ``tool``'s live LightningCLI parser, as :func:`stored_help` stores it (imports Lightning).
-
-    Built in this process with ``COLUMNS`` set to :data:`HELP_COLUMNS`, ``sys.argv[0]`` set to the
-    program name and the repository root as the working directory (all three restored after).
-    """
-    module = import_module(TOOLS[tool])
-    root = Path(__file__).resolve().parents[1]
-    out = io.StringIO()
-    old_argv0, old_cwd, old_cols = sys.argv[0], os.getcwd(), os.environ.get("COLUMNS")
-    try:
-        sys.argv[0] = f"python -m {TOOLS[tool]}"
-        os.environ["COLUMNS"] = str(HELP_COLUMNS)
-        os.chdir(root)
-        with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):
-            module.cli_main(["--help"])
-    finally:
-        sys.argv[0] = old_argv0
-        os.chdir(old_cwd)
-        if old_cols is None:
-            os.environ.pop("COLUMNS", None)
-        else:
-            os.environ["COLUMNS"] = old_cols
-    return out.getvalue()

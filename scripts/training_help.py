@@ -3,21 +3,52 @@
     python scripts/training_help.py           # rewrite learned/help/train.txt, train_inverse.txt
     python scripts/training_help.py --check   # exit 1 when a stored text differs from the live parser's
 
-The texts are what :func:`learned._help.live_help` prints (the live LightningCLI parser, imported
-here: this takes a while); ``python -m learned.train --help`` prints the stored copy without
-importing torch or Lightning (:mod:`learned._help`). Rerun after changing a training tool's
+The texts are what :func:`live_help` prints: the live LightningCLI parser (imported here, which
+takes a while) with ``COLUMNS`` = :data:`learned._help.HELP_COLUMNS`, ``python -m learned.<tool>``
+as the program name and the repository root as the working directory. ``python -m learned.train
+--help`` prints the stored copy without importing torch or Lightning (:mod:`learned._help`). Rerun after changing a training tool's
 LightningModule or LightningDataModule signature, its default settings file or ``learned/_lightning.py``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
+import os
 import sys
+from importlib import import_module
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-from learned._help import TOOLS, help_path, live_help  # noqa: E402  (after the path)
+from learned._help import HELP_COLUMNS, TOOLS, help_path  # noqa: E402  (after the path)
+
+
+def live_help(tool: str) -> str:
+    """The help text of ``tool``'s live LightningCLI parser, as ``learned/help/<tool>.txt`` stores it.
+
+    Built in this process with ``COLUMNS`` set to :data:`HELP_COLUMNS`, ``sys.argv[0]`` set to the
+    program name and the repository root as the working directory (all three restored after).
+    """
+    module = import_module(TOOLS[tool])
+    out = io.StringIO()
+    old_argv0, old_cwd, old_cols = sys.argv[0], os.getcwd(), os.environ.get("COLUMNS")
+    try:
+        sys.argv[0] = f"python -m {TOOLS[tool]}"
+        os.environ["COLUMNS"] = str(HELP_COLUMNS)
+        os.chdir(ROOT)
+        with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):
+            module.cli_main(["--help"])
+    finally:
+        sys.argv[0] = old_argv0
+        os.chdir(old_cwd)
+        if old_cols is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = old_cols
+    return out.getvalue()
 
 
 def main() -> int:

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 import sysid
+import sysid.solver.simulator  # sysid.solver.simulator.simulate below (the CLI module no longer imports it)
 
 REPO = Path(__file__).resolve().parents[1]
 KNOTS = ",".join(["3"] * 8 + ["-3"] * 33)  # 8 x (+3 N) then 33 x (-3 N), 5 ms apart

@@ -88,13 +88,17 @@ def test_help_requests_and_nothing_else_take_the_stored_help():
         assert not is_help_request(argv), argv
 
 
-@pytest.mark.parametrize("tool", list(TRAINING.values()))
-def test_stored_help_is_the_live_parsers(tool):
-    from learned._help import live_help, stored_help
+def test_stored_help_is_the_live_parsers():
+    """``scripts/training_help.py --check`` builds each training tool's live LightningCLI parser and compares."""
+    from learned._help import stored_help
 
-    live = live_help(tool)
-    assert "usage: python -m learned." in live and "--trainer.max_epochs" in live and "--settings" in live
-    assert stored_help(tool) == live, f"learned/help/{tool}.txt is stale: run python scripts/training_help.py"
+    for tool in TRAINING.values():
+        text = stored_help(tool)
+        assert f"usage: python -m learned.{tool}" in text and "--trainer.max_epochs" in text and "--settings" in text
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "training_help.py"), "--check"], capture_output=True,
+                         text=True, env=env, cwd=ROOT, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr[-2000:]
 
 
 # ----------------------------------------------------------------------------- the flags of every command
@@ -174,7 +178,8 @@ def test_renamed_flags_have_one_spelling_in_the_parsers():
     assert "--grid" not in live["sweep"] and "--points" in live["sweep"]
     assert "--format" not in live["rig"] and "--table-format" in live["rig"]
     for tool in TRAINING:
-        assert "--config" not in live[tool] and "--settings" in live[tool] and "--friction" in live[tool]
+        assert "--config" not in live[tool] and "--settings" in live[tool]
+    assert "--friction" in live["train"]                  # train-inverse's model has no friction law
     # --model is never required: every command that takes it defaults to the rotordynamics model
     for tool, (module, _) in TOOLS.items():
         if tool in TRAINING:
