@@ -121,14 +121,14 @@ def test_a_failed_stage_leaves_no_current_looking_report(tmp_path, monkeypatch, 
     (ds / "manifest.csv").write_text("trial_id\n")
     run = tmp_path / "run"
     argv = ["--dataset", str(ds), "--out", str(run), "--no-progress"]
-    monkeypatch.setattr(lp, "build_stages", lambda dataset, config, settings: _stages(None))
+    monkeypatch.setattr("learned.orchestration.stages.build_stages", lambda dataset, config, settings: _stages(None))
     assert lp.main(argv) == 0
     first_json = (run / "report.json").read_text()
     assert json.loads(first_json)["stages"][1]["status"] == "ran"
     assert "<title>catapult pipeline report</title>" in (run / "report.html").read_text()
     (run / "notes.json").write_text("{}")                             # not the pipeline's: never touched
     # a later run whose second stage crashes
-    monkeypatch.setattr(lp, "build_stages", lambda dataset, config, settings: _stages("second"))
+    monkeypatch.setattr("learned.orchestration.stages.build_stages", lambda dataset, config, settings: _stages("second"))
     with pytest.raises(RuntimeError, match="mid-way"):
         lp.main([*argv, "--force"])
     assert not (run / "report.json").exists() and not (run / "report.html").exists()
@@ -141,7 +141,7 @@ def test_a_failed_stage_leaves_no_current_looking_report(tmp_path, monkeypatch, 
         lp.main([*argv, "--force"])
     assert (run / "report.json").read_text() == '{"mine": 1}\n'
     # a successful run writes a current report again
-    monkeypatch.setattr(lp, "build_stages", lambda dataset, config, settings: _stages(None))
+    monkeypatch.setattr("learned.orchestration.stages.build_stages", lambda dataset, config, settings: _stages(None))
     (run / "report.json").unlink()
     assert lp.main([*argv, "--resume"]) == 0
     assert json.loads((run / "report.json").read_text())["stages"][0]["name"] == "first"
