@@ -2,7 +2,7 @@
 
 Usage (LightningCLI's own syntax)::
 
-    python -m learned.train_inverse [fit | validate] [--config configs/inverse.yaml] [--model.physics FILE] [--model.hybrid CKPT]
+    python -m learned.train_inverse [fit | validate] [--settings configs/inverse.yaml] [--model.physics FILE] [--model.hybrid CKPT]
         [--trainer.max_epochs N] [--trainer.default_root_dir DIR] [--ckpt_path CKPT]
 
 Defaults (``configs/inverse.yaml``): the rotordynamics physics of ``configs/catapult.yaml``, a
@@ -11,7 +11,9 @@ dir), warm start, then amortised epochs through the simulator; CSV logs, checkpo
 ``val/loss`` (``last.ckpt`` too), early stopping. ``--model.physics`` takes a ``sysid.fit``
 ``params.yaml``; ``--model.hybrid`` a ``learned.train`` checkpoint (the inverse is then trained
 for the hybrid model). ``--model.box`` is linked to ``--data.box``. ``--ckpt_path`` resumes.
-Accelerator, devices and strategy are Lightning's (``--trainer.accelerator gpu``). The library function
+Accelerator, devices and strategy are Lightning's (``--trainer.accelerator gpu``). ``--settings``
+(``-c``) is LightningCLI's ``--config`` (module notes of :mod:`learned.train`); ``--help`` prints the
+live parser's help stored in ``learned/help/train_inverse.txt`` (:mod:`learned._help`). The library function
 is :func:`learned.inversion.training.train_inverse`.
 
 `fit` (the default) trains; `validate` evaluates the weights of ``--ckpt_path`` on the validation
@@ -20,21 +22,37 @@ split. After training the command says where the checkpoints went (``--trainer.d
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 
-from learned.inversion.training import DEFAULT_CONFIG, inverse_cli
+from learned._defaults import INVERSE_CONFIG as DEFAULT_CONFIG
+from learned._help import is_help_request, print_help
 
-__all__ = ["DEFAULT_CONFIG", "cli_main"]
+__all__ = ["DEFAULT_CONFIG", "cli_main", "main"]
 
 
 def cli_main(args: Sequence[str] | None = None):
     """Build the CLI (``run=False``), then fit (resuming from ``--ckpt_path`` if given); returns the CLI."""
+    from learned.inversion.training import inverse_cli
+
     return inverse_cli(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m learned.train_inverse`` and ``catapult train-inverse`` (module notes).
+
+    A request for help and nothing else (``--help``, ``fit -h``) prints the stored help of the live
+    parser (:mod:`learned._help`) without importing torch or Lightning; anything else builds the CLI.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if is_help_request(args):
+        return print_help("train_inverse")
+    from learned._lightning import training_main
+
+    return training_main(cli_main, args)
 
 
 if __name__ == "__main__":
     from sysid._cli import run_cli
 
-    from learned._lightning import training_main
-
-    run_cli(lambda argv: training_main(cli_main))   # LightningCLI reads sys.argv itself
+    run_cli(main)

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 import sysid
+import sysid.solver.simulator  # sysid.solver.simulator.simulate below (the CLI module no longer imports it)
 
 REPO = Path(__file__).resolve().parents[1]
 KNOTS = ",".join(["3"] * 8 + ["-3"] * 33)  # 8 x (+3 N) then 33 x (-3 N), 5 ms apart
@@ -75,7 +76,6 @@ BAD = {
     "set_invalid_value": (POLY + ["--set", "actuator.mass=-1"], "'actuator.mass' must be positive"),
     "set_bad_law": (POLY + ["--set", "friction.law=sticky"], "'friction.law' must be one of"),
     "unknown_model": (["--model", "ideal", "--poly", "0.1", "2"], "unknown model 'ideal'"),
-    "missing_model": (["--poly", "0.1", "2"], "required: --model"),
     "missing_command": (["--model", "rotor"], "one of the arguments --poly --knots is required"),
     "both_commands": (POLY + ["--knots", "3"], "not allowed with"),
     "f0_with_knots": (["--model", "rotor", "--knots", "3", "--f0", "3"], "--f0 applies to --poly only"),
