@@ -1,7 +1,7 @@
 """Benchmark: load and preprocess 500 trials (target < 10 s on the project's 2-core machine).
 
 Builds a 500-trial dataset in a temporary folder from the bundled ``datasets/virtual-rig-v1``
-(its 100 ``.csv.gz`` tables, each listed 5 times under new trial ids), then times
+(its 100 ``.csv.gz`` tables, copied 5 times under new trial ids), then times
 
 * ``pandas.read_csv`` of the same 500 files (the floor: parsing alone),
 * :func:`sysid.data.dataset.load_dataset` (parsing + validation + gap interpolation),
@@ -34,12 +34,13 @@ BUNDLE = REPO / "datasets" / "virtual-rig-v1"
 
 def build(root: Path, copies: int) -> int:
     man = pd.read_csv(BUNDLE / "manifest.csv", dtype=str, keep_default_na=False)
-    shutil.copytree(BUNDLE / "trials", root / "trials")
     rows = []
-    for c in range(copies):
+    for c in range(copies):                       # one file per trial: the loader refuses a file listed twice
+        shutil.copytree(BUNDLE / "trials", root / f"trials_c{c}")
         m = man.copy()
         m["trial_id"] = m["trial_id"] + f"_c{c}"
         m["profile_id"] = m["profile_id"] + f"_c{c}"
+        m["file"] = m["file"].str.replace("trials/", f"trials_c{c}/", n=1, regex=False)
         rows.append(m)
     pd.concat(rows).to_csv(root / "manifest.csv", index=False)
     return len(man) * copies
