@@ -147,42 +147,37 @@ def kink_scores(theta: np.ndarray, fps: float, noise: float,
     return jump * fps * fps, jump / (sig * n_j), post, pre
 
 
-_SUBSETS = np.array([[(m >> j) & 1 for j in range(3)] for m in range(8)], dtype=bool)   # bounded params left free
+PRE_DEGREE = 3   # experiment toggle
+import os as _os
+AVERAGE = int(_os.environ.get("AVG", "0"))
+FINE_STEP = float(_os.environ.get("FSTEP", "0.2"))
+FINE_N = int(_os.environ.get("FN", "4"))
+DEBUG = []
+TIE = int(_os.environ.get("TIE", "1"))
+POSTS = tuple(int(x) for x in _os.environ.get("POSTS", "3,6,12,24,48").split(","))
+EARLY = int(_os.environ.get("EARLY", "1"))
+SHARP = int(_os.environ.get("SHARP", "1"))
+SHARP_Z2 = float(_os.environ.get("SHARP_Z2", "20"))
+MAXIT = int(_os.environ.get("MAXIT", "3"))
+
+
+def _subsets(nb: int) -> np.ndarray:
+    return np.array([[(m >> j) & 1 for j in range(nb)] for m in range(1 << nb)], dtype=bool)
+
+
+@lru_cache(maxsize=16)
+def _bernstein_to_power(d: int) -> np.ndarray:
+    """``M[j, k]``: the coefficient of ``v^k`` in the Bernstein polynomial ``C(d, j) v^j (1 - v)^(d - j)``."""
+    M = np.zeros((d + 1, d + 1))
+    for j in range(d + 1):
+        for k in range(j, d + 1):
+            M[j, k] = math.comb(d, j) * math.comb(d - j, k - j) * (-1.0) ** (k - j)
+    return M
 
 
 def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float, t_right: float,
-              fps: float) -> dict:
-    """Bounded two-segment fits of the frames in ``[t_left, t_right]`` with the knot at each of ``knots``.
-
-    Parameters
-    ----------
-    t, theta : ndarray, shape (M,)
-        Times [s] and angles [rad] of the usable frames.
-    knots : ndarray, shape (G,)
-        Knots [s], inside ``(t_left, t_right)``.
-    t_left, t_right : float
-        The frames fitted [s] (the same for every knot, so that the residuals compare).
-    fps : float
-        Frame rate [1/s].
-
-    Returns
-    -------
-    dict of ndarray, shape (G,)
-        ``sse`` (all rows) and ``sse_post`` (the rows after the knot) [rad^2], ``n_post``, ``omega``
-        [rad/s] and ``theta`` [rad] at the knot, ``acc_post`` [rad/s^2] (theta_ddot after it).
-
-    Notes
-    -----
-    Model, with ``s = t - t_knot`` [s] and ``T = t_knot - t_left``::
-
-        s < 0:   theta_L + omega_L s + A0 (s^2/2 + s^3/(6 T)) - A1 s^3/(6 T),   A0, A1 >= 0
-        s >= 0:  theta_L + omega_L s - g s^2 / 2,                                g >= 0
-
-    theta_ddot >= 0 before the knot (A0 at it, A1 at ``t_left``, linear between) and a constant
-    theta_ddot = -g <= 0 after it. The bound-constrained least squares is solved exactly for every
-    knot at once by enumerating the 8 sets of bounded parameters held at zero and keeping the best
-    feasible solution.
-    """
+              fps: float, degree: int = 1) -> dict:
+    """Bounded two-segment fits of the frames in ``[t_left, t_right]`` with the knot at each of ``knots``."""
     knots = np.asarray(knots, dtype=float)
     G = knots.size
     sel = (t >= t_left - 1e-9) & (t <= t_right + 1e-9)
@@ -199,31 +194,43 @@ def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float
     i_ref = np.argmin(np.abs(s), axis=1)
     y_ref = ys[i_ref]
     y0 = ys[None, :] - y_ref[:, None]
-    cols = np.stack([np.ones_like(s), s, 0.5 * sn * sn + sn ** 3 / (6.0 * Tf), -sn ** 3 / (6.0 * Tf), -0.5 * sp * sp],
-                    axis=2)                                            # (G, M, 5)
+    v = -sn / Tf
+    q = np.stack([sn * sn * v ** k / ((k + 1) * (k + 2)) for k in range(degree + 1)], axis=2)   # (G, M, d+1)
+    pre = q @ _bernstein_to_power(degree).T                           # double integrals of the Bernstein basis
+    # bounded: acc at the knot (j = 0), at t_left (j = d); the others free
+    order = [0, degree] + list(range(1, degree))
+    pre = [pre[..., j] for j in order[:2]] + [pre[..., j] for j in order[2:]]
+    cols = np.stack([np.ones_like(s), s, *pre[2:], pre[0], pre[1], -0.5 * sp * sp], axis=2)   # (G, M, P)
+    P = cols.shape[2]
+    nu = P - 3                                                        # unbounded: theta_L, omega_L, shape
+    nb = 3
     colsT = cols.transpose(0, 2, 1)
     AtA = colsT @ cols
     Aty = (colsT @ y0[..., None])[..., 0]
-    yty = np.sum(y0 * y0, axis=1)
-    best = np.full(G, np.inf)
-    coef = np.zeros((G, 5))
-    ridge = 1e-12 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(5)
-    for sub in _SUBSETS:
-        keep = np.concatenate([[True, True], sub])
-        M = np.where(keep[:, None] & keep[None, :], AtA, 0.0) + np.diag((~keep).astype(float)) + ridge
-        x = np.linalg.solve(M, np.where(keep[None, :], Aty, 0.0)[..., None])[..., 0]
-        x = np.where(keep[None, :], x, 0.0)
-        feasible = np.all(x[:, 2:] >= -1e-18, axis=1)
-        sse = yty - 2.0 * np.sum(x * Aty, axis=1) + np.sum(x * (AtA @ x[..., None])[..., 0], axis=1)
-        better = feasible & (sse < best)
-        best = np.where(better, sse, best)
-        coef = np.where(better[:, None], x, coef)
+    AtA = AtA + 1e-12 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(P)
+    # eliminate theta_L, omega_L: min over x_b >= 0 of x_b' S x_b - 2 r' x_b
+    Auu = AtA[:, :nu, :nu]
+    Aub = AtA[:, :nu, nu:]
+    K = np.linalg.solve(Auu, np.concatenate([Aub, Aty[:, :nu, None]], axis=2))   # (G, nu, nb + 1)
+    S = AtA[:, nu:, nu:] - Aub.transpose(0, 2, 1) @ K[:, :, :nb]
+    r = Aty[:, nu:] - (Aub.transpose(0, 2, 1) @ K[:, :, nb:])[..., 0]
+    sub = _subsets(nb)                                                # (2^nb, nb): free bounded params
+    mask = sub[:, None, :, None] & sub[:, None, None, :]
+    M = np.where(mask, S[None], 0.0) + (~sub)[:, None, :, None] * np.eye(nb)
+    xb = np.linalg.solve(M, np.where(sub[:, None, :], r[None], 0.0)[..., None])[..., 0]   # (2^nb, G, nb)
+    xb = np.where(sub[:, None, :], xb, 0.0)
+    gain = np.sum(xb * r[None], axis=2)                               # the drop of the sse
+    gain = np.where(np.all(xb >= -1e-18, axis=2), gain, -np.inf)
+    kbest = np.argmax(gain, axis=0)
+    xb = xb[kbest, np.arange(G)]
+    xu = K[:, :, nb] - (K[:, :, :nb] @ xb[..., None])[..., 0]
+    coef = np.concatenate([xu, xb], axis=1)
     res = y0 - (cols @ coef[..., None])[..., 0]
     post = ~neg
     r2 = res * res
     return {"sse": r2.sum(axis=1), "sse_post": np.where(post, r2, 0.0).sum(axis=1),
             "n_post": post.sum(axis=1).astype(float), "omega": coef[:, 1] * fps, "theta": coef[:, 0] + y_ref,
-            "acc_post": -coef[:, 4] * fps * fps}
+            "acc_post": -coef[:, -1] * fps * fps}
 
 
 def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset: int, fps: float, noise: float,
@@ -251,6 +258,7 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
         return nan3
     n = theta.size
     best = None                                            # (scale index, coarse frame)
+    sharp = None                                           # the candidate of the shortest scale that has one
     oks, zs = [], []
     for sc in settings.scales_s:
         jump, z, post, pre = kink_scores(theta, fps, noise, sc)
@@ -270,6 +278,8 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
         ic = _first_min(zs[j], i0, i1)
         if best is None or ic < best[1]:                   # the earliest located kink over the scales
             best = (j, ic)
+        if sharp is None:
+            sharp = (j, ic)
     if best is None:
         return nan3
     j, ic = best
@@ -281,41 +291,90 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
     sig2 = max(float(noise), 1e-9) ** 2
     half_sg = max(0.5 * window_s, 0.5 * scale)
     pick = None
-    t_c = t_loc = float(t[ic])
-    for it, P in enumerate([3] + _post_lengths(settings.post_s, fps)[::-1]):   # locate, then the longest that fits
-        reach = max(settings.search_s, half_sg) if it == 0 else max(settings.search_s, 2 * dt)
-        if it > 0:
-            t_c = t_loc
-        for _ in range(3):
-            t_right = t_c + (reach if it == 0 else 0.0) + P * dt
-            t_left = max(t_c - reach - settings.pre_s, t_first)
-            g = np.arange(max(t_c - reach, t_left + 6 * dt), min(t_c + reach, t_right - 1.5 * dt) + 1e-12, dt)
+    t_c = float(t[ic])
+    # locate: knots 1 frame apart over +-reach, a short post-launch part, then 0.2 frames apart
+    reach = max(settings.search_s, half_sg)
+    t_stop = math.inf
+    if SHARP and sharp[1] - ic > 8:
+        # a sharp kink well after a long scale's candidate: that candidate is either the smeared
+        # image of the sharp kink, or an earlier, weaker kink (a launch followed by an impact)
+        t_s = float(t[sharp[1]]) - 4 * dt
+        t_left = max(t_c - reach - settings.pre_s, t_first)
+        g = np.arange(max(t_c - reach, t_left + 6 * dt), t_s - 3 * dt + 1e-12, dt)
+        ok_early = False
+        if g.size:
+            deg = _degree(t_c - t_left, settings)
+            r = knot_scan(tt, th, np.append(g, t_s + 0.5 * dt), t_left, t_s, fps, deg)
+            k = int(np.argmin(r["sse"][:-1]))
+            ok_early = r["sse"][-1] - r["sse"][k] > SHARP_Z2 * sig2
+        if ok_early:
+            t_c, t_stop = float(g[k]), t_s
+        else:
+            j, ic = sharp
+            t_c = float(t[ic])
+            half_sg = max(0.5 * window_s, 0.5 * settings.scales_s[j])
+            reach = max(settings.search_s, half_sg)
+    t_right = min(t_c + reach + 3 * dt, t_stop)
+    t_left = max(t_c - reach - settings.pre_s, t_first)
+    g = np.arange(max(t_c - reach, t_left + 6 * dt), min(t_c + reach, t_right - 1.5 * dt) + 1e-12, dt)
+    if g.size == 0:
+        return nan3
+    deg = _degree(t_c - t_left, settings)
+    r = knot_scan(tt, th, g, t_left, t_right, fps, deg)
+    k = int(np.argmin(r["sse"]))
+    k = int(np.flatnonzero(r["sse"] <= r["sse"][k] + settings.tie_sigmas2 * sig2)[0])
+    g = g[k] + 0.2 * dt * np.arange(-4, 5)
+    r = knot_scan(tt, th, g, t_left, t_right, fps, deg)
+    t_loc = float(g[int(np.argmin(r["sse"]))])
+    if EARLY and t_stop == math.inf:
+        # an earlier, weaker kink that the located one (an impact) hid: a knot before it that
+        # explains the frames up to it significantly better than none
+        back = max(settings.scales_s)
+        t_s = t_loc - 4 * dt
+        t_left = max(t_loc - back - settings.pre_s, t_first)
+        g = np.arange(max(t_loc - back, t_left + 6 * dt), t_s - 3 * dt + 1e-12, dt)
+        if g.size:
+            deg = _degree(t_loc - back - t_left, settings)
+            r = knot_scan(tt, th, np.append(g, t_s + 0.5 * dt), t_left, t_s, fps, deg)
+            k = int(np.argmin(r["sse"][:-1]))
+            if r["sse"][-1] - r["sse"][k] > SHARP_Z2 * sig2:
+                g = g[k] + 0.2 * dt * np.arange(-4, 5)
+                r = knot_scan(tt, th, g, t_left, t_s, fps, deg)
+                t_loc, t_stop = float(g[int(np.argmin(r["sse"]))]), t_s
+    # the rate: knots FINE_STEP frames apart over +-FINE_N steps; the longest post-launch part that fits
+    for P in _post_lengths(settings.post_s, fps)[::-1]:
+        t_c = t_loc
+        for _ in range(MAXIT):
+            t_right = min(t_c + P * dt, t_stop)
+            t_left = max(t_c - FINE_N * FINE_STEP * dt - settings.pre_s, t_first)
+            g = t_c + FINE_STEP * dt * np.arange(-FINE_N, FINE_N + 1)
+            g = g[(g >= t_left + 6 * dt) & (g <= t_right - 1.5 * dt)]
             if g.size == 0:
                 break
-            g0 = t_c
-            for step in (None, 0.2):
-                if step is not None:
-                    g = g0 + step * dt * np.arange(-4, 5)
-                r = knot_scan(tt, th, g, t_left, t_right, fps)
-                k = int(np.argmin(r["sse"]))
-                if step is None:                           # the earliest knot as good as the best
-                    k = int(np.flatnonzero(r["sse"] <= r["sse"][k] + settings.tie_sigmas2 * sig2)[0])
-                g0 = g[k]
-            moved = abs(g0 - t_c) > 1.5 * dt
-            t_c = float(g0)
-            if it == 0 or not moved:
+            r = knot_scan(tt, th, g, t_left, t_right, fps, _degree(t_c - t_left, settings))
+            k = int(np.argmin(r["sse"]))
+            moved = abs(g[k] - t_c) > 1.5 * dt
+            t_c = float(g[k])
+            if not moved:
                 break
-        if it == 0:
-            t_loc = t_c
-            continue
         if g.size == 0 or not math.isfinite(r["sse"][k]):
             continue
         npost = r["n_post"][k]
         fits = r["sse_post"][k] <= sig2 * (npost + 3.0 * math.sqrt(2.0 * max(npost, 1.0)))
-        pick = (float(g0), float(r["omega"][k]), float(r["theta"][k]))
+        if AVERAGE:
+            w = np.exp(-(r["sse"] - r["sse"][k]) / (2.0 * sig2))
+            w /= w.sum()
+            pick = (float(w @ g), float(w @ r["omega"]), float(w @ r["theta"]))
+        else:
+            pick = (float(g[k]), float(r["omega"][k]), float(r["theta"][k]))
         if fits:
             break
+    DEBUG.append((P, t_loc, pick[0] if pick else None, ic, j, t_stop, sharp[1]))
     return pick if pick is not None else nan3
+
+
+def _degree(span: float, settings: LaunchSettings) -> int:
+    return int(min(PRE_DEGREE, max(1, math.floor(PRE_DEGREE * span / settings.pre_s + 0.5))))
 
 
 def _first_min(z: np.ndarray, i0: int, i1: int) -> int:
@@ -329,4 +388,4 @@ def _first_min(z: np.ndarray, i0: int, i1: int) -> int:
 def _post_lengths(post_s: float, fps: float) -> list[int]:
     """Post-launch lengths [frames] tried, shortest first: 3, 6, 12, 24, ... up to ``post_s``."""
     top = max(3, int(round(post_s * fps)))
-    return [p for p in (3, 6, 12, 24, 48) if p < top] + [top]
+    return [p for p in POSTS if p < top] + [top]
