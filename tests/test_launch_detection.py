@@ -123,10 +123,9 @@ def test_a_behaviour_is_recorded_in_the_truth_and_readme(params, tmp_path):
 
 
 # ============================================================================ full strokes
-@pytest.mark.parametrize("post, within_1", [(GentleStop(), 0.95), (HardStop(0.003), 0.95), (Bounce(), 0.85),
-                                            (FreeSwing(), 0.95), (HardStop(0.001), 0.85)],
+@pytest.mark.parametrize("post", [GentleStop(), HardStop(0.003), Bounce(), FreeSwing(), HardStop(0.001)],
                          ids=["gentle", "hard-stop-3ms", "bounce", "free", "hard-stop-1ms"])
-def test_full_strokes_read_within_1_rad_s(params, post, within_1):
+def test_full_strokes_read_within_1_rad_s(params, post, within_1=0.95):
     rows = [r for r in _read(params, FULL, 4, 11, post) if r[0]]
     assert len(rows) >= 40
     err = np.array([r[2] - r[1] for r in rows])

@@ -82,23 +82,41 @@ class LaunchSettings:
     min_jump_rad_s2 : float
         Smallest drop of theta_ddot at a kink [rad/s^2].
     pre_s : float
-        Frames before the coarse launch in the two-segment fit [s].
+        Pre-launch part of the two-segment fit [s] (cut at the motion's onset).
+    pre_degree : int
+        Degree of the pre-launch theta_ddot polynomial over a full ``pre_s`` (fewer over a shorter span).
     post_s : float
         Longest post-launch part of the two-segment fit [s].
     search_s : float
         Half-width of the knot scan around the coarse launch [s].
     tie_sigmas2 : float
-        Knots whose residual is within this many sigma^2 of the best tie; the earliest wins.
+        Knots of the locating scan whose residual is within this many sigma^2 of the best tie; the earliest wins.
+    earlier_sigmas2 : float
+        Drop of the residual [sigma^2] by which a knot before a located kink makes it the launch.
     """
 
     z: float = 8.0
     scales_s: tuple = (0.002, 0.004, 0.008)
     min_rate_rad_s: float = 1.0
     min_jump_rad_s2: float = 300.0
-    pre_s: float = 0.008
-    post_s: float = 0.003
+    pre_s: float = 0.020
+    pre_degree: int = 3
+    post_s: float = 0.006
     search_s: float = 0.001
     tie_sigmas2: float = 2.0
+    earlier_sigmas2: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("z", "min_rate_rad_s", "min_jump_rad_s2", "pre_s", "post_s", "search_s", "tie_sigmas2",
+                     "earlier_sigmas2"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"LaunchSettings: {name} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.pre_degree, int) and not isinstance(self.pre_degree, bool)
+                and 1 <= self.pre_degree <= 5):
+            raise ValueError(f"LaunchSettings: pre_degree must be an integer in 1..5, got {self.pre_degree!r}")
+        if not self.scales_s or any(not (isinstance(v, (int, float)) and v > 0) for v in self.scales_s):
+            raise ValueError(f"LaunchSettings: scales_s must be positive numbers, got {self.scales_s!r}")
 
 
 @lru_cache(maxsize=32)
@@ -147,22 +165,12 @@ def kink_scores(theta: np.ndarray, fps: float, noise: float,
     return jump * fps * fps, jump / (sig * n_j), post, pre
 
 
-PRE_DEGREE = 3   # experiment toggle
-import os as _os
-AVERAGE = int(_os.environ.get("AVG", "0"))
-FINE_STEP = float(_os.environ.get("FSTEP", "0.2"))
-FINE_N = int(_os.environ.get("FN", "4"))
-DEBUG = []
-TIE = int(_os.environ.get("TIE", "1"))
-POSTS = tuple(int(x) for x in _os.environ.get("POSTS", "3,6,12,24,48").split(","))
-EARLY = int(_os.environ.get("EARLY", "1"))
-SHARP = int(_os.environ.get("SHARP", "1"))
-SHARP_Z2 = float(_os.environ.get("SHARP_Z2", "20"))
-MAXIT = int(_os.environ.get("MAXIT", "3"))
-
-
 def _subsets(nb: int) -> np.ndarray:
+    """All ``2^nb`` subsets of ``nb`` bounded parameters (True: free), shape ``(2^nb, nb)``."""
     return np.array([[(m >> j) & 1 for j in range(nb)] for m in range(1 << nb)], dtype=bool)
+
+
+_SUBSETS3 = _subsets(3)
 
 
 @lru_cache(maxsize=16)
@@ -176,8 +184,43 @@ def _bernstein_to_power(d: int) -> np.ndarray:
 
 
 def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float, t_right: float,
-              fps: float, degree: int = 1) -> dict:
-    """Bounded two-segment fits of the frames in ``[t_left, t_right]`` with the knot at each of ``knots``."""
+              fps: float, degree: int = 3) -> dict:
+    """Bounded two-segment fits of the frames in ``[t_left, t_right]`` with the knot at each of ``knots``.
+
+    Parameters
+    ----------
+    t, theta : ndarray, shape (M,)
+        Times [s] and angles [rad] of the usable frames.
+    knots : ndarray, shape (G,)
+        Knots [s] (a knot at or after ``t_right`` fits the frames with the pre-launch part alone).
+    t_left, t_right : float
+        The frames fitted [s] (the same for every knot, so that the residuals compare).
+    fps : float
+        Frame rate [1/s].
+    degree : int
+        Degree ``d`` of the pre-launch theta_ddot polynomial.
+
+    Returns
+    -------
+    dict of ndarray, shape (G,)
+        ``sse`` (all rows) and ``sse_post`` (the rows after the knot) [rad^2], ``n_post``, ``omega``
+        [rad/s] and ``theta`` [rad] at the knot, ``acc_post`` [rad/s^2] (theta_ddot after it).
+
+    Notes
+    -----
+    Model, with ``s = t - t_knot`` [s], ``T = t_knot - t_left`` and ``v = -s / T`` (0 at the knot,
+    1 at ``t_left``)::
+
+        s < 0:   theta_L + omega_L s + sum_j c_j B_j(s),   theta_ddot = sum_j c_j b_j(v),  c_0, c_d >= 0
+        s >= 0:  theta_L + omega_L s - g s^2 / 2,                                          g >= 0
+
+    ``b_j(v) = C(d, j) v^j (1 - v)^(d - j)`` is the Bernstein basis and ``B_j`` its double integral
+    from the knot (zero value and slope there), so theta and theta_dot are continuous at the knot;
+    ``c_0`` is theta_ddot just before the knot, ``c_d`` at ``t_left``. The bound-constrained least
+    squares is solved exactly for every knot at once: the unbounded parameters are eliminated
+    (Schur complement) and the 8 sets of bounded parameters held at zero are solved in one batch,
+    keeping the feasible one with the largest drop of the residual.
+    """
     knots = np.asarray(knots, dtype=float)
     G = knots.size
     sel = (t >= t_left - 1e-9) & (t <= t_right + 1e-9)
@@ -195,34 +238,30 @@ def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float
     y_ref = ys[i_ref]
     y0 = ys[None, :] - y_ref[:, None]
     v = -sn / Tf
+    # double integrals of v^k from the knot: s^2 v^k / ((k + 1)(k + 2)); then of the Bernstein basis
     q = np.stack([sn * sn * v ** k / ((k + 1) * (k + 2)) for k in range(degree + 1)], axis=2)   # (G, M, d+1)
-    pre = q @ _bernstein_to_power(degree).T                           # double integrals of the Bernstein basis
-    # bounded: acc at the knot (j = 0), at t_left (j = d); the others free
-    order = [0, degree] + list(range(1, degree))
-    pre = [pre[..., j] for j in order[:2]] + [pre[..., j] for j in order[2:]]
-    cols = np.stack([np.ones_like(s), s, *pre[2:], pre[0], pre[1], -0.5 * sp * sp], axis=2)   # (G, M, P)
+    B = q @ _bernstein_to_power(degree).T
+    # columns: theta_L, omega_L, the free c_1..c_(d-1); then the bounded c_0, c_d, g
+    cols = np.concatenate([np.stack([np.ones_like(s), s], axis=2), B[..., 1:degree],
+                           np.stack([B[..., 0], B[..., degree], -0.5 * sp * sp], axis=2)], axis=2)
     P = cols.shape[2]
-    nu = P - 3                                                        # unbounded: theta_L, omega_L, shape
-    nb = 3
+    nu, nb = P - 3, 3
     colsT = cols.transpose(0, 2, 1)
     AtA = colsT @ cols
     Aty = (colsT @ y0[..., None])[..., 0]
     AtA = AtA + 1e-12 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(P)
-    # eliminate theta_L, omega_L: min over x_b >= 0 of x_b' S x_b - 2 r' x_b
-    Auu = AtA[:, :nu, :nu]
+    # eliminate the unbounded: minimise x' S x - 2 r' x over the bounded x >= 0
     Aub = AtA[:, :nu, nu:]
-    K = np.linalg.solve(Auu, np.concatenate([Aub, Aty[:, :nu, None]], axis=2))   # (G, nu, nb + 1)
-    S = AtA[:, nu:, nu:] - Aub.transpose(0, 2, 1) @ K[:, :, :nb]
-    r = Aty[:, nu:] - (Aub.transpose(0, 2, 1) @ K[:, :, nb:])[..., 0]
-    sub = _subsets(nb)                                                # (2^nb, nb): free bounded params
-    mask = sub[:, None, :, None] & sub[:, None, None, :]
-    M = np.where(mask, S[None], 0.0) + (~sub)[:, None, :, None] * np.eye(nb)
-    xb = np.linalg.solve(M, np.where(sub[:, None, :], r[None], 0.0)[..., None])[..., 0]   # (2^nb, G, nb)
+    K = np.linalg.solve(AtA[:, :nu, :nu], np.concatenate([Aub, Aty[:, :nu, None]], axis=2))   # (G, nu, nb + 1)
+    AbuK = Aub.transpose(0, 2, 1) @ K
+    S = AtA[:, nu:, nu:] - AbuK[:, :, :nb]
+    r = Aty[:, nu:] - AbuK[:, :, nb]
+    sub = _SUBSETS3                                                   # (8, 3): the bounded ones left free
+    M = np.where(sub[:, None, :, None] & sub[:, None, None, :], S[None], 0.0) + (~sub)[:, None, :, None] * np.eye(nb)
+    xb = np.linalg.solve(M, np.where(sub[:, None, :], r[None], 0.0)[..., None])[..., 0]   # (8, G, nb)
     xb = np.where(sub[:, None, :], xb, 0.0)
-    gain = np.sum(xb * r[None], axis=2)                               # the drop of the sse
-    gain = np.where(np.all(xb >= -1e-18, axis=2), gain, -np.inf)
-    kbest = np.argmax(gain, axis=0)
-    xb = xb[kbest, np.arange(G)]
+    gain = np.where(np.all(xb >= -1e-18, axis=2), np.sum(xb * r[None], axis=2), -np.inf)   # drop of the sse
+    xb = xb[np.argmax(gain, axis=0), np.arange(G)]
     xu = K[:, :, nb] - (K[:, :, :nb] @ xb[..., None])[..., 0]
     coef = np.concatenate([xu, xb], axis=1)
     res = y0 - (cols @ coef[..., None])[..., 0]
@@ -258,7 +297,6 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
         return nan3
     n = theta.size
     best = None                                            # (scale index, coarse frame)
-    sharp = None                                           # the candidate of the shortest scale that has one
     oks, zs = [], []
     for sc in settings.scales_s:
         jump, z, post, pre = kink_scores(theta, fps, noise, sc)
@@ -278,76 +316,55 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
         ic = _first_min(zs[j], i0, i1)
         if best is None or ic < best[1]:                   # the earliest located kink over the scales
             best = (j, ic)
-        if sharp is None:
-            sharp = (j, ic)
     if best is None:
         return nan3
     j, ic = best
-    scale = settings.scales_s[j]
     use = np.ones(n, dtype=bool) if usable is None else np.asarray(usable, dtype=bool)
     tt, th = t[use], theta[use]
     dt = 1.0 / fps
     t_first = float(t[i_onset]) - 0.001
     sig2 = max(float(noise), 1e-9) ** 2
-    half_sg = max(0.5 * window_s, 0.5 * scale)
-    pick = None
+    # locate: knots 1 frame apart over +-reach with a short post-launch part (the earliest knot as
+    # good as the best), then 0.2 frames apart
     t_c = float(t[ic])
-    # locate: knots 1 frame apart over +-reach, a short post-launch part, then 0.2 frames apart
-    reach = max(settings.search_s, half_sg)
-    t_stop = math.inf
-    if SHARP and sharp[1] - ic > 8:
-        # a sharp kink well after a long scale's candidate: that candidate is either the smeared
-        # image of the sharp kink, or an earlier, weaker kink (a launch followed by an impact)
-        t_s = float(t[sharp[1]]) - 4 * dt
-        t_left = max(t_c - reach - settings.pre_s, t_first)
-        g = np.arange(max(t_c - reach, t_left + 6 * dt), t_s - 3 * dt + 1e-12, dt)
-        ok_early = False
-        if g.size:
-            deg = _degree(t_c - t_left, settings)
-            r = knot_scan(tt, th, np.append(g, t_s + 0.5 * dt), t_left, t_s, fps, deg)
-            k = int(np.argmin(r["sse"][:-1]))
-            ok_early = r["sse"][-1] - r["sse"][k] > SHARP_Z2 * sig2
-        if ok_early:
-            t_c, t_stop = float(g[k]), t_s
-        else:
-            j, ic = sharp
-            t_c = float(t[ic])
-            half_sg = max(0.5 * window_s, 0.5 * settings.scales_s[j])
-            reach = max(settings.search_s, half_sg)
-    t_right = min(t_c + reach + 3 * dt, t_stop)
+    reach = max(settings.search_s, 0.5 * window_s, 0.5 * settings.scales_s[j])
+    t_right = t_c + reach + 3 * dt
     t_left = max(t_c - reach - settings.pre_s, t_first)
     g = np.arange(max(t_c - reach, t_left + 6 * dt), min(t_c + reach, t_right - 1.5 * dt) + 1e-12, dt)
     if g.size == 0:
         return nan3
-    deg = _degree(t_c - t_left, settings)
-    r = knot_scan(tt, th, g, t_left, t_right, fps, deg)
+    d = _degree(t_c - t_left, settings)
+    r = knot_scan(tt, th, g, t_left, t_right, fps, d)
     k = int(np.argmin(r["sse"]))
     k = int(np.flatnonzero(r["sse"] <= r["sse"][k] + settings.tie_sigmas2 * sig2)[0])
     g = g[k] + 0.2 * dt * np.arange(-4, 5)
-    r = knot_scan(tt, th, g, t_left, t_right, fps, deg)
-    t_loc = float(g[int(np.argmin(r["sse"]))])
-    if EARLY and t_stop == math.inf:
-        # an earlier, weaker kink that the located one (an impact) hid: a knot before it that
-        # explains the frames up to it significantly better than none
-        back = max(settings.scales_s)
-        t_s = t_loc - 4 * dt
-        t_left = max(t_loc - back - settings.pre_s, t_first)
-        g = np.arange(max(t_loc - back, t_left + 6 * dt), t_s - 3 * dt + 1e-12, dt)
-        if g.size:
-            deg = _degree(t_loc - back - t_left, settings)
-            r = knot_scan(tt, th, np.append(g, t_s + 0.5 * dt), t_left, t_s, fps, deg)
-            k = int(np.argmin(r["sse"][:-1]))
-            if r["sse"][-1] - r["sse"][k] > SHARP_Z2 * sig2:
-                g = g[k] + 0.2 * dt * np.arange(-4, 5)
-                r = knot_scan(tt, th, g, t_left, t_s, fps, deg)
-                t_loc, t_stop = float(g[int(np.argmin(r["sse"]))]), t_s
-    # the rate: knots FINE_STEP frames apart over +-FINE_N steps; the longest post-launch part that fits
+    t_loc = float(g[int(np.argmin(knot_scan(tt, th, g, t_left, t_right, fps, d)["sse"]))])
+    # an earlier, weaker kink that the located one (an impact on an end stop) hides: a knot up to
+    # the longest scale before it that explains the frames up to it clearly better than none
+    t_stop = math.inf
+    back = max(settings.scales_s)
+    t_s = t_loc - 4 * dt
+    t_left = max(t_loc - back - settings.pre_s, t_first)
+    g = np.arange(max(t_loc - back, t_left + 6 * dt), t_s - 3 * dt + 1e-12, dt)
+    if g.size:
+        d = _degree(g[0] - t_left, settings)
+        r = knot_scan(tt, th, np.append(g, t_s + 0.5 * dt), t_left, t_s, fps, d)   # the last: no knot
+        k = int(np.argmin(r["sse"][:-1]))
+        if r["sse"][-1] - r["sse"][k] > settings.earlier_sigmas2 * sig2:
+            g = g[k] + 0.2 * dt * np.arange(-4, 5)
+            t_loc = float(g[int(np.argmin(knot_scan(tt, th, g, t_left, t_s, fps, d)["sse"]))])
+            t_stop = t_s
+    # the rate: knots 1/4 frame apart over +-search, the longest post-launch part that a constant
+    # deceleration explains; the likelihood-weighted mean over the knots
+    half = max(1, int(round(settings.search_s * fps)))
+    steps = 0.25 * np.arange(-4 * half, 4 * half + 1)
+    pick = None
     for P in _post_lengths(settings.post_s, fps)[::-1]:
         t_c = t_loc
-        for _ in range(MAXIT):
+        for _ in range(3):                                 # re-centred on the best knot
             t_right = min(t_c + P * dt, t_stop)
-            t_left = max(t_c - FINE_N * FINE_STEP * dt - settings.pre_s, t_first)
-            g = t_c + FINE_STEP * dt * np.arange(-FINE_N, FINE_N + 1)
+            t_left = max(t_c - half * dt - settings.pre_s, t_first)
+            g = t_c + steps * dt
             g = g[(g >= t_left + 6 * dt) & (g <= t_right - 1.5 * dt)]
             if g.size == 0:
                 break
@@ -359,22 +376,19 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
                 break
         if g.size == 0 or not math.isfinite(r["sse"][k]):
             continue
+        w = np.exp(-(r["sse"] - r["sse"][k]) / (2.0 * sig2))
+        w /= w.sum()
+        pick = (float(w @ g), float(w @ r["omega"]), float(w @ r["theta"]))
         npost = r["n_post"][k]
-        fits = r["sse_post"][k] <= sig2 * (npost + 3.0 * math.sqrt(2.0 * max(npost, 1.0)))
-        if AVERAGE:
-            w = np.exp(-(r["sse"] - r["sse"][k]) / (2.0 * sig2))
-            w /= w.sum()
-            pick = (float(w @ g), float(w @ r["omega"]), float(w @ r["theta"]))
-        else:
-            pick = (float(g[k]), float(r["omega"][k]), float(r["theta"][k]))
-        if fits:
+        if r["sse_post"][k] <= sig2 * (npost + 3.0 * math.sqrt(2.0 * max(npost, 1.0))):
             break
-    DEBUG.append((P, t_loc, pick[0] if pick else None, ic, j, t_stop, sharp[1]))
     return pick if pick is not None else nan3
 
 
 def _degree(span: float, settings: LaunchSettings) -> int:
-    return int(min(PRE_DEGREE, max(1, math.floor(PRE_DEGREE * span / settings.pre_s + 0.5))))
+    """Degree of the pre-launch theta_ddot over ``span`` [s]: ``pre_degree`` over a full ``pre_s``, fewer (>= 1) over less."""
+    d = settings.pre_degree
+    return int(min(d, max(1, math.floor(d * span / settings.pre_s + 0.5))))
 
 
 def _first_min(z: np.ndarray, i0: int, i1: int) -> int:
@@ -386,6 +400,6 @@ def _first_min(z: np.ndarray, i0: int, i1: int) -> int:
 
 
 def _post_lengths(post_s: float, fps: float) -> list[int]:
-    """Post-launch lengths [frames] tried, shortest first: 3, 6, 12, 24, ... up to ``post_s``."""
+    """Post-launch lengths [frames] tried, shortest first: 3, 6, 12, 18, 24 and ``post_s``."""
     top = max(3, int(round(post_s * fps)))
-    return [p for p in POSTS if p < top] + [top]
+    return [p for p in (3, 6, 12, 18, 24) if p < top] + [top]

@@ -104,7 +104,9 @@ class PreprocessConfig:
     launch_min_jump_rad_s2 : float
         Smallest drop of theta_ddot [rad/s^2] at a launch kink.
     launch_pre_s, launch_post_s : float
-        Frames before the kink, and the longest post-launch part [s], in the two-segment fit.
+        Pre-launch part, and the longest post-launch part [s], of the two-segment fit.
+    launch_pre_degree : int
+        Degree of the pre-launch theta_ddot polynomial in the two-segment fit.
     launch_search_s : float
         Half-width [s] of the knot scan around the detected kink.
     """
@@ -120,8 +122,9 @@ class PreprocessConfig:
     launch_scales_s: tuple[float, ...] = (0.002, 0.004, 0.008)
     launch_min_rate_rad_s: float = 1.0
     launch_min_jump_rad_s2: float = 300.0
-    launch_pre_s: float = 0.008
-    launch_post_s: float = 0.003
+    launch_pre_s: float = 0.020
+    launch_pre_degree: int = 3
+    launch_post_s: float = 0.006
     launch_search_s: float = 0.001
 
     def launch_settings(self) -> LaunchSettings:
@@ -129,7 +132,8 @@ class PreprocessConfig:
         return LaunchSettings(z=self.launch_z, scales_s=tuple(self.launch_scales_s),
                               min_rate_rad_s=self.launch_min_rate_rad_s,
                               min_jump_rad_s2=self.launch_min_jump_rad_s2, pre_s=self.launch_pre_s,
-                              post_s=self.launch_post_s, search_s=self.launch_search_s)
+                              pre_degree=self.launch_pre_degree, post_s=self.launch_post_s,
+                              search_s=self.launch_search_s)
 
     def window_frames(self, fps: float) -> int:
         """Savitzky-Golay window in frames at ``fps`` (odd, > polyorder)."""
