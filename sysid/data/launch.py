@@ -233,23 +233,31 @@ def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float
     neg = s < 0
     Tf = np.maximum((knots - t_left) * fps, 1.0)[:, None]
     sn = np.where(neg, s, 0.0)
-    sp = np.where(neg, 0.0, s)
     i_ref = np.argmin(np.abs(s), axis=1)
     y_ref = ys[i_ref]
     y0 = ys[None, :] - y_ref[:, None]
-    v = -sn / Tf
-    # double integrals of v^k from the knot: s^2 v^k / ((k + 1)(k + 2)); then of the Bernstein basis
-    q = np.stack([sn * sn * v ** k / ((k + 1) * (k + 2)) for k in range(degree + 1)], axis=2)   # (G, M, d+1)
-    B = q @ _bernstein_to_power(degree).T
-    # columns: theta_L, omega_L, the free c_1..c_(d-1); then the bounded c_0, c_d, g
-    cols = np.concatenate([np.stack([np.ones_like(s), s], axis=2), B[..., 1:degree],
-                           np.stack([B[..., 0], B[..., degree], -0.5 * sp * sp], axis=2)], axis=2)
-    P = cols.shape[2]
+    # rows of the design (G, P, M): theta_L, omega_L, the free c_1..c_(d-1); the bounded c_0, c_d, g
+    P = degree + 4
     nu, nb = P - 3, 3
-    colsT = cols.transpose(0, 2, 1)
-    AtA = colsT @ cols
-    Aty = (colsT @ y0[..., None])[..., 0]
-    AtA = AtA + 1e-12 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(P)
+    A = np.empty((G, P, s.shape[1]))
+    A[:, 0] = 1.0
+    A[:, 1] = s
+    # double integrals from the knot of v^k (v = -s / T): s^2 v^k / ((k + 1)(k + 2)); then of the Bernstein basis
+    M = _bernstein_to_power(degree)
+    v = -sn / Tf
+    vk = 0.5 * sn * sn
+    B = np.zeros((degree + 1,) + s.shape)
+    for k in range(degree + 1):
+        if k:
+            vk = vk * v * ((k + 1) / (k + 2))
+        B += M[:, k, None, None] * vk[None]
+    A[:, 2:2 + degree - 1] = B[1:degree].transpose(1, 0, 2)
+    A[:, nu] = B[0]
+    A[:, nu + 1] = B[degree]
+    A[:, nu + 2] = np.where(neg, 0.0, -0.5 * s * s)
+    AtA = A @ A.transpose(0, 2, 1)
+    Aty = (A @ y0[..., None])[..., 0]
+    AtA += (1e-12 * np.einsum("gii->g", AtA))[:, None, None] * np.eye(P)
     # eliminate the unbounded: minimise x' S x - 2 r' x over the bounded x >= 0
     Aub = AtA[:, :nu, nu:]
     K = np.linalg.solve(AtA[:, :nu, :nu], np.concatenate([Aub, Aty[:, :nu, None]], axis=2))   # (G, nu, nb + 1)
@@ -257,14 +265,14 @@ def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float
     S = AtA[:, nu:, nu:] - AbuK[:, :, :nb]
     r = Aty[:, nu:] - AbuK[:, :, nb]
     sub = _SUBSETS3                                                   # (8, 3): the bounded ones left free
-    M = np.where(sub[:, None, :, None] & sub[:, None, None, :], S[None], 0.0) + (~sub)[:, None, :, None] * np.eye(nb)
-    xb = np.linalg.solve(M, np.where(sub[:, None, :], r[None], 0.0)[..., None])[..., 0]   # (8, G, nb)
+    Ms = np.where(sub[:, None, :, None] & sub[:, None, None, :], S[None], 0.0) + (~sub)[:, None, :, None] * np.eye(nb)
+    xb = np.linalg.solve(Ms, np.where(sub[:, None, :], r[None], 0.0)[..., None])[..., 0]   # (8, G, nb)
     xb = np.where(sub[:, None, :], xb, 0.0)
     gain = np.where(np.all(xb >= -1e-18, axis=2), np.sum(xb * r[None], axis=2), -np.inf)   # drop of the sse
     xb = xb[np.argmax(gain, axis=0), np.arange(G)]
     xu = K[:, :, nb] - (K[:, :, :nb] @ xb[..., None])[..., 0]
     coef = np.concatenate([xu, xb], axis=1)
-    res = y0 - (cols @ coef[..., None])[..., 0]
+    res = y0 - (coef[:, None, :] @ A)[:, 0, :]
     post = ~neg
     r2 = res * res
     return {"sse": r2.sum(axis=1), "sse_post": np.where(post, r2, 0.0).sum(axis=1),
