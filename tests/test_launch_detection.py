@@ -4,8 +4,8 @@
   a hard stop rests within its time, a bounce stays on its side of the stop and comes to rest,
   a free arm swings on; specs and bad values;
 * full strokes (40 trials per behaviour, the rig's camera noise): read within 1 rad/s of the true
-  launch rate for >= 95 % of the trials whether the arm decelerates gently, is stopped within 3 ms,
-  bounces on its end stop or swings free (and within 2 rad/s for all, also when stopped in 1 ms);
+  launch rate for >= 95 % of the trials whether the arm decelerates gently, is stopped within 3 ms
+  or 1 ms, bounces on its end stop or swings free, and within 2 rad/s for all;
 * braked (mid-stroke, 3-9 rad/s) launches: detected for >= 90 % of the trials and read within 2 rad/s;
 * a slow creep (no kink) is no launch; the bundled datasets read against their truth files;
 * a trial whose launch disagrees with its profile's other trials is flagged, by name.
@@ -164,7 +164,7 @@ def test_a_creep_without_a_kink_is_no_launch():
 # ============================================================================ the bundled datasets
 @pytest.mark.parametrize("version", ["v1", "v2"])
 def test_bundled_datasets_read_against_their_truth(version):
-    """The detector against the rig's truth: v1 97 % within 1 rad/s (the hinge fit before it: 60 %), v2 99 % (71 %)."""
+    """The detector against the rig's truth: v1 100 % within 1 rad/s (the hinge fit before it: 60 %), v2 99 % (71 %)."""
     root = REPO / "datasets" / f"virtual-rig-{version}"
     truth = {t["trial_id"]: t for t in json.loads((root / "truth.json").read_text())["trials"]}
     kin, failed = process_trials(load_dataset(root).trials)

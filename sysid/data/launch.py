@@ -26,34 +26,65 @@ so. Two steps (:func:`find_launch`):
    kink (an impact on an end stop) does not pull the candidate. A slow creep, whose acceleration
    fades without a kink, is no launch.
 2. **Two-segment fit** (:func:`knot_scan`): the frames of a fixed span ``[t_left, t_right]`` are
-   fitted with a knot ``t_L`` scanned (one, then 0.2 frames apart) around the coarse launch::
+   fitted with a knot ``t_L`` scanned around the coarse launch::
 
-       s < 0:   theta = theta_L + omega_L s + A0 (s^2/2 + s^3/(6 T)) - A1 s^3/(6 T),   A0, A1 >= 0
-       s >= 0:  theta = theta_L + omega_L s - g s^2 / 2,                                g >= 0
+       s < 0:   theta = theta_L + omega_L s + (theta_ddot = a polynomial of degree d),  >= 0 at both ends
+       s >= 0:  theta = theta_L + omega_L s - g s^2 / 2,                                 g >= 0
 
-   continuous in angle and rate at the knot: still accelerating before it (a cubic whose
-   theta_ddot, A0 at the knot and A1 at ``t_left``, is >= 0), a constant deceleration after it.
-   The span is the same for every knot of a scan, so that their residuals compare; the knot with
-   the smallest residual (the earliest one within ``tie_sigmas2`` sigma^2 of it: a free swing's
-   rate hardly changes at the launch) is the launch, ``omega_L`` the launch rate, ``theta_L`` the
-   launch angle. A first scan (``+-max(search_s, half the smoothing window, half the scale)``, 3
-   post-launch frames) locates the knot; then the post-launch part is ``post_s`` (3 ms, 18
-   frames), or 12, 6 or 3 frames, the longest whose residuals a constant deceleration explains
-   (chi-square with the noise estimate, 3 standard deviations): a hard stop within a millisecond
-   leaves few frames, a gentle deceleration many. Each scan is re-centred on its knot (up to three
-   times). Interpolated frames (the loader's fills of tracking gaps) do not enter the fit.
+   continuous in angle and rate at the knot: still accelerating before it, a constant
+   deceleration after it. The span is the same for every knot of a scan, so that their
+   residuals compare. Three scans:
 
-The bound-constrained least squares of a scan is exact and vectorised over the knots (the 8
-active sets of the bounded parameters).
+   * *locate*: knots one frame apart over ``+-max(search_s, half the smoothing window, half the
+     scale)`` with 3 post-launch frames beyond the last; the earliest knot within
+     ``tie_sigmas2`` sigma^2 of the best (a free swing's rate hardly changes at the launch),
+     refined 0.2 frames apart;
+   * *an earlier kink*: a located kink can be an impact that a weak launch kink (an arm turning
+     on slowly to its end stop) came before; if a knot up to the longest scale before it
+     explains the frames up to it better than no knot by ``earlier_sigmas2`` sigma^2 (20), that
+     knot is the launch, and the fits end before the impact;
+   * *the rate*: knots a quarter frame apart over ``+-search_s``, re-centred on the best (up to
+     three times), with a post-launch part of ``post_s`` (6 ms, 36 frames), or 24, 18, 12, 6 or
+     3 frames, the longest whose residuals a constant deceleration explains (chi-square with the
+     noise estimate, 3 standard deviations): a hard stop within a millisecond leaves few
+     frames, a gentle deceleration or a free swing many. The launch (time, ``omega_L``,
+     ``theta_L``) is the mean over the knots weighted by their likelihood
+     ``exp(-(sse - sse_min) / (2 sigma^2))``: a sharp kink gives the best knot, a weak one
+     (whose residuals hardly change over a few frames) does not hand its rate to the noise.
 
-Measured on the virtual rig (:mod:`sysid.synth`, 1.1e-3 rad of angle noise, 40-57 trials per case,
-``tests/test_launch_detection.py``): full strokes within 1 rad/s of the true launch rate for 95 %
-(gentle deceleration, 3 ms hard stop), 98-100 % (free swing), 89-91 % (1 ms hard stop; a bounce on
-the end stop at theta_max), all within 2 rad/s; a bounce on a stop 0.1 rad past the launch (the
-impact 1 ms after it) reads worse (20-35 % within 1 rad/s, 50-60 % within 2). Braked launches of
-3-9 rad/s: all detected when the line stops the arm (gentle or hard stop; a braked arm that swings
-on freely has no kink, and 77 % are found). The bundled datasets: 97 % (v1) and 98 % (v2) within
-1 rad/s of their truth.
+   Interpolated frames (the loader's fills of tracking gaps) do not enter the fit.
+
+**Why 20 ms and a cubic theta_ddot before the launch.** The pre-launch acceleration is not
+linear in time: it peaks some 8 ms before the launch and falls ever faster into it (the spring
+unloads while the rotor is drawn faster: the line's ``m r r' omega^2`` and damping terms), ~30 %
+within the last 5 ms. A linear theta_ddot over 8 ms (the former model) misfits that curvature
+and reads ``omega_L`` high even without noise: +0.31 rad/s (gentle deceleration) to +0.44 rad/s
+(1 ms hard stop) on the noise-free truth of the virtual rig, which, with ~0.43 rad/s of noise,
+left 89-90 % of the hard stops within 1 rad/s. The fit's error on the noise-free truth (the
+model's bias) and with the rig's noise (its spread), for a known knot and a 1 ms hard stop:
+linear theta_ddot over 8 / 10 ms: +0.24 / +0.47 bias, 0.51 / 0.39 spread; quadratic over 12 /
+16 ms: +0.07 / +0.27, 0.55 / 0.38; cubic over 20 / 24 ms: +0.03 / +0.16, 0.46 / 0.37; quartic
+over 30 ms: 0.00, 0.41. A cubic over 20 ms (``pre_s``, ``pre_degree``) is nearly free of bias
+with the least spread short of spans longer than many recordings' motion; a span cut short by
+the onset (a braked launch moves for 3-12 ms) gets a lower degree (``d = pre_degree * span /
+pre_s``, rounded, at least 1). The basis is the Bernstein one, so that the bounds are on
+theta_ddot at the knot and at ``t_left``.
+
+The bound-constrained least squares of a scan is exact and vectorised over the knots (the
+unbounded parameters eliminated, the 8 active sets of the 3 bounded ones in one batched solve).
+
+Measured on the virtual rig (2026-12-17; :mod:`sysid.synth`, 1.1e-3 rad of angle noise, the 40
+full strokes per behaviour of ``tests/test_launch_detection.py``): full strokes within 1 rad/s of
+the true launch rate for 97.5 % (gentle deceleration), 95 % (3 ms and 1 ms hard stops; a bounce
+on the end stop at theta_max), 100 % (free swing), all within 2 rad/s; the error's mean and
+standard deviation +0.13 / 0.41 (gentle), +0.18 / 0.48 (3 ms stop), +0.22 / 0.51 (1 ms stop),
++0.03 / 0.46 (bounce), +0.05 / 0.24 rad/s (free). On the same trajectories with 3 fresh draws of
+white noise each (120 per case): 100 %, 99 %, 96 %, 98 % and 100 %. A bounce on a stop 0.1 rad
+past the launch (the impact 1 ms after it) reads worse: 62 % within 1 rad/s, 97 % within 2.
+Braked launches of 3-9 rad/s: all detected when the line stops the arm (gentle or hard stop),
+all within 2 rad/s; a braked arm that swings on freely has no kink, and 65 % are found. The
+bundled datasets: 100 % (v1) and 99 % (v2) within 1 rad/s of their truth (the former model:
+97 % and 98 %), median error 0.25 and 0.27 rad/s (0.40 and 0.34), mean +0.09 rad/s (+0.35).
 """
 
 from __future__ import annotations

@@ -24,14 +24,15 @@ The pipeline for one trial (:func:`process_trial`, a :class:`~sysid.data.dataset
    launch rule is the first time theta_ddot <= 0 once the leg moves, so the data's launch is the
    first significant downward kink of the rate after the onset (a jump of theta_ddot, found at
    2, 4 and 8 ms scales against the angle noise estimated from the data), and the launch rate is
-   read from a two-segment fit around it: still accelerating before the knot, not speeding up
-   after it, with the post-launch part as long as a constant deceleration explains (an arm
+   read from a two-segment fit around it: still accelerating before the knot (a cubic theta_ddot
+   over 20 ms: the acceleration falls ever faster into the launch), not speeding up after it,
+   with the post-launch part as long as a constant deceleration explains (an arm
    stopped within a millisecond by its line or end stop leaves only a few frames). Nothing else is
    assumed about what the arm does after launch (stopped hard, bouncing, swinging free or
    decelerating gently), so that a sharp kink is read as well as a gentle one; braked (mid-stroke)
    launches at a few rad/s are found by the long scales, and a slow creep without a kink is no
-   launch. On the virtual rig (1.1e-3 rad of angle noise) 95-98 % of the full strokes read within
-   1 rad/s (``tests/test_launch_detection.py``).
+   launch. On the virtual rig (1.1e-3 rad of angle noise) 95-100 % of the full strokes read within
+   1 rad/s whatever the arm does after launch (``tests/test_launch_detection.py``).
 5. A trial whose leg never leaves its rest angle is ``stuck`` (a stuck release: valid data, not
    an error); one that moves but does not decelerate before the recording ends is
    ``no_launch``.
