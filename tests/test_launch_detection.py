@@ -22,7 +22,8 @@ import pytest
 
 from sysid._errors import InputError
 from sysid.data.dataset import Trial, load_dataset
-from sysid.data.preprocess import process_trial, process_trials
+from sysid.data.launch import LaunchSettings
+from sysid.data.preprocess import PreprocessConfig, detect_launch, detect_onset, process_trial, process_trials, rate
 from sysid.data.table import Where
 from sysid.data.trials import inconsistent_launches, summarize_dataset
 from sysid.data.validation import Limits, validate_table
@@ -135,6 +136,31 @@ def test_full_strokes_read_within_1_rad_s(params, post, within_1=0.95):
     assert np.all(np.abs(err) < 2.0)
     if not isinstance(post, (FreeSwing, Bounce)):  # a free-flying arm's rate hardly changes: its launch time is ill-defined
         assert np.median(np.abs(dt)) < 0.3e-3 and np.all(np.abs(dt) < 3e-3)
+
+
+@pytest.mark.parametrize("post", [GentleStop(), HardStop(0.001)], ids=["gentle", "hard-stop-1ms"])
+def test_the_noise_free_truth_reads_without_bias(params, post):
+    """The pre-launch model fits the real acceleration profile, which falls ever faster into the launch.
+
+    On the rig's noise-free angle (read at the camera's noise level, 1.1e-3 rad) what error is left
+    is the model's: a linear theta_ddot over 8 ms read +0.31 (gentle) and +0.44 rad/s (1 ms stop).
+    """
+    run = run_rig(params, FULL[::2], 2, 11, RigSettings(post_launch=post))
+    noise, cfg, err = 1.1e-3, PreprocessConfig(), []
+    for tr in run.trials:
+        t, theta = tr.t_s, tr.theta_rad
+        _, i_on, _ = detect_onset(t, theta, FPS, noise, cfg)
+        _, omega, _ = detect_launch(t, theta, rate(theta, FPS, cfg), i_on, FPS, cfg, noise)
+        err.append(omega - tr.result["omega_launch_rad_s"])
+    assert len(err) == 10 and np.all(np.isfinite(err))
+    assert abs(np.mean(err)) < 0.15 and np.max(np.abs(err)) < 0.3, err
+
+
+def test_launch_settings_are_checked():
+    assert LaunchSettings().pre_degree == 3 and PreprocessConfig().launch_settings().pre_s == 0.020
+    for bad in ({"pre_degree": 0}, {"pre_degree": 2.0}, {"pre_s": -1.0}, {"post_s": math.nan}, {"scales_s": ()}):
+        with pytest.raises(ValueError, match="LaunchSettings: " + next(iter(bad))):
+            LaunchSettings(**bad)
 
 
 # ============================================================================ braked launches
