@@ -55,12 +55,12 @@ so. Two steps (:func:`find_launch`):
    Interpolated frames (the loader's fills of tracking gaps) do not enter the fit.
 
 **Why 20 ms and a cubic theta_ddot before the launch.** The pre-launch acceleration is not
-linear in time: it peaks some 8 ms before the launch and falls ever faster into it (the spring
-unloads while the rotor is drawn faster: the line's ``m r r' omega^2`` and damping terms), ~30 %
-within the last 5 ms. A linear theta_ddot over 8 ms (the former model) misfits that curvature
-and reads ``omega_L`` high even without noise: +0.31 rad/s (gentle deceleration) to +0.44 rad/s
-(1 ms hard stop) on the noise-free truth of the virtual rig, which, with ~0.43 rad/s of noise,
-left 89-90 % of the hard stops within 1 rad/s. The fit's error on the noise-free truth (the
+linear in time: on the virtual rig it peaks some 8 ms before the launch and falls ever faster
+into it, by about a third within the last 5 ms (the spring's torque and the drag of the rotor
+that the line pulls change quickly with the angle and the rate there). A linear theta_ddot over
+8 ms misfits that curvature and reads ``omega_L`` high even without noise: +0.31 rad/s (gentle
+deceleration) to +0.44 rad/s (1 ms hard stop) on the noise-free truth of the virtual rig, which,
+with ~0.43 rad/s of noise, left 89-90 % of the hard stops within 1 rad/s. The fit's error on the noise-free truth (the
 model's bias) and with the rig's noise (its spread), for a known knot and a 1 ms hard stop:
 linear theta_ddot over 8 / 10 ms: +0.24 / +0.47 bias, 0.51 / 0.39 spread; quadratic over 12 /
 16 ms: +0.07 / +0.27, 0.55 / 0.38; cubic over 20 / 24 ms: +0.03 / +0.16, 0.46 / 0.37; quartic
@@ -83,8 +83,9 @@ white noise each (120 per case): 100 %, 99 %, 96 %, 98 % and 100 %. A bounce on 
 past the launch (the impact 1 ms after it) reads worse: 62 % within 1 rad/s, 97 % within 2.
 Braked launches of 3-9 rad/s: all detected when the line stops the arm (gentle or hard stop),
 all within 2 rad/s; a braked arm that swings on freely has no kink, and 65 % are found. The
-bundled datasets: 100 % (v1) and 99 % (v2) within 1 rad/s of their truth (the former model:
-97 % and 98 %), median error 0.25 and 0.27 rad/s (0.40 and 0.34), mean +0.09 rad/s (+0.35).
+bundled datasets: 100 % (v1) and 99 % (v2) within 1 rad/s of their truth (with a linear
+theta_ddot over 8 ms: 97 % and 98 %), median error 0.25 and 0.27 rad/s (0.40 and 0.34), mean
++0.09 rad/s (+0.35).
 """
 
 from __future__ import annotations
