@@ -426,7 +426,7 @@ def find_launch(t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, i_onset
 
 
 def _degree(span: float, settings: LaunchSettings) -> int:
-    """Degree of the pre-launch theta_ddot over ``span`` [s]: ``pre_degree`` over a full ``pre_s``, fewer (>= 1) over less."""
+    """Degree of the pre-launch theta_ddot over ``span`` [s]: ``pre_degree`` over ``pre_s``, fewer (>= 1) over less."""
     d = settings.pre_degree
     return int(min(d, max(1, math.floor(d * span / settings.pre_s + 0.5))))
 
