@@ -6,7 +6,8 @@
 * full strokes (40 trials per behaviour, the rig's camera noise): read within 1 rad/s of the true
   launch rate for >= 95 % of the trials whether the arm decelerates gently, is stopped within 3 ms
   or 1 ms, bounces on its end stop or swings free, and within 2 rad/s for all;
-* braked (mid-stroke, 3-9 rad/s) launches: detected for >= 90 % of the trials and read within 2 rad/s;
+* braked (mid-stroke, 3-9 rad/s) launches: detected for >= 90 % of the trials, read within 1 rad/s
+  for >= 95 % of them and within 2 rad/s for all;
 * a slow creep (no kink) is no launch; the bundled datasets read against their truth files;
 * a trial whose launch disagrees with its profile's other trials is flagged, by name.
 """
@@ -174,6 +175,7 @@ def test_braked_launches_are_detected(params, post):
     read = np.array([r[2] for r in rows])
     found = np.isfinite(read)
     assert found.mean() >= 0.90
+    assert np.mean(np.abs(read[found] - truth[found]) < 1.0) >= 0.95
     assert np.all(np.abs(read[found] - truth[found]) < 2.0)
 
 

@@ -82,7 +82,8 @@ standard deviation +0.13 / 0.41 (gentle), +0.18 / 0.48 (3 ms stop), +0.22 / 0.51
 white noise each (120 per case): 100 %, 99 %, 96 %, 98 % and 100 %. A bounce on a stop 0.1 rad
 past the launch (the impact 1 ms after it) reads worse: 62 % within 1 rad/s, 97 % within 2.
 Braked launches of 3-9 rad/s: all detected when the line stops the arm (gentle or hard stop),
-all within 2 rad/s; a braked arm that swings on freely has no kink, and 65 % are found. The
+97.5-100 % within 1 rad/s (82-88 % with a linear theta_ddot over 8 ms) and all within 2; a
+braked arm that swings on freely has no kink, and 65 % are found. The
 bundled datasets: 100 % (v1) and 99 % (v2) within 1 rad/s of their truth (with a linear
 theta_ddot over 8 ms: 97 % and 98 %), median error 0.25 and 0.27 rad/s (0.40 and 0.34), mean
 +0.09 rad/s (+0.35).
@@ -281,7 +282,7 @@ def knot_scan(t: np.ndarray, theta: np.ndarray, knots: np.ndarray, t_left: float
     B = np.zeros((degree + 1,) + s.shape)
     for k in range(degree + 1):
         if k:
-            vk = vk * v * ((k + 1) / (k + 2))
+            vk = vk * v * (k / (k + 2))
         B += M[:, k, None, None] * vk[None]
     A[:, 2:2 + degree - 1] = B[1:degree].transpose(1, 0, 2)
     A[:, nu] = B[0]
