@@ -4,9 +4,10 @@
   a hard stop rests within its time, a bounce stays on its side of the stop and comes to rest,
   a free arm swings on; specs and bad values;
 * full strokes (40 trials per behaviour, the rig's camera noise): read within 1 rad/s of the true
-  launch rate for >= 95 % of the trials whether the arm decelerates gently, is stopped within 3 ms,
-  bounces on its end stop or swings free (and within 2 rad/s for all, also when stopped in 1 ms);
-* braked (mid-stroke, 3-9 rad/s) launches: detected for >= 90 % of the trials and read within 2 rad/s;
+  launch rate for >= 95 % of the trials whether the arm decelerates gently, is stopped within 3 ms
+  or 1 ms, bounces on its end stop or swings free, and within 2 rad/s for all;
+* braked (mid-stroke, 3-9 rad/s) launches: detected for >= 90 % of the trials, read within 1 rad/s
+  for >= 95 % of them and within 2 rad/s for all;
 * a slow creep (no kink) is no launch; the bundled datasets read against their truth files;
 * a trial whose launch disagrees with its profile's other trials is flagged, by name.
 """
@@ -22,7 +23,8 @@ import pytest
 
 from sysid._errors import InputError
 from sysid.data.dataset import Trial, load_dataset
-from sysid.data.preprocess import process_trial, process_trials
+from sysid.data.launch import LaunchSettings
+from sysid.data.preprocess import PreprocessConfig, detect_launch, detect_onset, process_trial, process_trials, rate
 from sysid.data.table import Where
 from sysid.data.trials import inconsistent_launches, summarize_dataset
 from sysid.data.validation import Limits, validate_table
@@ -123,10 +125,9 @@ def test_a_behaviour_is_recorded_in_the_truth_and_readme(params, tmp_path):
 
 
 # ============================================================================ full strokes
-@pytest.mark.parametrize("post, within_1", [(GentleStop(), 0.95), (HardStop(0.003), 0.95), (Bounce(), 0.85),
-                                            (FreeSwing(), 0.95), (HardStop(0.001), 0.85)],
+@pytest.mark.parametrize("post", [GentleStop(), HardStop(0.003), Bounce(), FreeSwing(), HardStop(0.001)],
                          ids=["gentle", "hard-stop-3ms", "bounce", "free", "hard-stop-1ms"])
-def test_full_strokes_read_within_1_rad_s(params, post, within_1):
+def test_full_strokes_read_within_1_rad_s(params, post, within_1=0.95):
     rows = [r for r in _read(params, FULL, 4, 11, post) if r[0]]
     assert len(rows) >= 40
     err = np.array([r[2] - r[1] for r in rows])
@@ -136,6 +137,31 @@ def test_full_strokes_read_within_1_rad_s(params, post, within_1):
     assert np.all(np.abs(err) < 2.0)
     if not isinstance(post, (FreeSwing, Bounce)):  # a free-flying arm's rate hardly changes: its launch time is ill-defined
         assert np.median(np.abs(dt)) < 0.3e-3 and np.all(np.abs(dt) < 3e-3)
+
+
+@pytest.mark.parametrize("post", [GentleStop(), HardStop(0.001)], ids=["gentle", "hard-stop-1ms"])
+def test_the_noise_free_truth_reads_without_bias(params, post):
+    """The pre-launch model fits the real acceleration profile, which falls ever faster into the launch.
+
+    On the rig's noise-free angle (read at the camera's noise level, 1.1e-3 rad) what error is left
+    is the model's: a linear theta_ddot over 8 ms read +0.31 (gentle) and +0.44 rad/s (1 ms stop).
+    """
+    run = run_rig(params, FULL[::2], 2, 11, RigSettings(post_launch=post))
+    noise, cfg, err = 1.1e-3, PreprocessConfig(), []
+    for tr in run.trials:
+        t, theta = tr.t_s, tr.theta_rad
+        _, i_on, _ = detect_onset(t, theta, FPS, noise, cfg)
+        _, omega, _ = detect_launch(t, theta, rate(theta, FPS, cfg), i_on, FPS, cfg, noise)
+        err.append(omega - tr.result["omega_launch_rad_s"])
+    assert len(err) == 10 and np.all(np.isfinite(err))
+    assert abs(np.mean(err)) < 0.15 and np.max(np.abs(err)) < 0.3, err
+
+
+def test_launch_settings_are_checked():
+    assert LaunchSettings().pre_degree == 3 and PreprocessConfig().launch_settings().pre_s == 0.020
+    for bad in ({"pre_degree": 0}, {"pre_degree": 2.0}, {"pre_s": -1.0}, {"post_s": math.nan}, {"scales_s": ()}):
+        with pytest.raises(ValueError, match="LaunchSettings: " + next(iter(bad))):
+            LaunchSettings(**bad)
 
 
 # ============================================================================ braked launches
@@ -149,6 +175,7 @@ def test_braked_launches_are_detected(params, post):
     read = np.array([r[2] for r in rows])
     found = np.isfinite(read)
     assert found.mean() >= 0.90
+    assert np.mean(np.abs(read[found] - truth[found]) < 1.0) >= 0.95
     assert np.all(np.abs(read[found] - truth[found]) < 2.0)
 
 
@@ -165,7 +192,7 @@ def test_a_creep_without_a_kink_is_no_launch():
 # ============================================================================ the bundled datasets
 @pytest.mark.parametrize("version", ["v1", "v2"])
 def test_bundled_datasets_read_against_their_truth(version):
-    """The detector against the rig's truth: v1 97 % within 1 rad/s (the hinge fit before it: 60 %), v2 99 % (71 %)."""
+    """The detector against the rig's truth: v1 100 % within 1 rad/s (the hinge fit before it: 60 %), v2 99 % (71 %)."""
     root = REPO / "datasets" / f"virtual-rig-{version}"
     truth = {t["trial_id"]: t for t in json.loads((root / "truth.json").read_text())["trials"]}
     kin, failed = process_trials(load_dataset(root).trials)
