@@ -46,7 +46,8 @@ def build_parser() -> ArgumentParser:
     """The argument parser of ``python -m learned.pipeline``."""
     ap = ArgumentParser(prog=PROG, description="dataset -> fit -> residual -> inverse -> export -> firmware, "
                                                "resumable (learned/pipeline.py)")
-    ap.add_argument("--dataset", required=True, metavar="DIR", help="dataset folder (manifest.csv)")
+    ap.add_argument("--dataset", required=True, action="append", metavar="DIR",
+                    help="dataset folder (manifest.csv); repeat it for several (ids become FOLDER/ID)")
     ap.add_argument("--config", default=None, metavar="PATH", help="start parameters (default configs/catapult.yaml)")
     ap.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder")
     ap.add_argument("--resume", action="store_true", help="skip stages whose inputs and outputs are unchanged")
@@ -60,25 +61,24 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m learned.pipeline`` (module notes)."""
-    from sysid.data.format import MANIFEST
+    from sysid.data.sources import dataset_roots
     from sysid.model.params import default_config_path, load_params
 
     args = build_parser().parse_args(argv)
     settings = load_settings(args.settings, args.preset)
-    dataset = Path(args.dataset).resolve()
-    if not dataset.is_dir():
-        raise InputError(f"--dataset: {args.dataset} is not a folder")
-    if not (dataset / MANIFEST).is_file():
-        raise InputError(f"--dataset: {args.dataset} has no {MANIFEST}")
+    datasets = tuple(p.resolve() for p in dataset_roots(args.dataset, "--dataset"))
     config = Path(args.config).resolve() if args.config is not None else default_config_path()
     load_params(config)                                   # ConfigError names the key
     run_dir = Path(args.out).resolve()
-    if run_dir == dataset or dataset in run_dir.parents:
-        raise InputError(f"--out: {args.out} is inside the dataset folder; the pipeline never writes into it")
+    for dataset in datasets:
+        if run_dir == dataset or dataset in run_dir.parents:
+            raise InputError(f"--out: {args.out} is inside the dataset folder {dataset}; the pipeline never writes "
+                             "into it")
     if run_dir.exists() and not run_dir.is_dir():
         raise InputError(f"--out: {args.out} exists and is not a folder")
     if run_dir.is_dir() and any(run_dir.iterdir()) and not (args.resume or args.force):
         raise InputError(f"--out: {args.out} exists; pass --resume to continue it or --force to redo it")
+    dataset = datasets[0] if len(datasets) == 1 else list(datasets)
     stages = build_stages(dataset, config, settings)
     pipeline = Pipeline(stages, run_dir, resume=args.resume, progress=not args.no_progress)
     retire_report(run_dir)

@@ -9,7 +9,8 @@ Without ``--config`` the defaults are those of ``configs/residual.yaml`` (the bu
 ``configs/catapult.yaml`` physics, CSV logs, checkpoints and early stopping on ``val/loss``).
 ``--model.physics`` is linked to ``--data.physics`` (theta0 and the onset-based trigger offsets), and
 ``--model.friction_law`` (replaces the file's ``friction.law``, e.g. ``stribeck``) to ``--data.friction_law``.
-``--ckpt_path`` resumes from a checkpoint. Accelerator, devices and strategy are Lightning's
+Several dataset folders train together as a list, ``--data.dataset "[DIR_A, DIR_B]"`` (ids
+``FOLDER/ID``, :func:`sysid.data.sources.load_datasets`). ``--ckpt_path`` resumes from a checkpoint. Accelerator, devices and strategy are Lightning's
 (``--trainer.accelerator gpu --trainer.devices 2``); there is no distribution code here.
 The saved ``config.yaml`` (in the log folder) reproduces a run. The library function is
 :func:`learned.residual.training.train_residual`.

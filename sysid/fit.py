@@ -2,7 +2,7 @@
 
 Command line::
 
-    python -m sysid.fit --dataset DIR [--config configs/catapult.yaml]
+    python -m sysid.fit --dataset DIR [--dataset DIR2 ...] [--config configs/catapult.yaml]
         [--fit actuator.mass,actuator.damping,friction.coulomb,friction.static]
         [--friction {coulomb,stribeck}] [--exclude-below OMEGA] [--bounds NAME=LO:HI,...]
         [--starts N] --out RUN_DIR [--force]
@@ -10,7 +10,9 @@ Command line::
 This module parses the arguments and calls the library: :func:`sysid.identify.fit_dataset`
 (the method is :mod:`sysid.identify.trial_fit`), then :meth:`sysid.identify.FitOutcome.write`.
 ``RUN_DIR`` gets ``params.yaml``, ``report.json``, ``tracking.png`` and ``trials.png`` together; it
-must be new or empty unless ``--force``, and outside the dataset. Exit status 0 when the fit
+must be new or empty unless ``--force``, and outside the dataset. Several ``--dataset`` folders are
+fitted together (:func:`sysid.data.sources.load_datasets`: trial ids become ``FOLDER/ID``, the
+report's ``sources`` says what came from where; the same folder twice is refused). Exit status 0 when the fit
 converged, 3 when it did not (the files are written); bad input: one line on stderr, exit 2.
 """
 
@@ -40,7 +42,8 @@ FLAGS = {"fit": "--fit", "friction": "--friction", "exclude_below": "--exclude-b
 def build_parser() -> ArgumentParser:
     """The argument parser of ``python -m sysid.fit``."""
     ap = ArgumentParser(prog=PROG, description="Fit rotor mass, damping and friction to camera-tracking trials.")
-    ap.add_argument("--dataset", required=True, metavar="DIR", help="dataset folder (manifest.csv)")
+    ap.add_argument("--dataset", required=True, action="append", metavar="DIR",
+                    help="dataset folder (manifest.csv); repeat it to fit several (ids become FOLDER/ID)")
     ap.add_argument("--config", default=None, metavar="PATH", help=f"start parameters (default {default_config_path()})")
     ap.add_argument("--fit", default=",".join(DEFAULT_FIT), metavar="NAMES", help="comma-separated dotted names")
     ap.add_argument("--friction", default=None, metavar="{coulomb,stribeck}", help="friction law of the model")
@@ -82,14 +85,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     params = load_params(config)
     options = FitOptions(fit=names, friction=args.friction, exclude_below=exclude, bounds=parse_bounds(args.bounds),
                          n_starts=starts, progress=True)
-    out, dataset_dir = Path(args.out), Path(args.dataset)
+    out = Path(args.out)
     with flag_names(FLAGS):
+        from sysid.data.sources import dataset_roots
+
         options.fitter(params)                       # bad settings fail before anything is read
-        check_run_folder(out, dataset_dir, force=args.force, tool="fit")
+        folders = dataset_roots(args.dataset, "--dataset")
+        for dataset_dir in folders:
+            check_run_folder(out, dataset_dir, force=args.force, tool="fit")
         check_output_files(out, OUTPUTS, "--out", {"--config": config})
-        if not dataset_dir.resolve().is_dir():
-            raise InputError(f"--dataset: {args.dataset} is not a folder")
-        outcome = fit_dataset(args.dataset, params, options, config=config)
+        outcome = fit_dataset(args.dataset[0] if len(folders) == 1 else folders, params, options, config=config)
         for w in outcome.warnings[:5]:
             sys.stderr.write(f"warning: {w}\n")
         if len(outcome.warnings) > 5:

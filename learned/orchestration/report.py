@@ -190,11 +190,12 @@ def _fig_closed_loop(cl: dict) -> Optional[str]:
     return _png(closed_loop_figure(per))
 
 
-def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, dataset: Path, config: Path,
-                 total_wall_s: float) -> dict:
-    """``report.json``'s content from the stage folders."""
+def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, dataset: Path | Sequence[Path],
+                 config: Path, total_wall_s: float) -> dict:
+    """``report.json``'s content from the stage folders (``dataset``: one folder, or a list of them)."""
     run_dir = Path(run_dir)
-    rep: dict[str, Any] = {"dataset": str(dataset), "config": str(config), "settings": dict(settings),
+    names = str(dataset) if isinstance(dataset, (str, Path)) else [str(d) for d in dataset]
+    rep: dict[str, Any] = {"dataset": names, "config": str(config), "settings": dict(settings),
                            "total_wall_s": total_wall_s,
                            "stages": [{"name": r.name, "status": r.status, "wall_time_s": r.wall_time_s,
                                        "input_hash": r.record.get("input_hash"), "summary": r.record.get("summary")}
@@ -202,6 +203,9 @@ def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, da
     rep["data"] = _read_json(run_dir / "data" / "summary.json")
     if rep["data"]:
         rep["data"] = {k: v for k, v in rep["data"].items() if k != "trials"}
+    # what came from where: per folder, its trials and its provenance (sysid.data.sources)
+    rep["sources"] = (rep["data"] or {}).get("sources") or []
+    rep["correction"] = _read_json(run_dir / "correction" / "summary.json")
     fit = _read_json(run_dir / "fit" / "report.json") or {}
     rep["fit"] = {k: fit.get(k) for k in ("converged", "cost", "estimates", "regime")} if fit else None
     ev = _read_json(run_dir / "residual" / "evaluate" / "report.json") or {}
@@ -326,7 +330,7 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
     parts = ["<!doctype html><html><head><meta charset='utf-8'><title>" + REPORT_TITLE + "</title>",
              "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
              "td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}</style></head><body>",
-             f"<h1>Pipeline report</h1><p>dataset <code>{html.escape(rep['dataset'])}</code>, config "
+             f"<h1>Pipeline report</h1><p>dataset <code>{html.escape(_names(rep['dataset']))}</code>, config "
              f"<code>{html.escape(rep['config'])}</code>, total {rep['total_wall_s']:.1f} s</p>",
              _verdict_html(rep.get("verdict")),
              "<h2>Stages</h2>",
@@ -341,6 +345,13 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
             parts.append("<p><i>not available (stage skipped or produced no data)</i></p>")
 
     fig("dataset", "Dataset")
+    if rep.get("sources"):
+        parts.append("<p>What came from where (trial ids are <code>FOLDER/ID</code> when there are several):</p>")
+        parts.append(_table([(s.get("name") or "-", s.get("root"), "synthetic" if s.get("synthetic") else "real",
+                              s.get("n_trials"), s.get("n_profiles"), s.get("n_rejected"), s.get("n_synchronised"),
+                              "yes" if s.get("plan") else "no", s.get("readme")) for s in rep["sources"]],
+                            ["folder", "path", "provenance", "trials", "profiles", "rejected", "synchronised trigger",
+                             "records a table", "README"]))
     fit = rep.get("fit") or {}
     fig("params", "Fitted parameters (95 % intervals)")
     if fit:
@@ -380,6 +391,10 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
                         ["item", "value"]) if fw else "<p><i>no firmware stage</i></p>")
     parts.append("</body></html>\n")
     return "\n".join(parts)
+
+
+def _names(dataset) -> str:
+    return dataset if isinstance(dataset, str) else " + ".join(map(str, dataset))
 
 
 def _verdict_html(v: Optional[Mapping[str, Any]]) -> str:

@@ -53,17 +53,39 @@ from learned.orchestration.settings import REPO_ROOT
 __all__ = ["build_stages", "export_options", "REPO_ROOT"]
 
 
-def _dataset_files(root: Path) -> list[tuple[str, Path]]:
-    """The manifest and every trial table it lists (never ``truth.json``)."""
-    from sysid.data.format import MANIFEST, read_manifest
+def _dataset_files(roots: Sequence[Path]) -> list[tuple[str, Path]]:
+    """Each folder's manifest, every trial table it lists and its recording plan (never ``truth.json``).
 
-    man = read_manifest(root)
-    items = [(f"dataset/{MANIFEST}", root / MANIFEST)]
-    for f in man["file"].tolist():
-        p = root / str(f)
-        if p.is_file():                    # a missing table is the loader's (reported) rejection
-            items.append((f"dataset/{f}", p))
+    Labels are ``dataset/<file>`` for one folder, ``dataset/<folder name>/<file>`` for several.
+    """
+    from sysid.data.format import MANIFEST, read_manifest
+    from sysid.data.sources import PLAN_FILE
+
+    items = []
+    for root in roots:
+        pre = "dataset/" if len(roots) == 1 else f"dataset/{root.name}/"
+        man = read_manifest(root)
+        items.append((f"{pre}{MANIFEST}", root / MANIFEST))
+        for f in man["file"].tolist():
+            p = root / str(f)
+            if p.is_file():                    # a missing table is the loader's (reported) rejection
+                items.append((f"{pre}{f}", p))
+        if (root / PLAN_FILE).is_file():
+            items.append((f"{pre}{PLAN_FILE}", root / PLAN_FILE))
     return items
+
+
+def _arg(roots: Sequence[Path]):
+    """One folder as a path, several as a list (what the library functions take)."""
+    return roots[0] if len(roots) == 1 else list(roots)
+
+
+def rig_truth(roots: Sequence[Path]) -> Optional[Path]:
+    """The ``truth.json`` of the first folder that has one (a virtual rig's dataset), else None."""
+    for root in roots:
+        if (root / "truth.json").is_file():
+            return root / "truth.json"
+    return None
 
 
 def _quiet(enabled: bool):
@@ -81,8 +103,8 @@ def _num(v) -> Optional[float]:
 
 
 # ============================================================================ data
-def _summarise_dataset(dataset: Path, progress: bool) -> dict:
-    """The data stage's ``summary.json`` (:func:`sysid.data.trials.summarize_dataset`)."""
+def _summarise_dataset(dataset, progress: bool) -> dict:
+    """The data stage's ``summary.json`` (:func:`sysid.data.trials.summarize_dataset`; ``sources``: per folder)."""
     from sysid.data.trials import summarize_dataset
 
     summary = summarize_dataset(dataset, progress=progress)
@@ -97,13 +119,14 @@ def _stage_data(dataset: Path):
     def run(ctx: StageContext) -> dict:
         summary = _summarise_dataset(dataset, ctx.progress)
         (ctx.out / "summary.json").write_text(json.dumps(json_ready(summary), indent=1, allow_nan=False) + "\n")
-        return {k: summary[k] for k in ("n_profiles", "n_trials", "n_rejected", "n_launched", "n_frames",
-                                        "omega_launch_min_rad_s", "omega_launch_max_rad_s")}
+        out = {k: summary[k] for k in ("n_profiles", "n_trials", "n_rejected", "n_launched", "n_frames",
+                                       "omega_launch_min_rad_s", "omega_launch_max_rad_s")}
+        return {**out, "sources": summary["sources"]}
     return run
 
 
 # ============================================================================ fit
-def _run_fit(dataset: Path, config: Path, out: Path, s: Mapping[str, Any], log, progress: bool = False) -> dict:
+def _run_fit(dataset, config: Path, out: Path, s: Mapping[str, Any], log, progress: bool = False) -> dict:
     """Fit the physics into ``out`` (``params.yaml``, ``report.json``, figures); returns the stage summary.
 
     The stage's settings are :class:`sysid.identify.FitOptions`'s: ``fit`` (comma-separated names or
@@ -129,14 +152,14 @@ def _run_fit(dataset: Path, config: Path, out: Path, s: Mapping[str, Any], log, 
             "estimates": rep.get("estimates"), "regime": (rep.get("regime") or {}).get("summary")}
 
 
-def _stage_fit(dataset: Path, config: Path):
+def _stage_fit(dataset, config: Path):
     def run(ctx: StageContext) -> dict:
         return _run_fit(dataset, config, ctx.out, ctx.settings, ctx.log, ctx.progress)
     return run
 
 
 # ============================================================================ residual
-def _run_evaluate(checkpoint: Path, dataset: Path, out: Path) -> dict:
+def _run_evaluate(checkpoint: Path, dataset, out: Path) -> dict:
     """Evaluate the residual checkpoint on the dataset into ``out``; returns its report."""
     from learned.residual.evaluate import evaluate_checkpoint
 
@@ -145,7 +168,7 @@ def _run_evaluate(checkpoint: Path, dataset: Path, out: Path) -> dict:
     return json_ready(report.data)
 
 
-def _stage_residual(dataset: Path, seed: int):
+def _stage_residual(dataset, seed: int):
     def run(ctx: StageContext) -> dict:
         from learned.residual.training import train_residual
 
@@ -358,13 +381,14 @@ def _avr_size(folder: Path) -> dict:
     return {"elf": elfs[-1].name, "flash_bytes": text + data, "ram_bytes": data + bss}
 
 
-def _stage_closed_loop(dataset: Path):
+def _stage_closed_loop(roots: Sequence[Path]):
     def run(ctx: StageContext) -> dict:
         from learned.deploy.closed_loop import run_closed_loop
 
-        truth = dataset / "truth.json"
-        if not truth.is_file():
-            note = f"{dataset} has no truth.json (not a virtual-rig dataset): closed-loop check skipped"
+        truth = rig_truth(roots)
+        if truth is None:
+            note = (f"{' + '.join(map(str, roots))} has no truth.json (not a virtual-rig dataset): "
+                    "closed-loop check skipped")
             (ctx.out / "closed_loop.json").write_text(json.dumps({"skipped": True, "note": note}, indent=1) + "\n")
             ctx.log(note)
             return {"skipped": True, "note": note}
@@ -377,16 +401,18 @@ def _stage_closed_loop(dataset: Path):
     return run
 
 
-def build_stages(dataset: Path, config: Path, settings: Mapping[str, Any]) -> list[Stage]:
-    """The pipeline's stages for ``dataset`` and ``config`` (module notes)."""
-    ds_files = lambda: _dataset_files(dataset)                                   # noqa: E731
+def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping[str, Any]) -> list[Stage]:
+    """The pipeline's stages for ``dataset`` (one folder or several) and ``config`` (module notes)."""
+    roots = (Path(dataset),) if isinstance(dataset, (str, Path)) else tuple(Path(d) for d in dataset)
+    dataset = _arg(roots)
+    ds_files = lambda: _dataset_files(roots)                                     # noqa: E731
     cfg = [("config", config)]
     seed = int(settings["seed"])
     res_cfg = REPO_ROOT / "configs" / "residual.yaml"
     inv_cfg = REPO_ROOT / "configs" / "inverse.yaml"
     res_in = [("configs/residual.yaml", res_cfg)] if res_cfg.is_file() else []
     inv_in = lambda: [("configs/inverse.yaml", inv_cfg)] if inv_cfg.is_file() else []   # noqa: E731
-    truth = lambda: [("dataset/truth.json", dataset / "truth.json")] if (dataset / "truth.json").is_file() else []  # noqa: E731
+    truth = lambda: [("dataset/truth.json", rig_truth(roots))] if rig_truth(roots) is not None else []  # noqa: E731
     stages = [
         Stage("data", _stage_data(dataset), (), ds_files, {}),
         Stage("fit", _stage_fit(dataset, config), ("data",), lambda: ds_files() + cfg, settings["fit"]),
@@ -407,6 +433,6 @@ def build_stages(dataset: Path, config: Path, settings: Mapping[str, Any]) -> li
         tables.append("export_physics")
     stages.append(Stage("firmware", _stage_firmware(), ("export",), _firmware_files, settings["firmware"]))
     if settings["inverse"]["physics_variant"]:
-        stages.append(Stage("closed_loop", _stage_closed_loop(dataset), ("export", "export_physics"), truth,
+        stages.append(Stage("closed_loop", _stage_closed_loop(roots), ("export", "export_physics"), truth,
                             settings["closed_loop"]))
     return stages

@@ -33,17 +33,22 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from sysid.data.dataset import load_dataset
 from sysid.data.preprocess import PreprocessConfig
 from sysid.data.trials import PreparedTrial, TrialWindow, prepare_trials
 
 from learned._paths import resolve_path
 from learned.physics import load_physics
 
-__all__ = ["DEFAULT_DATASET", "TrialDataModule", "TrialSpecs", "load_physics", "read_fit_offsets", "resolve_path",
-           "trial_item"]
+__all__ = ["DEFAULT_DATASET", "TrialDataModule", "TrialSpecs", "dataset_folders", "load_physics", "read_fit_offsets",
+           "resolve_path", "trial_item"]
 
 DEFAULT_DATASET = "datasets/virtual-rig-v2"
+
+
+def dataset_folders(dataset: str | Path | list) -> list[Path]:
+    """The data module's ``dataset`` (one folder, or a list of them) as resolved paths (:func:`resolve_path`)."""
+    items = [dataset] if isinstance(dataset, (str, Path)) else list(dataset)
+    return [resolve_path(str(d)) for d in items]
 
 
 class TrialSpecs:
@@ -134,9 +139,10 @@ class TrialDataModule(L.LightningDataModule):
 
     Parameters
     ----------
-    dataset : str
-        Dataset folder (``manifest.csv``); relative paths that do not exist are taken from the
-        repository root.
+    dataset : str or list of str
+        Dataset folder (``manifest.csv``), or several (``--data.dataset "[A, B]"``: loaded together by
+        :func:`sysid.data.sources.load_datasets`, ids ``<folder name>/<id>``); relative paths that
+        do not exist are taken from the repository root.
     physics : str or None
         Parameter file (``configs/catapult.yaml`` or a ``sysid.fit`` ``params.yaml``) used for
         ``theta0`` and the onset-based trigger offsets; None: the project's config. The training
@@ -177,7 +183,7 @@ class TrialDataModule(L.LightningDataModule):
         ``{trial_id: trigger offset [s]}``.
     """
 
-    def __init__(self, dataset: str = DEFAULT_DATASET, physics: str | None = None, fit_report: str | None = None,
+    def __init__(self, dataset: str | list[str] = DEFAULT_DATASET, physics: str | None = None, fit_report: str | None = None,
                  val_fraction: float = 0.25, val_profiles: list[str] | None = None, split_seed: int = 0,
                  split: str = "random", friction_law: str | None = None, batch_size: int = 0, sample_hz: float = 1000.0, pre_onset_s: float = 0.005,
                  launch_margin_s: float = 0.0, rate_guard_s: float = 0.002):
@@ -196,7 +202,8 @@ class TrialDataModule(L.LightningDataModule):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"TrialDataModule: {name} must be >= 0, got {v!r}")
         self.save_hyperparameters()
-        self.dataset, self.physics, self.fit_report = str(dataset), physics, fit_report
+        dataset = str(dataset) if isinstance(dataset, (str, Path)) else [str(d) for d in dataset]
+        self.dataset, self.physics, self.fit_report = dataset, physics, fit_report
         self.val_fraction, self.val_profiles, self.split_seed = float(val_fraction), val_profiles, int(split_seed)
         self.split, self.friction_law = split, friction_law
         self.batch_size, self.sample_hz = int(batch_size), float(sample_hz)
@@ -212,9 +219,12 @@ class TrialDataModule(L.LightningDataModule):
         """
         from sysid._errors import InputError
 
-        root = resolve_path(self.dataset)
-        if not (root / "manifest.csv").is_file():
-            raise InputError(f"--data.dataset: {self.dataset} has no manifest.csv (a dataset folder is expected)")
+        from sysid.data.sources import dataset_roots
+
+        for root in dataset_folders(self.dataset):
+            if not (root / "manifest.csv").is_file():
+                raise InputError(f"--data.dataset: {root} has no manifest.csv (a dataset folder is expected)")
+        dataset_roots(dataset_folders(self.dataset), "--data.dataset")      # the same folder twice, a name twice
         if self.fit_report:
             try:
                 read_fit_offsets(self.fit_report)
@@ -224,13 +234,17 @@ class TrialDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         if self.train_items_ is not None:
             return
-        root = resolve_path(self.dataset)
-        if not (root / "manifest.csv").is_file():
-            raise FileNotFoundError(f"--data.dataset: {self.dataset} has no manifest.csv (a dataset folder is expected)")
+        from sysid.data.sources import load_datasets
+
+        roots = dataset_folders(self.dataset)
+        for root in roots:
+            if not (root / "manifest.csv").is_file():
+                raise FileNotFoundError(f"--data.dataset: {root} has no manifest.csv (a dataset folder is expected)")
+        root = roots[0] if len(roots) == 1 else " + ".join(map(str, roots))
         params = load_physics(self.physics, self.friction_law)
         window = TrialWindow(sample_hz=self.sample_hz, pre_onset_s=self.pre_onset_s,
                              launch_margin_s=self.launch_margin_s, rate_guard_s=self.rate_guard_s)
-        prepared = prepare_trials(load_dataset(root), params, window, preprocess=self.preprocess,
+        prepared = prepare_trials(load_datasets(roots, what="--data.dataset"), params, window, preprocess=self.preprocess,
                                   offsets=read_fit_offsets(self.fit_report))
         self.trials_, self.skipped_ = prepared, prepared.skipped_dicts()
         if not prepared.trials:

@@ -51,7 +51,8 @@ import torch
 
 from sysid._cli import AtomicOutputs, check_run_folder, json_ready
 from sysid._errors import InputError
-from sysid.data.dataset import DatasetWarning, load_dataset
+from sysid.data.dataset import DatasetWarning
+from sysid.data.sources import load_datasets
 from sysid.data.trials import TrialWindow, prepare_trials
 from sysid.model.rotor import RotorModel
 from sysid.solver.dense import sample_trajectory
@@ -59,7 +60,8 @@ from sysid.solver.simulator import simulate
 from sysid.model.profiles import batch_profile
 
 from learned.residual.checkpoint import load_checkpoint
-from learned.residual.data import TrialDataModule, collate_trials, read_fit_offsets, resolve_path, trial_item
+from learned.residual.data import (TrialDataModule, collate_trials, dataset_folders, read_fit_offsets, resolve_path,
+                                   trial_item)
 from learned.residual.system import ResidualSystem
 
 __all__ = ["EvaluationReport", "REGIME_SPLIT_RAD_S", "evaluate", "evaluate_checkpoint", "load_checkpoint",
@@ -72,23 +74,24 @@ _DM_KEYS = ("pre_onset_s", "rate_guard_s", "sample_hz", "launch_margin_s", "spli
 
 
 # ---------------------------------------------------------------------------- data
-def _same_folder(a: str | Path | None, b: Path) -> bool:
+def _same_folder(a: str | Path | list | None, b: Path | list) -> bool:
+    """Whether ``a`` (the training run's ``data.dataset``) names the same folder(s) as ``b``, in order."""
     if not a:
         return False
     try:
-        return resolve_path(a).resolve() == b.resolve()
+        return [p.resolve() for p in dataset_folders(a)] == [p.resolve() for p in dataset_folders(b)]
     except OSError:
         return False
 
 
-def _load_trials(root: Path, system: ResidualSystem, dm_hp: dict, trained_here: bool) -> tuple[list[dict], list[dict], dict]:
+def _load_trials(root: Path | list, system: ResidualSystem, dm_hp: dict, trained_here: bool) -> tuple[list[dict], list[dict], dict]:
     """Launched trials at full frame rate with their offsets; ``(items, skipped, split)``."""
     kw = {k: dm_hp[k] for k in _DM_KEYS if k in dm_hp}
     window = TrialWindow(sample_hz=float(kw.get("sample_hz", 1000.0)), pre_onset_s=float(kw.get("pre_onset_s", 0.005)),
                          rate_guard_s=float(kw.get("rate_guard_s", 0.002)))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DatasetWarning)
-        ds = load_dataset(root)
+        ds = load_datasets(dataset_folders(root))
     # trigger offsets: the data module's rule (fit report of the training run only on its own dataset)
     report = kw.get("fit_report") if trained_here else None
     if report and not resolve_path(report).is_file():
@@ -105,7 +108,9 @@ def _load_trials(root: Path, system: ResidualSystem, dm_hp: dict, trained_here: 
     split = {p: "test" for p in profiles}
     if trained_here:
         try:
-            tdm = TrialDataModule(**{**{k: v for k, v in kw.items() if k != "batch_size"}, "dataset": str(root),
+            tdm = TrialDataModule(**{**{k: v for k, v in kw.items() if k != "batch_size"},
+                                     "dataset": [str(p) for p in dataset_folders(root)] if isinstance(root, list)
+                                     else str(root),
                                      "physics": system.hparams.physics})
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")          # its skipped trials are this report's
@@ -179,11 +184,13 @@ def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> "Evalu
     window, its fit report and its profile split. Raises :class:`~sysid.InputError` (one line,
     naming ``dataset``) for a folder without a manifest or without a usable launched trial.
     """
-    root = Path(dataset)
-    if not (root / "manifest.csv").is_file():
-        raise InputError(f"dataset: {dataset} has no manifest.csv (a dataset folder is expected)")
-    trained_here = _same_folder(dm_hp.get("dataset"), root)
-    items, skipped, split = _load_trials(root, system, dm_hp, trained_here)
+    folders = [Path(dataset)] if isinstance(dataset, (str, Path)) else [Path(d) for d in dataset]
+    for root in folders:
+        if not (root / "manifest.csv").is_file():
+            raise InputError(f"dataset: {root} has no manifest.csv (a dataset folder is expected)")
+    root = folders[0]
+    trained_here = _same_folder(dm_hp.get("dataset"), folders)
+    items, skipped, split = _load_trials(folders if len(folders) > 1 else root, system, dm_hp, trained_here)
     batch = collate_trials(items)
     a_p, w_p, info_p = _trial_errors(system, RotorModel(), batch)
     a_h, w_h, info_h = _trial_errors(system, system.hybrid, batch)
@@ -211,7 +218,7 @@ def evaluate(system: ResidualSystem, dm_hp: dict, dataset: str | Path) -> "Evalu
     profiles.sort(key=lambda p: p["launch_omega_rad_s"])
     held = [p for p in profiles if p["split"] != "train"]
     return EvaluationReport({
-        "dataset": str(dataset),
+        "dataset": str(dataset) if len(folders) == 1 else [str(f) for f in folders],
         "trained_on_this_dataset": trained_here,
         "n_trials": len(items),
         "skipped_trials": skipped,

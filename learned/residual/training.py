@@ -11,6 +11,7 @@ returns a :class:`TrainingResult` (best checkpoint, its score, epochs run);
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -121,8 +122,8 @@ def train_residual(*, root_dir: PathLike, dataset: Optional[PathLike] = None, ph
     ----------
     root_dir : path
         ``trainer.default_root_dir``: logs and checkpoints go under it.
-    dataset : path, optional
-        ``data.dataset``: the recorded trials.
+    dataset : path or list of paths, optional
+        ``data.dataset``: the recorded trials (several folders: a list).
     physics : path, optional
         ``model.physics``: the parameter file of the physics (e.g. a fit's ``params.yaml``).
     fit_report : path, optional
@@ -138,7 +139,9 @@ def train_residual(*, root_dir: PathLike, dataset: Optional[PathLike] = None, ph
     """
     argv: list[str] = []
     for opt, value in (("--data.dataset", dataset), ("--model.physics", physics), ("--data.fit_report", fit_report)):
-        if value is not None:
+        if isinstance(value, (list, tuple)):              # several dataset folders: a list value
+            argv += [opt, json.dumps([str(v) for v in value])]
+        elif value is not None:
             argv += [opt, str(value)]
     argv += trainer_args(root_dir, max_epochs, seed, progress) + [str(a) for a in extra_args]
     return training_result(residual_cli(argv), root_dir)

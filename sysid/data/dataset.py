@@ -125,12 +125,16 @@ class Dataset:
         The usable trials, in manifest order.
     rejected : tuple of Rejection
         The skipped trials and why.
+    sources : tuple
+        Where the trials came from, one :class:`sysid.data.sources.DatasetSource` per folder
+        (:func:`sysid.data.sources.load_datasets` fills it; empty from :func:`load_dataset`).
     """
 
     root: Path
     manifest: pd.DataFrame
     trials: tuple[Trial, ...]
     rejected: tuple[Rejection, ...] = ()
+    sources: tuple = ()
 
     def __len__(self) -> int:
         return len(self.trials)

@@ -52,7 +52,7 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from sysid._errors import InputError
-from sysid.data.dataset import Dataset, DatasetWarning, Trial, load_dataset
+from sysid.data.dataset import Dataset, DatasetWarning, Trial
 from sysid.data.preprocess import Kinematics, PreprocessConfig, process_trial
 
 __all__ = ["DatasetSummary", "LAUNCH_FLAG_MADS", "LAUNCH_FLAG_RATE_RAD_S", "LAUNCH_FLAG_TIME_S", "PreparedTrial",
@@ -451,6 +451,9 @@ class DatasetSummary:
         The loader's rejections.
     warnings : tuple of str
         The loader's warnings, then one line per flagged launch.
+    sources : tuple of dict
+        Per folder, its provenance (:meth:`sysid.data.sources.DatasetSource.to_dict`: name, path,
+        synthetic or not, README line, counts).
     """
 
     dataset: str
@@ -458,6 +461,7 @@ class DatasetSummary:
     trials: tuple[dict, ...]
     rejected: tuple[str, ...]
     warnings: tuple[str, ...]
+    sources: tuple[dict, ...] = ()
 
     @property
     def n_launched(self) -> int:
@@ -489,19 +493,24 @@ class DatasetSummary:
             "omega_launch_max_rad_s": max(omegas) if omegas else None,
             "profiles": per_profile, "trials": [dict(r) for r in rows], "warnings": list(self.warnings),
             "launch_flags": [r["launch_flag"] for r in rows if r.get("launch_flag") is not None],
+            "sources": [dict(src) for src in self.sources],
         }
 
 
-def summarize_dataset(dataset: Union[str, Path], *, preprocess: PreprocessConfig = PreprocessConfig(),
-                      progress: bool = False) -> DatasetSummary:
+def summarize_dataset(dataset: Union[str, Path, Sequence[Union[str, Path]]], *,
+                      preprocess: PreprocessConfig = PreprocessConfig(), progress: bool = False) -> DatasetSummary:
     """Load ``dataset`` and preprocess every trial to summarise its launches (:class:`DatasetSummary`).
 
-    The loader's :class:`~sysid.data.dataset.DatasetWarning` are collected into the summary, not
-    shown. A folder with no usable trial gives an empty summary (the caller words the error).
+    ``dataset`` may be several folders (:func:`sysid.data.sources.load_datasets`: ids
+    ``<folder name>/<id>``, one :attr:`DatasetSummary.sources` entry per folder). The loader's
+    :class:`~sysid.data.dataset.DatasetWarning` are collected into the summary, not shown. A
+    folder with no usable trial gives an empty summary (the caller words the error).
     """
+    from sysid.data.sources import load_datasets
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DatasetWarning)
-        ds = load_dataset(dataset, progress=progress)
+        ds = load_datasets(dataset, progress=progress)
     items = ds.trials
     if progress:
         import sys
@@ -530,6 +539,8 @@ def summarize_dataset(dataset: Union[str, Path], *, preprocess: PreprocessConfig
     flags = inconsistent_launches([{**r, "launch_after_onset_s": after[r["trial_id"]]} for r in rows if r["launched"]])
     for f in flags:
         next(r for r in rows if r["trial_id"] == f["trial_id"])["launch_flag"] = f["message"]
-    return DatasetSummary(dataset=str(dataset), synthetic=bool(ds.synthetic), trials=tuple(rows),
+    name = str(dataset) if isinstance(dataset, (str, Path)) else " + ".join(map(str, dataset))
+    return DatasetSummary(dataset=name, synthetic=bool(ds.synthetic), trials=tuple(rows),
                           rejected=tuple(str(r) for r in ds.rejected),
-                          warnings=tuple(str(w.message) for w in caught) + tuple(f["message"] for f in flags))
+                          warnings=tuple(str(w.message) for w in caught) + tuple(f["message"] for f in flags),
+                          sources=tuple(src.to_dict() for src in ds.sources))

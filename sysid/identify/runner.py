@@ -26,7 +26,7 @@ import yaml
 
 from sysid._cli import AtomicOutputs, check_run_folder, json_ready
 from sysid._errors import InputError
-from sysid.data.dataset import DatasetWarning, load_dataset
+from sysid.data.dataset import DatasetWarning
 from sysid.identify.trial_fit import DEFAULT_FIT, TrialFitter
 from sysid.model.params import CatapultParams
 from sysid.plotting.fit import plot_tracking, plot_trials
@@ -137,8 +137,9 @@ def fit_dataset(dataset_dir: PathLike, params: CatapultParams, options: FitOptio
 
     Parameters
     ----------
-    dataset_dir : str or Path
-        A dataset folder (``manifest.csv``; ``datasets/README.md``).
+    dataset_dir : str or Path, or a sequence of them
+        A dataset folder (``manifest.csv``; ``datasets/README.md``), or several
+        (:func:`sysid.data.sources.load_datasets`: ids ``<folder name>/<id>``).
     params : CatapultParams
         Start values and every fixed parameter.
     options : FitOptions
@@ -150,16 +151,22 @@ def fit_dataset(dataset_dir: PathLike, params: CatapultParams, options: FitOptio
     FitError, InputError
         One line naming the parameter: bad options, not a folder, no usable trial, every profile excluded.
     """
+    from sysid.data.sources import load_datasets
+
     fitter = options.fitter(params)
-    root = Path(dataset_dir).resolve()
-    if not root.is_dir():
-        raise InputError(f"dataset_dir: {dataset_dir} is not a folder")
+    folders = [dataset_dir] if isinstance(dataset_dir, (str, Path)) else list(dataset_dir)
+    for f in folders:
+        if not Path(f).resolve().is_dir():
+            raise InputError(f"dataset_dir: {f} is not a folder")
+    root = Path(folders[0]).resolve()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DatasetWarning)
-        ds = load_dataset(root, progress=options.progress)
+        ds = load_datasets(folders, progress=options.progress, what="dataset_dir")
     fitter.fit(ds)
     report = dict(fitter.report_)
-    report["dataset"] = str(dataset_dir)
+    report["dataset"] = str(dataset_dir) if len(folders) == 1 else [str(f) for f in folders]
+    if len(folders) > 1:
+        report["sources"] = [s.to_dict() for s in ds.sources]
     report["config"] = None if config is None else str(config)
     return FitOutcome(fitter=fitter, report=report, dataset_dir=root,
                       warnings=tuple(str(w.message) for w in caught))
