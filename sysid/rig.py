@@ -4,6 +4,7 @@ Command line::
 
     python -m sysid.rig --config configs/catapult.yaml --profiles SPEC --trials 5 --seed S --out DIR
         [--format csv.gz|csv|parquet] [--kappa K] [--lam L] [--sync] [--post-launch NAME[:V...]]
+    python -m sysid.rig --plan RUN/export/record [--truth DATASET/truth.json] --seed S --out DIR [--trials N]
 
 ``SPEC`` is ``v1`` or ``v2`` (the 20 and 30 profiles of ``datasets/virtual-rig-v1``, ``-v2``), a
 YAML file (a list of ``{id, kind: poly, f0_N, t_d_s, n}`` / ``{id, kind: knots, knot_dt_s,
@@ -24,6 +25,13 @@ manifest entries (absolute paths, ``..``, other folders, symbolic links) are lef
 (:func:`sysid.synth.writer.check_destination`).
 
 Every input is checked before the simulation; an error is one line on stderr, exit status 2.
+``--plan DIR`` records a recording plan (an export's ``record/`` folder: its manifest lists the
+table's profiles and the trials to record, :mod:`learned.deploy.record_plan`) instead of
+``--profiles``: on the rig of ``--truth`` (a rig dataset's ``truth.json``: the rig that made it,
+which the pipeline's closed loop replays tables on) or else of ``--config``/``--kappa``/``--lam``,
+with the trigger synchronised, and ``plan.csv`` copied beside the manifest
+(:func:`sysid.synth.plan.record_plan`).
+
 ``--trials`` is at most 10 000 and profiles x trials at most 100 000 (a manifest's limit,
 :data:`sysid.data.format.MAX_TRIALS`), so that no command line can run for days.
 """
@@ -57,9 +65,13 @@ def build_parser() -> ArgumentParser:
     """The argument parser of ``python -m sysid.rig``."""
     ap = ArgumentParser(prog=PROG, description="Virtual rig: write synthetic camera-tracking trials as a dataset.")
     ap.add_argument("--config", default=None, metavar="PATH", help=f"parameter file (default: {default_config_path()})")
-    ap.add_argument("--profiles", required=True, metavar="SPEC",
+    ap.add_argument("--profiles", default=None, metavar="SPEC",
                     help="v1, v2, a YAML list of profiles, or poly:T_D:N[:F0],knots:F1;F2;...[@DT]")
-    ap.add_argument("--trials", default="5", metavar="N", help="trials per profile (default 5)")
+    ap.add_argument("--plan", default=None, metavar="DIR",
+                    help="record a recording plan (RUN/export/record: its manifest's profiles) instead of --profiles")
+    ap.add_argument("--truth", default=None, metavar="FILE",
+                    help="with --plan: the rig of this truth.json (a rig dataset's; default: --config, --kappa, --lam)")
+    ap.add_argument("--trials", default=None, metavar="N", help="trials per profile (default 5; --plan: the plan's)")
     ap.add_argument("--seed", required=True, metavar="S", help="random seed (an integer >= 0)")
     ap.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
     ap.add_argument("--sync", action="store_true",
@@ -78,7 +90,13 @@ def build_parser() -> ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``python -m sysid.rig`` (module notes): parse, check, simulate, write, summarise."""
     args = build_parser().parse_args(argv)
-    trials = parse_count(args.trials, "--trials", lo=1, hi=MAX_TRIALS_PER_PROFILE)
+    if (args.profiles is None) == (args.plan is None):
+        raise InputError("give one of --profiles SPEC and --plan DIR")
+    if args.plan is not None:
+        return _record_plan(args)
+    if args.truth is not None:
+        raise InputError("--truth goes with --plan (a --profiles run is made on the rig of --config, --kappa, --lam)")
+    trials = parse_count(args.trials or "5", "--trials", lo=1, hi=MAX_TRIALS_PER_PROFILE)
     seed = parse_count(args.seed, "--seed", lo=0, hi=MAX_SEED)
     if args.format not in TRIAL_FORMATS:
         raise InputError(f"--format must be csv.gz, csv or parquet, got {args.format!r}")
@@ -94,15 +112,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     check_destination(out, what="--out")  # refuse early, before simulating
     if args.format == "parquet" and not parquet_available():
         raise InputError("--format parquet needs pyarrow (pip install pyarrow)")
-    settings = RigSettings()
-    if args.kappa is not None or args.lam is not None:
-        kappa = parse_float(args.kappa, "--kappa") if args.kappa is not None else settings.kappa
-        lam = parse_float(args.lam, "--lam") if args.lam is not None else settings.lam
-        settings = dataclasses.replace(settings, kappa=kappa, lam=lam)   # one-line error for kappa < 0 or lam <= 0
-    if args.post_launch is not None:
-        from sysid.synth.post_launch import parse_post_launch
-
-        settings = dataclasses.replace(settings, post_launch=parse_post_launch(args.post_launch, "--post-launch"))
+    settings = _settings(args, RigSettings())        # one-line error for kappa < 0 or lam <= 0
     run = run_rig(params, profiles, trials, seed, settings, progress=True)
     parts = [PROG, "--config", str(args.config if args.config is not None else "configs/catapult.yaml"),
              "--profiles", args.profiles, "--trials", str(trials), "--seed", str(seed), "--out", args.out]
@@ -123,6 +133,55 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     size = sum(p.stat().st_size for p in written)
     sys.stdout.write(f"wrote {out}: {len(run.trials)} trials of {len(profiles)} profiles ({n_full} full-stroke "
                      f"launches, {len(run.trials) - n_full} stuck or fizzled), {size / 1e6:.2f} MB\n")
+    return 0
+
+
+def _settings(args, settings: RigSettings) -> RigSettings:
+    """``settings`` with ``--kappa``, ``--lam`` and ``--post-launch`` applied (one-line errors)."""
+    if args.kappa is not None or args.lam is not None:
+        kappa = parse_float(args.kappa, "--kappa") if args.kappa is not None else settings.kappa
+        lam = parse_float(args.lam, "--lam") if args.lam is not None else settings.lam
+        settings = dataclasses.replace(settings, kappa=kappa, lam=lam)
+    if args.post_launch is not None:
+        from sysid.synth.post_launch import parse_post_launch
+
+        settings = dataclasses.replace(settings, post_launch=parse_post_launch(args.post_launch, "--post-launch"))
+    return settings
+
+
+def _record_plan(args) -> int:
+    """``--plan DIR``: record the plan's trials on the rig (:func:`sysid.synth.plan.record_plan`)."""
+    from sysid.synth.plan import read_plan, record_plan, rig_from_truth
+
+    seed = parse_count(args.seed, "--seed", lo=0, hi=MAX_SEED)
+    profiles, n = read_plan(args.plan, "--plan")
+    trials = parse_count(args.trials, "--trials", lo=1, hi=MAX_TRIALS_PER_PROFILE) if args.trials else n
+    if len(profiles) * trials > MAX_TRIALS:
+        raise InputError(f"--trials: {len(profiles)} profiles x {trials} trials = {len(profiles) * trials} trials, "
+                         f"more than the limit of {MAX_TRIALS} per dataset")
+    if args.format != "csv.gz":
+        raise InputError("--plan records csv.gz trials (the plan's manifest names them so)")
+    if not args.out.strip():
+        raise InputError("--out: empty path")
+    if args.truth is not None:
+        if args.config is not None:
+            raise InputError("--truth and --config both name the rig's parameters; give one")
+        params, settings = rig_from_truth(args.truth, "--truth")
+    else:
+        config = Path(args.config) if args.config is not None else default_config_path()
+        params, settings = load_params(config), RigSettings()
+    settings = _settings(args, settings)
+    out = Path(args.out)
+    check_destination(out, what="--out")
+    parts = [PROG, "--plan", args.plan, "--seed", str(seed), "--out", args.out]
+    for flag, v in (("--truth", args.truth), ("--config", args.config), ("--trials", args.trials),
+                    ("--kappa", args.kappa), ("--lam", args.lam), ("--post-launch", args.post_launch)):
+        if v is not None:
+            parts += [flag, v]
+    written = record_plan(args.plan, out, params=params, settings=settings, seed=seed, trials=trials,
+                          command=" ".join(parts), progress=True, what="--out")
+    sys.stdout.write(f"wrote {out}: {len(profiles) * trials} trials of {len(profiles)} planned profiles "
+                     f"({len(written)} files, trigger synchronised)\n")
     return 0
 
 

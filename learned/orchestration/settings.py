@@ -48,6 +48,9 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "export": {"extra_args": []},
     "firmware": {"build": True, "make_timeout_s": 300},
     "closed_loop": {"variations": 3, "seed": 0, "split_rad_s": 80.0},
+    # the recording loop (learned.orchestration.rounds): trials a profile in the export's recording
+    # plan, solves of a corrected target, the virtual rig's seed of --rounds
+    "rounds": {"trials": 3, "iterations": 2, "seed": 0},
 }
 
 
@@ -60,6 +63,7 @@ LIMITS: dict[tuple[str, str], tuple[float, float]] = {
     ("grid", "omega_margin_rad_s"): (0.0, 1e3), ("grid", "t_margin_s"): (0.0, 1.0),
     ("fit", "starts"): (1, 1000), ("closed_loop", "variations"): (0, 1000),
     ("firmware", "make_timeout_s"): (1, 86_400),
+    ("rounds", "trials"): (1, 100), ("rounds", "iterations"): (1, 10), ("rounds", "seed"): (0, 2**31),
 }
 #: Largest values of the size arguments a stage's ``extra_args`` may pass to LightningCLI
 #: (a list value such as ``--data.grid "[16, 12]"``: each entry).

@@ -267,9 +267,65 @@ def export_options(extra_args: Sequence[Any]) -> dict[str, Any]:
     return {**out, "tolerances": tol}
 
 
-def _stage_export(inverse: str, config: Path):
+# ============================================================================ recorded outcomes of an earlier table
+def _stage_recorded(roots: Sequence[Path]):
+    """Per planned profile of the recordings folders: target, knots, recorded mean and spread
+    (:func:`learned.orchestration.rounds.recorded_outcomes`) -> ``recorded.json``."""
+    def run(ctx: StageContext) -> dict:
+        from learned.orchestration.rounds import RECORDED_FILE, recorded_outcomes, repeatability
+
+        fit = json.loads((ctx.dep("fit") / "report.json").read_text())
+        rows = recorded_outcomes(roots, fit.get("offsets_s") or {})
+        if not rows:
+            raise InputError("--dataset: the recordings' plan.csv lists no profile")
+        rep = repeatability(rows)
+        doc = {"profiles": rows, "repeatability": rep}
+        (ctx.out / RECORDED_FILE).write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")
+        return {"n_profiles": len(rows), "n_launched": sum(r["n_launched"] for r in rows), "repeatability": rep}
+    return run
+
+
+def _correction(ctx: StageContext, model, params, grid, cal, knot_dt: float, tol: tuple[float, float]):
+    """The corrected export's pieces: ``(grid axes, aims_of, extra, report)`` (:mod:`learned.orchestration.rounds`)."""
+    from learned.orchestration.rounds import RECORDED_FILE, desired_aims, model_errors, plan_grid
+
+    rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
+    e = model_errors(rows, model, params)
+    W, T = plan_grid(rows)
+    spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
+
+    def aims_of(targets):
+        return desired_aims(targets, rows, e, spacing)[0]
+    per = []
+    for r, (ew, et) in zip(rows, e):
+        per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
+                    "target_t_launch_s": r["target_t_launch_s"], "recorded_omega_rad_s": r["omega_mean_rad_s"],
+                    "recorded_t_launch_s": r["t_mean_s"], "omega_sd_rad_s": r["omega_sd_rad_s"], "t_sd_s": r["t_sd_s"],
+                    "n_launched": r["n_launched"], "model_error_omega_rad_s": _num(ew), "model_error_t_s": _num(et),
+                    "previous_aim_omega_rad_s": r["aim_omega_rad_s"], "previous_aim_t_launch_s": r["aim_t_launch_s"],
+                    "aim_omega_rad_s": _num(r["target_omega_rad_s"] - ew), "aim_t_launch_s":
+                    _num(r["target_t_launch_s"] - (et if np.isfinite(et) else 0.0))})
+    ok = np.isfinite(e[:, 0])
+    ew = np.abs(e[ok, 0])
+    et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
+    report = {"rule": "aim = target - (recorded mean - model prediction of the recorded knots); targets without "
+                      "a recording of their own take the nearest recorded target's error",
+              "n_recorded": len(rows), "n_with_error": int(ok.sum()),
+              "moved_omega_median_rad_s": _num(np.median(ew)) if ew.size else None,
+              "moved_omega_max_rad_s": _num(ew.max()) if ew.size else None,
+              "moved_t_median_s": _num(np.median(et)) if et.size else None,
+              "moved_t_max_s": _num(et.max()) if et.size else None, "targets": per}
+    wide = (tol[0] + (float(ew.max()) if ew.size else 0.0), tol[1] + (float(et.max()) if et.size else 0.0))
+    return (W, T), aims_of, wide, report
+
+
+def _stage_export(inverse: str, config: Path, *, corrected: bool = False, plan: bool = False):
     """The export of ``inverse``'s checkpoint; the hardware limits (``actuator.f_max``, ``driver.*``) are
-    those of the run's ``config``, never the checkpoint's (:func:`learned.deploy.export.check_checkpoint_limits`)."""
+    those of the run's ``config``, never the checkpoint's (:func:`learned.deploy.export.check_checkpoint_limits`).
+
+    ``corrected``: the targets are the recorded plan's and every one is re-aimed from its recorded
+    outcome (:func:`_correction`; ``correction.json``). ``plan``: write the table's recording plan
+    (``record/``, :func:`learned.deploy.record_plan.record_plan`)."""
     def run(ctx: StageContext) -> dict:
         from sysid._threads import torch_threads
         from sysid.control.targets import TargetGrid
@@ -278,6 +334,10 @@ def _stage_export(inverse: str, config: Path):
         from learned.deploy.export import check_checkpoint_limits, export_table
         from learned.deploy.sources import inverse_source
         from learned.inversion.network import load_inverse
+
+        from learned.deploy.calibration import calibrate
+        from learned.deploy.record_plan import RECORD_DIR, record_plan
+        from learned.orchestration.rounds import corrected_source
 
         opts = export_options(ctx.settings["extra_args"])
         res = json.loads((ctx.dep(inverse) / "result.json").read_text())
@@ -290,16 +350,42 @@ def _stage_export(inverse: str, config: Path):
             params = load_params(ctx.dep("fit") / "params.yaml")
             kind = "inverse+shooting" if opts["refine"] else "inverse"
             source = inverse_source(policy, refine=opts["refine"], model=policy.model, params=params, progress=False)
-            table = export_table(kind, source, policy.model, params, grid.omega, grid.t, pwm_hz=opts["pwm_hz"],
-                                 supply_v=opts["supply_v"], tolerances=opts["tolerances"], progress=False,
+            axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
+            if corrected:
+                cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
+                axes, aims_of, tol, correction = _correction(ctx, policy.model, params, grid, cal,
+                                                             float(policy.knot_dt), opts["tolerances"])
+                source = corrected_source(source, policy.model, params, aims_of, calibration=cal,
+                                          knot_dt=float(policy.knot_dt), tolerances=opts["tolerances"],
+                                          iterations=int(ctx.settings["iterations"]))
+                extra = {"correction": correction["targets"]}
+            table = export_table(kind, source, policy.model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
+                                 supply_v=opts["supply_v"], tolerances=tol, progress=False,
                                  knot_dt=float(policy.knot_dt), n_knots=int(policy.n_knots), checkpoint=checkpoint,
-                                 hardware=hardware, hardware_source=str(config))
+                                 hardware=hardware, hardware_source=str(config), extra_description=extra)
         table.write(ctx.out)
         doc = table.doc
+        aims = None
+        if correction is not None:
+            aims = {int(p["index"]): tuple(aims_of(np.array([[p["target_omega_rad_s"], p["target_t_launch_s"]]]))[0])
+                    for p in doc["profiles"]}
+            correction["table"] = [{"index": i, "target_omega_rad_s": p["target_omega_rad_s"],
+                                    "target_t_launch_s": p["target_t_launch_s"], "aim_omega_rad_s": aims[i][0],
+                                    "aim_t_launch_s": aims[i][1], "moved_omega_rad_s": aims[i][0] - p["target_omega_rad_s"],
+                                    "moved_t_s": aims[i][1] - p["target_t_launch_s"],
+                                    "predicted_omega_rad_s": p["predicted"]["omega_launch_rad_s"],
+                                    "predicted_t_launch_s": p["predicted"]["t_launch_s"]}
+                                   for i, p in ((int(p["index"]), p) for p in doc["profiles"])]
+            (ctx.out / "correction.json").write_text(json.dumps(json_ready(correction), indent=1, allow_nan=False) + "\n")
+        if plan:
+            record_plan(doc, ctx.out / RECORD_DIR, trials=int(ctx.settings["trials"]), aims=aims)
         ctx.log(f"{table.n_profiles}/{doc['n_targets']} targets exported ({table.n_left_out} left out), source "
                 f"{kind}, model_hash {doc['model_hash']}")
-        return {"n_profiles": table.n_profiles, "n_left_out": table.n_left_out, "model_hash": doc["model_hash"],
-                "knot_dt_s": doc["knot_dt_s"], "newtons_per_count": doc["newtons_per_count"]}
+        out = {"n_profiles": table.n_profiles, "n_left_out": table.n_left_out, "model_hash": doc["model_hash"],
+               "knot_dt_s": doc["knot_dt_s"], "newtons_per_count": doc["newtons_per_count"]}
+        if correction is not None:
+            out["correction"] = {k: v for k, v in correction.items() if k not in ("targets", "table")}
+        return out
     return run
 
 
@@ -426,10 +512,19 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     if settings["inverse"]["physics_variant"]:
         stages.append(Stage("inverse_physics", _stage_inverse(False, seed), ("fit",), inv_in,
                             {k: v for k, v in settings["inverse"].items() if k != "physics_variant"} | {"seed": seed}))
-    stages.append(Stage("export", _stage_export("inverse", config), ("fit", "inverse", "reachable"), (), settings["export"]))
+    from sysid.data.sources import PLAN_FILE
+
+    corrected = any((r / PLAN_FILE).is_file() for r in roots)
+    rec = ("recorded",) if corrected else ()
+    if corrected:
+        stages.append(Stage("recorded", _stage_recorded(roots), ("fit",), ds_files, {}))
+    ex_set = {**settings["export"], **settings["rounds"]}
+    ex_set.pop("seed")
+    stages.append(Stage("export", _stage_export("inverse", config, corrected=corrected, plan=True),
+                        ("fit", "inverse", "reachable") + rec, (), ex_set))
     if settings["inverse"]["physics_variant"]:
-        stages.append(Stage("export_physics", _stage_export("inverse_physics", config), ("fit", "inverse_physics", "reachable"),
-                            (), settings["export"]))
+        stages.append(Stage("export_physics", _stage_export("inverse_physics", config, corrected=corrected),
+                            ("fit", "inverse_physics", "reachable") + rec, (), ex_set))
         tables.append("export_physics")
     stages.append(Stage("firmware", _stage_firmware(), ("export",), _firmware_files, settings["firmware"]))
     if settings["inverse"]["physics_variant"]:

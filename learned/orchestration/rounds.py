@@ -1,0 +1,354 @@
+"""Rounds that learn from recordings of the exported table: the measured outcomes, the correction, the loop.
+
+A table exported by one pipeline run is recorded (on the hardware, or on the virtual rig:
+:mod:`sysid.synth.plan`) into a dataset folder that carries the plan's ``plan.csv``
+(:mod:`learned.deploy.record_plan`). The next run, given that folder besides the base data
+(``--dataset base --dataset recordings``), refits and retrains on both, and corrects every target
+from its own recorded outcome:
+
+**The recorded outcome** (:func:`recorded_outcomes`, the ``recorded`` stage): per planned profile
+the mean and standard deviation over its launched trials of the launch rate (the launch detector
+of :mod:`sysid.data.launch`) and of the launch time after the command start (the detected launch
+in camera time minus the manifest's synchronised ``t_trigger_s``; without one the fit's trigger
+offset of that trial). The standard deviation over a profile's trials is the rig's repeatability.
+
+**The correction** (iterative learning control on the target, model-based): with ``u`` a recorded
+profile's knots, ``y`` its recorded mean outcome and ``M(u)`` the outcome the round's (refitted,
+retrained) model predicts for the same knots, the model's error there is ``e = y - M(u)``. The
+table's knots for target ``y*`` are solved for the aim ``a = y* - e`` (the model should land at
+``a`` so that the rig, off by ``e``, lands at ``y*``). With an unchanged model this is the classic
+``a_{k+1} = a_k + (y* - y_k)``; with a model that learnt from the recordings the error left, and so
+the move, is smaller. A target without a recording of its own takes the error of the nearest
+recorded target (scaled by the grid's spacing). The knots are solved by the export's own source
+(the inverse model, refined by shooting when the settings say so) and checked against the model:
+:func:`corrected_source` re-aims up to ``iterations`` times by the model's own miss of its quantised
+knots, and leaves out a target whose quantised knots miss the aim by more than the export's
+tolerances. ``correction.json`` of each export stage says, per target, how far the recordings
+moved it (``aim - target``).
+
+**The loop** (:func:`run_rounds`, ``learned.pipeline --rounds N``): round ``k`` is a whole
+pipeline run in ``RUN/round<k>`` on the base folders plus round ``k - 1``'s recordings; its table
+(``round<k>/export/record``) is recorded on the virtual rig of the base data's ``truth.json`` into
+``RUN/recordings/round<k>`` (3 trials a profile by default, the trigger synchronised) for round
+``k + 1`` (the last round's too: its spread is the rig's repeatability in the loop's report). Every round resumes like a single run (the engine's stage folders); a recordings folder
+whose ``plan.csv`` matches its round's plan is kept. ``RUN/report.json`` / ``report.html``
+(:mod:`learned.orchestration.round_report`) compare the rounds' closed loops.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from sysid._errors import InputError
+
+__all__ = ["recorded_outcomes", "model_errors", "desired_aims", "corrected_source", "plan_grid", "run_rounds",
+           "RECORDED_FILE", "ROUND_DIR", "RECORDINGS_DIR"]
+
+RECORDED_FILE = "recorded.json"
+ROUND_DIR = "round{k}"
+RECORDINGS_DIR = "recordings"
+
+
+# ============================================================================ the recorded outcomes
+def _plan_rows(root: Path) -> list[dict]:
+    from sysid.data.sources import PLAN_FILE
+
+    with open(root / PLAN_FILE, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    need = ("profile_id", "target_omega_rad_s", "target_t_launch_s")
+    for i, r in enumerate(rows):
+        for c in need:
+            try:
+                float(r[c]) if c != "profile_id" else r[c]
+            except (KeyError, TypeError, ValueError):
+                raise InputError(f"{root / PLAN_FILE}: line {i + 2}: no valid {c}") from None
+    return rows
+
+
+def _num(v) -> Optional[float]:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def recorded_outcomes(roots: Sequence[Path], offsets: Optional[Mapping[str, float]] = None) -> list[dict]:
+    """Per planned profile of every folder in ``roots`` that has a ``plan.csv``: target, knots, recorded outcome.
+
+    Parameters
+    ----------
+    roots
+        The run's dataset folders (those without a plan are passed over).
+    offsets
+        ``{trial id: trigger offset [s]}`` (a fit's ``offsets_s``; ids namespaced as the run's
+        dataset names them) for trials without a synchronised trigger.
+
+    Returns
+    -------
+    list of dict
+        ``folder, profile_id, index, target_omega_rad_s, target_t_launch_s, aim_omega_rad_s,
+        aim_t_launch_s, knot_dt_s, knots_N, n_trials, n_launched, omega_mean_rad_s, omega_sd_rad_s,
+        t_mean_s, t_sd_s`` (means and standard deviations over the launched trials; None where
+        none launched, sd None with fewer than 2).
+    """
+    from sysid.data.dataset import DatasetWarning, load_dataset
+    from sysid.data.preprocess import process_trial
+    from sysid.data.sources import PLAN_FILE, namespaced
+
+    several = len(roots) > 1
+    out: list[dict] = []
+    for root in roots:
+        root = Path(root)
+        if not (root / PLAN_FILE).is_file():
+            continue
+        name = root.resolve().name if several else ""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DatasetWarning)
+            ds = load_dataset(root)
+        for r in _plan_rows(root):
+            pid = r["profile_id"]
+            trials = ds.by_profile(pid)
+            w, t = [], []
+            for tr in trials:
+                try:
+                    k = process_trial(tr)
+                except InputError:
+                    continue
+                if not k.launched:
+                    continue
+                w.append(float(k.omega_launch_rad_s))
+                trig = tr.t_trigger_s
+                if trig is None and offsets:
+                    trig = offsets.get(namespaced(name, tr.trial_id))
+                if trig is not None:
+                    t.append(float(k.t_launch_s) - float(trig))
+            spec = trials[0].profile if trials else None
+            tw, tt = float(r["target_omega_rad_s"]), float(r["target_t_launch_s"])
+            out.append({
+                "folder": str(root), "profile_id": namespaced(name, pid), "index": _num(r.get("index")),
+                "target_omega_rad_s": tw, "target_t_launch_s": tt,
+                "aim_omega_rad_s": _num(r.get("aim_omega_rad_s")) or tw, "aim_t_launch_s": _num(r.get("aim_t_launch_s")) or tt,
+                "knot_dt_s": None if spec is None else float(spec.knot_dt_s),
+                "knots_N": None if spec is None else [float(v) for v in spec.knots_N],
+                "n_trials": len(trials), "n_launched": len(w),
+                "omega_mean_rad_s": float(np.mean(w)) if w else None,
+                "omega_sd_rad_s": float(np.std(w, ddof=1)) if len(w) > 1 else None,
+                "t_mean_s": float(np.mean(t)) if t else None,
+                "t_sd_s": float(np.std(t, ddof=1)) if len(t) > 1 else None,
+            })
+    return out
+
+
+def repeatability(rows: Sequence[Mapping]) -> dict:
+    """The rig's repeatability: median over the recorded profiles of the per-profile sd of omega [rad/s] and t [s]."""
+    sw = [r["omega_sd_rad_s"] for r in rows if r.get("omega_sd_rad_s") is not None]
+    st = [r["t_sd_s"] for r in rows if r.get("t_sd_s") is not None]
+    return {"omega_sd_median_rad_s": float(np.median(sw)) if sw else None,
+            "t_sd_median_s": float(np.median(st)) if st else None, "n_profiles": len(sw)}
+
+
+# ============================================================================ the correction
+def model_errors(rows: Sequence[Mapping], model, params) -> np.ndarray:
+    """``e = recorded mean - model(knots)``, shape ``(N, 2)`` (omega [rad/s], t [s]); NaN where unknown.
+
+    The recorded profiles are simulated in one batch (:func:`sysid.control.evaluation.evaluate_knots`).
+    """
+    import torch
+
+    from sysid.control.evaluation import evaluate_knots
+
+    e = np.full((len(rows), 2), np.nan)
+    idx = [i for i, r in enumerate(rows) if r["knots_N"] and r["omega_mean_rad_s"] is not None]
+    if not idx:
+        return e
+    by_dt: dict[tuple[float, int], list[int]] = {}
+    for i in idx:
+        by_dt.setdefault((rows[i]["knot_dt_s"], len(rows[i]["knots_N"])), []).append(i)
+    for (dt, _), ii in by_dt.items():
+        knots = torch.as_tensor(np.array([rows[i]["knots_N"] for i in ii]), dtype=torch.float64)
+        ev = evaluate_knots(model, params, knots, dt)
+        om, tl, la = ev.omega.numpy(), ev.t.numpy(), ev.launched.numpy()
+        for j, i in enumerate(ii):
+            if not la[j]:
+                continue
+            e[i, 0] = rows[i]["omega_mean_rad_s"] - om[j]
+            if rows[i]["t_mean_s"] is not None:
+                e[i, 1] = rows[i]["t_mean_s"] - tl[j]
+    return e
+
+
+def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, spacing: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Aims ``(N, 2)`` for ``targets`` ``(N, 2)``: ``target - e`` of its own recording, else of the nearest one.
+
+    ``spacing`` ``(omega [rad/s], t [s])`` scales the distance between targets. Returns the aims and,
+    per target, the index into ``rows`` whose error it took (-1: none; the aim is the target).
+    """
+    targets = np.asarray(targets, dtype=float)
+    rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
+    ok = np.isfinite(e[:, 0]) if len(rows) else np.zeros(0, dtype=bool)
+    aims = targets.copy()
+    src = np.full(len(targets), -1)
+    if not ok.any():
+        return aims, src
+    sw, st = (max(float(s), 1e-12) for s in spacing)
+    cand = np.flatnonzero(ok)
+    for n, (w, t) in enumerate(targets):
+        d = ((rec[cand, 0] - w) / sw) ** 2 + ((rec[cand, 1] - t) / st) ** 2
+        j = int(cand[int(np.argmin(d))])
+        src[n] = j
+        aims[n, 0] = w - e[j, 0]
+        aims[n, 1] = t - (e[j, 1] if np.isfinite(e[j, 1]) else 0.0)
+    return aims, src
+
+
+def plan_grid(rows: Sequence[Mapping]) -> tuple[np.ndarray, np.ndarray]:
+    """The target grid's axes ``(omega (NW,), t (NT,))`` of the recorded plan's targets (sorted, distinct)."""
+    W = np.unique(np.round([r["target_omega_rad_s"] for r in rows], 9))
+    T = np.unique(np.round([r["target_t_launch_s"] for r in rows], 9))
+    return W, T
+
+
+def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarray], np.ndarray], *,
+                     calibration, knot_dt: float, tolerances: tuple[float, float], iterations: int = 2,
+                     settle: tuple[float, float] = (0.05, 1e-4)) -> Callable:
+    """A knot source (:mod:`learned.deploy.sources`) that solves ``base`` for each target's aim, checked on the model.
+
+    ``aims_of(targets (N, 2)) -> aims (N, 2)``. After the first solve the quantised knots are
+    simulated on ``model`` (the hardware's counts: :func:`learned.deploy.calibration.quantise`); a
+    target whose outcome misses its aim by more than ``settle`` is solved again for ``aim + (aim -
+    outcome)`` (up to ``iterations`` times in all); one that still misses its aim by more than
+    ``tolerances`` is left out with the reason.
+    """
+    import torch
+
+    from sysid.control.evaluation import evaluate_knots, knot_bounds
+
+    from learned.deploy.calibration import quantise
+
+    lo, hi = knot_bounds(model, params)
+
+    def outcome(knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = quantise(np.nan_to_num(knots), calibration, lo, hi).astype(np.float64) * calibration.newtons_per_count
+        ev = evaluate_knots(model, params, torch.as_tensor(q, dtype=torch.float64), knot_dt)
+        y = np.stack([ev.omega.numpy(), ev.t.numpy()], axis=1)
+        return y, ev.launched.numpy().astype(bool)
+
+    def knots_fn(targets: np.ndarray):
+        aims = np.asarray(aims_of(np.asarray(targets, dtype=float)), dtype=float)
+        solve_for = aims.copy()
+        knots, reach, info = base(solve_for)
+        knots = np.array(knots, dtype=float)
+        reach = np.array(reach, dtype=bool)
+        info = dict(info or {})
+        reasons = list(info.get("reasons") or [None] * len(targets))
+        y, la = outcome(knots)
+        for _ in range(max(0, int(iterations) - 1)):
+            miss = reach & la & ((np.abs(y[:, 0] - aims[:, 0]) > settle[0]) | (np.abs(y[:, 1] - aims[:, 1]) > settle[1]))
+            ii = np.flatnonzero(miss)
+            if not ii.size:
+                break
+            solve_for[ii] = solve_for[ii] + (aims[ii] - y[ii])
+            k2, r2, _ = base(solve_for[ii])
+            k2, r2 = np.asarray(k2, dtype=float), np.asarray(r2, dtype=bool)
+            y2, la2 = outcome(k2)
+            better = r2 & la2 & (np.abs(y2[:, 0] - aims[ii, 0]) / tolerances[0] + np.abs(y2[:, 1] - aims[ii, 1]) / tolerances[1]
+                                 < np.abs(y[ii, 0] - aims[ii, 0]) / tolerances[0] + np.abs(y[ii, 1] - aims[ii, 1]) / tolerances[1])
+            for j, i in enumerate(ii):
+                if better[j]:
+                    knots[i], y[i], la[i] = k2[j], y2[j], la2[j]
+        for i in range(len(targets)):
+            if reach[i] and (not la[i] or abs(y[i, 0] - aims[i, 0]) > tolerances[0] or abs(y[i, 1] - aims[i, 1]) > tolerances[1]):
+                reach[i] = False
+                reasons[i] = (f"corrected: the model misses the aim {aims[i, 0]:.3f} rad/s at {aims[i, 1]:.5f} s "
+                              f"({y[i, 0]:.3f} rad/s at {y[i, 1]:.5f} s)")
+        info["reasons"] = reasons
+        info["aims"] = aims
+        info["model_outcome"] = y
+        summary = dict(info.get("summary") or {})
+        summary["correction"] = "aim = target - (recorded - model) of the nearest recorded target"
+        info["summary"] = summary
+        return knots, reach, info
+
+    return knots_fn
+
+
+# ============================================================================ the loop
+def _same_plan(plan_dir: Path, rec: Path) -> bool:
+    from sysid.data.format import MANIFEST
+    from sysid.data.sources import PLAN_FILE
+
+    try:
+        return ((rec / MANIFEST).is_file() and (rec / PLAN_FILE).read_bytes() == (plan_dir / PLAN_FILE).read_bytes())
+    except OSError:
+        return False
+
+
+def run_rounds(datasets: Sequence[Path], out: Path, config: Path, settings: Mapping[str, Any], n_rounds: int, *,
+               resume: bool = False, progress: bool = True, log: Callable[[str], None] = print) -> list[dict]:
+    """Run ``n_rounds`` rounds of the loop (module notes) into ``out``; returns one summary per round.
+
+    Raises
+    ------
+    InputError
+        No ``truth.json`` in the base folders (the loop records on their virtual rig), or a round
+        that exported no table to record.
+    """
+    import time
+
+    from sysid.synth.plan import record_plan, rig_from_truth
+
+    from learned.deploy.record_plan import RECORD_DIR
+    from learned.orchestration.engine import Pipeline
+    from learned.orchestration.report import retire_report, write_report
+    from learned.orchestration.stages import build_stages, rig_truth
+
+    truth = rig_truth(datasets)
+    if truth is None:
+        raise InputError("--rounds: the base datasets have no truth.json: the loop records on a virtual rig "
+                         "(with real recordings, run one round per pipeline run)")
+    params, rig = rig_from_truth(truth, "--rounds: truth")
+    out = Path(out)
+    rounds: list[dict] = []
+    recordings: Optional[Path] = None
+    seed = int(settings["rounds"]["seed"])
+    for k in range(1, int(n_rounds) + 1):
+        run_dir = out / ROUND_DIR.format(k=k)
+        roots = list(datasets) + ([recordings] if recordings is not None else [])
+        stages = build_stages(roots if len(roots) > 1 else roots[0], config, settings)
+        retire_report(run_dir)
+        t0 = time.perf_counter()
+        results = Pipeline(stages, run_dir, resume=resume, progress=progress).run()
+        wall = time.perf_counter() - t0
+        write_report(run_dir, results, settings=settings, dataset=roots if len(roots) > 1 else roots[0], config=config,
+                     total_wall_s=wall)
+        log(f"round {k}: {run_dir} ({wall:.0f} s)")
+        rounds.append({"round": k, "run_dir": str(run_dir), "datasets": [str(r) for r in roots], "wall_s": wall})
+        # every round's table is recorded, the last one's too: its recordings measure the rig's repeatability
+        plan = run_dir / "export" / RECORD_DIR
+        if not plan.is_dir():
+            raise InputError(f"--rounds: round {k} wrote no recording plan ({plan})")
+        rec = out / RECORDINGS_DIR / ROUND_DIR.format(k=k)
+        if not (resume and _same_plan(plan, rec)):
+            t1 = time.perf_counter()
+            record_plan(plan, rec, params=params, settings=rig, seed=seed + k, progress=progress,
+                        command=f"learned.pipeline --rounds: round {k}'s table on the rig of {truth}")
+            log(f"recorded round {k}'s table on the virtual rig: {rec} ({time.perf_counter() - t1:.0f} s)")
+        rounds[-1]["recordings"] = str(rec)
+        recordings = rec
+    return rounds
+
+
+def read_json(p: Path) -> Optional[dict]:
+    try:
+        return json.loads(Path(p).read_text())
+    except (OSError, ValueError):
+        return None
