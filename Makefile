@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.stamp
 # torch first, pinned: the CPU build lies on local disk; an unpinned torch would pull a multi-GB CUDA build
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup constraints demo demo-simulate test bench clean clean-runs
+.PHONY: setup constraints demo demo-loop demo-simulate test bench clean clean-runs
 
 setup: $(STAMP)
 
@@ -26,6 +26,12 @@ constraints: setup
 demo: setup
 	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v1 --out out/pipeline --resume
 	@echo "open out/pipeline/report.html; the firmware is in out/pipeline/firmware, the tables in out/pipeline/export"
+
+# the recording loop: two rounds on the bundled rig (round 1's table recorded by the virtual rig, 3 trials a
+# profile, learnt from and corrected in round 2); out/loop/report.html compares the rounds' closed loops
+demo-loop: setup
+	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v1 --out out/loop --rounds 2 --resume
+	@echo "open out/loop/report.html; each round's run is out/loop/round<k>, its recordings out/loop/recordings/round<k>"
 
 # the old demo: one simulated launch per model (Fig. 4 c/f)
 demo-simulate: setup

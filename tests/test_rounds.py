@@ -1,0 +1,186 @@
+"""The recording loop: the export's recording plan, recording it on the virtual rig, the recorded
+outcomes, the model-based correction of the targets, and the pipeline's rounds."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sysid.data.dataset import load_dataset
+from sysid.model.params import default_config_path, load_params
+from sysid.model.rotor import RotorModel
+
+from learned.deploy.record_plan import record_plan
+from learned.orchestration.rounds import corrected_source, desired_aims, model_errors, recorded_outcomes
+
+REPO = Path(__file__).resolve().parents[1]
+TRUTH = REPO / "datasets" / "virtual-rig-v1" / "truth.json"
+NPC = 3.0 / 255
+
+
+def _doc():
+    """A two-profile table as the export writes it (fast drop; hold at 0 N), 41 knots at 5 ms."""
+    k1 = [255] * 8 + [-255] * 33
+    k2 = [255] + [0] * 40
+    return {"knot_dt_s": 0.005, "newtons_per_count": NPC, "model_hash": "0123456789abcdef",
+            "profiles": [{"index": 0, "target_omega_rad_s": 97.0, "target_t_launch_s": 0.06, "knots_counts": k1,
+                          "predicted": {"omega_launch_rad_s": 97.1, "t_launch_s": 0.0601}},
+                         {"index": 1, "target_omega_rad_s": 95.0, "target_t_launch_s": 0.03, "knots_counts": k2,
+                          "predicted": {"omega_launch_rad_s": 95.2, "t_launch_s": 0.0302}}]}
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    root = tmp_path_factory.mktemp("plan")
+    plan = record_plan(_doc(), root / "record", trials=3, aims={1: (95.5, 0.0299)})
+    rec = root / "recordings"
+    proc = subprocess.run([sys.executable, "-m", "sysid.rig", "--plan", str(plan), "--truth", str(TRUTH), "--seed", "5",
+                           "--out", str(rec)], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return plan, rec
+
+
+def test_record_plan_is_the_tables_profiles_as_a_manifest(recorded):
+    plan, _ = recorded
+    with open(plan / "manifest.csv", newline="") as fh:
+        man = list(csv.DictReader(fh))
+    assert [r["trial_id"] for r in man] == ["t000_t1", "t000_t2", "t000_t3", "t001_t1", "t001_t2", "t001_t3"]
+    # the forces the firmware delivers: counts * newtons_per_count, exactly
+    knots = [float(v) for v in man[0]["knots_N"].split(";")]
+    assert knots == [c * NPC for c in _doc()["profiles"][0]["knots_counts"]]
+    with open(plan / "plan.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert float(rows[1]["aim_omega_rad_s"]) == 95.5 and float(rows[0]["aim_omega_rad_s"]) == 97.0
+    assert rows[0]["trials"] == "3" and rows[0]["model_hash"] == "0123456789abcdef"
+
+
+def test_rig_records_the_plan_as_the_closed_loop_replays_it(recorded):
+    """The recordings are the plan's trials on the rig of truth.json: labelled synthetic, the trigger
+    synchronised, and their launches those of the closed-loop replay of the same knots on that rig."""
+    from learned.deploy.closed_loop import load_truth, replay
+
+    plan, rec = recorded
+    ds = load_dataset(rec)
+    assert len(ds) == 6 and ds.synthetic and all(t.t_trigger_s is not None for t in ds)
+    assert (rec / "plan.csv").read_bytes() == (plan / "plan.csv").read_bytes()
+    assert ds.by_profile("t000")[0].profile.knots_N == tuple(c * NPC for c in _doc()["profiles"][0]["knots_counts"])
+    rows = recorded_outcomes([rec])
+    rep = replay(_doc(), load_truth(TRUTH))
+    made = json.loads((rec / "truth.json").read_text())["trials"]
+    for r, q in zip(rows, rep):
+        assert r["n_launched"] == 3
+        true = [m for m in made if m["profile_id"] == r["profile_id"]]
+        w_true = np.mean([m["omega_launch_rad_s"] for m in true])
+        t_true = np.mean([m["t_launch_s"] for m in true])
+        # the rig's trials scatter (~1-3 % in its parameters) around the closed loop's base-truth replay
+        assert abs(w_true - q["achieved_omega_rad_s"]) < 0.6 and abs(t_true - q["achieved_t_launch_s"]) < 5e-4
+        # what the recordings measure: the launch detector on the tracked markers (it reads fast launches
+        # 0.3-0.7 rad/s high), the time from the synchronised trigger
+        assert abs(r["omega_mean_rad_s"] - w_true) < 1.5 and abs(r["t_mean_s"] - t_true) < 3e-4
+        assert 0 < r["omega_sd_rad_s"] < 1.0 and 0 < r["t_sd_s"] < 1e-3
+
+
+def test_rig_plan_errors(recorded, tmp_path):
+    plan, _ = recorded
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "manifest.csv").write_text((plan / "manifest.csv").read_text())
+    for args, msg in ((["--plan", str(bad)], "no plan.csv"),
+                      (["--plan", str(plan), "--profiles", "v1"], "one of --profiles"),
+                      (["--plan", str(plan), "--truth", str(tmp_path / "none.json")], "does not exist")):
+        proc = subprocess.run([sys.executable, "-m", "sysid.rig", *args, "--seed", "1", "--out", str(tmp_path / "o")],
+                              capture_output=True, text=True, cwd=REPO)
+        assert proc.returncode == 2 and proc.stderr.startswith("error: ") and msg in proc.stderr, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0 and not (tmp_path / "o").exists()
+
+
+def test_correction_aims_at_target_minus_model_error(recorded):
+    """e = recorded - model(knots): a model that is off by a known amount moves the aim by exactly it."""
+    _, rec = recorded
+    params = load_params(default_config_path())
+    model = RotorModel()
+    rows = recorded_outcomes([rec])
+    e0 = model_errors(rows, model, params)
+    shifted = [dict(r, omega_mean_rad_s=r["omega_mean_rad_s"] + 0.7, t_mean_s=r["t_mean_s"] + 1e-3) for r in rows]
+    e1 = model_errors(shifted, model, params)
+    assert np.allclose(e1 - e0, [[0.7, 1e-3]] * 2)
+    targets = np.array([[97.0, 0.06], [95.0, 0.03], [96.9, 0.058]])
+    aims, src = desired_aims(targets, rows, e1, spacing=(1.0, 0.01))
+    assert list(src) == [0, 1, 0]                   # the unrecorded target takes its nearest neighbour's error
+    assert np.allclose(aims, targets - e1[src])
+
+
+def test_corrected_source_re_aims_until_the_model_lands(monkeypatch):
+    """A base source that lands 0.4 rad/s low is solved again for a moved aim; a miss beyond tolerance is left out."""
+    from learned.deploy.calibration import calibrate
+
+    params = load_params(default_config_path())
+    model = RotorModel()
+    cal = calibrate(params)
+
+    def fake_eval(q):
+        return np.stack([q[:, 0] * 10.0, np.full(len(q), 0.05)], axis=1)
+
+    import sysid.control.evaluation as ev_mod
+
+    class Ev:
+        def __init__(self, y):
+            import torch
+
+            self.omega, self.t = torch.as_tensor(y[:, 0]), torch.as_tensor(y[:, 1])
+            self.launched = torch.ones(len(y), dtype=torch.bool)
+
+    monkeypatch.setattr(ev_mod, "evaluate_knots", lambda m, p, k, dt: Ev(fake_eval(k.numpy())))
+
+    def base(aims):        # knot 0 = aim / 10 - 0.04 N: lands 0.4 rad/s low on the fake model
+        k = np.zeros((len(aims), 41))
+        k[:, 0] = aims[:, 0] / 10.0 - 0.04
+        return k, np.ones(len(aims), dtype=bool), {"reasons": [None] * len(aims)}
+
+    src = corrected_source(base, model, params, lambda t: t + [[0.5, 0.0]], calibration=cal, knot_dt=0.005,
+                           tolerances=(0.2, 1e-3), iterations=3)
+    knots, reach, info = src(np.array([[25.0, 0.05]]))
+    assert reach[0] and abs(info["model_outcome"][0, 0] - 25.5) < 0.2       # within the tolerance of the aim
+    one = corrected_source(base, model, params, lambda t: t, calibration=cal, knot_dt=0.005, tolerances=(0.2, 1e-3),
+                           iterations=1)
+    _, reach1, info1 = one(np.array([[25.0, 0.05]]))
+    assert not reach1[0] and "misses the aim" in info1["reasons"][0]
+
+
+@pytest.mark.slow
+def test_pipeline_rounds_tiny(tmp_path):
+    """Two rounds on a tiny rig dataset: round 2 learns from round 1's recordings (namespaced), corrects its
+    targets, and the loop's report has the closed loop per round and the rig's repeatability; --resume skips."""
+    ds = tmp_path / "tiny"
+    subprocess.run([sys.executable, "-m", "sysid.rig", "--profiles", "knots:3;-3,knots:3;0,knots:3;1.8,poly:0.05:2",
+                    "--trials", "2", "--seed", "1", "--out", str(ds)], check=True, cwd=REPO, capture_output=True)
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "learned.pipeline", "--dataset", str(ds), "--out", str(run), "--preset", "tiny",
+           "--no-progress", "--rounds", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rep = json.loads((run / "report.json").read_text())
+    assert rep["n_rounds"] == 2
+    r2 = json.loads((run / "round2" / "report.json").read_text())
+    names = [s["name"] for s in r2["stages"]]
+    assert "recorded" in names and names.index("recorded") < names.index("export")
+    assert [s["name"] for s in r2["sources"]] == ["tiny", "round1"]
+    assert r2["sources"][1]["plan"] and r2["sources"][1]["synthetic"]
+    corr = json.loads((run / "round2" / "export" / "correction.json").read_text())
+    assert corr["table"] and all("moved_omega_rad_s" in t for t in corr["table"])
+    assert (run / "round2" / "export" / "record" / "manifest.csv").is_file()
+    for r in rep["rounds"]:
+        for part in ("all", "low", "high"):
+            assert "median_abs_domega_rad_s" in r["closed_loop"]["hybrid"][part]
+        assert r["repeatability"]["omega_sd_median_rad_s"] is not None
+    assert "data:image/png;base64," in (run / "report.html").read_text()
+    proc = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for k in (1, 2):
+        assert all(s["status"] == "skipped" for s in json.loads((run / f"round{k}" / "report.json").read_text())["stages"])
