@@ -184,3 +184,25 @@ def test_pipeline_rounds_tiny(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     for k in (1, 2):
         assert all(s["status"] == "skipped" for s in json.loads((run / f"round{k}" / "report.json").read_text())["stages"])
+
+
+def test_stages_of_a_round(recorded):
+    """A folder with a plan adds the recorded stage before the exports; without retraining, the model stages
+    see the base folders only (their input hashes are the round before's, so a resumed round keeps them)."""
+    from learned.orchestration.settings import load_settings
+    from learned.orchestration.stages import build_stages
+
+    _, rec = recorded
+    base = REPO / "datasets" / "virtual-rig-v1"
+    settings = load_settings(REPO / "configs" / "pipeline.yaml")
+    first = {s.name: s for s in build_stages(base, default_config_path(), settings)}
+    assert "recorded" not in first
+    both = {s.name: s for s in build_stages([base, rec], default_config_path(), settings)}
+    names = list(both)
+    assert names.index("recorded") < names.index("export") and "recorded" in both["export"].deps
+    labels = {lab for lab, _ in both["fit"].input_files()}
+    assert any(lab.startswith("dataset/recordings/") for lab in labels)
+    settings["rounds"]["retrain"] = False
+    keep = {s.name: s for s in build_stages([base, rec], default_config_path(), settings)}
+    assert keep["fit"].input_files() == first["fit"].input_files()
+    assert any(lab.startswith("dataset/recordings/") for lab, _ in keep["recorded"].input_files())

@@ -204,8 +204,14 @@ def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, da
     if rep["data"]:
         rep["data"] = {k: v for k, v in rep["data"].items() if k != "trials"}
     # what came from where: per folder, its trials and its provenance (sysid.data.sources)
-    rep["sources"] = (rep["data"] or {}).get("sources") or []
-    rep["correction"] = _read_json(run_dir / "correction" / "summary.json")
+    rep["sources"] = list((rep["data"] or {}).get("sources") or [])
+    recorded = _read_json(run_dir / "recorded" / "recorded.json") or {}
+    if recorded.get("sources") and len(recorded["sources"]) > len(rep["sources"]):
+        rep["sources"] = recorded["sources"]        # a round that kept its models lists the recordings here
+    rep["repeatability"] = recorded.get("repeatability")
+    rep["correction"] = {n: {k: v for k, v in c.items() if k not in ("targets", "table")}
+                         for n, st in (("hybrid", "export"), ("physics", "export_physics"))
+                         for c in [_read_json(run_dir / st / "correction.json")] if c} or None
     fit = _read_json(run_dir / "fit" / "report.json") or {}
     rep["fit"] = {k: fit.get(k) for k in ("converged", "cost", "estimates", "regime")} if fit else None
     ev = _read_json(run_dir / "residual" / "evaluate" / "report.json") or {}
@@ -380,6 +386,16 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
                                    "median |dt| [ms]", "p95 |dt| [ms]"]))
     elif rep.get("closed_loop_note"):
         parts.append(f"<p>{html.escape(rep['closed_loop_note'])}</p>")
+    if rep.get("correction"):
+        rp = rep.get("repeatability") or {}
+        ms = lambda v: None if v is None else 1e3 * float(v)  # noqa: E731
+        parts.append("<h2>Corrected from the recordings</h2><p>Each target re-aimed at target - (recorded - "
+                     "model) of its recorded profile (<code>export/correction.json</code>: per target); the rig's "
+                     f"repeatability (median per-profile sd): {_fmt(rp.get('omega_sd_median_rad_s'))} rad/s, "
+                     f"{_fmt(ms(rp.get('t_sd_median_s')))} ms.</p>")
+        parts.append(_table([(n, c.get("n_recorded"), c.get("moved_omega_median_rad_s"), c.get("moved_omega_max_rad_s"),
+                              ms(c.get("moved_t_median_s")), ms(c.get("moved_t_max_s"))) for n, c in rep["correction"].items()],
+                            ["table", "recorded targets", "moved ω median [rad/s]", "max", "moved t median [ms]", "max"]))
     parts.append("<h2>The exported table</h2>")
     parts.append(f"<p>The firmware holds <code>{html.escape(rep.get('firmware_table') or FIRMWARE_TABLE)}</code>; "
                  "<code>export_physics/</code> is the physics-only table, for comparison.</p>")
@@ -391,6 +407,10 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
                         ["item", "value"]) if fw else "<p><i>no firmware stage</i></p>")
     parts.append("</body></html>\n")
     return "\n".join(parts)
+
+
+def _fmt(v) -> str:
+    return "—" if v is None else f"{float(v):.3g}"
 
 
 def _names(dataset) -> str:

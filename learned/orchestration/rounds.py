@@ -27,7 +27,9 @@ tolerances. ``correction.json`` of each export stage says, per target, how far t
 moved it (``aim - target``).
 
 **The loop** (:func:`run_rounds`, ``learned.pipeline --rounds N``): round ``k`` is a whole
-pipeline run in ``RUN/round<k>`` on the base folders plus round ``k - 1``'s recordings; its table
+pipeline run in ``RUN/round<k>`` on the base folders plus round ``k - 1``'s recordings (with the
+setting ``rounds.retrain: false`` the round keeps the round before's models, fitted and trained on
+the base folders, and only corrects the targets: minutes instead of a full run); its table
 (``round<k>/export/record``) is recorded on the virtual rig of the base data's ``truth.json`` into
 ``RUN/recordings/round<k>`` (3 trials a profile by default, the trigger synchronised) for round
 ``k + 1`` (the last round's too: its spread is the rig's repeatability in the loop's report). Every round resumes like a single run (the engine's stage folders); a recordings folder
@@ -292,6 +294,22 @@ def _same_plan(plan_dir: Path, rec: Path) -> bool:
         return False
 
 
+#: The stages a round that does not retrain takes from the round before (they see the base folders only).
+MODEL_STAGES = ("data", "fit", "residual", "reachable", "inverse", "inverse_physics")
+
+
+def _carry_models(prev: Path, run_dir: Path) -> None:
+    """Copy the model stages' folders of ``prev`` into ``run_dir`` where it has none (the engine then checks
+    their hashes: a copy that does not match its inputs is redone)."""
+    import shutil
+
+    for name in MODEL_STAGES:
+        src, dst = prev / name, run_dir / name
+        if src.is_dir() and not dst.exists():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copytree(src, dst, symlinks=True)
+
+
 def run_rounds(datasets: Sequence[Path], out: Path, config: Path, settings: Mapping[str, Any], n_rounds: int, *,
                resume: bool = False, progress: bool = True, log: Callable[[str], None] = print) -> list[dict]:
     """Run ``n_rounds`` rounds of the loop (module notes) into ``out``; returns one summary per round.
@@ -324,9 +342,12 @@ def run_rounds(datasets: Sequence[Path], out: Path, config: Path, settings: Mapp
         run_dir = out / ROUND_DIR.format(k=k)
         roots = list(datasets) + ([recordings] if recordings is not None else [])
         stages = build_stages(roots if len(roots) > 1 else roots[0], config, settings)
+        keep = k > 1 and not settings["rounds"]["retrain"]
+        if keep:                                 # the models of the round before, unchanged: resumed, not redone
+            _carry_models(out / ROUND_DIR.format(k=k - 1), run_dir)
         retire_report(run_dir)
         t0 = time.perf_counter()
-        results = Pipeline(stages, run_dir, resume=resume, progress=progress).run()
+        results = Pipeline(stages, run_dir, resume=resume or keep, progress=progress).run()
         wall = time.perf_counter() - t0
         write_report(run_dir, results, settings=settings, dataset=roots if len(roots) > 1 else roots[0], config=config,
                      total_wall_s=wall)

@@ -49,8 +49,10 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "firmware": {"build": True, "make_timeout_s": 300},
     "closed_loop": {"variations": 3, "seed": 0, "split_rad_s": 80.0},
     # the recording loop (learned.orchestration.rounds): trials a profile in the export's recording
-    # plan, solves of a corrected target, the virtual rig's seed of --rounds
-    "rounds": {"trials": 3, "iterations": 2, "seed": 0},
+    # plan, solves of a corrected target, the virtual rig's seed of --rounds, and whether a round
+    # refits and retrains with the recordings (false: it keeps the models that made the recorded
+    # table, from the base folders alone, and only corrects the targets)
+    "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": True},
 }
 
 

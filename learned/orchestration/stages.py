@@ -11,9 +11,15 @@ hashes them and resumes them); :func:`build_stages` lists them with their inputs
                       (sysid.control.target_map.reachable_grid) -> reachable.csv, summary.json, grid.json
     inverse/          inverse model for the hybrid model (fitted physics + residual), result.json
     inverse_physics/  the same for the physics-only model
+    recorded/         only when a dataset folder records an earlier table (its plan.csv): per planned
+                      profile the recorded mean and spread of its launch (learned.orchestration.rounds)
+                      -> recorded.json
     export/           profile table of inverse/ on the export grid (learned.deploy.export)
-                      -> profiles.h/.csv/.json, report.txt
-    export_physics/   the same of inverse_physics/
+                      -> profiles.h/.csv/.json, report.txt, and its recording plan record/
+                      (manifest.csv, plan.csv, README.md: learned.deploy.record_plan); with recorded/
+                      the grid is the plan's targets, each re-aimed from its recorded outcome
+                      (correction.json: how far the recordings moved each target)
+    export_physics/   the same of inverse_physics/ (no recording plan)
     firmware/         the project's firmware/ sketch + export/profiles.h, BUILD.txt, build.sh
                       (built when avr-gcc is installed)
     closed_loop/      both tables replayed on the dataset's virtual rig (learned.deploy.closed_loop;
@@ -38,6 +44,7 @@ import shutil
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Optional
@@ -278,14 +285,19 @@ def _stage_recorded(roots: Sequence[Path]):
         rows = recorded_outcomes(roots, fit.get("offsets_s") or {})
         if not rows:
             raise InputError("--dataset: the recordings' plan.csv lists no profile")
+        from sysid.data.sources import load_datasets
+
         rep = repeatability(rows)
-        doc = {"profiles": rows, "repeatability": rep}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sources = [s.to_dict() for s in load_datasets(roots).sources]
+        doc = {"profiles": rows, "repeatability": rep, "sources": sources}
         (ctx.out / RECORDED_FILE).write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")
         return {"n_profiles": len(rows), "n_launched": sum(r["n_launched"] for r in rows), "repeatability": rep}
     return run
 
 
-def _correction(ctx: StageContext, model, params, grid, cal, knot_dt: float, tol: tuple[float, float]):
+def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     """The corrected export's pieces: ``(grid axes, aims_of, extra, report)`` (:mod:`learned.orchestration.rounds`)."""
     from learned.orchestration.rounds import RECORDED_FILE, desired_aims, model_errors, plan_grid
 
@@ -353,8 +365,7 @@ def _stage_export(inverse: str, config: Path, *, corrected: bool = False, plan: 
             axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
             if corrected:
                 cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
-                axes, aims_of, tol, correction = _correction(ctx, policy.model, params, grid, cal,
-                                                             float(policy.knot_dt), opts["tolerances"])
+                axes, aims_of, tol, correction = _correction(ctx, policy.model, params, opts["tolerances"])
                 source = corrected_source(source, policy.model, params, aims_of, calibration=cal,
                                           knot_dt=float(policy.knot_dt), tolerances=opts["tolerances"],
                                           iterations=int(ctx.settings["iterations"]))
@@ -489,7 +500,12 @@ def _stage_closed_loop(roots: Sequence[Path]):
 
 def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping[str, Any]) -> list[Stage]:
     """The pipeline's stages for ``dataset`` (one folder or several) and ``config`` (module notes)."""
+    from sysid.data.sources import PLAN_FILE
+
     roots = (Path(dataset),) if isinstance(dataset, (str, Path)) else tuple(Path(d) for d in dataset)
+    plan_roots = tuple(r for r in roots if (r / PLAN_FILE).is_file())
+    if not settings["rounds"]["retrain"]:         # keep the models of the base folders: only correct the targets
+        roots = tuple(r for r in roots if r not in plan_roots) or roots
     dataset = _arg(roots)
     ds_files = lambda: _dataset_files(roots)                                     # noqa: E731
     cfg = [("config", config)]
@@ -512,14 +528,12 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     if settings["inverse"]["physics_variant"]:
         stages.append(Stage("inverse_physics", _stage_inverse(False, seed), ("fit",), inv_in,
                             {k: v for k, v in settings["inverse"].items() if k != "physics_variant"} | {"seed": seed}))
-    from sysid.data.sources import PLAN_FILE
-
-    corrected = any((r / PLAN_FILE).is_file() for r in roots)
+    corrected = bool(plan_roots)
     rec = ("recorded",) if corrected else ()
     if corrected:
-        stages.append(Stage("recorded", _stage_recorded(roots), ("fit",), ds_files, {}))
-    ex_set = {**settings["export"], **settings["rounds"]}
-    ex_set.pop("seed")
+        all_roots = tuple(dict.fromkeys(roots + plan_roots))
+        stages.append(Stage("recorded", _stage_recorded(all_roots), ("fit",), lambda: _dataset_files(all_roots), {}))
+    ex_set = {k: v for k, v in {**settings["export"], **settings["rounds"]}.items() if k not in ("seed", "retrain")}
     stages.append(Stage("export", _stage_export("inverse", config, corrected=corrected, plan=True),
                         ("fit", "inverse", "reachable") + rec, (), ex_set))
     if settings["inverse"]["physics_variant"]:
