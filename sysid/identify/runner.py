@@ -161,7 +161,7 @@ def fit_dataset(dataset_dir: PathLike, params: CatapultParams, options: FitOptio
     root = Path(folders[0]).resolve()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DatasetWarning)
-        ds = load_datasets(folders, progress=options.progress, what="dataset_dir")
+        ds = load_datasets([Path(f).resolve() for f in folders], progress=options.progress, what="dataset_dir")
     fitter.fit(ds)
     report = dict(fitter.report_)
     report["dataset"] = str(dataset_dir) if len(folders) == 1 else [str(f) for f in folders]
