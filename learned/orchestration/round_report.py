@@ -8,7 +8,7 @@ standard deviation of their recorded trials (``RUN/recordings/round<k>``, the ro
 rig recorded it; :func:`learned.orchestration.rounds.repeatability`); how far the round's
 correction moved the targets (``export/correction.json``); whether a round is worse than the one
 before (``worse_than_previous``, per table: its median ``|d omega|`` or ``|d t|`` grew by more than
-the repeatability's standard error). The figure shows every target's errors per round.
+the repeatability's standard error, or a 95th percentile by more than that or 10 %). The figure shows every target's errors per round.
 """
 
 from __future__ import annotations
@@ -74,7 +74,11 @@ def build_round_report(out: Path, rounds: Sequence[Mapping[str, Any]], *, settin
             if a.get("median_abs_domega_rad_s") is None or b.get("median_abs_domega_rad_s") is None:
                 continue
             worse[name] = bool(b["median_abs_domega_rad_s"] > a["median_abs_domega_rad_s"] + se_w
-                               or (b.get("median_abs_dt_s") or 0) > (a.get("median_abs_dt_s") or 0) + se_t)
+                               or (b.get("median_abs_dt_s") or 0) > (a.get("median_abs_dt_s") or 0) + se_t
+                               or (b.get("p95_abs_domega_rad_s") or 0) > (a.get("p95_abs_domega_rad_s") or 0)
+                               + max(se_w, 0.1 * (a.get("p95_abs_domega_rad_s") or 0))
+                               or (b.get("p95_abs_dt_s") or 0) > (a.get("p95_abs_dt_s") or 0)
+                               + max(se_t, 0.1 * (a.get("p95_abs_dt_s") or 0)))
         cur["worse_than_previous"] = worse
     return {"kind": "rounds", "n_rounds": len(per), "settings": dict(settings), "total_wall_s": total_wall_s,
             "split_rad_s": float(settings["closed_loop"]["split_rad_s"]), "rounds": per}

@@ -303,6 +303,10 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
 
     rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
     e = model_errors(rows, model, params)
+    # a recorded outcome far from the model is a fizzle or a misread launch, not a model error to learn
+    too_far = (np.abs(e[:, 0]) > ctx.settings["max_move_rad_s"]) | (np.abs(np.nan_to_num(e[:, 1])) > ctx.settings["max_move_s"])
+    ignored = [rows[i]["profile_id"] for i in np.flatnonzero(too_far)]
+    e[too_far] = np.nan
     W, T = plan_grid(rows)
     spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
 
@@ -322,7 +326,7 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
     report = {"rule": "aim = target - (recorded mean - model prediction of the recorded knots); targets without "
                       "a recording of their own take the nearest recorded target's error",
-              "n_recorded": len(rows), "n_with_error": int(ok.sum()),
+              "n_recorded": len(rows), "n_with_error": int(ok.sum()), "ignored_too_far": ignored,
               "moved_omega_median_rad_s": _num(np.median(ew)) if ew.size else None,
               "moved_omega_max_rad_s": _num(ew.max()) if ew.size else None,
               "moved_t_median_s": _num(np.median(et)) if et.size else None,
@@ -533,7 +537,10 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     if corrected:
         all_roots = tuple(dict.fromkeys(roots + plan_roots))
         stages.append(Stage("recorded", _stage_recorded(all_roots), ("fit",), lambda: _dataset_files(all_roots), {}))
-    ex_set = {k: v for k, v in {**settings["export"], **settings["rounds"]}.items() if k not in ("seed", "retrain")}
+    # the plan's trials always; how a correction solves and what it ignores only where there is one
+    ex_set = {**settings["export"], "trials": settings["rounds"]["trials"]}
+    if corrected:
+        ex_set.update({k: settings["rounds"][k] for k in ("iterations", "max_move_rad_s", "max_move_s")})
     stages.append(Stage("export", _stage_export("inverse", config, corrected=corrected, plan=True),
                         ("fit", "inverse", "reachable") + rec, (), ex_set))
     if settings["inverse"]["physics_variant"]:
