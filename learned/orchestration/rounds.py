@@ -19,7 +19,9 @@ table's knots for target ``y*`` are solved for the aim ``a = y* - e`` (the model
 ``a`` so that the rig, off by ``e``, lands at ``y*``). With an unchanged model this is the classic
 ``a_{k+1} = a_k + (y* - y_k)``; with a model that learnt from the recordings the error left, and so
 the move, is smaller. A target without a recording of its own takes the error of the nearest
-recorded target (scaled by the grid's spacing). The knots are solved by the export's own source
+recorded target (scaled by the grid's spacing); no aim leaves the recorded table's grid (inside
+the model's reachable set with a margin: below its slowest full stroke the rig may not launch at
+all). The knots are solved by the export's own source
 (the inverse model, refined by shooting when the settings say so) and checked against the model:
 :func:`corrected_source` re-aims up to ``iterations`` times by the model's own miss of its quantised
 knots, and leaves out a target whose quantised knots miss the aim by more than the export's
@@ -188,11 +190,15 @@ def model_errors(rows: Sequence[Mapping], model, params) -> np.ndarray:
     return e
 
 
-def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, spacing: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, spacing: tuple[float, float],
+                 bounds: Optional[tuple[float, float, float, float]] = None) -> tuple[np.ndarray, np.ndarray]:
     """Aims ``(N, 2)`` for ``targets`` ``(N, 2)``: ``target - e`` of its own recording, else of the nearest one.
 
-    ``spacing`` ``(omega [rad/s], t [s])`` scales the distance between targets. Returns the aims and,
-    per target, the index into ``rows`` whose error it took (-1: none; the aim is the target).
+    ``spacing`` ``(omega [rad/s], t [s])`` scales the distance between targets. ``bounds``
+    ``(omega_lo, omega_hi, t_lo, t_hi)`` clip the aims: the grid the recorded table was made on lies
+    inside the model's reachable set with a margin, and an aim beyond it (below the slowest full
+    stroke, typically) is where the rig may not launch at all. Returns the aims and, per target, the
+    index into ``rows`` whose error it took (-1: none; the aim is the target).
     """
     targets = np.asarray(targets, dtype=float)
     rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
@@ -209,6 +215,9 @@ def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, sp
         src[n] = j
         aims[n, 0] = w - e[j, 0]
         aims[n, 1] = t - (e[j, 1] if np.isfinite(e[j, 1]) else 0.0)
+    if bounds is not None:
+        aims[:, 0] = np.clip(aims[:, 0], bounds[0], bounds[1])
+        aims[:, 1] = np.clip(aims[:, 1], bounds[2], bounds[3])
     return aims, src
 
 

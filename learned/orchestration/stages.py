@@ -310,8 +310,10 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     W, T = plan_grid(rows)
     spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
 
+    bounds = (float(W.min()), float(W.max()), float(T.min()), float(T.max()))
+
     def aims_of(targets):
-        return desired_aims(targets, rows, e, spacing)[0]
+        return desired_aims(targets, rows, e, spacing, bounds)[0]
     per = []
     for r, (ew, et) in zip(rows, e):
         per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
@@ -319,8 +321,9 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
                     "recorded_t_launch_s": r["t_mean_s"], "omega_sd_rad_s": r["omega_sd_rad_s"], "t_sd_s": r["t_sd_s"],
                     "n_launched": r["n_launched"], "model_error_omega_rad_s": _num(ew), "model_error_t_s": _num(et),
                     "previous_aim_omega_rad_s": r["aim_omega_rad_s"], "previous_aim_t_launch_s": r["aim_t_launch_s"],
-                    "aim_omega_rad_s": _num(r["target_omega_rad_s"] - ew), "aim_t_launch_s":
-                    _num(r["target_t_launch_s"] - (et if np.isfinite(et) else 0.0))})
+                    "aim_omega_rad_s": _num(np.clip(r["target_omega_rad_s"] - ew, bounds[0], bounds[1])),
+                    "aim_t_launch_s": _num(np.clip(r["target_t_launch_s"] - (et if np.isfinite(et) else 0.0),
+                                                   bounds[2], bounds[3]))})
     ok = np.isfinite(e[:, 0])
     ew = np.abs(e[ok, 0])
     et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
