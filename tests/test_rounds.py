@@ -114,6 +114,9 @@ def test_correction_aims_at_target_minus_model_error(recorded):
     aims, src = desired_aims(targets, rows, e1, spacing=(1.0, 0.01))
     assert list(src) == [0, 1, 0]                   # the unrecorded target takes its nearest neighbour's error
     assert np.allclose(aims, targets - e1[src])
+    # no aim leaves the recorded table's grid (below its slowest target the rig may not launch)
+    clipped, _ = desired_aims(targets, rows, e1 + [[5.0, 0.0]], spacing=(1.0, 0.01), bounds=(95.0, 97.0, 0.03, 0.06))
+    assert clipped[:, 0].min() == 95.0 and np.all(clipped[:, 1] >= 0.03) and np.all(clipped[:, 1] <= 0.06)
 
 
 def test_corrected_source_re_aims_until_the_model_lands(monkeypatch):
