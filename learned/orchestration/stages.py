@@ -485,7 +485,9 @@ def _avr_size(folder: Path) -> dict:
     return {"elf": elfs[-1].name, "flash_bytes": text + data, "ram_bytes": data + bss}
 
 
-def _stage_closed_loop(roots: Sequence[Path]):
+def _stage_closed_loop(roots: Path | Sequence[Path]):
+    roots = (Path(roots),) if isinstance(roots, (str, Path)) else tuple(roots)
+
     def run(ctx: StageContext) -> dict:
         from learned.deploy.closed_loop import run_closed_loop
 
