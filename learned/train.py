@@ -12,7 +12,8 @@ a warning). Without ``--settings`` the defaults are those of ``configs/residual.
 ``--model.physics`` is linked to ``--data.physics`` (theta0 and the onset-based trigger offsets), and
 ``--model.friction_law`` (replaces the file's ``friction.law``, e.g. ``stribeck``) to ``--data.friction_law``;
 ``--friction LAW`` sets both, as ``--friction`` does in ``sysid.fit``.
-``--ckpt_path`` resumes from a checkpoint. Accelerator, devices and strategy are Lightning's
+Several dataset folders train together as a list, ``--data.dataset "[DIR_A, DIR_B]"`` (ids
+``FOLDER/ID``, :func:`sysid.data.sources.load_datasets`). ``--ckpt_path`` resumes from a checkpoint. Accelerator, devices and strategy are Lightning's
 (``--trainer.accelerator gpu --trainer.devices 2``); there is no distribution code here.
 The saved ``config.yaml`` (in the log folder) reproduces a run (``--settings config.yaml``).
 ``--help`` prints the live parser's help stored in ``learned/help/train.txt`` (:mod:`learned._help`). The library function is

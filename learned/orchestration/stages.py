@@ -11,9 +11,15 @@ hashes them and resumes them); :func:`build_stages` lists them with their inputs
                       (sysid.control.target_map.reachable_grid) -> reachable.csv, summary.json, grid.json
     inverse/          inverse model for the hybrid model (fitted physics + residual), result.json
     inverse_physics/  the same for the physics-only model
+    recorded/         only when a dataset folder records an earlier table (its plan.csv): per planned
+                      profile the recorded mean and spread of its launch (learned.orchestration.rounds)
+                      -> recorded.json
     export/           profile table of inverse/ on the export grid (learned.deploy.export)
-                      -> profiles.h/.csv/.json, report.txt
-    export_physics/   the same of inverse_physics/
+                      -> profiles.h/.csv/.json, report.txt, and its recording plan record/
+                      (manifest.csv, plan.csv, README.md: learned.deploy.record_plan); with recorded/
+                      the grid is the plan's targets, each re-aimed from its recorded outcome
+                      (correction.json: how far the recordings moved each target)
+    export_physics/   the same of inverse_physics/ (no recording plan)
     firmware/         the project's firmware/ sketch + export/profiles.h, BUILD.txt, build.sh
                       (built when avr-gcc is installed)
     closed_loop/      both tables replayed on the dataset's virtual rig (learned.deploy.closed_loop;
@@ -38,6 +44,7 @@ import shutil
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Optional
@@ -53,17 +60,39 @@ from learned.orchestration.settings import REPO_ROOT
 __all__ = ["build_stages", "export_options", "REPO_ROOT"]
 
 
-def _dataset_files(root: Path) -> list[tuple[str, Path]]:
-    """The manifest and every trial table it lists (never ``truth.json``)."""
-    from sysid.data.format import MANIFEST, read_manifest
+def _dataset_files(roots: Sequence[Path]) -> list[tuple[str, Path]]:
+    """Each folder's manifest, every trial table it lists and its recording plan (never ``truth.json``).
 
-    man = read_manifest(root)
-    items = [(f"dataset/{MANIFEST}", root / MANIFEST)]
-    for f in man["file"].tolist():
-        p = root / str(f)
-        if p.is_file():                    # a missing table is the loader's (reported) rejection
-            items.append((f"dataset/{f}", p))
+    Labels are ``dataset/<file>`` for one folder, ``dataset/<folder name>/<file>`` for several.
+    """
+    from sysid.data.format import MANIFEST, read_manifest
+    from sysid.data.sources import PLAN_FILE
+
+    items = []
+    for root in roots:
+        pre = "dataset/" if len(roots) == 1 else f"dataset/{root.name}/"
+        man = read_manifest(root)
+        items.append((f"{pre}{MANIFEST}", root / MANIFEST))
+        for f in man["file"].tolist():
+            p = root / str(f)
+            if p.is_file():                    # a missing table is the loader's (reported) rejection
+                items.append((f"{pre}{f}", p))
+        if (root / PLAN_FILE).is_file():
+            items.append((f"{pre}{PLAN_FILE}", root / PLAN_FILE))
     return items
+
+
+def _arg(roots: Sequence[Path]):
+    """One folder as a path, several as a list (what the library functions take)."""
+    return roots[0] if len(roots) == 1 else list(roots)
+
+
+def rig_truth(roots: Sequence[Path]) -> Optional[Path]:
+    """The ``truth.json`` of the first folder that has one (a virtual rig's dataset), else None."""
+    for root in roots:
+        if (root / "truth.json").is_file():
+            return root / "truth.json"
+    return None
 
 
 def _quiet(enabled: bool):
@@ -81,8 +110,8 @@ def _num(v) -> Optional[float]:
 
 
 # ============================================================================ data
-def _summarise_dataset(dataset: Path, progress: bool) -> dict:
-    """The data stage's ``summary.json`` (:func:`sysid.data.trials.summarize_dataset`)."""
+def _summarise_dataset(dataset, progress: bool) -> dict:
+    """The data stage's ``summary.json`` (:func:`sysid.data.trials.summarize_dataset`; ``sources``: per folder)."""
     from sysid.data.trials import summarize_dataset
 
     summary = summarize_dataset(dataset, progress=progress)
@@ -97,13 +126,14 @@ def _stage_data(dataset: Path):
     def run(ctx: StageContext) -> dict:
         summary = _summarise_dataset(dataset, ctx.progress)
         (ctx.out / "summary.json").write_text(json.dumps(json_ready(summary), indent=1, allow_nan=False) + "\n")
-        return {k: summary[k] for k in ("n_profiles", "n_trials", "n_rejected", "n_launched", "n_frames",
-                                        "omega_launch_min_rad_s", "omega_launch_max_rad_s")}
+        out = {k: summary[k] for k in ("n_profiles", "n_trials", "n_rejected", "n_launched", "n_frames",
+                                       "omega_launch_min_rad_s", "omega_launch_max_rad_s")}
+        return {**out, "sources": summary["sources"]}
     return run
 
 
 # ============================================================================ fit
-def _run_fit(dataset: Path, config: Path, out: Path, s: Mapping[str, Any], log, progress: bool = False) -> dict:
+def _run_fit(dataset, config: Path, out: Path, s: Mapping[str, Any], log, progress: bool = False) -> dict:
     """Fit the physics into ``out`` (``params.yaml``, ``report.json``, figures); returns the stage summary.
 
     The stage's settings are :class:`sysid.identify.FitOptions`'s: ``fit`` (comma-separated names or
@@ -129,14 +159,14 @@ def _run_fit(dataset: Path, config: Path, out: Path, s: Mapping[str, Any], log, 
             "estimates": rep.get("estimates"), "regime": (rep.get("regime") or {}).get("summary")}
 
 
-def _stage_fit(dataset: Path, config: Path):
+def _stage_fit(dataset, config: Path):
     def run(ctx: StageContext) -> dict:
         return _run_fit(dataset, config, ctx.out, ctx.settings, ctx.log, ctx.progress)
     return run
 
 
 # ============================================================================ residual
-def _run_evaluate(checkpoint: Path, dataset: Path, out: Path) -> dict:
+def _run_evaluate(checkpoint: Path, dataset, out: Path) -> dict:
     """Evaluate the residual checkpoint on the dataset into ``out``; returns its report."""
     from learned.residual.evaluate import evaluate_checkpoint
 
@@ -145,7 +175,7 @@ def _run_evaluate(checkpoint: Path, dataset: Path, out: Path) -> dict:
     return json_ready(report.data)
 
 
-def _stage_residual(dataset: Path, seed: int):
+def _stage_residual(dataset, seed: int):
     def run(ctx: StageContext) -> dict:
         from learned.residual.training import train_residual
 
@@ -244,9 +274,77 @@ def export_options(extra_args: Sequence[Any]) -> dict[str, Any]:
     return {**out, "tolerances": tol}
 
 
-def _stage_export(inverse: str, config: Path):
+# ============================================================================ recorded outcomes of an earlier table
+def _stage_recorded(roots: Sequence[Path]):
+    """Per planned profile of the recordings folders: target, knots, recorded mean and spread
+    (:func:`learned.orchestration.rounds.recorded_outcomes`) -> ``recorded.json``."""
+    def run(ctx: StageContext) -> dict:
+        from learned.orchestration.rounds import RECORDED_FILE, recorded_outcomes, repeatability
+
+        fit = json.loads((ctx.dep("fit") / "report.json").read_text())
+        rows = recorded_outcomes(roots, fit.get("offsets_s") or {})
+        if not rows:
+            raise InputError("--dataset: the recordings' plan.csv lists no profile")
+        from sysid.data.sources import load_datasets
+
+        rep = repeatability(rows)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sources = [s.to_dict() for s in load_datasets(roots).sources]
+        doc = {"profiles": rows, "repeatability": rep, "sources": sources}
+        (ctx.out / RECORDED_FILE).write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")
+        return {"n_profiles": len(rows), "n_launched": sum(r["n_launched"] for r in rows), "repeatability": rep}
+    return run
+
+
+def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
+    """The corrected export's pieces: ``(grid axes, aims_of, extra, report)`` (:mod:`learned.orchestration.rounds`)."""
+    from learned.orchestration.rounds import RECORDED_FILE, desired_aims, model_errors, plan_grid
+
+    rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
+    e = model_errors(rows, model, params)
+    # a recorded outcome far from the model is a fizzle or a misread launch, not a model error to learn
+    too_far = (np.abs(e[:, 0]) > ctx.settings["max_move_rad_s"]) | (np.abs(np.nan_to_num(e[:, 1])) > ctx.settings["max_move_s"])
+    ignored = [rows[i]["profile_id"] for i in np.flatnonzero(too_far)]
+    e[too_far] = np.nan
+    W, T = plan_grid(rows)
+    spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
+
+    bounds = (float(W.min()), float(W.max()), float(T.min()), float(T.max()))
+
+    def aims_of(targets):
+        return desired_aims(targets, rows, e, spacing, bounds)[0]
+    per = []
+    for r, (ew, et) in zip(rows, e):
+        per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
+                    "target_t_launch_s": r["target_t_launch_s"], "recorded_omega_rad_s": r["omega_mean_rad_s"],
+                    "recorded_t_launch_s": r["t_mean_s"], "omega_sd_rad_s": r["omega_sd_rad_s"], "t_sd_s": r["t_sd_s"],
+                    "n_launched": r["n_launched"], "model_error_omega_rad_s": _num(ew), "model_error_t_s": _num(et),
+                    "previous_aim_omega_rad_s": r["aim_omega_rad_s"], "previous_aim_t_launch_s": r["aim_t_launch_s"],
+                    "aim_omega_rad_s": _num(np.clip(r["target_omega_rad_s"] - ew, bounds[0], bounds[1])),
+                    "aim_t_launch_s": _num(np.clip(r["target_t_launch_s"] - (et if np.isfinite(et) else 0.0),
+                                                   bounds[2], bounds[3]))})
+    ok = np.isfinite(e[:, 0])
+    ew = np.abs(e[ok, 0])
+    et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
+    report = {"rule": "aim = target - (recorded mean - model prediction of the recorded knots); targets without "
+                      "a recording of their own take the nearest recorded target's error",
+              "n_recorded": len(rows), "n_with_error": int(ok.sum()), "ignored_too_far": ignored,
+              "moved_omega_median_rad_s": _num(np.median(ew)) if ew.size else None,
+              "moved_omega_max_rad_s": _num(ew.max()) if ew.size else None,
+              "moved_t_median_s": _num(np.median(et)) if et.size else None,
+              "moved_t_max_s": _num(et.max()) if et.size else None, "targets": per}
+    wide = (tol[0] + (float(ew.max()) if ew.size else 0.0), tol[1] + (float(et.max()) if et.size else 0.0))
+    return (W, T), aims_of, wide, report
+
+
+def _stage_export(inverse: str, config: Path, *, corrected: bool = False, plan: bool = False):
     """The export of ``inverse``'s checkpoint; the hardware limits (``actuator.f_max``, ``driver.*``) are
-    those of the run's ``config``, never the checkpoint's (:func:`learned.deploy.export.check_checkpoint_limits`)."""
+    those of the run's ``config``, never the checkpoint's (:func:`learned.deploy.export.check_checkpoint_limits`).
+
+    ``corrected``: the targets are the recorded plan's and every one is re-aimed from its recorded
+    outcome (:func:`_correction`; ``correction.json``). ``plan``: write the table's recording plan
+    (``record/``, :func:`learned.deploy.record_plan.record_plan`)."""
     def run(ctx: StageContext) -> dict:
         from sysid._threads import torch_threads
         from sysid.control.targets import TargetGrid
@@ -255,6 +353,10 @@ def _stage_export(inverse: str, config: Path):
         from learned.deploy.export import check_checkpoint_limits, export_table
         from learned.deploy.sources import inverse_source
         from learned.inversion.network import load_inverse
+
+        from learned.deploy.calibration import calibrate
+        from learned.deploy.record_plan import RECORD_DIR, record_plan
+        from learned.orchestration.rounds import corrected_source
 
         opts = export_options(ctx.settings["extra_args"])
         res = json.loads((ctx.dep(inverse) / "result.json").read_text())
@@ -267,16 +369,41 @@ def _stage_export(inverse: str, config: Path):
             params = load_params(ctx.dep("fit") / "params.yaml")
             kind = "inverse+shooting" if opts["refine"] else "inverse"
             source = inverse_source(policy, refine=opts["refine"], model=policy.model, params=params, progress=False)
-            table = export_table(kind, source, policy.model, params, grid.omega, grid.t, pwm_hz=opts["pwm_hz"],
-                                 supply_v=opts["supply_v"], tolerances=opts["tolerances"], progress=False,
+            axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
+            if corrected:
+                cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
+                axes, aims_of, tol, correction = _correction(ctx, policy.model, params, opts["tolerances"])
+                source = corrected_source(source, policy.model, params, aims_of, calibration=cal,
+                                          knot_dt=float(policy.knot_dt), tolerances=opts["tolerances"],
+                                          iterations=int(ctx.settings["iterations"]))
+                extra = {"correction": correction["targets"]}
+            table = export_table(kind, source, policy.model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
+                                 supply_v=opts["supply_v"], tolerances=tol, progress=False,
                                  knot_dt=float(policy.knot_dt), n_knots=int(policy.n_knots), checkpoint=checkpoint,
-                                 hardware=hardware, hardware_source=str(config))
+                                 hardware=hardware, hardware_source=str(config), extra_description=extra)
         table.write(ctx.out)
         doc = table.doc
+        aims = None
+        if correction is not None:
+            aims = {int(p["index"]): tuple(aims_of(np.array([[p["target_omega_rad_s"], p["target_t_launch_s"]]]))[0])
+                    for p in doc["profiles"]}
+            correction["table"] = [{"index": i, "target_omega_rad_s": p["target_omega_rad_s"],
+                                    "target_t_launch_s": p["target_t_launch_s"], "aim_omega_rad_s": aims[i][0],
+                                    "aim_t_launch_s": aims[i][1], "moved_omega_rad_s": aims[i][0] - p["target_omega_rad_s"],
+                                    "moved_t_s": aims[i][1] - p["target_t_launch_s"],
+                                    "predicted_omega_rad_s": p["predicted"]["omega_launch_rad_s"],
+                                    "predicted_t_launch_s": p["predicted"]["t_launch_s"]}
+                                   for i, p in ((int(p["index"]), p) for p in doc["profiles"])]
+            (ctx.out / "correction.json").write_text(json.dumps(json_ready(correction), indent=1, allow_nan=False) + "\n")
+        if plan:
+            record_plan(doc, ctx.out / RECORD_DIR, trials=int(ctx.settings["trials"]), aims=aims)
         ctx.log(f"{table.n_profiles}/{doc['n_targets']} targets exported ({table.n_left_out} left out), source "
                 f"{kind}, model_hash {doc['model_hash']}")
-        return {"n_profiles": table.n_profiles, "n_left_out": table.n_left_out, "model_hash": doc["model_hash"],
-                "knot_dt_s": doc["knot_dt_s"], "newtons_per_count": doc["newtons_per_count"]}
+        out = {"n_profiles": table.n_profiles, "n_left_out": table.n_left_out, "model_hash": doc["model_hash"],
+               "knot_dt_s": doc["knot_dt_s"], "newtons_per_count": doc["newtons_per_count"]}
+        if correction is not None:
+            out["correction"] = {k: v for k, v in correction.items() if k not in ("targets", "table")}
+        return out
     return run
 
 
@@ -358,13 +485,16 @@ def _avr_size(folder: Path) -> dict:
     return {"elf": elfs[-1].name, "flash_bytes": text + data, "ram_bytes": data + bss}
 
 
-def _stage_closed_loop(dataset: Path):
+def _stage_closed_loop(roots: Path | Sequence[Path]):
+    roots = (Path(roots),) if isinstance(roots, (str, Path)) else tuple(roots)
+
     def run(ctx: StageContext) -> dict:
         from learned.deploy.closed_loop import run_closed_loop
 
-        truth = dataset / "truth.json"
-        if not truth.is_file():
-            note = f"{dataset} has no truth.json (not a virtual-rig dataset): closed-loop check skipped"
+        truth = rig_truth(roots)
+        if truth is None:
+            note = (f"{' + '.join(map(str, roots))} has no truth.json (not a virtual-rig dataset): "
+                    "closed-loop check skipped")
             (ctx.out / "closed_loop.json").write_text(json.dumps({"skipped": True, "note": note}, indent=1) + "\n")
             ctx.log(note)
             return {"skipped": True, "note": note}
@@ -377,16 +507,23 @@ def _stage_closed_loop(dataset: Path):
     return run
 
 
-def build_stages(dataset: Path, config: Path, settings: Mapping[str, Any]) -> list[Stage]:
-    """The pipeline's stages for ``dataset`` and ``config`` (module notes)."""
-    ds_files = lambda: _dataset_files(dataset)                                   # noqa: E731
+def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping[str, Any]) -> list[Stage]:
+    """The pipeline's stages for ``dataset`` (one folder or several) and ``config`` (module notes)."""
+    from sysid.data.sources import PLAN_FILE
+
+    roots = (Path(dataset),) if isinstance(dataset, (str, Path)) else tuple(Path(d) for d in dataset)
+    plan_roots = tuple(r for r in roots if (r / PLAN_FILE).is_file())
+    if not settings["rounds"]["retrain"]:         # keep the models of the base folders: only correct the targets
+        roots = tuple(r for r in roots if r not in plan_roots) or roots
+    dataset = _arg(roots)
+    ds_files = lambda: _dataset_files(roots)                                     # noqa: E731
     cfg = [("config", config)]
     seed = int(settings["seed"])
     res_cfg = REPO_ROOT / "configs" / "residual.yaml"
     inv_cfg = REPO_ROOT / "configs" / "inverse.yaml"
     res_in = [("configs/residual.yaml", res_cfg)] if res_cfg.is_file() else []
     inv_in = lambda: [("configs/inverse.yaml", inv_cfg)] if inv_cfg.is_file() else []   # noqa: E731
-    truth = lambda: [("dataset/truth.json", dataset / "truth.json")] if (dataset / "truth.json").is_file() else []  # noqa: E731
+    truth = lambda: [("dataset/truth.json", rig_truth(roots))] if rig_truth(roots) is not None else []  # noqa: E731
     stages = [
         Stage("data", _stage_data(dataset), (), ds_files, {}),
         Stage("fit", _stage_fit(dataset, config), ("data",), lambda: ds_files() + cfg, settings["fit"]),
@@ -400,13 +537,23 @@ def build_stages(dataset: Path, config: Path, settings: Mapping[str, Any]) -> li
     if settings["inverse"]["physics_variant"]:
         stages.append(Stage("inverse_physics", _stage_inverse(False, seed), ("fit",), inv_in,
                             {k: v for k, v in settings["inverse"].items() if k != "physics_variant"} | {"seed": seed}))
-    stages.append(Stage("export", _stage_export("inverse", config), ("fit", "inverse", "reachable"), (), settings["export"]))
+    corrected = bool(plan_roots)
+    rec = ("recorded",) if corrected else ()
+    if corrected:
+        all_roots = tuple(dict.fromkeys(roots + plan_roots))
+        stages.append(Stage("recorded", _stage_recorded(all_roots), ("fit",), lambda: _dataset_files(all_roots), {}))
+    # the plan's trials always; how a correction solves and what it ignores only where there is one
+    ex_set = {**settings["export"], "trials": settings["rounds"]["trials"]}
+    if corrected:
+        ex_set.update({k: settings["rounds"][k] for k in ("iterations", "max_move_rad_s", "max_move_s")})
+    stages.append(Stage("export", _stage_export("inverse", config, corrected=corrected, plan=True),
+                        ("fit", "inverse", "reachable") + rec, (), ex_set))
     if settings["inverse"]["physics_variant"]:
-        stages.append(Stage("export_physics", _stage_export("inverse_physics", config), ("fit", "inverse_physics", "reachable"),
-                            (), settings["export"]))
+        stages.append(Stage("export_physics", _stage_export("inverse_physics", config, corrected=corrected),
+                            ("fit", "inverse_physics", "reachable") + rec, (), ex_set))
         tables.append("export_physics")
     stages.append(Stage("firmware", _stage_firmware(), ("export",), _firmware_files, settings["firmware"]))
     if settings["inverse"]["physics_variant"]:
-        stages.append(Stage("closed_loop", _stage_closed_loop(dataset), ("export", "export_physics"), truth,
+        stages.append(Stage("closed_loop", _stage_closed_loop(roots), ("export", "export_physics"), truth,
                             settings["closed_loop"]))
     return stages
