@@ -128,7 +128,14 @@ def extensor_force(theta: Any, p, engaged: bool | None = None) -> Any:
 
 def extensor_torque(theta: Any, p, engaged: bool | None = None) -> Any:
     """Extensor torque about the knee ``tau_e = -f_e s'(theta)`` [N m] (eq. 3)."""
-    return -extensor_force(theta, p, engaged) * spring_geometry(theta, p).d1
+    geo = spring_geometry(theta, p)   # one law-of-cosines evaluation gives both e and s'
+    ext = geo.length - p.spring_rest_length
+    f = p.extensor.f_pl + p.extensor.k * ext
+    if engaged is False:
+        f = f * 0.0
+    elif engaged is None:
+        f = _ns(f).where(ext > 0, f, f * 0.0)
+    return -f * geo.d1
 
 
 def extensor_potential(theta: Any, p) -> Any:

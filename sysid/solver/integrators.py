@@ -26,6 +26,9 @@ class AbstractStepper(ABC):
     #: which call of ``vf`` inside :meth:`step` evaluates the midpoint ``t + h/2`` (None: no such
     #: stage); the simulator reads the guards there to catch crossings that do not show at the ends
     mid_stage: Optional[int] = None
+    #: which call of ``vf`` inside :meth:`step` evaluates the end time ``t + h`` (None: none); the
+    #: simulator reuses that stage's command for the flow at the step's end
+    end_stage: Optional[int] = None
 
     @abstractmethod
     def step(self, vf: VectorField, t: torch.Tensor, x: torch.Tensor, h: torch.Tensor,
@@ -60,14 +63,15 @@ class Midpoint(AbstractStepper):
 class RK4(AbstractStepper):
     """The classical fourth-order Runge-Kutta method (Kutta 1901)."""
 
-    order, name, mid_stage = 4, "rk4", 1   # k3: the second midpoint stage
+    order, name, mid_stage, end_stage = 4, "rk4", 1, 2   # k3: the second midpoint stage; k4 at t + h
 
     def step(self, vf, t, x, h, k1=None):
         k1 = vf(t, x) if k1 is None else k1
         hh = h[:, None]
-        half = 0.5 * h
-        k2 = vf(t + half, x + 0.5 * hh * k1)
-        k3 = vf(t + half, x + 0.5 * hh * k2)
+        hh2 = 0.5 * hh
+        tm = t + 0.5 * h          # one tensor for both midpoint stages (a caller may cache by it)
+        k2 = vf(tm, x + hh2 * k1)
+        k3 = vf(tm, x + hh2 * k2)
         k4 = vf(t + h, x + hh * k3)
         return x + hh * (k1 + 2.0 * (k2 + k3) + k4) / 6.0
 

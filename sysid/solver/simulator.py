@@ -183,6 +183,7 @@ class _Ctx:
         lo, hi = model.command_limits(p)
         self.lo, self.hi = _tensor(lo, ref), _tensor(hi, ref)
         self.finite_limits = [v for v in (self.lo, self.hi) if bool(torch.isfinite(v).all())]
+        self.clip = True   # False once the profile is known to lie within [lo, hi] (the clip is then the identity)
 
     def index(self, idx: torch.Tensor) -> "_Ctx":
         out = _Ctx.__new__(_Ctx)
@@ -190,6 +191,7 @@ class _Ctx:
         out.lo = self.lo[idx] if self.lo.dim() else self.lo
         out.hi = self.hi[idx] if self.hi.dim() else self.hi
         out.finite_limits = [v[idx] if v.dim() else v for v in self.finite_limits]
+        out.clip = self.clip
         return out
 
     def with_params(self, p: CatapultParams) -> "_Ctx":
@@ -197,9 +199,12 @@ class _Ctx:
         out = _Ctx(self.model, p, self.profile, self.lo)
         if not self.finite_limits:
             out.finite_limits = []
+        out.clip = self.clip
         return out
 
     def command(self, t: torch.Tensor) -> torch.Tensor:
+        if not self.clip:
+            return self.profile.value(t)
         return torch.minimum(torch.maximum(self.profile.value(t), self.lo), self.hi)
 
     def evaluate(self, t, x, mode):
@@ -287,7 +292,7 @@ def simulate(
     _require_float64_params(params)
     B = profile.batch
     dev = ref.device
-    p = params.as_tensors(dtype=ref.dtype, device=dev)
+    p = params.as_tensors(dtype=ref.dtype, device=dev) if compile else _eager_params(params, ref.dtype, dev)
     ctx = _Ctx(model, p, profile, ref)
     POST, PRE = model.POST, model.PRE
 
@@ -295,6 +300,8 @@ def simulate(
     clipped = (lo_raw < ctx.lo) | (hi_raw > ctx.hi)
     if not bool(clipped.any()):
         ctx.finite_limits = []  # the clipped command has no kinks beyond the profile's breakpoints
+        # and equals the raw command where no value touches a limit (at a tie the clip splits its gradient)
+        ctx.clip = not bool(((lo_raw > ctx.lo) & (hi_raw < ctx.hi)).all())
     cx = ctx                    # the context the loop runs with (failed rows' parameters replaced)
 
     nan = torch.full((B,), math.nan, dtype=ref.dtype, device=dev)
@@ -349,13 +356,18 @@ def simulate(
     st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)
     record(yes)
     st.g0 = None
+    st.plan = None
+    eager = step_fn is _step
     max_steps = int(math.ceil(t_end / dt)) * 3 + 64 * (max_events + 1)
+    maybe_pre = True   # whether a row may be in pre (rows enter it only at events)
     while True:
         snap, n_rec = st.snapshot(), len(traj)
-        touched = torch.zeros(B, dtype=torch.bool, device=dev)
+        released = None
         # ---- pre: jump to the exact release instant
-        in_pre = (st.mode == PRE) & (st.t < t_end) & ~failed
-        if bool(in_pre.any()):
+        in_pre = ((st.mode == PRE) & (st.t < t_end) & ~failed) if maybe_pre else None
+        if in_pre is not None and not bool(in_pre.any()):
+            maybe_pre = False
+        elif in_pre is not None:
             t_rel, m_rel = release_time(cx, st.t, st.x, t_end)
             released = in_pre & (t_rel <= t_end)
             st.t = torch.where(released, t_rel, torch.where(in_pre, torch.full_like(st.t, t_end), st.t))
@@ -369,8 +381,11 @@ def simulate(
             st.peak_T = torch.where(moving_now, torch.maximum(st.peak_T, st.aux.tension), st.peak_T)
             st.min_T = torch.where(moving_now, torch.minimum(st.min_T, st.aux.tension), st.min_T)
             record(released)
-            touched = released
-        active = (st.mode != PRE) & (st.mode != POST) & (st.t < t_end) & ~failed
+        if st.plan is None or st.plan.mode is not st.mode:
+            st.plan = _ModePlan(model, st.mode, st.x, cx.p)
+        active = st.plan.moving & (st.t < t_end)
+        if any_failed:
+            active = active & ~failed
         stepping = bool(active.any())
         if stepping:
             st.n_steps += 1
@@ -378,15 +393,20 @@ def simulate(
                 t_now = st.t.tolist()
                 fail(active, lambda i: f"step limit {max_steps} reached at t={t_now[i]:.6g} s (t_end={t_end}, dt={dt})")
                 break
-            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record):
+            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record, eager):
+                maybe_pre = True
                 over = (st.n_events > max_events) & ~failed
                 if bool(over.any()):
                     fail(over, lambda i: f"more than {max_events} hybrid transitions (chattering?)")
-            touched = touched | active
         # ---- a row that went non-finite: run the iteration again without it (a sum is non-finite
-        # where any of its terms is)
-        bad = touched & ~failed & ~torch.isfinite(st.x.sum(dim=1) + st.k1.sum(dim=1) + st.t)
-        if bool(bad.any()):
+        # where any of its terms is; one sum over the batch first: failed rows are frozen finite)
+        if released is None and not stepping:
+            break
+        bad = None
+        if not bool(torch.isfinite(st.x.sum() + st.k1.sum() + st.t.sum())):
+            touched = active if released is None else (released | active if stepping else released)
+            bad = touched & ~failed & ~torch.isfinite(st.x.sum(dim=1) + st.k1.sum(dim=1) + st.t)
+        if bad is not None and bool(bad.any()):
             t_bad = st.t.tolist()
             fail(bad, lambda i: f"non-finite state at t={t_bad[i]:.6g} s")
             st.restore(snap)
@@ -395,6 +415,8 @@ def simulate(
             st.x = torch.where(failed[:, None], st.x.detach(), st.x)
             st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)   # a graph without the failed rows' values
             st.g0 = None
+            st.plan = None   # its step limit read the old parameters
+            maybe_pre = True
             continue
         if not stepping:
             break
@@ -422,14 +444,14 @@ def simulate(
 
 
 def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float, dt: float, any_failed: bool,
-             failed: torch.Tensor, log, record) -> bool:
+             failed: torch.Tensor, log, record, eager: bool = True) -> bool:
     """One step of the active rows, with the located event and reset of each row that has one (returns whether any)."""
     B = st.t.shape[0]
     POST = model.POST
     if st.g0 is None:
-        st.g0 = model.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
+        st.g0 = st.plan.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
     x1, t1, h, f1, aux1, u1, g1, crossed, grazing = step_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, st.mode,
-                                                           active, t_end, dt)
+                                                           active, t_end, dt, st.plan if eager else None)
     if any_failed:   # failed rows stay where they are
         x1 = torch.where(failed[:, None], st.x, x1)
         t1 = torch.where(failed, st.t, t1)
@@ -486,7 +508,7 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
 
 
 # ----------------------------------------------------------------------------- helpers
-def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: float):
+def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: float, plan=None):
     """One step of every active row (the hot path; compiled as one graph with ``compile=True``).
 
     The step ends at ``dt``, the profile's next breakpoint, a kink of the clipped command, the
@@ -495,37 +517,98 @@ def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: flo
     crossed during the step, and those that may have crossed and recrossed inside it
     (:func:`sysid.solver.events.grazing_candidates`, from the guards at the step's midpoint: no
     extra flow evaluation).
+
+    ``plan`` (eager only, :class:`_ModePlan`) holds what depends on the rows' modes alone (the
+    stability limit, which guards any row activates), computed once per mode vector; without it
+    (the compiled graph) they are computed here. The command is evaluated once per distinct stage
+    time: both RK4 midpoint stages share it, and the flow at the step's end reuses the last stage's.
     """
     profile, p = ctx.profile, ctx.p
-    h = torch.minimum(torch.minimum(profile.next_breakpoint(t) - t, t_end - t), torch.full_like(t, dt))
+    h = torch.minimum(profile.next_breakpoint(t) - t, (t_end - t).clamp(max=dt))
     for lim in ctx.finite_limits:  # kinks of the clipped command
         h = torch.minimum(h, profile.next_crossing(lim, t) - t)
-    h = torch.minimum(h, _tensor(model.max_step(x, mode, p), t).expand_as(h))
-    h = torch.where(active, h.clamp(min=0.0), torch.zeros_like(h))
+    h_max = _tensor(model.max_step(x, mode, p), t) if plan is None else plan.h_max
+    if h_max is not None:
+        h = torch.minimum(h, h_max.expand_as(h))
+    h = torch.where(active, h.clamp(min=0.0), 0.0)
     stages = []
 
     def vf(tt, xx):  # the frozen-mode vector field; keeps each stage for the midpoint guards
-        xdot, aux, u = ctx.evaluate(tt, xx, mode)
+        u = next((st_[2] for st_ in stages if st_[0] is tt), None)
+        if u is None:
+            u = ctx.command(tt)
+        xdot, aux = model.flow(tt, xx, u, p, mode)
         stages.append((tt, xx, u, aux))
         return xdot
 
     x1 = model.project(stepper.step(vf, t, x, h, k1), mode, p)
-    t1 = t + h
-    g1, f1, aux1, u1 = ctx.guards(t1, x1, mode)
+    end = stepper.end_stage
+    if end is not None and end < len(stages):
+        t1, u1 = stages[end][0], stages[end][2]    # t1 = t + h, as the stage computed it
+    else:
+        t1 = t + h
+        u1 = ctx.command(t1)
+    f1, aux1 = model.flow(t1, x1, u1, p, mode)
+    g1 = model.guards(t1, x1, u1, aux1, p, mode) if plan is None else plan.guards(t1, x1, u1, aux1, p, mode)
     # a guard fires when it crosses from < 0 to >= 0, or leaves 0 upward (e.g. a gap that is
     # exactly closed on entry and closes further)
     crossed = (((g0 < 0) & (g1 >= 0)) | ((g0 == 0) & (g1 > 0))) & active[:, None]
     mid = stepper.mid_stage
-    if mid is not None and mid < len(stages):
+    if mid is not None and mid < len(stages) and (plan is None or plan.stage_cols):
         # the guards at the midpoint: state guards on the step's Hermite interpolant (s = 1/2, the
         # curve events are located on), those that read Aux from the midpoint stage's flow
         tm, _, um, auxm = stages[mid]
         xm = 0.5 * (x + x1) + (0.125 * h)[:, None] * (k1 - f1)
-        gm = model.stage_guards(tm, xm, um, auxm, p, mode)
+        if plan is None:
+            gm = model.stage_guards(tm, xm, um, auxm, p, mode)
+        else:
+            gm = plan.guards(tm, xm, um, auxm, p, mode, stage=True)
         grazing = grazing_candidates(g0, gm, g1)
     else:
         grazing = torch.zeros_like(crossed)
     return x1, t1, h, f1, aux1, u1, g1, crossed, grazing
+
+
+class _ModePlan:
+    """What one step needs that depends on the rows' modes (and the parameters) alone (eager loop).
+
+    Built once per mode vector (modes change only at events): the guards' activity ``act``
+    ``(B, G)`` (bool), the guard columns that any row activates (``cols``) and those of them that
+    can graze (``stage_cols``), the model's step limit ``h_max`` (``(B,)`` [s], None where it is
+    ``inf`` for every row), and which rows move (``moving``: neither ``pre`` nor ``post``).
+    Guards no row activates are not evaluated (they are ``-1`` throughout).
+    """
+
+    def __init__(self, model: AbstractHybridModel, mode: torch.Tensor, x: torch.Tensor, p):
+        self.model, self.mode = model, mode
+        self.act = model._active_table(mode.device)[mode]
+        used = self.act.any(dim=0).tolist()
+        specs = model.guard_specs
+        self.cols = [j for j, on in enumerate(used) if on]
+        self.stage_cols = [j for j in self.cols if specs[j].can_graze]
+        # a model that redefines guards() (e.g. a learned force in the guards' command) is asked itself
+        self.own_guards = type(model).guards is not AbstractHybridModel.guards
+        self.own_stage_guards = type(model).stage_guards is not AbstractHybridModel.stage_guards
+        lim = model.max_step(x, mode, p)
+        if isinstance(lim, torch.Tensor):
+            self.h_max = None if bool(torch.isinf(lim).all()) else lim.to(x.dtype)
+        else:
+            self.h_max = None if math.isinf(lim) else torch.tensor(float(lim), dtype=x.dtype, device=x.device)
+        self.moving = (mode != model.PRE) & (mode != model.POST)
+        self.neg = torch.full(mode.shape, -1.0, dtype=x.dtype, device=x.device)
+
+    def guards(self, t, x, u, aux, p, mode, stage: bool = False) -> torch.Tensor:
+        """Guard values ``(B, G)`` (``-1`` where inactive; at a stage only the grazing ones, as
+        :meth:`AbstractHybridModel.stage_guards`)."""
+        if stage and self.own_stage_guards:
+            return self.model.stage_guards(t, x, u, aux, p, mode)
+        if self.own_guards and not stage:
+            return self.model.guards(t, x, u, aux, p, mode)
+        specs = self.model.guard_specs
+        vals = [self.neg] * len(specs)
+        for j in (self.stage_cols if stage else self.cols):
+            vals[j] = specs[j].fn(t, x, u, aux, p, mode).expand(self.neg.shape)
+        return torch.where(self.act, torch.stack(vals, dim=1), -1.0)
 
 
 _COMPILED_STEP = None
@@ -549,6 +632,30 @@ def _require_float64_params(params: CatapultParams) -> None:
             v = getattr(grp, field.name)
             if isinstance(v, torch.Tensor) and v.is_floating_point():
                 require_float64(v.dtype, f"simulate: parameter '{group.name}.{field.name}'")
+
+
+def _eager_params(params: CatapultParams, dtype: torch.dtype, device) -> CatapultParams:
+    """``params`` for the eager loop: tensor fields cast to ``dtype`` on ``device``, plain numbers kept.
+
+    A field that is a Python float enters the flows as a scalar operand: products of parameters
+    (``l_f l_t``, ``m / I``...) are then Python arithmetic, not one tensor operation each per flow
+    evaluation (at batch 1 the step's cost is its number of tensor operations). The compiled step
+    gets 0-d tensors instead (:meth:`CatapultParams.as_tensors`), so that a new parameter set does
+    not recompile it.
+    """
+    groups = {}
+    for group in dataclasses.fields(params):
+        grp = getattr(params, group.name)
+        kw = {}
+        for field in dataclasses.fields(grp):
+            v = getattr(grp, field.name)
+            if isinstance(v, torch.Tensor):
+                v = v.to(dtype=dtype, device=device)
+            elif isinstance(v, (int, float)) and not isinstance(v, bool):
+                v = float(v)
+            kw[field.name] = v
+        groups[group.name] = type(grp)(**kw)
+    return CatapultParams(**groups)._warm()
 
 
 def _sanitized_params(p: CatapultParams, failed: torch.Tensor) -> CatapultParams:
