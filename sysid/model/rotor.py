@@ -148,17 +148,37 @@ class RotorModel(AbstractHybridModel):
         """Rows in the spring-driven taut state (armed or not, leg moving out or back)."""
         return (mode >= self.TAUT_UNARMED) & (mode <= self.TAUT_BACK)
 
+    def _mode_masks(self, mode, dtype):
+        """``(taut, slack, sigma_t, moving, all_taut)`` of a mode vector (cached per vector in eager mode).
+
+        ``all_taut`` (eager only) says every row is taut (the flow then needs no selection by mode).
+        The simulator replaces its mode vector at every transition, so one vector is many steps'
+        flows; the cache holds the last one (keyed by identity and version: an in-place change misses).
+        """
+        eager = not torch.compiler.is_compiling()
+        if eager:
+            hit = self.__dict__.get("_masks")
+            if hit is not None and hit[0] is mode and hit[1] == mode._version and hit[2] == dtype:
+                return hit[3]
+        taut = self.is_taut(mode)
+        slack = self.is_slack(mode)
+        sigma_t = torch.where(mode == self.TAUT_BACK, -1.0, 1.0).to(dtype)
+        out = (taut, slack, sigma_t, taut | slack, eager and bool(taut.all()), not eager or bool(slack.any()))
+        if eager:
+            self.__dict__["_masks"] = (mode, mode._version, dtype, out)
+        return out
+
     def flow(self, t, x, u, p, mode):
         th, om, _, v = x.unbind(1)
         tau = mechanics.extensor_torque(th, p, engaged=True)
         geo = mechanics.flexor_geometry(th, p)
-        zero = torch.zeros_like(th)
-        taut = self.is_taut(mode)
-        slack = self.is_slack(mode)
-        sigma_t = torch.where(mode == self.TAUT_BACK, -1.0, 1.0).to(th.dtype)
+        taut, slack, sigma_t, moving, all_taut, any_slack = self._mode_masks(mode, th.dtype)
         tension, acc_t = line_tension(th, om, v, u, p, tau, geo, sigma_t)
         xacc_t = geo.d1 * acc_t + geo.d2 * om * om                               # x_ddot = r theta_ddot + r' theta_dot^2
-        if torch.compiler.is_compiling() or bool(slack.any()):  # skip the slack flow when no row is slack
+        if all_taut:      # every row taut: no selection by mode (the same values as below)
+            return torch.stack([om, acc_t, v, xacc_t], dim=1), Aux(acc_t, tension, tension)
+        zero = torch.zeros_like(th)
+        if any_slack:  # skip the slack flow when no row is slack (always evaluated when compiled)
             # slack: free leg, free rotor sliding in direction sigma (0: stuck)
             sigma = torch.where(mode == self.FWD, 1.0, torch.where(mode == self.BACK, -1.0, 0.0)).to(th.dtype)
             acc_s = tau / p.inertia
@@ -169,7 +189,6 @@ class RotorModel(AbstractHybridModel):
         else:
             acc = torch.where(taut, acc_t, zero)
             xacc = torch.where(taut, xacc_t, zero)
-        moving = taut | slack
         om_dot = torch.where(moving, om, zero)
         v_dot = torch.where(moving, v, zero)
         tension = torch.where(taut, tension, zero)
@@ -235,7 +254,8 @@ class RotorModel(AbstractHybridModel):
         th, om = x[:, 0], x[:, 1]
         geo = mechanics.flexor_geometry(th, p)
         on = torch.stack([th, om, geo.length - p.flexor_rest_length, geo.d1 * om], dim=1)
-        return torch.where(self.is_taut(mode)[:, None], on, x)
+        taut, *_, all_taut, _ = self._mode_masks(mode, x.dtype)
+        return on if all_taut else torch.where(taut[:, None], on, x)
 
     def energy(self, x, u, p):
         """``I theta_dot^2/2 + m x_dot^2/2 + V_e(theta) + f_fc x`` [J] (conserved, lossless, constant command)."""
