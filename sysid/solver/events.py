@@ -80,8 +80,9 @@ class _StepInterpolant:
         m, p = self.model, self.sub.p
         if isinstance(j, int):
             return m.guard_value(j, ts, xs, us, p, self.mode)
-        g = torch.stack([m.guard_value(k, ts, xs, us, p, self.mode) for k in range(n_guards)], dim=1)
-        return g.gather(1, j[:, None]).squeeze(1)
+        # several columns: every guard from one flow evaluation, then each row's column
+        aux = m.flow(ts, xs, us, p, self.mode)[1]
+        return m.guards(ts, xs, us, aux, p, self.mode).gather(1, j[:, None]).squeeze(1)
 
 
 def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
@@ -151,56 +152,62 @@ def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed):
     and ``g_hi >= 0`` at ``s_hi`` (1 for an end crossing). Returns the step fraction ``s``
     (differentiable, IFT-refined), the guard index, the interpolated state and its :class:`Aux`,
     all restricted to ``rows``.
+
+    All crossings (row, guard pairs) are searched together: one Illinois iteration evaluates each
+    pair's guard at its own fraction (a single guard column by itself, several from one flow
+    evaluation), so the search costs one loop whatever the number of guards that crossed; the
+    earliest root of each row wins (the lowest column on a tie).
     """
     ip = _StepInterpolant(ctx, rows, t, h, x0, f0, x1, f1, mode)
     sub = ip.sub
     R, G = crossed[rows].shape
     cr = crossed[rows]
+    dev, dt_ = t.device, t.dtype
 
     # gradients wanted? then the located time gets an IFT (Newton) step carried by autograd
     need_grad = torch.is_grad_enabled() and (
         any(v.requires_grad for v in (ip.x0, ip.f0, ip.x1, ip.f1, ip.t0, ip.h)) or sub.p.requires_grad())
-    s_best = torch.full((R,), math.inf, dtype=t.dtype, device=t.device)
-    j_best = torch.zeros(R, dtype=torch.long, device=t.device)
-    slope_best = torch.ones(R, dtype=t.dtype, device=t.device)
     with torch.no_grad():
-        for j in range(G):
-            mask = cr[:, j]
-            if not bool(mask.any()):
-                continue
-            jj = torch.full((R,), j, dtype=torch.long, device=t.device)
-            a = torch.zeros(R, dtype=t.dtype, device=t.device)
-            b = s_hi[rows, j].detach().clone()
-            ga, gb = g0[rows, j].detach().clone(), g_hi[rows, j].detach().clone()
-            side = torch.zeros(R, dtype=torch.long, device=t.device)
-            for _ in range(_ILLINOIS_ITERS):
-                denom = gb - ga
-                s = torch.where(denom > 0, (a * gb - b * ga) / torch.where(denom > 0, denom, torch.ones_like(denom)), 0.5 * (a + b))
-                s = torch.where((s <= a) | (s >= b), 0.5 * (a + b), s)
-                gs = ip.guard(s, j, G)
-                fire = gs >= 0
-                # Illinois: halve the retained end's value when the same end is kept twice
-                ga = torch.where(fire & (side == 1), 0.5 * ga, ga)
-                gb = torch.where(~fire & (side == -1), 0.5 * gb, gb)
-                b, gb = torch.where(fire, s, b), torch.where(fire, gs, gb)
-                a, ga = torch.where(fire, a, s), torch.where(fire, ga, gs)
-                side = torch.where(fire, torch.ones_like(side), -torch.ones_like(side))
-                if not bool((mask & (b - a > _S_TOL) & (gs != 0)).any()):
-                    break
-            # dg/ds by a central difference on the (smooth) interpolant, for the IFT step below;
-            # the final bracket is too narrow to give it (its ends differ by round-off only)
-            if need_grad:
-                slope = (ip.guard(b + _SLOPE_DS, j, G) - ip.guard(b - _SLOPE_DS, j, G)) / (2 * _SLOPE_DS)
-            else:
-                slope = torch.ones_like(b)
-            better = mask & (b < s_best)
-            s_best = torch.where(better, b, s_best)
-            j_best = torch.where(better, jj, j_best)
-            slope_best = torch.where(better, slope, slope_best)
+        pr, pj = cr.nonzero(as_tuple=True)                       # the crossings: (P,) rows and columns
+        cols = torch.unique(pj).tolist()
+        one_col = len(cols) == 1
+        jarg = cols[0] if one_col else pj
+        # pairs come row-major and every row has one: as many pairs as rows is one pair per row
+        pip = ip if pr.numel() == R else _StepInterpolant(ctx, rows[pr], t, h, x0, f0, x1, f1, mode)
+        a = torch.zeros(pr.shape, dtype=dt_, device=dev)
+        b = s_hi[rows][pr, pj].detach().clone()
+        ga, gb = g0[rows][pr, pj].detach().clone(), g_hi[rows][pr, pj].detach().clone()
+        side = torch.zeros(pr.shape, dtype=torch.long, device=dev)
+        for _ in range(_ILLINOIS_ITERS):
+            denom = gb - ga
+            s = torch.where(denom > 0, (a * gb - b * ga) / torch.where(denom > 0, denom, torch.ones_like(denom)), 0.5 * (a + b))
+            s = torch.where((s <= a) | (s >= b), 0.5 * (a + b), s)
+            gs = pip.guard(s, jarg, G)
+            fire = gs >= 0
+            # Illinois: halve the retained end's value when the same end is kept twice
+            ga = torch.where(fire & (side == 1), 0.5 * ga, ga)
+            gb = torch.where(~fire & (side == -1), 0.5 * gb, gb)
+            b, gb = torch.where(fire, s, b), torch.where(fire, gs, gb)
+            a, ga = torch.where(fire, a, s), torch.where(fire, ga, gs)
+            side = torch.where(fire, torch.ones_like(side), -torch.ones_like(side))
+            if not bool(((b - a > _S_TOL) & (gs != 0)).any()):
+                break
+        # dg/ds by a central difference on the (smooth) interpolant, for the IFT step below;
+        # the final bracket is too narrow to give it (its ends differ by round-off only)
+        if need_grad:
+            slope = (pip.guard(b + _SLOPE_DS, jarg, G) - pip.guard(b - _SLOPE_DS, jarg, G)) / (2 * _SLOPE_DS)
+        else:
+            slope = torch.ones_like(b)
+        # the earliest root per row, the lowest column among equal roots
+        s_best = torch.full((R,), math.inf, dtype=dt_, device=dev).scatter_reduce(0, pr, b, reduce="amin")
+        key = torch.where(b == s_best[pr], pj, torch.full_like(pj, G))
+        j_best = torch.full((R,), G, dtype=torch.long, device=dev).scatter_reduce(0, pr, key, reduce="amin")
+        win = key == j_best[pr]
+        slope_best = torch.ones(R, dtype=dt_, device=dev).index_put((pr[win],), slope[win])
+        j_best = j_best.clamp(max=G - 1)
     if need_grad:
         # one Newton step with the graph: value unchanged to round-off, gradient = IFT
-        one = bool((j_best == j_best[0]).all())
-        g_val = ip.guard(s_best, int(j_best[0]), G) if one else ip.guard(s_best, j_best, G)
+        g_val = ip.guard(s_best, cols[0], G) if one_col else ip.guard(s_best, j_best, G)
         slope_ok = torch.isfinite(slope_best) & (slope_best.abs() > 0)
         corr = torch.where(slope_ok, g_val / torch.where(slope_ok, slope_best, torch.ones_like(slope_best)),
                            torch.zeros_like(g_val))
