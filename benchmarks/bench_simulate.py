@@ -3,7 +3,8 @@
 Runs side by side in one process (machines are noisy: read the ratios):
 
 * the batched simulator (:func:`sysid.solver.simulator.simulate`, RK4, default step) at batch sizes
-  1, 64, 1024, 8192 on the CPU;
+  1, 64, 1024, 8192 on the CPU (batch 1: one launch at a time over 8 profiles of the mix, the
+  time per launch);
 * scipy ``solve_ivp`` one trajectory at a time (:func:`sysid.solver.reference.simulate_reference`)
   with RK45 and Radau, each at two tolerances picked from a ladder on the accuracy sample:
   "matched" (the loosest at least as accurate as the batched simulator) and "target" (the
@@ -13,14 +14,20 @@ Runs side by side in one process (machines are noisy: read the ratios):
 Profiles: a fixed, seeded mix of polynomial decays (t_d in [0.01, 0.2] s, n in [0.5, 8],
 f0 = 3 N) and random 41-knot profiles (5 ms, +-3 N, starting at +3 N).
 
-Prints a table, then, last, one JSON line with the figures and the ratio at batch 1024.
-Usage: ``python benchmarks/bench_simulate.py [--quick]``.
+Throughput is measured in ``--repeats`` rounds (default 5); each round times the scipy baseline
+(RK45, matched tolerance) and then every batch size, so that each round gives its own ratio. The
+table reports the median over the rounds of each rate and of each ratio (a shared machine's load
+drifts between rounds; within a round both sides see about the same).
+
+Prints a table, then, last, one JSON line with the figures and the ratios at batch 1 and 1024.
+Usage: ``python benchmarks/bench_simulate.py [--quick] [--repeats N] [--no-compile]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 
 import numpy as np
@@ -46,6 +53,8 @@ def run_batched(p, profs, dt, compile=False):
     t0 = time.perf_counter()
     res = [simulate(RotorModel(), p, pr, dt=dt, compile=compile) for pr in profs if pr.batch > 0]
     el = time.perf_counter() - t0
+    if not res:
+        return el, np.zeros(0), np.zeros(0)
     w = torch.cat([r.omega_launch for r in res])
     t = torch.cat([r.t_launch for r in res])
     return el, w.numpy(), t.numpy()
@@ -62,6 +71,11 @@ def run_scipy(p, profs, method, rtol, atol):
     return time.perf_counter() - t0, np.array(w), np.array(t)
 
 
+def singles(profs):
+    """The rows of ``profs`` as one-row profiles (batch 1: one launch per call)."""
+    return [pr.index(torch.tensor([i])) for pr in profs for i in range(pr.batch)]
+
+
 def err(a, b):
     d = np.abs(np.nan_to_num(a, nan=1e9) - np.nan_to_num(b, nan=1e9))
     return float(d.max())
@@ -72,7 +86,10 @@ def main():
     ap.add_argument("--quick", action="store_true", help="smaller samples (smoke run)")
     ap.add_argument("--dt", type=float, default=DEFAULT_DT, help="batched simulator step [s]")
     ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile rows")
+    ap.add_argument("--repeats", type=int, default=5, help="throughput rounds (medians are reported)")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error(f"--repeats must be at least 1, got {args.repeats}")
     torch.set_default_dtype(torch.float64)
     p = load_params()
     n_acc = 16 if args.quick else 48
@@ -103,41 +120,68 @@ def main():
         chosen[(m, "matched")] = loosest(m, acc_b[0], acc_b[1] if acc_b[1] > 0 else 1e-4)
         chosen[(m, "target")] = loosest(m, 0.05, 1e-4)
 
-    # ---- throughput
+    # ---- throughput: the other baselines once; RK45 (matched) and the batched simulator in rounds
     rows = []
     scipy_rate = {}
     profs = make_profiles(n_scipy, seed=2)
     for (m, kind), rt in chosen.items():
+        if (m, kind) == ("RK45", "matched"):
+            continue
         el, _, _ = run_scipy(p, profs, m, rt, rt * 1e-3)
         scipy_rate[(m, kind)] = n_scipy / el
-        rows.append((f"solve_ivp {m} rtol={rt:g} ({kind})", 1, el, n_scipy / el, acc_s[(m, rt)]))
-    base = scipy_rate[("RK45", "matched")]
-    batched_rate = {}
+    one = singles(make_profiles(8, seed=3))
     for name, comp in variants:
         simulate(RotorModel(), p, make_profiles(64, seed=9)[0], dt=args.dt, compile=comp)  # warm-up / compile
         simulate(RotorModel(), p, make_profiles(64, seed=9)[1], dt=args.dt, compile=comp)
-        for B in batches:
-            bp = make_profiles(B, seed=3)
-            reps = 3 if B <= 64 else 2
-            best = min(run_batched(p, bp, args.dt, comp)[0] for _ in range(reps))
-            batched_rate[(name, B)] = B / best
-            rows.append((f"batched RK4 dt={args.dt:g} {name}", B, best, B / best, acc_b))
+        simulate(RotorModel(), p, one[0], dt=args.dt, compile=comp)
+    bps = {B: make_profiles(B, seed=3) for B in batches if B > 1}
+    rt_m = chosen[("RK45", "matched")]
+    base_rounds, rate_rounds = [], {}
+    for _ in range(args.repeats):
+        el, _, _ = run_scipy(p, profs, "RK45", rt_m, rt_m * 1e-3)
+        base_rounds.append(n_scipy / el)
+        for name, comp in variants:
+            for B in batches:
+                if B == 1:   # one launch per call: launches per second over the 8 singles
+                    el = sum(run_batched(p, [pr], args.dt, comp)[0] for pr in one)
+                    rate = len(one) / el
+                else:
+                    rate = B / run_batched(p, bps[B], args.dt, comp)[0]
+                rate_rounds.setdefault((name, B), []).append(rate)
+    med = statistics.median
+    base = scipy_rate[("RK45", "matched")] = med(base_rounds)
+    for (m, kind), rt in chosen.items():
+        rows.append((f"solve_ivp {m} rtol={rt:g} ({kind})", 1, 1.0 / scipy_rate[(m, kind)], scipy_rate[(m, kind)],
+                     acc_s[(m, rt)], None))
+    batched_rate, ratio = {}, {}
+    for (name, B), rates in rate_rounds.items():
+        batched_rate[(name, B)] = med(rates)
+        ratio[(name, B)] = med([r / b for r, b in zip(rates, base_rounds)])
+        rows.append((f"batched RK4 dt={args.dt:g} {name}", B, B / batched_rate[(name, B)], batched_rate[(name, B)],
+                     acc_b, ratio[(name, B)]))
 
     print(f"{'method':40s} {'batch':>6s} {'time [s]':>10s} {'launches/s':>12s} {'max|dw| [rad/s]':>16s} "
           f"{'max|dt| [s]':>12s} {'x RK45m':>8s}")
-    for name, B, el, rate, (ew, et) in rows:
-        print(f"{name:40s} {B:6d} {el:10.3f} {rate:12.1f} {ew:16.2e} {et:12.2e} {rate / base:8.1f}")
-    best_1024 = max(r for (n, B), r in batched_rate.items() if B == 1024)
+    for name, B, el, rate, (ew, et), x in rows:
+        x = rate / base if x is None else x   # batched rows: the median of the rounds' own ratios
+        print(f"{name:40s} {B:6d} {el:10.4f} {rate:12.1f} {ew:16.2e} {et:12.2e} {x:8.2f}")
+    best_1024 = max(r for (n, B), r in ratio.items() if B == 1024)
     summary = {
         "dt": args.dt,
         "launches_per_s": {f"{n}_{B}": round(r, 1) for (n, B), r in batched_rate.items()},
         "scipy_launches_per_s": {f"{m}_{k}_rtol{chosen[(m, k)]:g}": round(r, 2) for (m, k), r in scipy_rate.items()},
         "max_abs_domega_rad_s": {"batched": acc_b[0], **{f"{m}_rtol{rt:g}": v[0] for (m, rt), v in acc_s.items()}},
         "max_abs_dt_s": {"batched": acc_b[1], **{f"{m}_rtol{rt:g}": v[1] for (m, rt), v in acc_s.items()}},
-        "ratio_at_1024_vs_rk45_matched": round(best_1024 / base, 1),
-        "ratio_at_1024_vs_rk45_target": round(best_1024 / scipy_rate[("RK45", "target")], 1),
-        "ratio_at_1024_vs_radau_matched": round(best_1024 / scipy_rate[("Radau", "matched")], 1),
-        "target_ratio": 100.0,
+        "ratio_vs_rk45_matched": {f"{n}_{B}": round(r, 2) for (n, B), r in ratio.items()},
+        "ratio_rounds_vs_rk45_matched": {f"{n}_{B}": [round(r / b, 2) for r, b in zip(rs, base_rounds)]
+                                         for (n, B), rs in rate_rounds.items()},
+        "ratio_at_1024_vs_rk45_matched": round(best_1024, 1),
+        "ratio_at_1024_vs_rk45_target": round(best_1024 * base / scipy_rate[("RK45", "target")], 1),
+        "ratio_at_1024_vs_radau_matched": round(best_1024 * base / scipy_rate[("Radau", "matched")], 1),
+        "single_launch_ms": {n: round(1e3 / batched_rate[(n, 1)], 2) for n, _ in variants},
+        "scipy_single_launch_ms": round(1e3 / base, 2),
+        "target_ratio": {"batch_1": 1.0, "batch_1024": 150.0},
+        "repeats": args.repeats,
         "torch_threads": torch.get_num_threads(),
     }
     print(json.dumps(summary))
