@@ -16,7 +16,8 @@ import torch
 
 from sysid import Knots, RotorModel, load_params
 from sysid.solver.events import locate
-from sysid.solver.simulator import _Ctx, _ModePlan, simulate
+from sysid.solver.simulator import _Ctx, simulate
+from sysid.solver.stepping import ModePlan
 
 P = load_params()
 
@@ -66,7 +67,7 @@ def test_the_mode_plan_gives_the_models_guards():
     m, x, u, mode = _mixed_state()
     t = torch.full((x.shape[0],), 0.02, dtype=torch.float64)
     _, aux = m.flow(t, x, u, P, mode)
-    plan = _ModePlan(m, mode, x, P)
+    plan = ModePlan(m, mode, x, P)
     assert torch.equal(plan.guards(t, x, u, aux, P, mode), m.guards(t, x, u, aux, P, mode))
     assert torch.equal(plan.guards(t, x, u, aux, P, mode, stage=True), m.stage_guards(t, x, u, aux, P, mode))
     # the step limit is the model's (slack rows only) and which rows move follows the modes
@@ -74,7 +75,7 @@ def test_the_mode_plan_gives_the_models_guards():
     assert bool(plan.moving.all())
     # a taut-only plan leaves out the slack guards and has no step limit
     taut = torch.full_like(mode, m.TAUT)
-    plan_t = _ModePlan(m, taut, x, P)
+    plan_t = ModePlan(m, taut, x, P)
     assert plan_t.h_max is None
     assert m.guard_index("retension") not in plan_t.cols
     assert torch.equal(plan_t.guards(t, x, u, aux, P, taut), m.guards(t, x, u, aux, P, taut))

@@ -26,6 +26,12 @@ went non-finite is run again with that row restarted from the iteration's start,
 detached and its parameters replaced by a healthy row's (detached): nothing non-finite of it is
 left in the graph.
 
+The step itself (the region ``compile=True`` compiles) is :mod:`sysid.solver.stepping`. In the
+eager loop, parameter fields that are plain numbers stay Python floats (products of parameters are
+then not tensor operations), and the loop asks about rows in ``pre`` only after an event (rows
+enter ``pre`` only there) and tests finiteness on one sum over the batch before looking per row:
+at batch 1 a launch's cost is its number of tensor operations.
+
 Everything is batch-first torch (float64 by default) and device-agnostic.
 """
 
@@ -43,8 +49,9 @@ from sysid._errors import SimulationError
 from sysid.model.hybrid import AbstractHybridModel, Aux
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
-from sysid.solver.events import confirm_grazing, entry_checks, grazing_candidates, locate, release_time
+from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
+from sysid.solver.stepping import ModePlan, step_function, step_rows
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -286,7 +293,7 @@ def simulate(
     if not (dt > 0 and math.isfinite(dt)):
         raise SimulationError(f"simulate: dt must be a positive number, got {dt!r}")
     stepper = stepper or RK4()
-    step_fn = _step_function(compile)
+    step_fn = step_function(compile)
     ref = _profile_ref(profile)
     require_float64(ref.dtype, "simulate: profile")
     _require_float64_params(params)
@@ -357,7 +364,7 @@ def simulate(
     record(yes)
     st.g0 = None
     st.plan = None
-    eager = step_fn is _step
+    eager = step_fn is step_rows
     max_steps = int(math.ceil(t_end / dt)) * 3 + 64 * (max_events + 1)
     maybe_pre = True   # whether a row may be in pre (rows enter it only at events)
     while True:
@@ -382,7 +389,7 @@ def simulate(
             st.min_T = torch.where(moving_now, torch.minimum(st.min_T, st.aux.tension), st.min_T)
             record(released)
         if st.plan is None or st.plan.mode is not st.mode:
-            st.plan = _ModePlan(model, st.mode, st.x, cx.p)
+            st.plan = ModePlan(model, st.mode, st.x, cx.p)
         active = st.plan.moving & (st.t < t_end)
         if any_failed:
             active = active & ~failed
@@ -508,122 +515,6 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
 
 
 # ----------------------------------------------------------------------------- helpers
-def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: float, plan=None):
-    """One step of every active row (the hot path; compiled as one graph with ``compile=True``).
-
-    The step ends at ``dt``, the profile's next breakpoint, a kink of the clipped command, the
-    horizon, or the model's stability limit, whichever comes first. Returns the end state,
-    time, step, flow, :class:`Aux`, command and guards at the end, the rows x guards that
-    crossed during the step, and those that may have crossed and recrossed inside it
-    (:func:`sysid.solver.events.grazing_candidates`, from the guards at the step's midpoint: no
-    extra flow evaluation).
-
-    ``plan`` (eager only, :class:`_ModePlan`) holds what depends on the rows' modes alone (the
-    stability limit, which guards any row activates), computed once per mode vector; without it
-    (the compiled graph) they are computed here. The command is evaluated once per distinct stage
-    time: both RK4 midpoint stages share it, and the flow at the step's end reuses the last stage's.
-    """
-    profile, p = ctx.profile, ctx.p
-    h = torch.minimum(profile.next_breakpoint(t) - t, (t_end - t).clamp(max=dt))
-    for lim in ctx.finite_limits:  # kinks of the clipped command
-        h = torch.minimum(h, profile.next_crossing(lim, t) - t)
-    h_max = _tensor(model.max_step(x, mode, p), t) if plan is None else plan.h_max
-    if h_max is not None:
-        h = torch.minimum(h, h_max.expand_as(h))
-    h = torch.where(active, h.clamp(min=0.0), 0.0)
-    stages = []
-
-    def vf(tt, xx):  # the frozen-mode vector field; keeps each stage for the midpoint guards
-        u = next((st_[2] for st_ in stages if st_[0] is tt), None)
-        if u is None:
-            u = ctx.command(tt)
-        xdot, aux = model.flow(tt, xx, u, p, mode)
-        stages.append((tt, xx, u, aux))
-        return xdot
-
-    x1 = model.project(stepper.step(vf, t, x, h, k1), mode, p)
-    end = stepper.end_stage
-    if end is not None and end < len(stages):
-        t1, u1 = stages[end][0], stages[end][2]    # t1 = t + h, as the stage computed it
-    else:
-        t1 = t + h
-        u1 = ctx.command(t1)
-    f1, aux1 = model.flow(t1, x1, u1, p, mode)
-    g1 = model.guards(t1, x1, u1, aux1, p, mode) if plan is None else plan.guards(t1, x1, u1, aux1, p, mode)
-    # a guard fires when it crosses from < 0 to >= 0, or leaves 0 upward (e.g. a gap that is
-    # exactly closed on entry and closes further)
-    crossed = (((g0 < 0) & (g1 >= 0)) | ((g0 == 0) & (g1 > 0))) & active[:, None]
-    mid = stepper.mid_stage
-    if mid is not None and mid < len(stages) and (plan is None or plan.stage_cols):
-        # the guards at the midpoint: state guards on the step's Hermite interpolant (s = 1/2, the
-        # curve events are located on), those that read Aux from the midpoint stage's flow
-        tm, _, um, auxm = stages[mid]
-        xm = 0.5 * (x + x1) + (0.125 * h)[:, None] * (k1 - f1)
-        if plan is None:
-            gm = model.stage_guards(tm, xm, um, auxm, p, mode)
-        else:
-            gm = plan.guards(tm, xm, um, auxm, p, mode, stage=True)
-        grazing = grazing_candidates(g0, gm, g1)
-    else:
-        grazing = torch.zeros_like(crossed)
-    return x1, t1, h, f1, aux1, u1, g1, crossed, grazing
-
-
-class _ModePlan:
-    """What one step needs that depends on the rows' modes (and the parameters) alone (eager loop).
-
-    Built once per mode vector (modes change only at events): the guards' activity ``act``
-    ``(B, G)`` (bool), the guard columns that any row activates (``cols``) and those of them that
-    can graze (``stage_cols``), the model's step limit ``h_max`` (``(B,)`` [s], None where it is
-    ``inf`` for every row), and which rows move (``moving``: neither ``pre`` nor ``post``).
-    Guards no row activates are not evaluated (they are ``-1`` throughout).
-    """
-
-    def __init__(self, model: AbstractHybridModel, mode: torch.Tensor, x: torch.Tensor, p):
-        self.model, self.mode = model, mode
-        self.act = model._active_table(mode.device)[mode]
-        used = self.act.any(dim=0).tolist()
-        specs = model.guard_specs
-        self.cols = [j for j, on in enumerate(used) if on]
-        self.stage_cols = [j for j in self.cols if specs[j].can_graze]
-        # a model that redefines guards() (e.g. a learned force in the guards' command) is asked itself
-        self.own_guards = type(model).guards is not AbstractHybridModel.guards
-        self.own_stage_guards = type(model).stage_guards is not AbstractHybridModel.stage_guards
-        lim = model.max_step(x, mode, p)
-        if isinstance(lim, torch.Tensor):
-            self.h_max = None if bool(torch.isinf(lim).all()) else lim.to(x.dtype)
-        else:
-            self.h_max = None if math.isinf(lim) else torch.tensor(float(lim), dtype=x.dtype, device=x.device)
-        self.moving = (mode != model.PRE) & (mode != model.POST)
-        self.neg = torch.full(mode.shape, -1.0, dtype=x.dtype, device=x.device)
-
-    def guards(self, t, x, u, aux, p, mode, stage: bool = False) -> torch.Tensor:
-        """Guard values ``(B, G)`` (``-1`` where inactive; at a stage only the grazing ones, as
-        :meth:`AbstractHybridModel.stage_guards`)."""
-        if stage and self.own_stage_guards:
-            return self.model.stage_guards(t, x, u, aux, p, mode)
-        if self.own_guards and not stage:
-            return self.model.guards(t, x, u, aux, p, mode)
-        specs = self.model.guard_specs
-        vals = [self.neg] * len(specs)
-        for j in (self.stage_cols if stage else self.cols):
-            vals[j] = specs[j].fn(t, x, u, aux, p, mode).expand(self.neg.shape)
-        return torch.where(self.act, torch.stack(vals, dim=1), -1.0)
-
-
-_COMPILED_STEP = None
-
-
-def _step_function(compile: bool):
-    """The eager step, or its ``torch.compile`` d version (compiled once per process, dynamic shapes)."""
-    global _COMPILED_STEP
-    if not compile:
-        return _step
-    if _COMPILED_STEP is None:
-        _COMPILED_STEP = torch.compile(_step, dynamic=True)
-    return _COMPILED_STEP
-
-
 def _require_float64_params(params: CatapultParams) -> None:
     """Refuse floating-point tensor fields of ``params`` that are not float64 (integers are exact)."""
     for group in dataclasses.fields(params):
