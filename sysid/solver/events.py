@@ -68,13 +68,25 @@ class _StepInterpolant:
         self.model = ctx.model
         self.t0, self.h = t[rows], h[rows]
         self.x0, self.f0, self.x1, self.f1, self.mode = x0[rows], f0[rows], x1[rows], f1[rows], mode[rows]
+        # the same cubic in powers of s, for the searches' many evaluations (Horner: 7 operations):
+        # x(s) = x0 + s (h f0 + s (3 d - h (2 f0 + f1) + s (h (f0 + f1) - 2 d))), d = x1 - x0
+        hh, d = self.h[:, None], self.x1 - self.x0
+        self._c1 = hh * self.f0
+        self._c2 = 3.0 * d - hh * (2.0 * self.f0 + self.f1)
+        self._c3 = hh * (self.f0 + self.f1) - 2.0 * d
 
     def state(self, s: torch.Tensor) -> torch.Tensor:
+        """The interpolant at ``s`` in the Hermite basis (the ends reproduced exactly)."""
         return hermite(self.x0, self.f0, self.x1, self.f1, self.h, s)
+
+    def _state_horner(self, s: torch.Tensor) -> torch.Tensor:
+        """The interpolant at ``s`` by Horner's rule (equal to :meth:`state` to round-off)."""
+        s = s[:, None]
+        return self.x0 + s * (self._c1 + s * (self._c2 + s * self._c3))
 
     def guard(self, s: torch.Tensor, j, n_guards: int) -> torch.Tensor:
         """Guard ``j`` (an int, or a per-row tensor of columns) at fractions ``s``."""
-        xs = self.state(s)
+        xs = self._state_horner(s)
         ts = self.t0 + s * self.h
         us = self.sub.command(ts)
         m, p = self.model, self.sub.p
