@@ -145,3 +145,13 @@ def test_several_guard_columns_are_located_as_each_column_alone():
     assert s.tolist() == pytest.approx(want, abs=1e-9)
     cols = [min((c for c in (j_end, j_arm) if i in alone[c]), key=lambda c: alone[c][i]) for i in range(B)]
     assert j.tolist() == cols
+
+
+def test_inference_mode_gives_the_same_launches():
+    """Under ``torch.inference_mode`` (tensors without version counters) nothing is cached, same results."""
+    prof = _knots(B=4, seed=6)
+    a = simulate(RotorModel(), P, prof)
+    with torch.inference_mode():
+        b = simulate(RotorModel(), P, prof)
+    assert torch.equal(a.omega_launch, b.omega_launch)
+    assert torch.equal(a.mode_log, b.mode_log)

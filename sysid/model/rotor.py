@@ -153,10 +153,12 @@ class RotorModel(AbstractHybridModel):
 
         ``all_taut`` (eager only) says every row is taut (the flow then needs no selection by mode).
         The simulator replaces its mode vector at every transition, so one vector is many steps'
-        flows; the cache holds the last one (keyed by identity and version: an in-place change misses).
+        flows; the cache holds the last one (keyed by identity and version: an in-place change misses;
+        an inference-mode vector, which has no version, is not cached).
         """
         eager = not torch.compiler.is_compiling()
-        if eager:
+        cache = eager and not mode.is_inference()   # inference tensors keep no version counter
+        if cache:
             hit = self.__dict__.get("_masks")
             if hit is not None and hit[0] is mode and hit[1] == mode._version and hit[2] == dtype:
                 return hit[3]
@@ -164,7 +166,7 @@ class RotorModel(AbstractHybridModel):
         slack = self.is_slack(mode)
         sigma_t = torch.where(mode == self.TAUT_BACK, -1.0, 1.0).to(dtype)
         out = (taut, slack, sigma_t, taut | slack, eager and bool(taut.all()), not eager or bool(slack.any()))
-        if eager:
+        if cache:
             self.__dict__["_masks"] = (mode, mode._version, dtype, out)
         return out
 
