@@ -26,6 +26,12 @@ went non-finite is run again with that row restarted from the iteration's start,
 detached and its parameters replaced by a healthy row's (detached): nothing non-finite of it is
 left in the graph.
 
+The step itself (the region ``compile=True`` compiles) is :mod:`sysid.solver.stepping`. In the
+eager loop, parameter fields that are plain numbers stay Python floats (products of parameters are
+then not tensor operations), and the loop asks about rows in ``pre`` only after an event (rows
+enter ``pre`` only there) and tests finiteness on one sum over the batch before looking per row:
+at batch 1 a launch's cost is its number of tensor operations.
+
 Everything is batch-first torch (float64 by default) and device-agnostic.
 """
 
@@ -43,8 +49,9 @@ from sysid._errors import SimulationError
 from sysid.model.hybrid import AbstractHybridModel, Aux
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
-from sysid.solver.events import confirm_grazing, entry_checks, grazing_candidates, locate, release_time
+from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
+from sysid.solver.stepping import ModePlan, step_function, step_rows
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -183,6 +190,7 @@ class _Ctx:
         lo, hi = model.command_limits(p)
         self.lo, self.hi = _tensor(lo, ref), _tensor(hi, ref)
         self.finite_limits = [v for v in (self.lo, self.hi) if bool(torch.isfinite(v).all())]
+        self.clip = True   # False once the profile is known to lie within [lo, hi] (the clip is then the identity)
 
     def index(self, idx: torch.Tensor) -> "_Ctx":
         out = _Ctx.__new__(_Ctx)
@@ -190,6 +198,7 @@ class _Ctx:
         out.lo = self.lo[idx] if self.lo.dim() else self.lo
         out.hi = self.hi[idx] if self.hi.dim() else self.hi
         out.finite_limits = [v[idx] if v.dim() else v for v in self.finite_limits]
+        out.clip = self.clip
         return out
 
     def with_params(self, p: CatapultParams) -> "_Ctx":
@@ -197,9 +206,12 @@ class _Ctx:
         out = _Ctx(self.model, p, self.profile, self.lo)
         if not self.finite_limits:
             out.finite_limits = []
+        out.clip = self.clip
         return out
 
     def command(self, t: torch.Tensor) -> torch.Tensor:
+        if not self.clip:
+            return self.profile.value(t)
         return torch.minimum(torch.maximum(self.profile.value(t), self.lo), self.hi)
 
     def evaluate(self, t, x, mode):
@@ -281,13 +293,13 @@ def simulate(
     if not (dt > 0 and math.isfinite(dt)):
         raise SimulationError(f"simulate: dt must be a positive number, got {dt!r}")
     stepper = stepper or RK4()
-    step_fn = _step_function(compile)
+    step_fn = step_function(compile)
     ref = _profile_ref(profile)
     require_float64(ref.dtype, "simulate: profile")
     _require_float64_params(params)
     B = profile.batch
     dev = ref.device
-    p = params.as_tensors(dtype=ref.dtype, device=dev)
+    p = params.as_tensors(dtype=ref.dtype, device=dev) if compile else _eager_params(params, ref.dtype, dev)
     ctx = _Ctx(model, p, profile, ref)
     POST, PRE = model.POST, model.PRE
 
@@ -295,6 +307,8 @@ def simulate(
     clipped = (lo_raw < ctx.lo) | (hi_raw > ctx.hi)
     if not bool(clipped.any()):
         ctx.finite_limits = []  # the clipped command has no kinks beyond the profile's breakpoints
+        # and equals the raw command where no value touches a limit (at a tie the clip splits its gradient)
+        ctx.clip = not bool(((lo_raw > ctx.lo) & (hi_raw < ctx.hi)).all())
     cx = ctx                    # the context the loop runs with (failed rows' parameters replaced)
 
     nan = torch.full((B,), math.nan, dtype=ref.dtype, device=dev)
@@ -349,13 +363,18 @@ def simulate(
     st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)
     record(yes)
     st.g0 = None
+    st.plan = None
+    eager = step_fn is step_rows
     max_steps = int(math.ceil(t_end / dt)) * 3 + 64 * (max_events + 1)
+    maybe_pre = True   # whether a row may be in pre (rows enter it only at events)
     while True:
         snap, n_rec = st.snapshot(), len(traj)
-        touched = torch.zeros(B, dtype=torch.bool, device=dev)
+        released = None
         # ---- pre: jump to the exact release instant
-        in_pre = (st.mode == PRE) & (st.t < t_end) & ~failed
-        if bool(in_pre.any()):
+        in_pre = ((st.mode == PRE) & (st.t < t_end) & ~failed) if maybe_pre else None
+        if in_pre is not None and not bool(in_pre.any()):
+            maybe_pre = False
+        elif in_pre is not None:
             t_rel, m_rel = release_time(cx, st.t, st.x, t_end)
             released = in_pre & (t_rel <= t_end)
             st.t = torch.where(released, t_rel, torch.where(in_pre, torch.full_like(st.t, t_end), st.t))
@@ -369,8 +388,11 @@ def simulate(
             st.peak_T = torch.where(moving_now, torch.maximum(st.peak_T, st.aux.tension), st.peak_T)
             st.min_T = torch.where(moving_now, torch.minimum(st.min_T, st.aux.tension), st.min_T)
             record(released)
-            touched = released
-        active = (st.mode != PRE) & (st.mode != POST) & (st.t < t_end) & ~failed
+        if st.plan is None or st.plan.mode is not st.mode:
+            st.plan = ModePlan(model, st.mode, st.x, cx.p)
+        active = st.plan.moving & (st.t < t_end)
+        if any_failed:
+            active = active & ~failed
         stepping = bool(active.any())
         if stepping:
             st.n_steps += 1
@@ -378,15 +400,20 @@ def simulate(
                 t_now = st.t.tolist()
                 fail(active, lambda i: f"step limit {max_steps} reached at t={t_now[i]:.6g} s (t_end={t_end}, dt={dt})")
                 break
-            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record):
+            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record, eager):
+                maybe_pre = True
                 over = (st.n_events > max_events) & ~failed
                 if bool(over.any()):
                     fail(over, lambda i: f"more than {max_events} hybrid transitions (chattering?)")
-            touched = touched | active
         # ---- a row that went non-finite: run the iteration again without it (a sum is non-finite
-        # where any of its terms is)
-        bad = touched & ~failed & ~torch.isfinite(st.x.sum(dim=1) + st.k1.sum(dim=1) + st.t)
-        if bool(bad.any()):
+        # where any of its terms is; one sum over the batch first: failed rows are frozen finite)
+        if released is None and not stepping:
+            break
+        bad = None
+        if not bool(torch.isfinite(st.x.sum() + st.k1.sum() + st.t.sum())):
+            touched = active if released is None else (released | active if stepping else released)
+            bad = touched & ~failed & ~torch.isfinite(st.x.sum(dim=1) + st.k1.sum(dim=1) + st.t)
+        if bad is not None and bool(bad.any()):
             t_bad = st.t.tolist()
             fail(bad, lambda i: f"non-finite state at t={t_bad[i]:.6g} s")
             st.restore(snap)
@@ -395,6 +422,8 @@ def simulate(
             st.x = torch.where(failed[:, None], st.x.detach(), st.x)
             st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)   # a graph without the failed rows' values
             st.g0 = None
+            st.plan = None   # its step limit read the old parameters
+            maybe_pre = True
             continue
         if not stepping:
             break
@@ -422,14 +451,14 @@ def simulate(
 
 
 def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float, dt: float, any_failed: bool,
-             failed: torch.Tensor, log, record) -> bool:
+             failed: torch.Tensor, log, record, eager: bool = True) -> bool:
     """One step of the active rows, with the located event and reset of each row that has one (returns whether any)."""
     B = st.t.shape[0]
     POST = model.POST
     if st.g0 is None:
-        st.g0 = model.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
+        st.g0 = st.plan.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
     x1, t1, h, f1, aux1, u1, g1, crossed, grazing = step_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, st.mode,
-                                                           active, t_end, dt)
+                                                           active, t_end, dt, st.plan if eager else None)
     if any_failed:   # failed rows stay where they are
         x1 = torch.where(failed[:, None], st.x, x1)
         t1 = torch.where(failed, st.t, t1)
@@ -486,61 +515,6 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
 
 
 # ----------------------------------------------------------------------------- helpers
-def _step(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt: float):
-    """One step of every active row (the hot path; compiled as one graph with ``compile=True``).
-
-    The step ends at ``dt``, the profile's next breakpoint, a kink of the clipped command, the
-    horizon, or the model's stability limit, whichever comes first. Returns the end state,
-    time, step, flow, :class:`Aux`, command and guards at the end, the rows x guards that
-    crossed during the step, and those that may have crossed and recrossed inside it
-    (:func:`sysid.solver.events.grazing_candidates`, from the guards at the step's midpoint: no
-    extra flow evaluation).
-    """
-    profile, p = ctx.profile, ctx.p
-    h = torch.minimum(torch.minimum(profile.next_breakpoint(t) - t, t_end - t), torch.full_like(t, dt))
-    for lim in ctx.finite_limits:  # kinks of the clipped command
-        h = torch.minimum(h, profile.next_crossing(lim, t) - t)
-    h = torch.minimum(h, _tensor(model.max_step(x, mode, p), t).expand_as(h))
-    h = torch.where(active, h.clamp(min=0.0), torch.zeros_like(h))
-    stages = []
-
-    def vf(tt, xx):  # the frozen-mode vector field; keeps each stage for the midpoint guards
-        xdot, aux, u = ctx.evaluate(tt, xx, mode)
-        stages.append((tt, xx, u, aux))
-        return xdot
-
-    x1 = model.project(stepper.step(vf, t, x, h, k1), mode, p)
-    t1 = t + h
-    g1, f1, aux1, u1 = ctx.guards(t1, x1, mode)
-    # a guard fires when it crosses from < 0 to >= 0, or leaves 0 upward (e.g. a gap that is
-    # exactly closed on entry and closes further)
-    crossed = (((g0 < 0) & (g1 >= 0)) | ((g0 == 0) & (g1 > 0))) & active[:, None]
-    mid = stepper.mid_stage
-    if mid is not None and mid < len(stages):
-        # the guards at the midpoint: state guards on the step's Hermite interpolant (s = 1/2, the
-        # curve events are located on), those that read Aux from the midpoint stage's flow
-        tm, _, um, auxm = stages[mid]
-        xm = 0.5 * (x + x1) + (0.125 * h)[:, None] * (k1 - f1)
-        gm = model.stage_guards(tm, xm, um, auxm, p, mode)
-        grazing = grazing_candidates(g0, gm, g1)
-    else:
-        grazing = torch.zeros_like(crossed)
-    return x1, t1, h, f1, aux1, u1, g1, crossed, grazing
-
-
-_COMPILED_STEP = None
-
-
-def _step_function(compile: bool):
-    """The eager step, or its ``torch.compile`` d version (compiled once per process, dynamic shapes)."""
-    global _COMPILED_STEP
-    if not compile:
-        return _step
-    if _COMPILED_STEP is None:
-        _COMPILED_STEP = torch.compile(_step, dynamic=True)
-    return _COMPILED_STEP
-
-
 def _require_float64_params(params: CatapultParams) -> None:
     """Refuse floating-point tensor fields of ``params`` that are not float64 (integers are exact)."""
     for group in dataclasses.fields(params):
@@ -549,6 +523,30 @@ def _require_float64_params(params: CatapultParams) -> None:
             v = getattr(grp, field.name)
             if isinstance(v, torch.Tensor) and v.is_floating_point():
                 require_float64(v.dtype, f"simulate: parameter '{group.name}.{field.name}'")
+
+
+def _eager_params(params: CatapultParams, dtype: torch.dtype, device) -> CatapultParams:
+    """``params`` for the eager loop: tensor fields cast to ``dtype`` on ``device``, plain numbers kept.
+
+    A field that is a Python float enters the flows as a scalar operand: products of parameters
+    (``l_f l_t``, ``m / I``...) are then Python arithmetic, not one tensor operation each per flow
+    evaluation (at batch 1 the step's cost is its number of tensor operations). The compiled step
+    gets 0-d tensors instead (:meth:`CatapultParams.as_tensors`), so that a new parameter set does
+    not recompile it.
+    """
+    groups = {}
+    for group in dataclasses.fields(params):
+        grp = getattr(params, group.name)
+        kw = {}
+        for field in dataclasses.fields(grp):
+            v = getattr(grp, field.name)
+            if isinstance(v, torch.Tensor):
+                v = v.to(dtype=dtype, device=device)
+            elif isinstance(v, (int, float)) and not isinstance(v, bool):
+                v = float(v)
+            kw[field.name] = v
+        groups[group.name] = type(grp)(**kw)
+    return CatapultParams(**groups)._warm()
 
 
 def _sanitized_params(p: CatapultParams, failed: torch.Tensor) -> CatapultParams:
