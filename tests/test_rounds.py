@@ -156,6 +156,37 @@ def test_corrected_source_re_aims_until_the_model_lands(monkeypatch):
     assert not reach1[0] and "misses the aim" in info1["reasons"][0]
 
 
+
+def test_corrected_knots_far_from_the_recorded_ones_keep_the_recorded_knots():
+    """The trust region: the error was measured at the recorded knots u0; corrected knots that move a knot by
+    more than max_knot_move from u0 (or a target the source cannot solve) keep u0; near ones are used."""
+    from learned.deploy.calibration import calibrate
+
+    params = load_params(default_config_path())
+    model = RotorModel()
+    cal = calibrate(params)
+    u0 = np.zeros((3, 41))
+    u0[:, 5:] = -2.0                                   # the recorded profiles: release at knot 5 to -2 N
+
+    def base(aims):        # target 0: a small change; target 1: a release 3 knots earlier; target 2: unsolved
+        k = np.tile(u0[0], (len(aims), 1))
+        k[0, 10] += 0.3
+        k[1, 2:5] = -2.0
+        return k, np.array([True, True, False]), {"reasons": [None, None, "no solution"]}
+
+    recorded = lambda t: np.vstack([u0[:2], np.full((1, 41), np.nan)]) if len(t) == 3 else None  # noqa: E731
+    src = corrected_source(base, model, params, lambda t: t, calibration=cal, knot_dt=0.005,
+                           tolerances=(100.0, 1.0), iterations=1, recorded_knots=recorded, max_knot_move=1.0)
+    targets = np.array([[85.0, 0.1], [86.0, 0.1], [87.0, 0.1]])
+    knots, reach, info = src(targets)
+    assert info["kept_recorded"] == [1] and info["summary"]["kept_recorded_knots"] == 1
+    assert knots[0, 10] == pytest.approx(-1.7) and np.array_equal(knots[1], u0[1])    # near: used; far: kept
+    assert reach[1] and not reach[2] and info["reasons"][2] == "no solution"           # no recording: no fallback
+    src_off = corrected_source(base, model, params, lambda t: t, calibration=cal, knot_dt=0.005,
+                               tolerances=(100.0, 1.0), iterations=1, recorded_knots=recorded, max_knot_move=5.0)
+    knots_off, _, info_off = src_off(targets)
+    assert info_off["kept_recorded"] == [] and knots_off[1, 2] == -2.0
+
 @pytest.mark.slow
 def test_pipeline_rounds_tiny(tmp_path):
     """Two rounds on a tiny rig dataset: round 2 learns from round 1's recordings (namespaced), corrects its

@@ -25,7 +25,8 @@ all). The knots are solved by the export's own source
 (the inverse model, refined by shooting when the settings say so) and checked against the model:
 :func:`corrected_source` re-aims up to ``iterations`` times by the model's own miss of its quantised
 knots, and leaves out a target whose quantised knots miss the aim by more than the export's
-tolerances. ``correction.json`` of each export stage says, per target, how far the recordings
+tolerances; a target whose corrected knots move further than ``rounds.max_knot_move_N`` from its
+own recorded knots keeps those (the error was measured there, not at distant knots). ``correction.json`` of each export stage says, per target, how far the recordings
 moved it (``aim - target``).
 
 **The loop** (:func:`run_rounds`, ``learned.pipeline --rounds N``): round ``k`` is a whole
@@ -230,7 +231,9 @@ def plan_grid(rows: Sequence[Mapping]) -> tuple[np.ndarray, np.ndarray]:
 
 def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarray], np.ndarray], *,
                      calibration, knot_dt: float, tolerances: tuple[float, float], iterations: int = 2,
-                     settle: tuple[float, float] = (0.05, 1e-4)) -> Callable:
+                     settle: tuple[float, float] = (0.05, 1e-4),
+                     recorded_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+                     max_knot_move: float = math.inf) -> Callable:
     """A knot source (:mod:`learned.deploy.sources`) that solves ``base`` for each target's aim, checked on the model.
 
     ``aims_of(targets (N, 2)) -> aims (N, 2)``. After the first solve the quantised knots are
@@ -238,6 +241,14 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     target whose outcome misses its aim by more than ``settle`` is solved again for ``aim + (aim -
     outcome)`` (up to ``iterations`` times in all); one that still misses its aim by more than
     ``tolerances`` is left out with the reason.
+
+    **Trust region.** The error ``e`` the aim corrects for was measured at the recorded knots
+    ``u0``; it says nothing about knots far from them (a re-aimed step profile may release at
+    another knot, or brake where the recorded one did not). ``recorded_knots(targets (N, 2)) ->
+    (N, K)`` gives each target's own recorded knots (NaN rows: none); a target whose corrected
+    knots move more than ``max_knot_move`` [N] from them in any knot (or that the source could not
+    solve) keeps ``u0``, whose outcome on the rig is known: the correction never trades a measured
+    profile for an unmeasured, distant one. ``info["kept_recorded"]`` lists those rows.
     """
     import torch
 
@@ -281,11 +292,23 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                 reach[i] = False
                 reasons[i] = (f"corrected: the model misses the aim {aims[i, 0]:.3f} rad/s at {aims[i, 1]:.5f} s "
                               f"({y[i, 0]:.3f} rad/s at {y[i, 1]:.5f} s)")
+        kept: list[int] = []
+        if recorded_knots is not None:
+            u0 = np.asarray(recorded_knots(np.asarray(targets, dtype=float)), dtype=float)
+            for i in range(len(targets)):
+                if u0.shape[1:] != knots.shape[1:] or not np.all(np.isfinite(u0[i])):
+                    continue
+                move = float(np.max(np.abs(knots[i] - u0[i]))) if reach[i] else math.inf
+                if move > max_knot_move:
+                    knots[i], reach[i], kept = u0[i], True, kept + [i]
+                    reasons[i] = None
+        info["kept_recorded"] = kept
         info["reasons"] = reasons
         info["aims"] = aims
         info["model_outcome"] = y
         summary = dict(info.get("summary") or {})
         summary["correction"] = "aim = target - (recorded - model) of the nearest recorded target"
+        summary["kept_recorded_knots"] = len(kept)
         info["summary"] = summary
         return knots, reach, info
 

@@ -52,8 +52,10 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # plan, solves of a corrected target, the virtual rig's seed of --rounds, and whether a round
     # refits and retrains with the recordings (false: it keeps the models that made the recorded
     # table, from the base folders alone, and only corrects the targets); a recorded outcome further
-    # than max_move_* from the model (a fizzle, a misread launch) moves no target
-    "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": True, "max_move_rad_s": 3.0, "max_move_s": 0.01},
+    # than max_move_* from the model (a fizzle, a misread launch) moves no target; a target whose corrected
+    # knots move further than max_knot_move_N [N] from its own recorded knots keeps those
+    "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": True, "max_move_rad_s": 3.0, "max_move_s": 0.01,
+               "max_knot_move_N": 1.0},
 }
 
 
@@ -66,7 +68,7 @@ LIMITS: dict[tuple[str, str], tuple[float, float]] = {
     ("grid", "omega_margin_rad_s"): (0.0, 1e3), ("grid", "t_margin_s"): (0.0, 1.0),
     ("fit", "starts"): (1, 1000), ("closed_loop", "variations"): (0, 1000),
     ("firmware", "make_timeout_s"): (1, 86_400),
-    ("rounds", "max_move_rad_s"): (0.0, 100.0), ("rounds", "max_move_s"): (0.0, 1.0), ("rounds", "trials"): (1, 100), ("rounds", "iterations"): (1, 10), ("rounds", "seed"): (0, 2**31),
+    ("rounds", "max_move_rad_s"): (0.0, 100.0), ("rounds", "max_move_s"): (0.0, 1.0), ("rounds", "max_knot_move_N"): (0.0, 100.0), ("rounds", "trials"): (1, 100), ("rounds", "iterations"): (1, 10), ("rounds", "seed"): (0, 2**31),
 }
 #: Largest values of the size arguments a stage's ``extra_args`` may pass to LightningCLI
 #: (a list value such as ``--data.grid "[16, 12]"``: each entry).

@@ -314,6 +314,18 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
 
     def aims_of(targets):
         return desired_aims(targets, rows, e, spacing, bounds)[0]
+
+    def recorded_knots(targets):
+        """Each target's own recorded knots (a usable recording: finite error), NaN rows where none."""
+        K = max((len(r["knots_N"] or []) for r in rows), default=0)
+        u0 = np.full((len(targets), K), np.nan)
+        for n, (w, t) in enumerate(np.asarray(targets, dtype=float)):
+            for r, ok_r in zip(rows, np.isfinite(e[:, 0])):
+                if (ok_r and r["knots_N"] and len(r["knots_N"]) == K and abs(r["target_omega_rad_s"] - w) < 1e-6
+                        and abs(r["target_t_launch_s"] - t) < 1e-9):
+                    u0[n] = r["knots_N"]
+                    break
+        return u0
     per = []
     for r, (ew, et) in zip(rows, e):
         per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
@@ -335,7 +347,7 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
               "moved_t_median_s": _num(np.median(et)) if et.size else None,
               "moved_t_max_s": _num(et.max()) if et.size else None, "targets": per}
     wide = (tol[0] + (float(ew.max()) if ew.size else 0.0), tol[1] + (float(et.max()) if et.size else 0.0))
-    return (W, T), aims_of, wide, report
+    return (W, T), aims_of, recorded_knots, wide, report
 
 
 def _stage_export(inverse: str, config: Path, *, corrected: bool = False, plan: bool = False):
@@ -372,10 +384,13 @@ def _stage_export(inverse: str, config: Path, *, corrected: bool = False, plan: 
             axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
             if corrected:
                 cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
-                axes, aims_of, tol, correction = _correction(ctx, policy.model, params, opts["tolerances"])
+                axes, aims_of, recorded_knots, tol, correction = _correction(ctx, policy.model, params,
+                                                                             opts["tolerances"])
                 source = corrected_source(source, policy.model, params, aims_of, calibration=cal,
                                           knot_dt=float(policy.knot_dt), tolerances=opts["tolerances"],
-                                          iterations=int(ctx.settings["iterations"]))
+                                          iterations=int(ctx.settings["iterations"]),
+                                          recorded_knots=recorded_knots,
+                                          max_knot_move=float(ctx.settings["max_knot_move_N"]))
                 extra = {"correction": correction["targets"]}
             table = export_table(kind, source, policy.model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
                                  supply_v=opts["supply_v"], tolerances=tol, progress=False,
