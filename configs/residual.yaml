@@ -46,7 +46,7 @@ data:
   dataset: datasets/virtual-rig-v2
   split: stratified                # one held-out profile per launch-speed stratum: both regimes validated
   fit_report: null
-  val_fraction: 0.3                # 9 of 29 launching profiles of v2 (2 of them below 80 rad/s)
-  split_seed: 0
+  val_fraction: 0.3                # 9 of 29 launching profiles of v2 (2 of them below 80 rad/s: h20, k07)
+  split_seed: 2                    # seed 0 now holds out h26, which the launch detector reads at 80.2 rad/s
   batch_size: 16
   sample_hz: 1000.0

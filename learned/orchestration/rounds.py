@@ -25,7 +25,7 @@ all). The knots are solved by the export's own source
 (the inverse model, refined by shooting when the settings say so) and checked against the model:
 :func:`corrected_source` re-aims up to ``iterations`` times by the model's own miss of its quantised
 knots, and leaves out a target whose quantised knots miss the aim by more than the export's
-tolerances; a target whose corrected knots move further than ``rounds.max_knot_move_N`` from its
+tolerances; a target whose corrected knots move further than ``rounds.max_knot_move_N`` (3 N) from its
 own recorded knots keeps those (the error was measured there, not at distant knots). ``correction.json`` of each export stage says, per target, how far the recordings
 moved it (``aim - target``).
 

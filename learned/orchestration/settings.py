@@ -55,7 +55,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # than max_move_* from the model (a fizzle, a misread launch) moves no target; a target whose corrected
     # knots move further than max_knot_move_N [N] from its own recorded knots keeps those
     "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": True, "max_move_rad_s": 3.0, "max_move_s": 0.01,
-               "max_knot_move_N": 1.0},
+               "max_knot_move_N": 3.0},
 }
 
 

@@ -560,7 +560,7 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     # the plan's trials always; how a correction solves and what it ignores only where there is one
     ex_set = {**settings["export"], "trials": settings["rounds"]["trials"]}
     if corrected:
-        ex_set.update({k: settings["rounds"][k] for k in ("iterations", "max_move_rad_s", "max_move_s")})
+        ex_set.update({k: settings["rounds"][k] for k in ("iterations", "max_move_rad_s", "max_move_s", "max_knot_move_N")})
     stages.append(Stage("export", _stage_export("inverse", config, corrected=corrected, plan=True),
                         ("fit", "inverse", "reachable") + rec, (), ex_set))
     if settings["inverse"]["physics_variant"]:
