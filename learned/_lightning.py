@@ -195,6 +195,33 @@ def _held_stderr() -> Iterator[io.StringIO]:
             h.setStream(old)
 
 
+#: Lines of Lightning's start-up that a user cannot act on: the accelerator inventory, advertising, the
+#: seed and the echo of limits the user set; everything else it says is shown.
+BANNERS = (re.compile(r"^(GPU|TPU|HPU|IPU) available: "), re.compile(r"^\W*Tip: "), re.compile(r"^Seed set to "),
+           re.compile(r"^`Trainer\(limit_\w+=[\d.]+\)` was configured so "))
+#: Warnings raised inside Lightning or torch about their own internals (not the user's settings).
+INTERNAL_WARNINGS = (r".*isinstance\(treespec, LeafSpec\).*",)
+
+
+def _without_banners(text: str) -> str:
+    """``text`` without the lines of :data:`BANNERS`."""
+    return "".join(line for line in text.splitlines(keepends=True) if not any(b.match(line) for b in BANNERS))
+
+
+@contextlib.contextmanager
+def _plain_warnings() -> Iterator[None]:
+    """During training: a warning is one line ``warning: MESSAGE`` on stderr (no source path: it is about
+    the user's data or settings, not the line that raised it); :data:`INTERNAL_WARNINGS` are not shown."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(f"warning: {str(message).strip()}\n")
+
+    with warnings.catch_warnings():
+        for pattern in INTERNAL_WARNINGS:
+            warnings.filterwarnings("ignore", message=pattern)
+        warnings.showwarning = show
+        yield
+
+
 #: the settings file's option (LightningCLI's ``--config``), its short form, and the old spelling
 SETTINGS_FLAGS = ("--settings", "-c")
 OLD_SETTINGS_FLAG = "--config"
@@ -326,16 +353,17 @@ def run_training_cli(model_class, datamodule_class, default_config: str, args: S
             if created is not None:
                 created.remove()
             raise
-    sys.stderr.write(held.getvalue())          # the build worked: what Lightning said is shown
+    sys.stderr.write(_without_banners(held.getvalue()))   # the build worked: what a user can act on is shown
     if sub == "validate" and not ckpt_path:
         if created is not None:
             created.remove()
         raise InputError("validate needs --ckpt_path CKPT (the weights to validate)")
     try:
-        if sub == "validate":
-            cli.trainer.validate(cli.model, datamodule=cli.datamodule, ckpt_path=ckpt_path)
-        else:
-            cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=ckpt_path)
+        with _plain_warnings():
+            if sub == "validate":
+                cli.trainer.validate(cli.model, datamodule=cli.datamodule, ckpt_path=ckpt_path)
+            else:
+                cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=ckpt_path)
     except BaseException:
         if created is not None:
             created.remove()

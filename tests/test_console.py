@@ -56,3 +56,27 @@ def test_console_script_imports_no_tool_for_its_listing():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
     loaded = out.strip().splitlines()[-1]
     assert "torch" not in loaded and "lightning" not in loaded, loaded
+
+
+def test_training_start_up_shows_what_a_user_can_act_on_only():
+    """Lightning's accelerator inventory, advertising, seed echo and limit echoes are dropped; the rest stays."""
+    from learned._lightning import _without_banners
+
+    said = ("Seed set to 0\nGPU available: False, used: False\nTPU available: False, using: 0 TPU cores\n"
+            "\N{ELECTRIC LIGHT BULB} Tip: For seamless cloud logging, try installing [litlogger]\n"
+            "`Trainer(limit_val_batches=1.0)` was configured so 100% of the batches will be used..\n"
+            "Missing logger folder: out/x\n  | Name | Type        | Params\n")
+    assert _without_banners(said) == "Missing logger folder: out/x\n  | Name | Type        | Params\n"
+
+
+def test_training_warnings_are_one_plain_line_and_internal_ones_are_not_shown(capsys):
+    import warnings
+
+    from learned._lightning import _plain_warnings
+
+    with _plain_warnings():
+        warnings.warn("TrialDataModule: 5 of 100 trials skipped (k10_t1: status stuck)", UserWarning)
+        warnings.warn("`isinstance(treespec, LeafSpec)` is deprecated, use `isinstance(treespec, TreeSpec)`",
+                      DeprecationWarning)
+    err = capsys.readouterr().err
+    assert err == "warning: TrialDataModule: 5 of 100 trials skipped (k10_t1: status stuck)\n"
