@@ -19,7 +19,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["TOOLS", "HELP_COLUMNS", "is_help_request", "help_path", "stored_help", "print_help"]
+__all__ = ["TOOLS", "HELP_COLUMNS", "is_help_request", "help_path", "stored_help", "print_help", "training_entry"]
 
 #: training tool (module name under ``learned``) -> the module whose ``cli_main(args)`` builds its CLI
 TOOLS = {"train": "learned.train", "train_inverse": "learned.train_inverse"}
@@ -53,3 +53,15 @@ def print_help(tool: str) -> int:
     sys.stdout.write(stored_help(tool))
     sys.stdout.flush()
     return 0
+
+
+def training_entry(tool: str, cli_main, argv: Sequence[str] | None) -> int:
+    """The entry point of a training tool (``"train"``, ``"train_inverse"``): a request for help and
+    nothing else (``--help``, ``fit -h``) prints the stored help of the live parser without importing
+    torch or Lightning; anything else builds the CLI (:func:`learned._lightning.training_main`)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if is_help_request(args):
+        return print_help(tool)
+    from learned._lightning import training_main
+
+    return training_main(cli_main, args)

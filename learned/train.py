@@ -25,11 +25,10 @@ split. After training the command says where the checkpoints went (``--trainer.d
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Sequence
 
 from learned._defaults import RESIDUAL_CONFIG as DEFAULT_CONFIG
-from learned._help import is_help_request, print_help
+from learned._help import training_entry
 
 __all__ = ["DEFAULT_CONFIG", "cli_main", "main"]
 
@@ -44,15 +43,9 @@ def cli_main(args: Sequence[str] | None = None):
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m learned.train`` and ``catapult train`` (module notes).
 
-    A request for help and nothing else (``--help``, ``fit -h``) prints the stored help of the live
-    parser (:mod:`learned._help`) without importing torch or Lightning; anything else builds the CLI.
+    A request for help prints the stored help without importing torch (:func:`learned._help.training_entry`).
     """
-    args = list(sys.argv[1:] if argv is None else argv)
-    if is_help_request(args):
-        return print_help("train")
-    from learned._lightning import training_main
-
-    return training_main(cli_main, args)
+    return training_entry("train", cli_main, argv)
 
 
 if __name__ == "__main__":

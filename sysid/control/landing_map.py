@@ -28,6 +28,7 @@ import numpy as np
 from sysid._errors import InputError
 from sysid.control.landing import LandingResult, landing_of, solve_landings
 from sysid.control.reachable import ReachableSet, reachable_set
+from sysid.control.target_map import csv_float
 from sysid.control.targets import linear_axis
 from sysid.model.params import CatapultParams
 
@@ -192,10 +193,7 @@ def landings_csv(result: LandingResult, reachable: Optional[np.ndarray] = None) 
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
 
-    def f(v):
-        v = float(v)
-        return repr(v) if math.isfinite(v) else ""
-
+    f = csv_float
     a = result.achieved_launch()
     tg = result.landing_targets
     for i in range(result.n_targets):

@@ -37,7 +37,7 @@ from sysid.control.targets import TargetGrid, linear_axis
 from sysid.model.hybrid import AbstractHybridModel
 from sysid.model.params import CatapultParams
 
-__all__ = ["TargetMap", "solve_target_map", "targets_csv", "ReachableGrid", "reachable_grid", "SEARCH_T_RANGE",
+__all__ = ["TargetMap", "solve_target_map", "targets_csv", "csv_float", "ReachableGrid", "reachable_grid", "SEARCH_T_RANGE",
            "REACHABLE_MODES"]
 
 #: Launch times [s] of the export grid's first boundary search (extended beyond, see reachable_set).
@@ -47,6 +47,12 @@ SEARCH_T_RANGE = (0.03, 0.15)
 
 
 # ============================================================================ the shooting map
+def csv_float(v) -> str:
+    """A CSV cell of a float: its shortest exact ``repr``, or empty for NaN and infinities."""
+    v = float(v)
+    return repr(v) if math.isfinite(v) else ""
+
+
 def targets_csv(result: ShootingResult, reachable: Optional[np.ndarray] = None) -> str:
     """``targets.csv``: one row per target (``repr`` floats, empty where not launched).
 
@@ -63,10 +69,7 @@ def targets_csv(result: ShootingResult, reachable: Optional[np.ndarray] = None) 
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
 
-    def f(v):
-        v = float(v)
-        return repr(v) if math.isfinite(v) else ""
-
+    f = csv_float
     full = result.full_stroke
     for i in range(result.n_targets):
         reach = "" if reachable is None else ("true" if reachable[i] else "false")

@@ -534,19 +534,13 @@ def _eager_params(params: CatapultParams, dtype: torch.dtype, device) -> Catapul
     gets 0-d tensors instead (:meth:`CatapultParams.as_tensors`), so that a new parameter set does
     not recompile it.
     """
-    groups = {}
-    for group in dataclasses.fields(params):
-        grp = getattr(params, group.name)
-        kw = {}
-        for field in dataclasses.fields(grp):
-            v = getattr(grp, field.name)
-            if isinstance(v, torch.Tensor):
-                v = v.to(dtype=dtype, device=device)
-            elif isinstance(v, (int, float)) and not isinstance(v, bool):
-                v = float(v)
-            kw[field.name] = v
-        groups[group.name] = type(grp)(**kw)
-    return CatapultParams(**groups)._warm()
+    def cast(v):
+        if isinstance(v, torch.Tensor):
+            return v.to(dtype=dtype, device=device)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return float(v)
+        return v
+    return _map_fields(params, cast)
 
 
 def _sanitized_params(p: CatapultParams, failed: torch.Tensor) -> CatapultParams:
@@ -561,19 +555,23 @@ def _sanitized_params(p: CatapultParams, failed: torch.Tensor) -> CatapultParams
     if ok.numel() == 0:
         return p
     ref = int(ok[0, 0])
+
+    def placeholder(v):
+        if isinstance(v, torch.Tensor) and v.is_floating_point():
+            if v.dim() > 0:
+                return torch.where(failed, v[ref].detach(), v)
+            if v.requires_grad:
+                return torch.where(failed, v.detach(), v)
+        return v
+    return _map_fields(p, placeholder)
+
+
+def _map_fields(params: CatapultParams, fn) -> CatapultParams:
+    """``params`` with every field value ``v`` of every group replaced by ``fn(v)`` (validated, warmed)."""
     groups = {}
-    for group in dataclasses.fields(p):
-        grp = getattr(p, group.name)
-        kw = {}
-        for field in dataclasses.fields(grp):
-            v = getattr(grp, field.name)
-            if isinstance(v, torch.Tensor) and v.is_floating_point():
-                if v.dim() > 0:
-                    v = torch.where(failed, v[ref].detach(), v)
-                elif v.requires_grad:
-                    v = torch.where(failed, v.detach(), v)
-            kw[field.name] = v
-        groups[group.name] = type(grp)(**kw)
+    for group in dataclasses.fields(params):
+        grp = getattr(params, group.name)
+        groups[group.name] = type(grp)(**{f.name: fn(getattr(grp, f.name)) for f in dataclasses.fields(grp)})
     return CatapultParams(**groups)._warm()
 
 
