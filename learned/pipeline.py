@@ -6,8 +6,9 @@ Usage::
         [--resume] [--force] [--settings configs/pipeline.yaml] [--preset tiny] [--no-progress]
         [--dataset DIR2 ...] [--rounds N]
 
-Runs the stages of :mod:`learned.orchestration.stages` (data, fit, residual, reachable, inverse,
-inverse_physics, export, export_physics, firmware, closed_loop), each in its own folder of
+Runs the stages of :mod:`learned.orchestration.stages` (data, fit, residual, reachable, export,
+firmware, closed_loop; inverse, inverse_physics and export_physics where the settings ask for the
+inverse models or the physics-only table), each in its own folder of
 ``RUN_DIR``, with the content-hash resume of :mod:`learned.orchestration.engine`, then writes
 ``RUN_DIR/report.json`` and ``RUN_DIR/report.html`` (:mod:`learned.orchestration.report`).
 Settings: :mod:`learned.orchestration.settings` (``--settings`` file, ``--preset`` in it).

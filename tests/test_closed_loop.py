@@ -147,7 +147,7 @@ def test_truth_is_read_only_by_closed_loop(tmp_path, rig_dataset, params):
 def test_no_truth_skips_with_note(tmp_path):
     ds = tmp_path / "ds"
     ds.mkdir()
-    stage = pipeline_stages._stage_closed_loop(ds)
+    stage = pipeline_stages._stage_closed_loop(ds, physics_table=False)
     out = tmp_path / "o"
     out.mkdir()
     ctx = engine.StageContext("closed_loop", out, tmp_path, {"variations": 0, "seed": 0, "split_rad_s": 80.0}, False, {})

@@ -156,6 +156,38 @@ def test_settings_presets_and_errors(tmp_path):
         load_settings(bad)
     with pytest.raises(InputError, match="--preset"):
         load_settings(REPO / "configs" / "pipeline.yaml", "huge")
+    bad.write_text("export: {source: lookup}\n")
+    with pytest.raises(InputError, match=r"bad.yaml: export.source must be one of shooting, inverse, got 'lookup'"):
+        load_settings(bad)
+    bad.write_text("export: {extra_args: [--refine]}\n")     # refining needs the inverse model's knots
+    with pytest.raises(InputError, match=r"--refine.*export.source: inverse"):
+        load_settings(bad)
+    bad.write_text("inverse: {physics_variant: true}\n")      # the physics-only table is export.physics_table
+    with pytest.raises(InputError, match="unknown setting 'inverse.physics_variant'"):
+        load_settings(bad)
+
+
+def test_stages_follow_the_knot_source():
+    """export.source shooting: the tables come from the shooting solver on the fitted models (no inverse
+    stage); inverse: the inverse models train first; physics_table adds the physics-only table."""
+    from sysid._defaults import default_config_path
+
+    from learned.orchestration.stages import build_stages
+
+    ds = REPO / "datasets" / "virtual-rig-v1"
+    s = load_settings(REPO / "configs" / "pipeline.yaml")
+    plain = {st.name: st for st in build_stages(ds, default_config_path(), s)}
+    assert list(plain) == ["data", "fit", "residual", "reachable", "export", "firmware", "closed_loop"]
+    assert plain["export"].deps == ("fit", "residual", "reachable") and plain["closed_loop"].deps == ("export",)
+    s["export"]["physics_table"] = True
+    both = {st.name: st for st in build_stages(ds, default_config_path(), s)}
+    assert "export_physics" in both and both["export_physics"].deps == ("fit", "reachable")
+    assert both["closed_loop"].deps == ("export", "export_physics")
+    s["export"]["source"] = "inverse"
+    inv = {st.name: st for st in build_stages(ds, default_config_path(), s)}
+    assert list(inv)[4:6] == ["inverse", "inverse_physics"]
+    assert inv["export"].deps == ("fit", "inverse", "reachable")
+    assert inv["export_physics"].deps == ("fit", "inverse_physics", "reachable")
 
 
 def test_cli_errors(tmp_path):
@@ -182,13 +214,16 @@ def test_end_to_end_tiny(tiny_pipeline_run):
     assert proc.returncode == 0, proc.stderr[-3000:]
     rep = json.loads((run / "report.json").read_text())
     names = [s["name"] for s in rep["stages"]]
-    assert names == ["data", "fit", "residual", "reachable", "inverse", "inverse_physics", "export",
-                     "export_physics", "firmware", "closed_loop"]
+    # the default knot source is the shooting solver: no inverse model trains, no physics-only table is made
+    assert names == ["data", "fit", "residual", "reachable", "export", "firmware", "closed_loop"]
+    assert all(isinstance(s["cpu_time_s"], float) and s["cpu_time_s"] >= 0 for s in rep["stages"])
+    assert "CPU time" in (run / "report.html").read_text()
     for n in names:
         assert (run / n / STAGE_FILE).is_file()
     assert (run / "export" / "profiles.h").is_file() and (run / "firmware" / "profiles.h").is_file()
     cl = rep["closed_loop"]
-    for name in ("physics", "hybrid"):
+    assert set(cl) == {"hybrid"}
+    for name in ("hybrid",):
         for key in ("median_abs_domega_rad_s", "median_abs_dt_s", "p95_abs_domega_rad_s", "p95_abs_dt_s", "n_targets"):
             assert key in cl[name]["all"] and cl[name][key] == cl[name]["all"][key]
     html = (run / "report.html").read_text()

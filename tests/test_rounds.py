@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from sysid.data.dataset import load_dataset
 from sysid.model.params import default_config_path, load_params
@@ -195,8 +196,14 @@ def test_pipeline_rounds_tiny(tmp_path):
     subprocess.run([sys.executable, "-m", "sysid.rig", "--profiles", "knots:3;-3,knots:3;0,knots:3;1.8,poly:0.05:2",
                     "--trials", "2", "--seed", "1", "--out", str(ds)], check=True, cwd=REPO, capture_output=True)
     run = tmp_path / "run"
+    # the inverse models make both tables here (the main job's default, the shooting solver, is covered by
+    # the end-to-end test): round 2 corrects through the inverse source and learns on the recorded knots
+    settings = tmp_path / "settings.yaml"
+    base = yaml.safe_load((REPO / "configs" / "pipeline.yaml").read_text())
+    base["export"].update({"source": "inverse", "physics_table": True, "extra_args": ["--refine"]})
+    settings.write_text(yaml.safe_dump(base))
     cmd = [sys.executable, "-m", "learned.pipeline", "--dataset", str(ds), "--out", str(run), "--preset", "tiny",
-           "--no-progress", "--rounds", "2"]
+           "--settings", str(settings), "--no-progress", "--rounds", "2"]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rep = json.loads((run / "report.json").read_text())
@@ -206,6 +213,7 @@ def test_pipeline_rounds_tiny(tmp_path):
     assert "recorded" in names and names.index("recorded") < names.index("export")
     assert [s["name"] for s in r2["sources"]] == ["tiny", "round1"]
     assert r2["sources"][1]["plan"] and r2["sources"][1]["synthetic"]
+    assert {"inverse", "inverse_physics", "export_physics"} <= set(names)
     corr = json.loads((run / "round2" / "export" / "correction.json").read_text())
     assert corr["table"] and all("moved_omega_rad_s" in t for t in corr["table"])
     assert (run / "round2" / "export" / "record" / "manifest.csv").is_file()
@@ -240,3 +248,58 @@ def test_stages_of_a_round(recorded):
     keep = {s.name: s for s in build_stages([base, rec], default_config_path(), settings)}
     assert keep["fit"].input_files() == first["fit"].input_files()
     assert any(lab.startswith("dataset/recordings/") for lab, _ in keep["recorded"].input_files())
+
+
+def test_learning_on_the_knots_moves_the_recorded_knots_least():
+    """warm_source: from recorded knots u0 whose model outcome is y0, the aim y0 + (0.3 rad/s, -0.4 ms) is
+    reached (on the model, within the solver's inner tolerance) by a small change of u0: much smaller than
+    the cold solve's distance from u0, which rebuilds the profile from the seed library."""
+    import torch
+
+    from sysid.control.evaluation import evaluate_knots
+
+    from learned.deploy.sources import shooting_source
+    from learned.orchestration.rounds import warm_source
+
+    params = load_params(default_config_path())
+    model = RotorModel()
+    t = np.arange(41) * 0.005
+    u0 = np.where(t < 0.04, 3.0, -1.0)[None, :] * np.ones((2, 1))
+    u0[1, 8:] = -2.0                                  # a second profile: a harder pull after the release
+    ev = evaluate_knots(model, params, torch.as_tensor(u0), 0.005)
+    y0 = np.stack([ev.omega.numpy(), ev.t.numpy()], axis=1)
+    aims = y0 + [[0.3, -4e-4], [0.3, -4e-4]]
+    k, conv, info = warm_source(model, params, knot_dt=0.005, n_knots=41)(aims, u0)
+    assert conv.all() and info["summary"]["learned_converged"] == 2
+    ev1 = evaluate_knots(model, params, torch.as_tensor(k), 0.005)
+    assert np.all(np.abs(ev1.omega.numpy() - aims[:, 0]) < 0.05) and np.all(np.abs(ev1.t.numpy() - aims[:, 1]) < 1e-4)
+    warm_move = np.abs(k - u0).max(axis=1)
+    kc, convc, _ = shooting_source(model, params, knot_dt=0.005, n_knots=41, progress=False)(aims)
+    assert convc.all()
+    cold_move = np.abs(kc - u0).max(axis=1)
+    assert np.all(warm_move < 1.0) and np.all(warm_move < 0.5 * cold_move), (warm_move, cold_move)
+
+
+def test_corrected_source_learns_from_recorded_knots_where_there_are_some():
+    """With a warm solver, targets that have recorded knots are solved from them; the others by the base source."""
+    from learned.deploy.calibration import calibrate
+
+    params = load_params(default_config_path())
+    cal = calibrate(params)
+    u0 = np.vstack([np.full((1, 41), 1.0), np.full((1, 41), np.nan)])
+    calls = {"warm": [], "base": []}
+
+    def base(aims):
+        calls["base"].append(len(aims))
+        return np.full((len(aims), 41), 2.0), np.ones(len(aims), dtype=bool), {"reasons": ["b"] * len(aims)}
+
+    def warm(aims, start):
+        calls["warm"].append(np.array(start))
+        return start + 0.01, np.ones(len(aims), dtype=bool), {"reasons": [None] * len(aims), "summary": {}}
+
+    src = corrected_source(base, RotorModel(), params, lambda t: t, calibration=cal, knot_dt=0.005,
+                           tolerances=(100.0, 1.0), iterations=1, recorded_knots=lambda t: u0, warm=warm)
+    knots, reach, info = src(np.array([[85.0, 0.1], [86.0, 0.1]]))
+    assert calls["base"] == [1] and len(calls["warm"]) == 1 and np.array_equal(calls["warm"][0], u0[:1])
+    assert np.allclose(knots[0], 1.01) and np.allclose(knots[1], 2.0)
+    assert info["summary"]["learned_from_recorded_knots"] == 1 and info["reasons"][1] == "b"

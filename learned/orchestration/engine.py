@@ -290,15 +290,15 @@ class Pipeline:
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             ctx = StageContext(st.name, tmp, self.run_dir, st.settings, self.progress, records)
             summary = st.run(ctx) or {}
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             outputs = _folder_hashes(tmp)
             rec = {"stage": st.name, "input_hash": ih, "inputs": files, "upstream": list(st.deps),
                    "settings": dict(st.settings), "outputs": outputs, "outputs_hash": _outputs_hash(outputs),
-                   "wall_time_s": wall, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                   "wall_time_s": wall, "cpu_time_s": cpu, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                    "summary": summary}
             text = json.dumps(json_ready(rec), indent=1, allow_nan=False) + "\n"
             with AtomicOutputs() as ao:                      # written last, atomically

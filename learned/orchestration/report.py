@@ -198,6 +198,7 @@ def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, da
     rep: dict[str, Any] = {"dataset": names, "config": str(config), "settings": dict(settings),
                            "total_wall_s": total_wall_s,
                            "stages": [{"name": r.name, "status": r.status, "wall_time_s": r.wall_time_s,
+                                       "cpu_time_s": (r.record or {}).get("cpu_time_s"),
                                        "input_hash": r.record.get("input_hash"), "summary": r.record.get("summary")}
                                       for r in results]}
     rep["data"] = _read_json(run_dir / "data" / "summary.json")
@@ -340,8 +341,9 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
              f"<code>{html.escape(rep['config'])}</code>, total {rep['total_wall_s']:.1f} s</p>",
              _verdict_html(rep.get("verdict")),
              "<h2>Stages</h2>",
-             _table([(s["name"], s["status"], s["wall_time_s"], (s["input_hash"] or "")[:12]) for s in rep["stages"]],
-                    ["stage", "status", "wall time [s]", "input hash"])]
+             _table([(s["name"], s["status"], s["wall_time_s"], s.get("cpu_time_s"), (s["input_hash"] or "")[:12])
+                     for s in rep["stages"]],
+                    ["stage", "status", "wall time [s]", "CPU time of this process [s]", "input hash"])]
 
     def fig(key, title):
         parts.append(f"<h2>{html.escape(title)}</h2>")
@@ -397,8 +399,11 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
                               ms(c.get("moved_t_median_s")), ms(c.get("moved_t_max_s"))) for n, c in rep["correction"].items()],
                             ["table", "recorded targets", "moved ω median [rad/s]", "max", "moved t median [ms]", "max"]))
     parts.append("<h2>The exported table</h2>")
-    parts.append(f"<p>The firmware holds <code>{html.escape(rep.get('firmware_table') or FIRMWARE_TABLE)}</code>; "
-                 "<code>export_physics/</code> is the physics-only table, for comparison.</p>")
+    src = ((rep.get("settings") or {}).get("export") or {}).get("source")
+    parts.append(f"<p>The firmware holds <code>{html.escape(rep.get('firmware_table') or FIRMWARE_TABLE)}</code>"
+                 + (f" (knots from: {html.escape(str(src))})" if src else "")
+                 + ("; <code>export_physics/</code> is the physics-only table, for comparison" if
+                    (rep.get("export") or {}).get("physics") else "") + ".</p>")
     if rep.get("export_report"):
         parts.append("<pre>" + html.escape(rep["export_report"]) + "</pre>")
     fw = rep.get("firmware") or {}

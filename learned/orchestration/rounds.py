@@ -19,15 +19,20 @@ table's knots for target ``y*`` are solved for the aim ``a = y* - e`` (the model
 ``a`` so that the rig, off by ``e``, lands at ``y*``). With an unchanged model this is the classic
 ``a_{k+1} = a_k + (y* - y_k)``; with a model that learnt from the recordings the error left, and so
 the move, is smaller. A target without a recording of its own takes the error of the nearest
-recorded target (scaled by the grid's spacing); no aim leaves the recorded table's grid (inside
-the model's reachable set with a margin: below its slowest full stroke the rig may not launch at
-all). The knots are solved by the export's own source
-(the inverse model, refined by shooting when the settings say so) and checked against the model:
+recorded target (scaled by the grid's spacing); no aim leaves the model's reachable range of launch
+rates (below its slowest full stroke the rig may not launch at all) or the recorded table's launch
+times. A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
+``u`` alone, without its smoothness term (:func:`warm_source`), makes the near-smallest knot change
+that moves the model's outcome by ``y* - y``, so the profile keeps the shape its error was
+measured on (iterative learning control on the knots, the model's Jacobian as the learning
+gain). Targets without a usable recording are solved by the export's own source (the shooting
+solver from its seed library, or the inverse model). Every solution is checked against the model:
 :func:`corrected_source` re-aims up to ``iterations`` times by the model's own miss of its quantised
 knots, and leaves out a target whose quantised knots miss the aim by more than the export's
 tolerances; a target whose corrected knots move further than ``rounds.max_knot_move_N`` (3 N) from its
-own recorded knots keeps those (the error was measured there, not at distant knots). ``correction.json`` of each export stage says, per target, how far the recordings
-moved it (``aim - target``).
+own recorded knots keeps those (the error was measured there, not at distant knots).
+``correction.json`` of each export stage says, per target, how far the recordings moved it
+(``aim - target``).
 
 **The loop** (:func:`run_rounds`, ``learned.pipeline --rounds N``): round ``k`` is a whole
 pipeline run in ``RUN/round<k>`` on the base folders plus round ``k - 1``'s recordings (with the
@@ -54,7 +59,7 @@ import numpy as np
 
 from sysid._errors import InputError
 
-__all__ = ["recorded_outcomes", "model_errors", "desired_aims", "corrected_source", "plan_grid", "run_rounds",
+__all__ = ["recorded_outcomes", "model_errors", "desired_aims", "corrected_source", "warm_source", "plan_grid", "run_rounds",
            "RECORDED_FILE", "ROUND_DIR", "RECORDINGS_DIR"]
 
 RECORDED_FILE = "recorded.json"
@@ -233,7 +238,7 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                      calibration, knot_dt: float, tolerances: tuple[float, float], iterations: int = 2,
                      settle: tuple[float, float] = (0.05, 1e-4),
                      recorded_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-                     max_knot_move: float = math.inf) -> Callable:
+                     warm: Optional[Callable] = None, max_knot_move: float = math.inf) -> Callable:
     """A knot source (:mod:`learned.deploy.sources`) that solves ``base`` for each target's aim, checked on the model.
 
     ``aims_of(targets (N, 2)) -> aims (N, 2)``. After the first solve the quantised knots are
@@ -249,6 +254,13 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     knots move more than ``max_knot_move`` [N] from them in any knot (or that the source could not
     solve) keeps ``u0``, whose outcome on the rig is known: the correction never trades a measured
     profile for an unmeasured, distant one. ``info["kept_recorded"]`` lists those rows.
+
+    **Learning on the knots.** With ``warm`` (:func:`warm_source`: ``warm(aims (M, 2), u0 (M, K))``),
+    a target with recorded knots is solved from them rather than by ``base``: the model's outcome
+    must move by ``aim - M(u0) = target - recorded``, and a damped Gauss-Newton solve started at
+    ``u0`` makes the smallest knot change that does it (iterative learning control with the
+    model's Jacobian as the learning gain). The profile keeps its structure (where it releases,
+    where it brakes), which is what the recorded error was measured on. ``base`` solves the rest.
     """
     import torch
 
@@ -265,12 +277,48 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
         return y, ev.launched.numpy().astype(bool)
 
     def knots_fn(targets: np.ndarray):
-        aims = np.asarray(aims_of(np.asarray(targets, dtype=float)), dtype=float)
+        targets = np.asarray(targets, dtype=float)
+        aims = np.asarray(aims_of(targets), dtype=float)
+        u0 = None
+        if recorded_knots is not None:
+            u0 = np.asarray(recorded_knots(targets), dtype=float)
+        has_u0 = np.zeros(len(targets), dtype=bool)
+        if warm is not None and u0 is not None and u0.ndim == 2 and u0.shape[0] == len(targets):
+            has_u0 = np.all(np.isfinite(u0), axis=1)
+
+        def solve(rows: np.ndarray, aim_rows: np.ndarray, start: Optional[np.ndarray]):
+            """Knots for ``aim_rows`` of targets ``rows``: from ``start`` (or the recorded knots) where
+            there are some, by ``base`` elsewhere."""
+            k = np.full((len(rows), K), np.nan)
+            r = np.zeros(len(rows), dtype=bool)
+            inf: dict = {}
+            w = has_u0[rows]
+            if w.any():
+                st = (start if start is not None else u0[rows])[w]
+                kw, rw, inf_w = warm(aim_rows[w], st)
+                k[w], r[w] = np.asarray(kw, dtype=float), np.asarray(rw, dtype=bool)
+                inf = dict(inf_w or {})
+            if (~w).any():
+                kb, rb, inf_b = base(aim_rows[~w])
+                k[~w], r[~w] = np.asarray(kb, dtype=float), np.asarray(rb, dtype=bool)
+                inf_b = dict(inf_b or {})
+                reasons_b = iter(inf_b.get("reasons") or [None] * int((~w).sum()))
+                inf_b["reasons"] = [None if w[j] else next(reasons_b) for j in range(len(rows))]
+                inf = {**inf_b, "summary": {**(inf_b.get("summary") or {}), **(inf.get("summary") or {})}}
+            return k, r, inf
+
+        K = int(np.asarray(u0).shape[1]) if has_u0.any() else None
+        if K is None:                      # nothing recorded to learn from: the base source alone
+            knots, reach, info = base(aims)
+            K = int(np.asarray(knots).shape[1])
+        else:
+            knots, reach, info = solve(np.arange(len(targets)), aims, None)
         solve_for = aims.copy()
-        knots, reach, info = base(solve_for)
         knots = np.array(knots, dtype=float)
         reach = np.array(reach, dtype=bool)
         info = dict(info or {})
+        info.setdefault("summary", {})
+        info["summary"] = {**info["summary"], "learned_from_recorded_knots": int(has_u0.sum())}
         reasons = list(info.get("reasons") or [None] * len(targets))
         y, la = outcome(knots)
         for _ in range(max(0, int(iterations) - 1)):
@@ -279,7 +327,7 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
             if not ii.size:
                 break
             solve_for[ii] = solve_for[ii] + (aims[ii] - y[ii])
-            k2, r2, _ = base(solve_for[ii])
+            k2, r2, _ = solve(ii, solve_for[ii], knots[ii])
             k2, r2 = np.asarray(k2, dtype=float), np.asarray(r2, dtype=bool)
             y2, la2 = outcome(k2)
             better = r2 & la2 & (np.abs(y2[:, 0] - aims[ii, 0]) / tolerances[0] + np.abs(y2[:, 1] - aims[ii, 1]) / tolerances[1]
@@ -293,8 +341,7 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                 reasons[i] = (f"corrected: the model misses the aim {aims[i, 0]:.3f} rad/s at {aims[i, 1]:.5f} s "
                               f"({y[i, 0]:.3f} rad/s at {y[i, 1]:.5f} s)")
         kept: list[int] = []
-        if recorded_knots is not None:
-            u0 = np.asarray(recorded_knots(np.asarray(targets, dtype=float)), dtype=float)
+        if u0 is not None:
             for i in range(len(targets)):
                 if u0.shape[1:] != knots.shape[1:] or not np.all(np.isfinite(u0[i])):
                     continue
@@ -313,6 +360,28 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
         return knots, reach, info
 
     return knots_fn
+
+
+def warm_source(model, params, *, knot_dt: float, n_knots: int, smooth_weight: float = 0.0) -> Callable:
+    """``warm(aims (M, 2), u0 (M, K)) -> (knots (M, K) [N], converged (M,), info)``: the shooting solver
+    (:class:`sysid.control.shooting.ShootingProblem`) for ``aims``, started from ``u0`` alone (no library
+    seed first, no restarts, no continuation) and without the smoothness term (``smooth_weight`` 0):
+    the damped Gauss-Newton steps from ``u0`` then make a near-minimal knot change, so the profile
+    keeps its shape (:func:`corrected_source`, "learning on the knots")."""
+    from sysid.control.shooting import ShootingProblem
+
+    def fn(aims: np.ndarray, u0: np.ndarray):
+        prob = ShootingProblem(model, params, np.asarray(aims, dtype=float), knot_dt=knot_dt,
+                               horizon=(n_knots - 1) * knot_dt, initial_knots=np.asarray(u0, dtype=float),
+                               library_first=False, smooth_weight=smooth_weight, restarts=0, continuation=False)
+        res = prob.solve(progress=False)
+        reasons = [None if c else f"from the recorded knots: not converged (closest {w:.3f} rad/s at {t:.5f} s)"
+                   for c, w, t in zip(res.converged, res.omega, res.t_launch)]
+        info = {"reasons": reasons, "summary": {"learning": "shooting from the recorded knots (no smoothness term)",
+                                                "learned_converged": int(np.sum(res.converged))}}
+        return res.knots, np.asarray(res.converged, dtype=bool), info
+
+    return fn
 
 
 # ============================================================================ the loop

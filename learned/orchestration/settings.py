@@ -30,7 +30,7 @@ from typing import Any, Optional
 from sysid._errors import InputError
 from sysid._io import load_yaml
 
-__all__ = ["ARG_LIMITS", "DEFAULT_SETTINGS", "DEFAULT_SETTINGS_FILE", "LIMITS", "REPO_ROOT", "load_settings"]
+__all__ = ["ARG_LIMITS", "DEFAULT_SETTINGS", "EXPORT_SOURCES", "DEFAULT_SETTINGS_FILE", "LIMITS", "REPO_ROOT", "load_settings"]
 
 #: The project folder (configs/, firmware/).
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -42,10 +42,14 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "seed": 0,
     "fit": {"exclude_below": None, "starts": 2, "fit": None, "friction": None, "extra_args": []},
     "residual": {"max_epochs": 30, "extra_args": []},
-    "inverse": {"max_epochs": 30, "extra_args": [], "physics_variant": True},
+    # the inverse models train only with export.source "inverse"
+    "inverse": {"max_epochs": 30, "extra_args": []},
     "reachable": {"n_t": 8, "max_iter": 25, "continuation_rounds": 1},
     "grid": {"n_omega": 8, "n_t": 8, "omega_margin_rad_s": 0.5, "t_margin_s": 0.002},
-    "export": {"extra_args": []},
+    # source: "shooting" (the shooting solver on the model, from its seed library) or "inverse" (the
+    # inverse models' knots, refined by shooting with --refine); physics_table: also the physics-only
+    # table and its closed loop, for comparison
+    "export": {"source": "shooting", "physics_table": False, "extra_args": []},
     "firmware": {"build": True, "make_timeout_s": 300},
     "closed_loop": {"variations": 3, "seed": 0, "split_rad_s": 80.0},
     # the recording loop (learned.orchestration.rounds): trials a profile in the export's recording
@@ -58,6 +62,9 @@ DEFAULT_SETTINGS: dict[str, Any] = {
                "max_knot_move_N": 3.0},
 }
 
+
+#: The knot sources of the tables (``export.source``).
+EXPORT_SOURCES = ("shooting", "inverse")
 
 #: ``(group, key): (lowest, highest)`` of the numeric settings.
 LIMITS: dict[tuple[str, str], tuple[float, float]] = {
@@ -116,7 +123,11 @@ def _check_sizes(out: dict) -> None:
                          "as fit.fit, fit.friction, fit.exclude_below and fit.starts")
     for grp in ("residual", "inverse"):
         _check_arg_sizes(grp, out[grp]["extra_args"])
-    export_options(out["export"]["extra_args"])
+    if out["export"]["source"] not in EXPORT_SOURCES:
+        raise InputError(f"export.source must be one of {', '.join(EXPORT_SOURCES)}, got {out['export']['source']!r}")
+    opts = export_options(out["export"]["extra_args"])
+    if opts["refine"] and out["export"]["source"] != "inverse":
+        raise InputError("export.extra_args: --refine refines the inverse model's knots (export.source: inverse)")
 
 
 def _merge(base: dict, over: Mapping, where: str, schema: Mapping) -> dict:

@@ -9,20 +9,24 @@ hashes them and resumes them); :func:`build_stages` lists them with their inputs
                       evaluation (evaluate/), result.json (best checkpoint)
     reachable/        reachable set of the fitted model and the export grid inside it
                       (sysid.control.target_map.reachable_grid) -> reachable.csv, summary.json, grid.json
-    inverse/          inverse model for the hybrid model (fitted physics + residual), result.json
-    inverse_physics/  the same for the physics-only model
+    inverse/          only with ``export.source: inverse``: the inverse model for the hybrid model
+                      (fitted physics + residual), result.json
+    inverse_physics/  the same for the physics-only model (with ``export.physics_table`` too)
     recorded/         only when a dataset folder records an earlier table (its plan.csv): per planned
                       profile the recorded mean and spread of its launch (learned.orchestration.rounds)
                       -> recorded.json
-    export/           profile table of inverse/ on the export grid (learned.deploy.export)
-                      -> profiles.h/.csv/.json, report.txt, and its recording plan record/
-                      (manifest.csv, plan.csv, README.md: learned.deploy.record_plan); with recorded/
-                      the grid is the plan's targets, each re-aimed from its recorded outcome
+    export/           profile table of the hybrid model on the export grid (learned.deploy.export):
+                      knots from the shooting solver on that model (``export.source: shooting``, the
+                      default: its seed library is an amortised inverse, cold solves of the grid take
+                      seconds) or from inverse/ -> profiles.h/.csv/.json, report.txt, and its
+                      recording plan record/ (manifest.csv, plan.csv, README.md:
+                      learned.deploy.record_plan); with recorded/ the grid is the plan's targets, each
+                      re-aimed from its recorded outcome and solved from its recorded knots
                       (correction.json: how far the recordings moved each target)
-    export_physics/   the same of inverse_physics/ (no recording plan)
+    export_physics/   only with ``export.physics_table``: the same for the physics alone (no recording plan)
     firmware/         the project's firmware/ sketch + export/profiles.h, BUILD.txt, build.sh
                       (built when avr-gcc is installed)
-    closed_loop/      both tables replayed on the dataset's virtual rig (learned.deploy.closed_loop;
+    closed_loop/      the tables replayed on the dataset's virtual rig (learned.deploy.closed_loop;
                       truth.json, the ONLY stage that reads it; skipped without one)
 
 A stage learns what an upstream stage produced from that stage's folder (``result.json``,
@@ -44,18 +48,18 @@ import shutil
 import subprocess
 import sys
 import time
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
 
-from sysid._cli import json_ready, parse_float
+from sysid._cli import json_ready
 from sysid._errors import InputError
 
 from learned.orchestration.engine import Stage, StageContext
 from learned.orchestration.settings import REPO_ROOT
+from learned.orchestration.table_stages import _num, export_options, stage_export, stage_recorded
 
 __all__ = ["build_stages", "export_options", "REPO_ROOT"]
 
@@ -99,14 +103,6 @@ def _quiet(enabled: bool):
     """With ``enabled``, send what the called library code prints on stdout to stderr (stdout stays the
     command's); otherwise change nothing."""
     return contextlib.redirect_stdout(sys.stderr) if enabled else contextlib.nullcontext()
-
-
-def _num(v) -> Optional[float]:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if np.isfinite(f) else None
 
 
 # ============================================================================ data
@@ -235,193 +231,6 @@ def _stage_inverse(hybrid: bool, seed: int):
     return run
 
 
-# ============================================================================ export
-_EXPORT_VALUES = {"--pwm-hz": "pwm_hz", "--supply-v": "supply_v", "--tol-omega": "tol_omega", "--tol-t": "tol_t"}
-
-
-def export_options(extra_args: Sequence[Any]) -> dict[str, Any]:
-    """``export.extra_args`` (module notes) as keywords: ``refine`` (bool), ``pwm_hz``, ``supply_v``
-    (float or None) and ``tolerances`` (``(omega [rad/s], t [s])``).
-
-    Raises
-    ------
-    InputError
-        An argument not listed in the module notes, a missing or non-finite value, or a value <= 0.
-    """
-    from learned.deploy.export import DEFAULT_TOLERANCES
-
-    items = [str(a) for a in extra_args]
-    out: dict[str, Any] = {"refine": False, "pwm_hz": None, "supply_v": None, "tol_omega": DEFAULT_TOLERANCES[0],
-                           "tol_t": DEFAULT_TOLERANCES[1]}
-    i = 0
-    while i < len(items):
-        tok = items[i]
-        if tok == "--refine":
-            out["refine"] = True
-            i += 1
-            continue
-        if tok not in _EXPORT_VALUES:
-            raise InputError(f"setting export.extra_args: unknown argument {tok!r} (known: --refine, "
-                             f"{', '.join(_EXPORT_VALUES)})")
-        if i + 1 >= len(items):
-            raise InputError(f"setting export.extra_args: {tok} needs a value")
-        value = parse_float(items[i + 1], f"setting export.extra_args: {tok}")
-        if value <= 0:
-            raise InputError(f"setting export.extra_args: {tok} must be > 0, got {items[i + 1]}")
-        out[_EXPORT_VALUES[tok]] = value
-        i += 2
-    tol = (out.pop("tol_omega"), out.pop("tol_t"))
-    return {**out, "tolerances": tol}
-
-
-# ============================================================================ recorded outcomes of an earlier table
-def _stage_recorded(roots: Sequence[Path]):
-    """Per planned profile of the recordings folders: target, knots, recorded mean and spread
-    (:func:`learned.orchestration.rounds.recorded_outcomes`) -> ``recorded.json``."""
-    def run(ctx: StageContext) -> dict:
-        from learned.orchestration.rounds import RECORDED_FILE, recorded_outcomes, repeatability
-
-        fit = json.loads((ctx.dep("fit") / "report.json").read_text())
-        rows = recorded_outcomes(roots, fit.get("offsets_s") or {})
-        if not rows:
-            raise InputError("--dataset: the recordings' plan.csv lists no profile")
-        from sysid.data.sources import load_datasets
-
-        rep = repeatability(rows)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            sources = [s.to_dict() for s in load_datasets(roots).sources]
-        doc = {"profiles": rows, "repeatability": rep, "sources": sources}
-        (ctx.out / RECORDED_FILE).write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")
-        return {"n_profiles": len(rows), "n_launched": sum(r["n_launched"] for r in rows), "repeatability": rep}
-    return run
-
-
-def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
-    """The corrected export's pieces: ``(grid axes, aims_of, extra, report)`` (:mod:`learned.orchestration.rounds`)."""
-    from learned.orchestration.rounds import RECORDED_FILE, desired_aims, model_errors, plan_grid
-
-    rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
-    e = model_errors(rows, model, params)
-    # a recorded outcome far from the model is a fizzle or a misread launch, not a model error to learn
-    too_far = (np.abs(e[:, 0]) > ctx.settings["max_move_rad_s"]) | (np.abs(np.nan_to_num(e[:, 1])) > ctx.settings["max_move_s"])
-    ignored = [rows[i]["profile_id"] for i in np.flatnonzero(too_far)]
-    e[too_far] = np.nan
-    W, T = plan_grid(rows)
-    spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
-
-    bounds = (float(W.min()), float(W.max()), float(T.min()), float(T.max()))
-
-    def aims_of(targets):
-        return desired_aims(targets, rows, e, spacing, bounds)[0]
-
-    def recorded_knots(targets):
-        """Each target's own recorded knots (a usable recording: finite error), NaN rows where none."""
-        K = max((len(r["knots_N"] or []) for r in rows), default=0)
-        u0 = np.full((len(targets), K), np.nan)
-        for n, (w, t) in enumerate(np.asarray(targets, dtype=float)):
-            for r, ok_r in zip(rows, np.isfinite(e[:, 0])):
-                if (ok_r and r["knots_N"] and len(r["knots_N"]) == K and abs(r["target_omega_rad_s"] - w) < 1e-6
-                        and abs(r["target_t_launch_s"] - t) < 1e-9):
-                    u0[n] = r["knots_N"]
-                    break
-        return u0
-    per = []
-    for r, (ew, et) in zip(rows, e):
-        per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
-                    "target_t_launch_s": r["target_t_launch_s"], "recorded_omega_rad_s": r["omega_mean_rad_s"],
-                    "recorded_t_launch_s": r["t_mean_s"], "omega_sd_rad_s": r["omega_sd_rad_s"], "t_sd_s": r["t_sd_s"],
-                    "n_launched": r["n_launched"], "model_error_omega_rad_s": _num(ew), "model_error_t_s": _num(et),
-                    "previous_aim_omega_rad_s": r["aim_omega_rad_s"], "previous_aim_t_launch_s": r["aim_t_launch_s"],
-                    "aim_omega_rad_s": _num(np.clip(r["target_omega_rad_s"] - ew, bounds[0], bounds[1])),
-                    "aim_t_launch_s": _num(np.clip(r["target_t_launch_s"] - (et if np.isfinite(et) else 0.0),
-                                                   bounds[2], bounds[3]))})
-    ok = np.isfinite(e[:, 0])
-    ew = np.abs(e[ok, 0])
-    et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
-    report = {"rule": "aim = target - (recorded mean - model prediction of the recorded knots); targets without "
-                      "a recording of their own take the nearest recorded target's error",
-              "n_recorded": len(rows), "n_with_error": int(ok.sum()), "ignored_too_far": ignored,
-              "moved_omega_median_rad_s": _num(np.median(ew)) if ew.size else None,
-              "moved_omega_max_rad_s": _num(ew.max()) if ew.size else None,
-              "moved_t_median_s": _num(np.median(et)) if et.size else None,
-              "moved_t_max_s": _num(et.max()) if et.size else None, "targets": per}
-    wide = (tol[0] + (float(ew.max()) if ew.size else 0.0), tol[1] + (float(et.max()) if et.size else 0.0))
-    return (W, T), aims_of, recorded_knots, wide, report
-
-
-def _stage_export(inverse: str, config: Path, *, corrected: bool = False, plan: bool = False):
-    """The export of ``inverse``'s checkpoint; the hardware limits (``actuator.f_max``, ``driver.*``) are
-    those of the run's ``config``, never the checkpoint's (:func:`learned.deploy.export.check_checkpoint_limits`).
-
-    ``corrected``: the targets are the recorded plan's and every one is re-aimed from its recorded
-    outcome (:func:`_correction`; ``correction.json``). ``plan``: write the table's recording plan
-    (``record/``, :func:`learned.deploy.record_plan.record_plan`)."""
-    def run(ctx: StageContext) -> dict:
-        from sysid._threads import torch_threads
-        from sysid.control.targets import TargetGrid
-        from sysid.model.params import load_params
-
-        from learned.deploy.export import check_checkpoint_limits, export_table
-        from learned.deploy.sources import inverse_source
-        from learned.inversion.network import load_inverse
-
-        from learned.deploy.calibration import calibrate
-        from learned.deploy.record_plan import RECORD_DIR, record_plan
-        from learned.orchestration.rounds import corrected_source
-
-        opts = export_options(ctx.settings["extra_args"])
-        res = json.loads((ctx.dep(inverse) / "result.json").read_text())
-        checkpoint = ctx.dep(inverse) / res["checkpoint"]
-        grid = TargetGrid.from_dict(json.loads((ctx.dep("reachable") / "grid.json").read_text())).rounded(6)
-        with torch_threads(1):
-            policy = load_inverse(checkpoint)
-            hardware = load_params(config)
-            check_checkpoint_limits(policy, hardware, checkpoint, str(config))
-            params = load_params(ctx.dep("fit") / "params.yaml")
-            kind = "inverse+shooting" if opts["refine"] else "inverse"
-            source = inverse_source(policy, refine=opts["refine"], model=policy.model, params=params, progress=False)
-            axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
-            if corrected:
-                cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
-                axes, aims_of, recorded_knots, tol, correction = _correction(ctx, policy.model, params,
-                                                                             opts["tolerances"])
-                source = corrected_source(source, policy.model, params, aims_of, calibration=cal,
-                                          knot_dt=float(policy.knot_dt), tolerances=opts["tolerances"],
-                                          iterations=int(ctx.settings["iterations"]),
-                                          recorded_knots=recorded_knots,
-                                          max_knot_move=float(ctx.settings["max_knot_move_N"]))
-                extra = {"correction": correction["targets"]}
-            table = export_table(kind, source, policy.model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
-                                 supply_v=opts["supply_v"], tolerances=tol, progress=False,
-                                 knot_dt=float(policy.knot_dt), n_knots=int(policy.n_knots), checkpoint=checkpoint,
-                                 hardware=hardware, hardware_source=str(config), extra_description=extra)
-        table.write(ctx.out)
-        doc = table.doc
-        aims = None
-        if correction is not None:
-            aims = {int(p["index"]): tuple(aims_of(np.array([[p["target_omega_rad_s"], p["target_t_launch_s"]]]))[0])
-                    for p in doc["profiles"]}
-            correction["table"] = [{"index": i, "target_omega_rad_s": p["target_omega_rad_s"],
-                                    "target_t_launch_s": p["target_t_launch_s"], "aim_omega_rad_s": aims[i][0],
-                                    "aim_t_launch_s": aims[i][1], "moved_omega_rad_s": aims[i][0] - p["target_omega_rad_s"],
-                                    "moved_t_s": aims[i][1] - p["target_t_launch_s"],
-                                    "predicted_omega_rad_s": p["predicted"]["omega_launch_rad_s"],
-                                    "predicted_t_launch_s": p["predicted"]["t_launch_s"]}
-                                   for i, p in ((int(p["index"]), p) for p in doc["profiles"])]
-            (ctx.out / "correction.json").write_text(json.dumps(json_ready(correction), indent=1, allow_nan=False) + "\n")
-        if plan:
-            record_plan(doc, ctx.out / RECORD_DIR, trials=int(ctx.settings["trials"]), aims=aims)
-        ctx.log(f"{table.n_profiles}/{doc['n_targets']} targets exported ({table.n_left_out} left out), source "
-                f"{kind}, model_hash {doc['model_hash']}")
-        out = {"n_profiles": table.n_profiles, "n_left_out": table.n_left_out, "model_hash": doc["model_hash"],
-               "knot_dt_s": doc["knot_dt_s"], "newtons_per_count": doc["newtons_per_count"]}
-        if correction is not None:
-            out["correction"] = {k: v for k, v in correction.items() if k not in ("targets", "table")}
-        return out
-    return run
-
-
 # ============================================================================ firmware, closed loop, the list
 def _firmware_files() -> list[tuple[str, Path]]:
     root = REPO_ROOT / "firmware"
@@ -500,7 +309,7 @@ def _avr_size(folder: Path) -> dict:
     return {"elf": elfs[-1].name, "flash_bytes": text + data, "ram_bytes": data + bss}
 
 
-def _stage_closed_loop(roots: Path | Sequence[Path]):
+def _stage_closed_loop(roots: Path | Sequence[Path], physics_table: bool):
     roots = (Path(roots),) if isinstance(roots, (str, Path)) else tuple(roots)
 
     def run(ctx: StageContext) -> dict:
@@ -513,7 +322,9 @@ def _stage_closed_loop(roots: Path | Sequence[Path]):
             (ctx.out / "closed_loop.json").write_text(json.dumps({"skipped": True, "note": note}, indent=1) + "\n")
             ctx.log(note)
             return {"skipped": True, "note": note}
-        tables = {"physics": ctx.dep("export_physics") / "profiles.json", "hybrid": ctx.dep("export") / "profiles.json"}
+        tables = {"hybrid": ctx.dep("export") / "profiles.json"}
+        if physics_table:
+            tables = {"physics": ctx.dep("export_physics") / "profiles.json", **tables}
         s = ctx.settings
         rep = run_closed_loop(tables, truth, ctx.out, variations=s["variations"], seed=s["seed"],
                               split_rad_s=s["split_rad_s"], progress=ctx.progress)
@@ -545,30 +356,31 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
         Stage("residual", _stage_residual(dataset, seed), ("fit",), lambda: ds_files() + res_in,
               {**settings["residual"], "seed": seed}),
         Stage("reachable", _stage_reachable(), ("fit",), (), {**settings["reachable"], "grid": settings["grid"]}),
-        Stage("inverse", _stage_inverse(True, seed), ("fit", "residual"), inv_in,
-              {k: v for k, v in settings["inverse"].items() if k != "physics_variant"} | {"seed": seed}),
     ]
-    tables = ["export"]
-    if settings["inverse"]["physics_variant"]:
-        stages.append(Stage("inverse_physics", _stage_inverse(False, seed), ("fit",), inv_in,
-                            {k: v for k, v in settings["inverse"].items() if k != "physics_variant"} | {"seed": seed}))
+    src, physics_table = settings["export"]["source"], settings["export"]["physics_table"]
+    inv_set = {**settings["inverse"], "seed": seed}
+    if src == "inverse":                      # the inverse models, trained only when they make the tables
+        stages.append(Stage("inverse", _stage_inverse(True, seed), ("fit", "residual"), inv_in, inv_set))
+        if physics_table:
+            stages.append(Stage("inverse_physics", _stage_inverse(False, seed), ("fit",), inv_in, inv_set))
     corrected = bool(plan_roots)
     rec = ("recorded",) if corrected else ()
     if corrected:
         all_roots = tuple(dict.fromkeys(roots + plan_roots))
-        stages.append(Stage("recorded", _stage_recorded(all_roots), ("fit",), lambda: _dataset_files(all_roots), {}))
+        stages.append(Stage("recorded", stage_recorded(all_roots), ("fit",), lambda: _dataset_files(all_roots), {}))
     # the plan's trials always; how a correction solves and what it ignores only where there is one
     ex_set = {**settings["export"], "trials": settings["rounds"]["trials"]}
     if corrected:
         ex_set.update({k: settings["rounds"][k] for k in ("iterations", "max_move_rad_s", "max_move_s", "max_knot_move_N")})
-    stages.append(Stage("export", _stage_export("inverse", config, corrected=corrected, plan=True),
-                        ("fit", "inverse", "reachable") + rec, (), ex_set))
-    if settings["inverse"]["physics_variant"]:
-        stages.append(Stage("export_physics", _stage_export("inverse_physics", config, corrected=corrected),
-                            ("fit", "inverse_physics", "reachable") + rec, (), ex_set))
-        tables.append("export_physics")
+    hyb_src, phy_src = ("inverse", "inverse_physics") if src == "inverse" else ("shooting", "shooting")
+    hyb_deps = ("fit", "residual", "reachable") if src == "shooting" else ("fit", "inverse", "reachable")
+    phy_deps = ("fit", "reachable") if src == "shooting" else ("fit", "inverse_physics", "reachable")
+    stages.append(Stage("export", stage_export(hyb_src, True, config, corrected=corrected, plan=True),
+                        hyb_deps + rec, (), ex_set))
+    if physics_table:
+        stages.append(Stage("export_physics", stage_export(phy_src, False, config, corrected=corrected),
+                            phy_deps + rec, (), ex_set))
     stages.append(Stage("firmware", _stage_firmware(), ("export",), _firmware_files, settings["firmware"]))
-    if settings["inverse"]["physics_variant"]:
-        stages.append(Stage("closed_loop", _stage_closed_loop(roots), ("export", "export_physics"), truth,
-                            settings["closed_loop"]))
+    stages.append(Stage("closed_loop", _stage_closed_loop(roots, physics_table),
+                        ("export", "export_physics") if physics_table else ("export",), truth, settings["closed_loop"]))
     return stages
