@@ -40,6 +40,10 @@ closed_loop:
   variations: 3            # extra varied-rig draws per target (0: base truth only)
   seed: 0
   split_rad_s: 80.0
+rounds:                    # the recording loop (--rounds N, or --dataset BASE --dataset RECORDINGS)
+  trials: 3                # trials a profile in the export's recording plan
+  retrain: false           # true: refit and retrain on base + recordings (unweighted; slower than a first pass)
+  max_knot_move_N: 3.0     # trust region: corrected knots further than this from the recorded ones keep those
 presets:
   tiny:                    # tests: 1 epoch each, a 3 x 3 grid, a coarse reachable set
     fit: {starts: 1, exclude_below: null}

@@ -237,6 +237,8 @@ def test_stages_of_a_round(recorded):
     _, rec = recorded
     base = REPO / "datasets" / "virtual-rig-v1"
     settings = load_settings(REPO / "configs" / "pipeline.yaml")
+    assert settings["rounds"]["retrain"] is False                   # the default: correct, keep the models
+    settings["rounds"]["retrain"] = True
     first = {s.name: s for s in build_stages(base, default_config_path(), settings)}
     assert "recorded" not in first
     both = {s.name: s for s in build_stages([base, rec], default_config_path(), settings)}

@@ -3,8 +3,9 @@
 A table exported by one pipeline run is recorded (on the hardware, or on the virtual rig:
 :mod:`sysid.synth.plan`) into a dataset folder that carries the plan's ``plan.csv``
 (:mod:`learned.deploy.record_plan`). The next run, given that folder besides the base data
-(``--dataset base --dataset recordings``), refits and retrains on both, and corrects every target
-from its own recorded outcome:
+(``--dataset base --dataset recordings``), corrects every target from its own recorded outcome,
+keeping the models of the base folders (``rounds.retrain: false``, the default) or refitting and
+retraining on both (``true``; the recordings then count as trials, not weighted as targets):
 
 **The recorded outcome** (:func:`recorded_outcomes`, the ``recorded`` stage): per planned profile
 the mean and standard deviation over its launched trials of the launch rate (the launch detector
@@ -35,9 +36,9 @@ own recorded knots keeps those (the error was measured there, not at distant kno
 (``aim - target``).
 
 **The loop** (:func:`run_rounds`, ``learned.pipeline --rounds N``): round ``k`` is a whole
-pipeline run in ``RUN/round<k>`` on the base folders plus round ``k - 1``'s recordings (with the
-setting ``rounds.retrain: false`` the round keeps the round before's models, fitted and trained on
-the base folders, and only corrects the targets: minutes instead of a full run); its table
+pipeline run in ``RUN/round<k>`` on the base folders plus round ``k - 1``'s recordings (with
+``rounds.retrain: false``, the default, the round keeps the round before's models, fitted and trained on
+the base folders, and only corrects the targets: a minute instead of a full run); its table
 (``round<k>/export/record``) is recorded on the virtual rig of the base data's ``truth.json`` into
 ``RUN/recordings/round<k>`` (3 trials a profile by default, the trigger synchronised) for round
 ``k + 1`` (the last round's too: its spread is the rig's repeatability in the loop's report). Every round resumes like a single run (the engine's stage folders); a recordings folder

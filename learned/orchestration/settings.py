@@ -54,11 +54,13 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "closed_loop": {"variations": 3, "seed": 0, "split_rad_s": 80.0},
     # the recording loop (learned.orchestration.rounds): trials a profile in the export's recording
     # plan, solves of a corrected target, the virtual rig's seed of --rounds, and whether a round
-    # refits and retrains with the recordings (false: it keeps the models that made the recorded
-    # table, from the base folders alone, and only corrects the targets); a recorded outcome further
+    # refits and retrains with the recordings (false, the default: it keeps the models that made the
+    # recorded table, from the base folders alone, and only corrects the targets, learning on the
+    # recorded knots: a minute instead of a first pass; true: the recordings count as trials, not
+    # weighted as targets, and the round takes longer than the first pass); a recorded outcome further
     # than max_move_* from the model (a fizzle, a misread launch) moves no target; a target whose corrected
     # knots move further than max_knot_move_N [N] from its own recorded knots keeps those
-    "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": True, "max_move_rad_s": 3.0, "max_move_s": 0.01,
+    "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": False, "max_move_rad_s": 3.0, "max_move_s": 0.01,
                "max_knot_move_N": 3.0},
 }
 
