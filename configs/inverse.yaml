@@ -34,7 +34,9 @@ model:
   lr: 0.0002
   smooth_weight: 0.001
   fallback_weight: 10.0
-  warm_steps: 3000
+  parametrisation: switch          # knots: one output per knot (fitted to the step-like shooting solutions)
+  family_grid: [33, 161]           # switch family simulated for the warm start (n_s, n_a)
+  warm_steps: 500                  # L-BFGS iterations of the warm start (knots: Adam steps)
   reach_steps: 2000
 data:
   grid: [24, 16]

@@ -5,9 +5,20 @@ box ``omega in [omega_lo, omega_hi]`` [rad/s], ``t in [t_lo, t_hi]`` [s] (inputs
 extrapolate; the reachability head then says no):
 
 * :class:`InverseNet`: ``K`` knots (5 ms apart, the shooting solver's horizon: 41 knots over 0.2 s)
-  ``u = m + h tanh(MLP(z))`` with ``m, h`` the midpoint and half-width of the actuator box
-  ``[lo, hi]`` (``[-f_max, f_max]`` for the rotordynamics model). ``|tanh| <= 1`` in floating
-  point, so ``lo <= u <= hi`` holds by construction, for any weights and any input.
+  within the actuator box ``[lo, hi]`` (``[-f_max, f_max]`` for the rotordynamics model) by
+  construction, for any weights and any input, in one of two parametrisations:
+
+  - ``"switch"`` (the default of training): the MLP gives two numbers, a switch time ``s`` [s]
+    and a ramp parameter ``a = tanh(.) in [-1, 1]``, rendered by :func:`switch_knots`: hold ``hi``
+    until ``s``, drop to ``lo`` over one knot interval, ramp back towards ``hi`` at the rate
+    ``r(a)`` [N/s] (the "switch family", :mod:`learned.inversion.family`). The knots are convex
+    combinations of ``hi`` and ``lo``, and the map target -> ``(s, a)`` is smooth: a delayed
+    switch delays the launch by the same time (the leg is held at rest before release), and the
+    ramp rate sets the launch rate monotonically;
+  - ``"knots"``: ``u = m + h tanh(MLP(z))`` per knot with ``m, h`` the midpoint and half-width of
+    ``[lo, hi]`` (``|tanh| <= 1`` in floating point). The shooting solutions it is fitted to are
+    step-like in the target (a knot jumps when the switch passes it), which a smooth network
+    only averages; kept so that checkpoints trained this way still load.
 * :class:`ReachNet`: the logit of "the shooting solver reaches this target" (full stroke, within
   its tolerances), trained on the solver's own verdicts (:mod:`learned.inversion.data`).
 
@@ -41,11 +52,17 @@ from learned.residual.checkpoint import read_checkpoint
 from learned.residual.network import HybridRotorModel, ResidualNet
 
 __all__ = ["InverseNet", "ReachNet", "InversePolicy", "load_inverse", "hybrid_model", "normalise_targets",
-           "DEFAULT_BOX"]
+           "switch_knots", "switch_rates", "DEFAULT_BOX", "PARAMETRISATIONS"]
 
 #: default target box ``(omega_lo, omega_hi, t_lo, t_hi)`` [rad/s, s]: around the rotordynamics
 #: model's full-stroke reachable set (79.8-99.0 rad/s) up to the 0.2 s knot horizon
 DEFAULT_BOX = (76.0, 104.0, 0.04, 0.2)
+#: the knot parametrisations of :class:`InverseNet`
+PARAMETRISATIONS = ("switch", "knots")
+#: fastest ramp of the switch family: from ``lo`` to ``hi`` in this many knot intervals
+SWITCH_RAMP_INTERVALS = 2.0
+#: the slowest ramp rate as a fraction of the fastest, negative: ``a`` near -1 already holds ``lo``
+SWITCH_RATE_LO_FRACTION = -1.0 / 12.0
 
 
 def normalise_targets(targets: torch.Tensor, box: Sequence[float]) -> torch.Tensor:
@@ -54,6 +71,43 @@ def normalise_targets(targets: torch.Tensor, box: Sequence[float]) -> torch.Tens
     lo = torch.tensor([w_lo, t_lo], dtype=targets.dtype, device=targets.device)
     span = torch.tensor([w_hi - w_lo, t_hi - t_lo], dtype=targets.dtype, device=targets.device)
     return 2.0 * (targets - lo) / span - 1.0
+
+
+def switch_rates(lo: float, hi: float, knot_dt: float) -> tuple[float, float]:
+    """Ramp rates ``(r_lo, r_hi)`` [N/s] of the switch family for ``a = -1, +1``.
+
+    ``r_hi`` ramps from ``lo`` back to ``hi`` in :data:`SWITCH_RAMP_INTERVALS` knot intervals
+    (600 N/s for +-3 N at 5 ms: the launch rate then sits ~0.1 rad/s above its floor, 79.9 rad/s
+    for ``configs/catapult.yaml``); ``r_lo < 0`` clips to no ramp at all (hold ``lo``: the fastest
+    launch, 99.0 rad/s), so that the end of the reachable set is reached before ``tanh`` saturates.
+    """
+    r_hi = (hi - lo) / (SWITCH_RAMP_INTERVALS * knot_dt)
+    return SWITCH_RATE_LO_FRACTION * r_hi, r_hi
+
+
+def switch_knots(s: torch.Tensor, a: torch.Tensor, n_knots: int, knot_dt: float, lo: float, hi: float) -> torch.Tensor:
+    """Knots ``(B, K)`` [N] of the switch family at switch times ``s`` ``(B,)`` [s] and ramps ``a`` ``(B,)`` in ``[-1, 1]``.
+
+    At the knot times ``t_k = k knot_dt``::
+
+        u_k = hi - (hi - lo) clip((t_k - s) / knot_dt, 0, 1) + clip(r(a) (t_k - s - knot_dt), 0, hi - lo)
+        r(a) = r_lo + (r_hi - r_lo) (1 + a) / 2                   (switch_rates)
+
+    i.e. ``hi`` (the leg held) until ``s``, a linear drop to ``lo`` over one knot interval (the
+    release: the command crosses the release level), then a ramp back towards ``hi`` at ``r``
+    [N/s]. The second term is non-zero only once the first is complete, so every knot is a convex
+    combination of ``hi`` and ``lo``: ``lo <= u_k <= hi`` for any finite ``s`` and any ``a`` in
+    ``[-1, 1]``. The knots are continuous (piecewise linear) in ``s`` and ``a``, so the simulated
+    launch is differentiable in both (event times by the implicit function theorem).
+    """
+    tk = torch.arange(int(n_knots), dtype=s.dtype, device=s.device) * float(knot_dt)
+    r_lo, r_hi = switch_rates(lo, hi, knot_dt)
+    r = r_lo + (r_hi - r_lo) * 0.5 * (1.0 + a)
+    # a finite switch time (an infinite one would turn the ramp into 0 * inf)
+    s = torch.clamp(s, -2.0 * knot_dt, (int(n_knots) + 1) * float(knot_dt))
+    drop = torch.clamp((tk - s[:, None]) / float(knot_dt), 0.0, 1.0)
+    ramp = torch.clamp((tk - s[:, None] - float(knot_dt)) * r[:, None], 0.0, hi - lo)
+    return torch.clamp(hi - (hi - lo) * drop + ramp, lo, hi)     # the clamp only absorbs round-off
 
 
 def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
@@ -86,20 +140,47 @@ class InverseNet(nn.Module):
         Target normalisation box ``(omega_lo, omega_hi, t_lo, t_hi)`` [rad/s, s].
     hidden : sequence of int
         Hidden widths (SiLU).
+    parametrisation : str
+        ``"knots"`` (one output per knot) or ``"switch"`` (switch time and ramp,
+        :func:`switch_knots`); see the module notes.
+    knot_dt : float
+        Knot interval [s] (the switch family's time grid).
     """
 
     def __init__(self, n_knots: int = 41, lo: float = -3.0, hi: float = 3.0, box: Sequence[float] = DEFAULT_BOX,
-                 hidden: Sequence[int] = (64, 64, 64)):
+                 hidden: Sequence[int] = (64, 64, 64), parametrisation: str = "knots", knot_dt: float = 0.005):
         super().__init__()
         if int(n_knots) < 2:
             raise ValueError(f"InverseNet: n_knots must be >= 2, got {n_knots!r}")
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ValueError(f"InverseNet: need lo < hi, got [{lo}, {hi}]")
+        if parametrisation not in PARAMETRISATIONS:
+            raise ValueError(f"InverseNet: parametrisation must be one of {list(PARAMETRISATIONS)}, got {parametrisation!r}")
+        if not (math.isfinite(knot_dt) and knot_dt > 0):
+            raise ValueError(f"InverseNet: knot_dt must be > 0, got {knot_dt!r}")
         self.box = _check_box(box)
         self.n_knots, self.lo, self.hi = int(n_knots), float(lo), float(hi)
-        self.mlp = _mlp(2, hidden, self.n_knots)
+        self.parametrisation, self.knot_dt = parametrisation, float(knot_dt)
+        self.mlp = _mlp(2, hidden, self.n_knots if parametrisation == "knots" else 2)
+
+    def switch_params(self, targets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(s [s], a in [-1, 1])``, each ``(B,)``, of the switch family for targets ``(B, 2)`` (``"switch"`` only).
+
+        ``s = t_mid - 0.05 s + (t_hi - t_lo) / 2 * o_0`` (at initialisation the switch comes about
+        one stroke, ~50 ms, before the target time), ``a = tanh(o_1)``.
+        """
+        if self.parametrisation != "switch":
+            raise ValueError("InverseNet.switch_params: the network predicts knots, not the switch family")
+        z = normalise_targets(targets, self.box).to(self.mlp[0].weight.dtype)
+        o = self.mlp(z)
+        _, _, t_lo, t_hi = self.box
+        s = 0.5 * (t_lo + t_hi) - 0.05 + 0.5 * (t_hi - t_lo) * o[:, 0]
+        return s, torch.tanh(o[:, 1])
 
     def forward(self, targets: torch.Tensor) -> torch.Tensor:
+        if self.parametrisation == "switch":
+            s, a = self.switch_params(targets)
+            return switch_knots(s, a, self.n_knots, self.knot_dt, self.lo, self.hi).to(targets.dtype)
         z = normalise_targets(targets, self.box).to(self.mlp[0].weight.dtype)
         mid, half = 0.5 * (self.hi + self.lo), 0.5 * (self.hi - self.lo)
         return (mid + half * torch.tanh(self.mlp(z))).to(targets.dtype)
@@ -236,7 +317,9 @@ def load_inverse(path: str | Path) -> InversePolicy:
         params = CatapultParams.from_dict(hp["physics_params"], source=str(path))
         box = tuple(hp["box"])
         lo, hi = (float(v) for v in hp["bounds"])
-        net = InverseNet(int(hp["n_knots"]), lo, hi, box, tuple(hp["hidden"])).double()
+        # a checkpoint from before the switch family has no "parametrisation": one output per knot
+        net = InverseNet(int(hp["n_knots"]), lo, hi, box, tuple(hp["hidden"]), hp.get("parametrisation", "knots"),
+                         float(hp["knot_dt"])).double()
         net.load_state_dict(_sub_state(state, "net."))
         reach = ReachNet(box, tuple(hp["reach_hidden"])).double()
         reach.load_state_dict(_sub_state(state, "reach."))

@@ -11,8 +11,12 @@ Training (one Lightning ``fit``):
 1. **Warm start** (once, at the start of a fresh fit; a buffer ``warm_done`` in the state dict keeps a
    resumed fit from redoing it): the reachability head is fitted by full-batch BCE to the shooting
    solver's verdicts (:meth:`learned.inversion.data.ShootingTable.labels`), ``reach_steps`` Adam
-   steps; the knot network by full-batch least squares on the exact pairs (achieved outcome →
-   knots), ``warm_steps`` Adam steps. The reachability head is frozen afterwards.
+   steps, and frozen afterwards. The knot network, ``parametrisation="switch"`` (the default): the
+   switch family is simulated on a ``family_grid`` and the network's ``(s, a)`` fitted by full-batch
+   L-BFGS (``warm_steps`` iterations at most) to hit the family's own outcomes inside the box through
+   the table's bilinear surrogate (:mod:`learned.inversion.family`; errors in 0.1 rad/s and 0.1 ms);
+   ``"knots"``: full-batch least squares on the shooting table's exact pairs (achieved outcome →
+   knots), ``warm_steps`` Adam steps.
 2. **Amortised optimisation** (the Lightning epochs): every step simulates the batch's predicted
    knots with the batched simulator and minimises, over the network's weights::
 
@@ -50,7 +54,8 @@ from sysid.model.hybrid import FULL_STROKE_EPS
 from sysid.solver.simulator import simulate
 
 from learned._paths import resolve_path
-from learned.inversion.network import DEFAULT_BOX, InverseNet, ReachNet, hybrid_model
+from learned.inversion.family import family_table, fit_switch_net
+from learned.inversion.network import DEFAULT_BOX, PARAMETRISATIONS, InverseNet, ReachNet, hybrid_model
 from learned.losses import soft_l1
 from learned.physics import load_physics
 from learned.residual.network import ResidualNet
@@ -104,7 +109,11 @@ class InverseSystem(L.LightningModule):
     omega_scale, t_scale : float
         ``s_omega`` [rad/s] and ``s_t`` [s].
     warm_steps, warm_lr, reach_steps : int, float, int
-        Warm-start settings (0 steps: no warm start).
+        Warm-start settings (0 steps: no warm start); ``warm_lr`` is the ``"knots"`` warm start's Adam rate.
+    parametrisation : str
+        ``"switch"`` or ``"knots"`` (:class:`~learned.inversion.network.InverseNet`).
+    family_grid : 2 ints
+        ``(n_s, n_a)`` of the switch family's outcome table (``"switch"``).
     dt, t_end : float
         Simulator step and horizon [s].
     """
@@ -113,8 +122,9 @@ class InverseSystem(L.LightningModule):
                  box: list[float] = list(DEFAULT_BOX), knot_dt: float = 0.005, horizon: float = DEFAULT_HORIZON,  # noqa: B006
                  hidden: list[int] = [64, 64, 64], reach_hidden: list[int] = [32, 32],  # noqa: B006
                  lr: float = 1e-3, weight_decay: float = 0.0, smooth_weight: float = 1e-3, fallback_weight: float = 10.0,
-                 omega_scale: float = 1.0, t_scale: float = 1e-3, warm_steps: int = 3000, warm_lr: float = 3e-3,
-                 reach_steps: int = 2000, dt: float = 1e-3, t_end: float = 0.4):
+                 omega_scale: float = 1.0, t_scale: float = 1e-3, warm_steps: int = 500, warm_lr: float = 3e-3,
+                 reach_steps: int = 2000, dt: float = 1e-3, t_end: float = 0.4, parametrisation: str = "switch",
+                 family_grid: list[int] = [33, 161]):  # noqa: B006
         super().__init__()
         for name, v in (("lr", lr), ("omega_scale", omega_scale), ("t_scale", t_scale), ("dt", dt), ("t_end", t_end),
                         ("warm_lr", warm_lr)):
@@ -126,6 +136,10 @@ class InverseSystem(L.LightningModule):
                 raise ValueError(f"InverseSystem: {name} must be >= 0, got {v!r}")
         if int(warm_steps) < 0 or int(reach_steps) < 0:
             raise ValueError("InverseSystem: warm_steps and reach_steps must be >= 0")
+        if parametrisation not in PARAMETRISATIONS:
+            raise ValueError(f"InverseSystem: parametrisation must be one of {list(PARAMETRISATIONS)}, got {parametrisation!r}")
+        if len(family_grid) != 2 or not all(2 <= int(v) <= 2000 for v in family_grid):
+            raise ValueError(f"InverseSystem: family_grid must be two ints in [2, 2000], got {family_grid!r}")
         self.save_hyperparameters()
         self.params, residual = physics_and_residual(physics, hybrid)
         n_knots = n_knots_for(horizon, knot_dt)
@@ -136,7 +150,7 @@ class InverseSystem(L.LightningModule):
         self.hparams["residual_config"] = dict(residual.config) if residual is not None else None
         self.hparams["n_knots"] = n_knots
         self.hparams["bounds"] = [lo, hi]
-        self.net = InverseNet(n_knots, lo, hi, box, hidden).double()
+        self.net = InverseNet(n_knots, lo, hi, box, hidden, parametrisation, knot_dt).double()
         self.reach = ReachNet(box, reach_hidden).double()
         if residual is not None:
             self.residual = residual
@@ -220,7 +234,17 @@ class InverseSystem(L.LightningModule):
                     opt.step()
                 out["reach_bce"] = float(bce)
                 out["reach_accuracy"] = float(((self.reach(x) > 0).double() == yt).double().mean())
-            if int(self.hparams.warm_steps) > 0:
+            if int(self.hparams.warm_steps) > 0 and self.hparams.parametrisation == "switch":
+                fam = family_table(self.model, self.params, self.hparams.box, self.hparams.n_knots, self.hparams.knot_dt,
+                                   self.hparams.bounds[0], self.hparams.bounds[1], self.hparams.family_grid,
+                                   dt=self.hparams.dt, t_end=self.hparams.t_end)
+                tg = fam.targets(self.hparams.box)
+                if len(tg) < 4:
+                    raise RuntimeError(f"InverseSystem: only {len(tg)} full-stroke launches of the switch family "
+                                       f"inside the box {list(self.hparams.box)}")
+                out.update(fit_switch_net(self.net, fam, tg.to(dev), int(self.hparams.warm_steps)))
+                out["family_targets"] = float(len(tg))
+            elif int(self.hparams.warm_steps) > 0:
                 ya, ua = table.pairs()
                 x = torch.as_tensor(ya, dtype=torch.float64, device=dev)
                 u = torch.as_tensor(ua, dtype=torch.float64, device=dev)
