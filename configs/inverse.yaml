@@ -2,7 +2,7 @@
 # The inverse model (target omega, t_launch -> 41 force knots) for the rotordynamics physics, CPU.
 seed_everything: 0
 trainer:
-  max_epochs: 80
+  max_epochs: 8                    # after the warm start on the switch family (see learned/inversion/system.py)
   accelerator: cpu
   devices: 1
   log_every_n_steps: 1
@@ -22,7 +22,7 @@ trainer:
       init_args:
         monitor: val/loss
         mode: min
-        patience: 25
+        patience: 4
 model:
   physics: configs/catapult.yaml   # or a sysid.fit params.yaml
   hybrid: null                     # or a learned.train checkpoint: train for the hybrid model
@@ -31,7 +31,7 @@ model:
   horizon: 0.2
   hidden: [64, 64, 64]
   reach_hidden: [32, 32]
-  lr: 0.0002
+  lr: 0.00005
   smooth_weight: 0.001
   fallback_weight: 10.0
   parametrisation: switch          # knots: one output per knot (fitted to the step-like shooting solutions)

@@ -218,6 +218,14 @@ class InverseDataModule(L.LightningDataModule):
         self.val_targets = torch.as_tensor(val, dtype=torch.float64)
         self.val_fallback = torch.as_tensor(self._nearest(val, ya, ua, cell), dtype=torch.float64)
 
+    def set_pool(self, targets: torch.Tensor, fallback: torch.Tensor) -> None:
+        """Train on these targets ``(M, 2)`` with these fallback knots ``(M, K)`` instead (the switch family's exact pairs)."""
+        if targets.ndim != 2 or targets.shape[1] != 2 or fallback.shape[0] != targets.shape[0] or len(targets) < 1:
+            raise ValueError(f"InverseDataModule.set_pool: targets (M, 2) and fallback (M, K), got "
+                             f"{tuple(targets.shape)} and {tuple(fallback.shape)}")
+        self.pool_targets = targets.detach().to(torch.float64).cpu()
+        self.pool_fallback = fallback.detach().to(torch.float64).cpu()
+
     @staticmethod
     def _nearest(q: np.ndarray, ya: np.ndarray, ua: np.ndarray, cell: np.ndarray) -> np.ndarray:
         d = (((q[:, None, :] - ya[None, :, :]) / cell) ** 2).sum(-1)

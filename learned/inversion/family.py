@@ -1,16 +1,16 @@
 """The switch family's outcome table and the supervised warm start of a ``"switch"`` inverse network.
 
 The switch family (:func:`learned.inversion.network.switch_knots`) holds ``hi`` until the switch
-time ``s``, drops to ``lo`` over one knot interval and ramps back at a rate set by ``a in [-1, 1]``.
+time ``s``, drops to ``lo`` over one knot interval and returns towards ``hi`` at an initial rate set
+by ``a in [-1, 1]``.
 Its launch outcome is nearly a separable function of its two parameters:
 
 * before the command crosses the release level the leg is held at ``theta0`` (state ``pre``:
   nothing moves), so delaying the switch by ``d`` delays the launch by ``d`` and leaves the
   launch rate as it is: ``t(s, a) = s + T(a)``, ``omega(s, a) = W(a)`` (exactly, for ``s >= 0``);
-* ``W`` falls monotonically from the fastest launch (``a = -1``: ``lo`` held, 98.97 rad/s with
-  ``configs/catapult.yaml``) to the slowest full stroke with a fast stroke (``a = 1``: back at
-  ``hi`` two knot intervals after the drop, 79.86 rad/s), while the stroke time ``T`` grows from
-  44.5 to 60.7 ms.
+* ``W`` falls monotonically from the fastest launch (``a <= -0.85``: ``lo`` held, 98.97 rad/s
+  with ``configs/catapult.yaml``) to the slowest full stroke with a fast stroke (``a = 1``: the
+  return starts at 1200 N/s, 79.90 rad/s), while the stroke time ``T`` grows from 44.4 to 60.7 ms.
 
 So ``(s, a) -> (omega, t)`` is a smooth bijection onto the full-stroke reachable set above the
 line ``t = T(W^-1(omega))`` (from 0.06 s on: all of it but the last ~0.1 rad/s above the 79.8 rad/s
@@ -65,11 +65,16 @@ class FamilyTable:
     full: torch.Tensor
     wall_time_s: float
 
-    def targets(self, box: Sequence[float]) -> torch.Tensor:
-        """``(M, 2)`` full-stroke outcomes ``(omega, t)`` inside ``box``: exact, reachable targets."""
+    def pairs(self, box: Sequence[float]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Full-stroke outcomes inside ``box``: ``(targets (M, 2) = (omega, t), s (M,), a (M,))``, exact and reachable."""
         w_lo, w_hi, t_lo, t_hi = (float(v) for v in box)
         m = self.full & (self.omega >= w_lo) & (self.omega <= w_hi) & (self.t >= t_lo) & (self.t <= t_hi)
-        return torch.stack([self.omega[m], self.t[m]], dim=-1)
+        ss, aa = torch.meshgrid(self.s, self.a, indexing="ij")
+        return torch.stack([self.omega[m], self.t[m]], dim=-1), ss[m], aa[m]
+
+    def targets(self, box: Sequence[float]) -> torch.Tensor:
+        """``(M, 2)`` full-stroke outcomes ``(omega, t)`` inside ``box`` (:meth:`pairs`)."""
+        return self.pairs(box)[0]
 
     def surrogate(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Bilinear interpolation of ``(omega [rad/s], t [s])``, each ``(B,)``, at ``(s, a)`` ``(B,)`` (clamped to the grid)."""

@@ -10,8 +10,8 @@ extrapolate; the reachability head then says no):
 
   - ``"switch"`` (the default of training): the MLP gives two numbers, a switch time ``s`` [s]
     and a ramp parameter ``a = tanh(.) in [-1, 1]``, rendered by :func:`switch_knots`: hold ``hi``
-    until ``s``, drop to ``lo`` over one knot interval, ramp back towards ``hi`` at the rate
-    ``r(a)`` [N/s] (the "switch family", :mod:`learned.inversion.family`). The knots are convex
+    until ``s``, drop to ``lo`` over one knot interval, return towards ``hi`` exponentially at the
+    initial rate ``r(a)`` [N/s] (the "switch family", :mod:`learned.inversion.family`). The knots are convex
     combinations of ``hi`` and ``lo``, and the map target -> ``(s, a)`` is smooth: a delayed
     switch delays the launch by the same time (the leg is held at rest before release), and the
     ramp rate sets the launch rate monotonically;
@@ -59,8 +59,8 @@ __all__ = ["InverseNet", "ReachNet", "InversePolicy", "load_inverse", "hybrid_mo
 DEFAULT_BOX = (76.0, 104.0, 0.04, 0.2)
 #: the knot parametrisations of :class:`InverseNet`
 PARAMETRISATIONS = ("switch", "knots")
-#: fastest ramp of the switch family: from ``lo`` to ``hi`` in this many knot intervals
-SWITCH_RAMP_INTERVALS = 2.0
+#: fastest initial return of the switch family: from ``lo`` to ``hi`` in this many knot intervals at that rate
+SWITCH_RAMP_INTERVALS = 1.0
 #: the slowest ramp rate as a fraction of the fastest, negative: ``a`` near -1 already holds ``lo``
 SWITCH_RATE_LO_FRACTION = -1.0 / 12.0
 
@@ -74,12 +74,12 @@ def normalise_targets(targets: torch.Tensor, box: Sequence[float]) -> torch.Tens
 
 
 def switch_rates(lo: float, hi: float, knot_dt: float) -> tuple[float, float]:
-    """Ramp rates ``(r_lo, r_hi)`` [N/s] of the switch family for ``a = -1, +1``.
+    """Initial ramp rates ``(r_lo, r_hi)`` [N/s] of the switch family for ``a = -1, +1``.
 
-    ``r_hi`` ramps from ``lo`` back to ``hi`` in :data:`SWITCH_RAMP_INTERVALS` knot intervals
-    (600 N/s for +-3 N at 5 ms: the launch rate then sits ~0.1 rad/s above its floor, 79.9 rad/s
-    for ``configs/catapult.yaml``); ``r_lo < 0`` clips to no ramp at all (hold ``lo``: the fastest
-    launch, 99.0 rad/s), so that the end of the reachable set is reached before ``tanh`` saturates.
+    ``r_hi = (hi - lo) / knot_dt`` (1200 N/s for +-3 N at 5 ms: the launch rate then sits 0.1 rad/s
+    above its floor, 79.9 rad/s for ``configs/catapult.yaml``); ``r_lo = -r_hi / 12 < 0`` is clipped
+    to no ramp at all (``lo`` held: the fastest launch, 98.97 rad/s), so that the end of the
+    reachable set is reached at ``a ~ -0.85``, before ``tanh`` saturates.
     """
     r_hi = (hi - lo) / (SWITCH_RAMP_INTERVALS * knot_dt)
     return SWITCH_RATE_LO_FRACTION * r_hi, r_hi
@@ -88,26 +88,29 @@ def switch_rates(lo: float, hi: float, knot_dt: float) -> tuple[float, float]:
 def switch_knots(s: torch.Tensor, a: torch.Tensor, n_knots: int, knot_dt: float, lo: float, hi: float) -> torch.Tensor:
     """Knots ``(B, K)`` [N] of the switch family at switch times ``s`` ``(B,)`` [s] and ramps ``a`` ``(B,)`` in ``[-1, 1]``.
 
-    At the knot times ``t_k = k knot_dt``::
+    At the knot times ``t_k = k knot_dt``, with ``D = hi - lo``::
 
-        u_k = hi - (hi - lo) clip((t_k - s) / knot_dt, 0, 1) + clip(r(a) (t_k - s - knot_dt), 0, hi - lo)
+        u_k = hi - D clip((t_k - s) / knot_dt, 0, 1) + D (1 - exp(-max(r, 0) max(t_k - s - knot_dt, 0) / D))
         r(a) = r_lo + (r_hi - r_lo) (1 + a) / 2                   (switch_rates)
 
     i.e. ``hi`` (the leg held) until ``s``, a linear drop to ``lo`` over one knot interval (the
-    release: the command crosses the release level), then a ramp back towards ``hi`` at ``r``
-    [N/s]. The second term is non-zero only once the first is complete, so every knot is a convex
-    combination of ``hi`` and ``lo``: ``lo <= u_k <= hi`` for any finite ``s`` and any ``a`` in
-    ``[-1, 1]``. The knots are continuous (piecewise linear) in ``s`` and ``a``, so the simulated
-    launch is differentiable in both (event times by the implicit function theorem).
+    release: the command crosses the release level), then an exponential return towards ``hi``
+    with initial rate ``r`` [N/s]. The second term is non-zero only once the first is complete, so
+    every knot is a convex combination of ``hi`` and ``lo``: ``lo <= u_k <= hi`` for any finite ``s``
+    and any ``a`` in ``[-1, 1]``. The knots are continuous in ``s`` and ``a`` and smooth in ``r > 0``
+    (an exponential, not a ramp clipped at ``hi``: a clip would put a kink into the launch rate as a
+    function of ``a`` wherever a knot reaches ``hi``), so the simulated launch is differentiable in
+    both (event times by the implicit function theorem) and its inverse is easy to fit.
     """
     tk = torch.arange(int(n_knots), dtype=s.dtype, device=s.device) * float(knot_dt)
     r_lo, r_hi = switch_rates(lo, hi, knot_dt)
-    r = r_lo + (r_hi - r_lo) * 0.5 * (1.0 + a)
-    # a finite switch time (an infinite one would turn the ramp into 0 * inf)
+    r = torch.clamp(r_lo + (r_hi - r_lo) * 0.5 * (1.0 + a), min=0.0)
+    span = hi - lo
+    # a finite switch time (an infinite one would turn the return into 0 * inf)
     s = torch.clamp(s, -2.0 * knot_dt, (int(n_knots) + 1) * float(knot_dt))
     drop = torch.clamp((tk - s[:, None]) / float(knot_dt), 0.0, 1.0)
-    ramp = torch.clamp((tk - s[:, None] - float(knot_dt)) * r[:, None], 0.0, hi - lo)
-    return torch.clamp(hi - (hi - lo) * drop + ramp, lo, hi)     # the clamp only absorbs round-off
+    back = span * (1.0 - torch.exp(-r[:, None] * torch.clamp(tk - s[:, None] - float(knot_dt), min=0.0) / span))
+    return torch.clamp(hi - span * drop + back, lo, hi)     # the clamp only absorbs round-off
 
 
 def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:

@@ -55,7 +55,7 @@ from sysid.solver.simulator import simulate
 
 from learned._paths import resolve_path
 from learned.inversion.family import family_table, fit_switch_net
-from learned.inversion.network import DEFAULT_BOX, PARAMETRISATIONS, InverseNet, ReachNet, hybrid_model
+from learned.inversion.network import DEFAULT_BOX, PARAMETRISATIONS, InverseNet, ReachNet, hybrid_model, switch_knots
 from learned.losses import soft_l1
 from learned.physics import load_physics
 from learned.residual.network import ResidualNet
@@ -232,16 +232,11 @@ class InverseSystem(L.LightningModule):
                     bce = torch.nn.functional.binary_cross_entropy_with_logits(self.reach(x), yt)
                     bce.backward()
                     opt.step()
-                out["reach_bce"] = float(bce)
+                out["reach_bce"] = float(bce.detach())
                 out["reach_accuracy"] = float(((self.reach(x) > 0).double() == yt).double().mean())
             if int(self.hparams.warm_steps) > 0 and self.hparams.parametrisation == "switch":
-                fam = family_table(self.model, self.params, self.hparams.box, self.hparams.n_knots, self.hparams.knot_dt,
-                                   self.hparams.bounds[0], self.hparams.bounds[1], self.hparams.family_grid,
-                                   dt=self.hparams.dt, t_end=self.hparams.t_end)
+                fam = self.family()
                 tg = fam.targets(self.hparams.box)
-                if len(tg) < 4:
-                    raise RuntimeError(f"InverseSystem: only {len(tg)} full-stroke launches of the switch family "
-                                       f"inside the box {list(self.hparams.box)}")
                 out.update(fit_switch_net(self.net, fam, tg.to(dev), int(self.hparams.warm_steps)))
                 out["family_targets"] = float(len(tg))
             elif int(self.hparams.warm_steps) > 0:
@@ -256,11 +251,24 @@ class InverseSystem(L.LightningModule):
                     mse.backward()
                     opt.step()
                     sched.step()
-                out["warm_mse"] = float(mse)
+                out["warm_mse"] = float(mse.detach())
         for q in self.reach.parameters():
             q.requires_grad_(False)
         self.warm_done.fill_(True)
         return out
+
+    def family(self):
+        """The switch family's outcome table on the model trained for (simulated once, then kept)."""
+        if getattr(self, "_family", None) is None:
+            fam = family_table(self.model, self.params, self.hparams.box, self.hparams.n_knots, self.hparams.knot_dt,
+                               self.hparams.bounds[0], self.hparams.bounds[1], self.hparams.family_grid,
+                               dt=self.hparams.dt, t_end=self.hparams.t_end)
+            n = len(fam.targets(self.hparams.box))
+            if n < 4:
+                raise RuntimeError(f"InverseSystem: only {n} full-stroke launches of the switch family inside the "
+                                   f"box {list(self.hparams.box)}: the box misses the reachable set")
+            self._family = fam
+        return self._family
 
     def on_fit_start(self) -> None:
         dm = self.trainer.datamodule
@@ -270,6 +278,12 @@ class InverseSystem(L.LightningModule):
             info = self.warm_start(dm)
             for k, v in info.items():
                 self.print(f"warm start: {k} = {v:.4g}") if self.trainer.is_global_zero else None
+        if self.hparams.parametrisation == "switch" and dm is not None and hasattr(dm, "set_pool"):
+            # the amortised epochs train on the family's exact outcomes: reachable targets only (a
+            # jittered shooting pool puts some beyond the boundary, whose pull distorts the map inside)
+            tg, s, a = self.family().pairs(self.hparams.box)
+            hp = self.hparams
+            dm.set_pool(tg, switch_knots(s, a, hp.n_knots, hp.knot_dt, hp.bounds[0], hp.bounds[1]))
 
     # ------------------------------------------------------------------ Lightning hooks
     def training_step(self, batch, batch_idx: int):
