@@ -7,8 +7,10 @@ Usage (LightningCLI's own syntax)::
 
 Defaults (``configs/inverse.yaml``): the rotordynamics physics of ``configs/catapult.yaml``, a
 24 x 16 shooting grid over ``76-104 rad/s x 0.04-0.2 s`` (solved once, cached under the root
-dir), warm start, then amortised epochs through the simulator; CSV logs, checkpoints on
-``val/loss`` (``last.ckpt`` too), early stopping. ``--model.physics`` takes a ``sysid.fit``
+dir: the reachability labels and the validation targets), the knots in the switch
+parametrisation (:mod:`learned.inversion.family`) warm-started on the family's simulated
+outcomes, then 8 amortised epochs through the simulator; CSV logs, checkpoints on ``val/loss``
+(``last.ckpt`` too), early stopping. ``--model.physics`` takes a ``sysid.fit``
 ``params.yaml``; ``--model.hybrid`` a ``learned.train`` checkpoint (the inverse is then trained
 for the hybrid model). ``--model.box`` is linked to ``--data.box``. ``--ckpt_path`` resumes.
 Accelerator, devices and strategy are Lightning's (``--trainer.accelerator gpu``). ``--settings``

@@ -13,7 +13,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from learned.inversion.network import InverseNet, ReachNet, load_inverse
+from learned.inversion.network import InverseNet, ReachNet, load_inverse, switch_knots
 from learned.residual.network import HybridRotorModel, ResidualNet
 from sysid import RotorModel, load_params
 from sysid.control.seeds import _library_key
@@ -43,10 +43,11 @@ def trained(tmp_path_factory) -> Path:
 
 # ----------------------------------------------------------------------------- bounds by construction
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 10_000), scale=st.floats(0.1, 1e3), w=st.floats(-1e4, 1e4), t=st.floats(-10, 10))
-def test_knots_never_exceed_f_max(seed, scale, w, t):
+@given(seed=st.integers(0, 10_000), scale=st.floats(0.1, 1e3), w=st.floats(-1e4, 1e4), t=st.floats(-10, 10),
+       parametrisation=st.sampled_from(["switch", "knots"]))
+def test_knots_never_exceed_f_max(seed, scale, w, t, parametrisation):
     torch.manual_seed(seed)
-    net = InverseNet(41, -3.0, 3.0, BOX, (16, 16)).double()
+    net = InverseNet(41, -3.0, 3.0, BOX, (16, 16), parametrisation).double()
     with torch.no_grad():
         for q in net.parameters():
             q.mul_(scale)                        # saturating weights: tanh hits +-1 exactly in floating point
@@ -63,6 +64,63 @@ def test_bad_construction_is_refused():
         ReachNet((90.0, 80.0, 0.1, 0.2))
     with pytest.raises(ValueError, match="n_knots"):
         InverseNet(1)
+    with pytest.raises(ValueError, match="parametrisation"):
+        InverseNet(41, parametrisation="spline")
+    with pytest.raises(ValueError, match="switch family"):
+        InverseNet(41, parametrisation="knots").switch_params(torch.zeros(1, 2, dtype=torch.float64))
+    from learned.inversion.system import InverseSystem
+
+    with pytest.raises(ValueError, match="family_grid"):
+        InverseSystem(box=list(BOX), family_grid=[1, 50])
+
+
+# ----------------------------------------------------------------------------- the switch family
+def _outcome(knots: torch.Tensor):
+    from sysid.model.profiles import Knots
+    from sysid.solver.simulator import simulate
+
+    p = load_params()
+    r = simulate(RotorModel(), p.as_tensors(dtype=torch.float64), Knots(knots, 0.005), dt=1e-3, t_end=0.4, throw=False)
+    full = r.launched & (r.theta_launch >= p.extensor.theta_k - 1e-6)
+    return r.omega_launch.numpy(), r.t_launch.numpy(), full.numpy()
+
+
+def test_switch_family_delay_shifts_the_launch_and_the_ramp_sets_the_rate():
+    """Held at rest before release: a later switch launches later by as much, at the same rate;
+    the return rate sets the launch rate monotonically across the whole full-stroke range."""
+    a = torch.linspace(-1.0, 1.0, 21, dtype=torch.float64)
+    s = torch.full_like(a, 0.02)
+    u0 = switch_knots(s, a, 41, 0.005, -3.0, 3.0)
+    u1 = switch_knots(s + 0.05, a, 41, 0.005, -3.0, 3.0)
+    assert float(u0.max()) <= 3.0 and float(u0.min()) >= -3.0
+    assert torch.all(u0[:, :4] == 3.0) and torch.allclose(u0[:, 5], torch.full_like(a, -3.0), atol=1e-9)  # held, dropped at s + 5 ms
+    w0, t0, f0 = _outcome(u0)
+    w1, t1, f1 = _outcome(u1)
+    assert f0.all() and f1.all()                                         # every member launches at full stroke
+    np.testing.assert_allclose(t1 - t0, 0.05, atol=1e-9)
+    np.testing.assert_allclose(w1, w0, atol=1e-9)
+    assert np.all(np.diff(w0[a.numpy() >= -0.8]) < 0)                    # faster return: slower launch
+    assert w0[0] > 98.9 and w0[-1] < 80.0                                # spans 80-98.9 rad/s (the set: 79.8-99.0)
+
+
+def test_warm_start_alone_hits_the_targets():
+    """The switch network fitted to the family's simulated outcomes (no epoch through the simulator)
+    already lands within 0.15 rad/s and 0.3 ms in the median, at full stroke."""
+    from learned.inversion.family import family_table, fit_switch_net
+
+    box = (80.0, 99.5, 0.06, 0.2)
+    fam = family_table(RotorModel(), load_params(), box, 41, 0.005, -3.0, 3.0, (17, 81))
+    tg = fam.targets(box)
+    assert len(tg) > 500 and torch.all(tg[:, 0] >= 79.8) and torch.all(tg[:, 0] <= 99.0)
+    torch.manual_seed(0)
+    net = InverseNet(41, -3.0, 3.0, box, (32, 32), "switch").double()
+    fit_switch_net(net, fam, tg, iterations=300)
+    rng = np.random.default_rng(3)
+    targets = np.column_stack([rng.uniform(81, 98, 40), rng.uniform(0.07, 0.19, 40)])
+    with torch.no_grad():
+        w, t, full = _outcome(net(torch.as_tensor(targets)))
+    assert full.all()
+    assert np.median(np.abs(w - targets[:, 0])) < 0.15 and np.median(np.abs(t - targets[:, 1])) < 3e-4
 
 
 # ----------------------------------------------------------------------------- training helps
@@ -98,7 +156,8 @@ def test_checkpoint_round_trip(trained):
     ck = torch.load(trained, map_location="cpu", weights_only=True)
     pol = load_inverse(trained)
     x = torch.tensor([[88.0, 0.1], [92.0, 0.12]], dtype=torch.float64)
-    net = InverseNet(41, -3.0, 3.0, BOX, (32, 32)).double()
+    assert ck["hyper_parameters"]["parametrisation"] == "switch"
+    net = InverseNet(41, -3.0, 3.0, BOX, (32, 32), "switch").double()
     net.load_state_dict({k[4:]: v for k, v in ck["state_dict"].items() if k.startswith("net.")})
     np.testing.assert_array_equal(pol.predict(x.numpy())["knots_N"], net(x).detach().numpy())
     assert pol.kind == "physics" and isinstance(pol.model, RotorModel)
@@ -130,6 +189,20 @@ def test_hybrid_checkpoint_carries_the_residual(tmp_path):
     # the hybrid model's shooting library is not the physics model's (same name, different fingerprint)
     p = load_params()
     assert _library_key(pol.model, p, 0.005, 41, 1e-3, 0.5) != _library_key(RotorModel(), p, 0.005, 41, 1e-3, 0.5)
+
+
+def test_checkpoint_from_before_the_switch_family_loads(tmp_path):
+    """A checkpoint without ``parametrisation`` in its hyperparameters is a per-knot network."""
+    from learned.inversion.system import InverseSystem
+
+    sys_ = InverseSystem(box=list(BOX), hidden=[8], reach_hidden=[4], parametrisation="knots")
+    hp = {k: v for k, v in dict(sys_.hparams).items() if k not in ("parametrisation", "family_grid")}
+    path = tmp_path / "old.ckpt"
+    torch.save({"state_dict": sys_.state_dict(), "hyper_parameters": hp}, path)
+    pol = load_inverse(path)
+    assert pol.net.parametrisation == "knots"
+    x = np.array([[90.0, 0.1], [95.0, 0.12]])
+    np.testing.assert_array_equal(pol.predict(x)["knots_N"], sys_.net(torch.as_tensor(x)).detach().numpy())
 
 
 def test_not_an_inverse_checkpoint(tmp_path):

@@ -14,7 +14,8 @@ inverse is trained for. It gives two things:
   against the shooting solver's reachable set.
 
 :class:`InverseDataModule` samples training targets around the achieved points (uniform jitter of
-``jitter`` grid cells) and validates on the centres of grid cells whose four corners converged
+``jitter`` grid cells; :meth:`InverseDataModule.set_pool` replaces them, e.g. by the switch
+family's outcomes, :mod:`learned.inversion.family`) and validates on the centres of grid cells whose four corners converged
 (targets the training set never holds). The table is cached (``.npz``, written atomically) under
 ``cache_dir`` (default: the trainer's ``default_root_dir``), keyed by a digest of the parameter
 set, the model's weights, the box and the grid, so a rerun or a resumed run does not solve it again.

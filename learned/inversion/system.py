@@ -18,7 +18,10 @@ Training (one Lightning ``fit``):
    ``"knots"``: full-batch least squares on the shooting table's exact pairs (achieved outcome →
    knots), ``warm_steps`` Adam steps.
 2. **Amortised optimisation** (the Lightning epochs): every step simulates the batch's predicted
-   knots with the batched simulator and minimises, over the network's weights::
+   knots with the batched simulator (with ``"switch"`` the batch is drawn from the switch family's
+   full-stroke outcomes inside the box, exact and reachable targets, their family knots as
+   ``u_nearest``; with ``"knots"`` from the data module's jittered shooting pairs) and minimises,
+   over the network's weights::
 
        loss = mean_ok[ rho((omega - omega*) / s_omega) + rho((t - t*) / s_t) ]
               + w_fb mean_not_ok[ 1 + rho(rms(u - u_nearest) / 0.3 N) + rho((theta_k - theta_L) / 0.1 rad) ]
