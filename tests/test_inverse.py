@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from learned.inversion.network import InverseNet, ReachNet, load_inverse, switch_knots
-from learned.residual.network import HybridRotorModel, ResidualNet
+from learned.residual.network import HybridRotorModel
 from sysid import RotorModel, load_params
 from sysid.control.seeds import _library_key
 from sysid.control.shooting import ShootingProblem
