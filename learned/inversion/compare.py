@@ -48,9 +48,10 @@ from learned.inversion.network import InversePolicy
 
 __all__ = ["CRITERIA", "compare", "errors_figure", "per_target_times", "targets_csv", "write_comparison"]
 
-#: acceptance thresholds over the reachable targets
-CRITERIA = {"median_abs_domega_rad_s": 1.0, "median_abs_dt_s": 2e-3, "p95_abs_domega_rad_s": 3.0,
-            "p95_abs_dt_s": 5e-3, "inference_time_per_target_s": 1e-3, "warm_speedup": 2.0}
+#: acceptance thresholds over the reachable targets: the knots alone, not refined, land within a
+#: fraction of the shooting solver's tolerance (0.5 rad/s, 1 ms) in the median and within it at the 95th percentile
+CRITERIA = {"median_abs_domega_rad_s": 0.15, "median_abs_dt_s": 3e-4, "p95_abs_domega_rad_s": 0.5,
+            "p95_abs_dt_s": 1e-3, "inference_time_per_target_s": 1e-3, "warm_speedup": 2.0}
 
 
 def _stats(dw: np.ndarray, dt: np.ndarray) -> dict[str, Any]:
