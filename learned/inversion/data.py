@@ -14,7 +14,8 @@ inverse is trained for. It gives two things:
   against the shooting solver's reachable set.
 
 :class:`InverseDataModule` samples training targets around the achieved points (uniform jitter of
-``jitter`` grid cells) and validates on the centres of grid cells whose four corners converged
+``jitter`` grid cells; :meth:`InverseDataModule.set_pool` replaces them, e.g. by the switch
+family's outcomes, :mod:`learned.inversion.family`) and validates on the centres of grid cells whose four corners converged
 (targets the training set never holds). The table is cached (``.npz``, written atomically) under
 ``cache_dir`` (default: the trainer's ``default_root_dir``), keyed by a digest of the parameter
 set, the model's weights, the box and the grid, so a rerun or a resumed run does not solve it again.
@@ -217,6 +218,14 @@ class InverseDataModule(L.LightningDataModule):
             val = val[np.linspace(0, len(val) - 1, int(self.hparams.val_targets)).round().astype(int)]
         self.val_targets = torch.as_tensor(val, dtype=torch.float64)
         self.val_fallback = torch.as_tensor(self._nearest(val, ya, ua, cell), dtype=torch.float64)
+
+    def set_pool(self, targets: torch.Tensor, fallback: torch.Tensor) -> None:
+        """Train on these targets ``(M, 2)`` with these fallback knots ``(M, K)`` instead (the switch family's exact pairs)."""
+        if targets.ndim != 2 or targets.shape[1] != 2 or fallback.shape[0] != targets.shape[0] or len(targets) < 1:
+            raise ValueError(f"InverseDataModule.set_pool: targets (M, 2) and fallback (M, K), got "
+                             f"{tuple(targets.shape)} and {tuple(fallback.shape)}")
+        self.pool_targets = targets.detach().to(torch.float64).cpu()
+        self.pool_fallback = fallback.detach().to(torch.float64).cpu()
 
     @staticmethod
     def _nearest(q: np.ndarray, ya: np.ndarray, ua: np.ndarray, cell: np.ndarray) -> np.ndarray:

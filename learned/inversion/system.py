@@ -11,10 +11,17 @@ Training (one Lightning ``fit``):
 1. **Warm start** (once, at the start of a fresh fit; a buffer ``warm_done`` in the state dict keeps a
    resumed fit from redoing it): the reachability head is fitted by full-batch BCE to the shooting
    solver's verdicts (:meth:`learned.inversion.data.ShootingTable.labels`), ``reach_steps`` Adam
-   steps; the knot network by full-batch least squares on the exact pairs (achieved outcome →
-   knots), ``warm_steps`` Adam steps. The reachability head is frozen afterwards.
+   steps, and frozen afterwards. The knot network, ``parametrisation="switch"`` (the default): the
+   switch family is simulated on a ``family_grid`` and the network's ``(s, a)`` fitted by full-batch
+   L-BFGS (``warm_steps`` iterations at most) to hit the family's own outcomes inside the box through
+   the table's bilinear surrogate (:mod:`learned.inversion.family`; errors in 0.1 rad/s and 0.1 ms);
+   ``"knots"``: full-batch least squares on the shooting table's exact pairs (achieved outcome →
+   knots), ``warm_steps`` Adam steps.
 2. **Amortised optimisation** (the Lightning epochs): every step simulates the batch's predicted
-   knots with the batched simulator and minimises, over the network's weights::
+   knots with the batched simulator (with ``"switch"`` the batch is drawn from the switch family's
+   full-stroke outcomes inside the box, exact and reachable targets, their family knots as
+   ``u_nearest``; with ``"knots"`` from the data module's jittered shooting pairs) and minimises,
+   over the network's weights::
 
        loss = mean_ok[ rho((omega - omega*) / s_omega) + rho((t - t*) / s_t) ]
               + w_fb mean_not_ok[ 1 + rho(rms(u - u_nearest) / 0.3 N) + rho((theta_k - theta_L) / 0.1 rad) ]
@@ -50,7 +57,8 @@ from sysid.model.hybrid import FULL_STROKE_EPS
 from sysid.solver.simulator import simulate
 
 from learned._paths import resolve_path
-from learned.inversion.network import DEFAULT_BOX, InverseNet, ReachNet, hybrid_model
+from learned.inversion.family import family_table, fit_switch_net
+from learned.inversion.network import DEFAULT_BOX, PARAMETRISATIONS, InverseNet, ReachNet, hybrid_model, switch_knots
 from learned.losses import soft_l1
 from learned.physics import load_physics
 from learned.residual.network import ResidualNet
@@ -104,7 +112,11 @@ class InverseSystem(L.LightningModule):
     omega_scale, t_scale : float
         ``s_omega`` [rad/s] and ``s_t`` [s].
     warm_steps, warm_lr, reach_steps : int, float, int
-        Warm-start settings (0 steps: no warm start).
+        Warm-start settings (0 steps: no warm start); ``warm_lr`` is the ``"knots"`` warm start's Adam rate.
+    parametrisation : str
+        ``"switch"`` or ``"knots"`` (:class:`~learned.inversion.network.InverseNet`).
+    family_grid : 2 ints
+        ``(n_s, n_a)`` of the switch family's outcome table (``"switch"``).
     dt, t_end : float
         Simulator step and horizon [s].
     """
@@ -113,8 +125,9 @@ class InverseSystem(L.LightningModule):
                  box: list[float] = list(DEFAULT_BOX), knot_dt: float = 0.005, horizon: float = DEFAULT_HORIZON,  # noqa: B006
                  hidden: list[int] = [64, 64, 64], reach_hidden: list[int] = [32, 32],  # noqa: B006
                  lr: float = 1e-3, weight_decay: float = 0.0, smooth_weight: float = 1e-3, fallback_weight: float = 10.0,
-                 omega_scale: float = 1.0, t_scale: float = 1e-3, warm_steps: int = 3000, warm_lr: float = 3e-3,
-                 reach_steps: int = 2000, dt: float = 1e-3, t_end: float = 0.4):
+                 omega_scale: float = 1.0, t_scale: float = 1e-3, warm_steps: int = 500, warm_lr: float = 3e-3,
+                 reach_steps: int = 2000, dt: float = 1e-3, t_end: float = 0.4, parametrisation: str = "switch",
+                 family_grid: list[int] = [33, 161]):  # noqa: B006
         super().__init__()
         for name, v in (("lr", lr), ("omega_scale", omega_scale), ("t_scale", t_scale), ("dt", dt), ("t_end", t_end),
                         ("warm_lr", warm_lr)):
@@ -126,6 +139,10 @@ class InverseSystem(L.LightningModule):
                 raise ValueError(f"InverseSystem: {name} must be >= 0, got {v!r}")
         if int(warm_steps) < 0 or int(reach_steps) < 0:
             raise ValueError("InverseSystem: warm_steps and reach_steps must be >= 0")
+        if parametrisation not in PARAMETRISATIONS:
+            raise ValueError(f"InverseSystem: parametrisation must be one of {list(PARAMETRISATIONS)}, got {parametrisation!r}")
+        if len(family_grid) != 2 or not all(2 <= int(v) <= 2000 for v in family_grid):
+            raise ValueError(f"InverseSystem: family_grid must be two ints in [2, 2000], got {family_grid!r}")
         self.save_hyperparameters()
         self.params, residual = physics_and_residual(physics, hybrid)
         n_knots = n_knots_for(horizon, knot_dt)
@@ -136,7 +153,7 @@ class InverseSystem(L.LightningModule):
         self.hparams["residual_config"] = dict(residual.config) if residual is not None else None
         self.hparams["n_knots"] = n_knots
         self.hparams["bounds"] = [lo, hi]
-        self.net = InverseNet(n_knots, lo, hi, box, hidden).double()
+        self.net = InverseNet(n_knots, lo, hi, box, hidden, parametrisation, knot_dt).double()
         self.reach = ReachNet(box, reach_hidden).double()
         if residual is not None:
             self.residual = residual
@@ -218,9 +235,14 @@ class InverseSystem(L.LightningModule):
                     bce = torch.nn.functional.binary_cross_entropy_with_logits(self.reach(x), yt)
                     bce.backward()
                     opt.step()
-                out["reach_bce"] = float(bce)
+                out["reach_bce"] = float(bce.detach())
                 out["reach_accuracy"] = float(((self.reach(x) > 0).double() == yt).double().mean())
-            if int(self.hparams.warm_steps) > 0:
+            if int(self.hparams.warm_steps) > 0 and self.hparams.parametrisation == "switch":
+                fam = self.family()
+                tg = fam.targets(self.hparams.box)
+                out.update(fit_switch_net(self.net, fam, tg.to(dev), int(self.hparams.warm_steps)))
+                out["family_targets"] = float(len(tg))
+            elif int(self.hparams.warm_steps) > 0:
                 ya, ua = table.pairs()
                 x = torch.as_tensor(ya, dtype=torch.float64, device=dev)
                 u = torch.as_tensor(ua, dtype=torch.float64, device=dev)
@@ -232,11 +254,24 @@ class InverseSystem(L.LightningModule):
                     mse.backward()
                     opt.step()
                     sched.step()
-                out["warm_mse"] = float(mse)
+                out["warm_mse"] = float(mse.detach())
         for q in self.reach.parameters():
             q.requires_grad_(False)
         self.warm_done.fill_(True)
         return out
+
+    def family(self):
+        """The switch family's outcome table on the model trained for (simulated once, then kept)."""
+        if getattr(self, "_family", None) is None:
+            fam = family_table(self.model, self.params, self.hparams.box, self.hparams.n_knots, self.hparams.knot_dt,
+                               self.hparams.bounds[0], self.hparams.bounds[1], self.hparams.family_grid,
+                               dt=self.hparams.dt, t_end=self.hparams.t_end)
+            n = len(fam.targets(self.hparams.box))
+            if n < 4:
+                raise RuntimeError(f"InverseSystem: only {n} full-stroke launches of the switch family inside the "
+                                   f"box {list(self.hparams.box)}: the box misses the reachable set")
+            self._family = fam
+        return self._family
 
     def on_fit_start(self) -> None:
         dm = self.trainer.datamodule
@@ -246,6 +281,12 @@ class InverseSystem(L.LightningModule):
             info = self.warm_start(dm)
             for k, v in info.items():
                 self.print(f"warm start: {k} = {v:.4g}") if self.trainer.is_global_zero else None
+        if self.hparams.parametrisation == "switch" and dm is not None and hasattr(dm, "set_pool"):
+            # the amortised epochs train on the family's exact outcomes: reachable targets only (a
+            # jittered shooting pool puts some beyond the boundary, whose pull distorts the map inside)
+            tg, s, a = self.family().pairs(self.hparams.box)
+            hp = self.hparams
+            dm.set_pool(tg, switch_knots(s, a, hp.n_knots, hp.knot_dt, hp.bounds[0], hp.bounds[1]))
 
     # ------------------------------------------------------------------ Lightning hooks
     def training_step(self, batch, batch_idx: int):
