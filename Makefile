@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.stamp
 # torch first, pinned: the CPU build lies on local disk; an unpinned torch would pull a multi-GB CUDA build
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup constraints demo demo-loop demo-simulate test bench clean clean-runs
+.PHONY: setup constraints demo demo-loop demo-loop-v2 demo-simulate test bench clean clean-runs
 
 setup: $(STAMP)
 
@@ -32,6 +32,12 @@ demo: setup
 demo-loop: setup
 	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v1 --out out/loop --rounds 2 --resume
 	@echo "open out/loop/report.html; each round's run is out/loop/round<k>, its recordings out/loop/recordings/round<k>"
+
+# the loop on datasets/virtual-rig-v2 (the plain physics fails at every speed there): a first pass and three
+# rounds that learn from the recordings of the table before (docs/measurements.md: median 0.66 rad/s, 1.9 ms)
+demo-loop-v2: setup
+	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v2 --out out/loop-v2 --preset virtual-rig-v2 --rounds 4 --resume
+	@echo "open out/loop-v2/report.html"
 
 # the old demo: one simulated launch per model (Fig. 4 c/f)
 demo-simulate: setup

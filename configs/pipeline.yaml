@@ -17,8 +17,8 @@ residual:
                "--model.lr_schedule", "constant", "--model.friction_law", "null", "--data.split", "random",
                "--data.val_fraction", "0.25", "--model.launch_weight", "0.0"]
 inverse:                   # trained only with export.source: inverse
-  max_epochs: 25
-  extra_args: ["--data.grid", "[16, 12]"]   # more LightningCLI arguments for learned.train_inverse (a coarser shooting table than configs/inverse.yaml: the export refines)
+  max_epochs: 8            # after the warm start on the switch family (configs/inverse.yaml's default)
+  extra_args: ["--data.grid", "[16, 12]"]   # more LightningCLI arguments for learned.train_inverse (a coarser shooting table than configs/inverse.yaml)
 reachable:
   n_t: 8                   # launch times of the boundary search (0.03 .. 0.15 s, extended)
   max_iter: 25
@@ -44,7 +44,13 @@ rounds:                    # the recording loop (--rounds N, or --dataset BASE -
   trials: 3                # trials a profile in the export's recording plan
   retrain: false           # true: refit and retrain on base + recordings (unweighted; slower than a first pass)
   max_knot_move_N: 3.0     # trust region: corrected knots further than this from the recorded ones keep those
+  max_move_rad_s: 15.0     # a recording further than this (or max_move_s) from the model is a fizzle or a misread
+  max_move_s: 0.05         # launch, not a model error: it moves no target (v2's film delays launches by ~17 ms)
 presets:
+  virtual-rig-v2:          # datasets/virtual-rig-v2: every profile fitted, configs/residual.yaml's own settings
+    fit: {exclude_below: null}  # (tuned for v2's film), 30 epochs; the loop's learning steps may move a knot
+    residual: {max_epochs: 30, extra_args: []}   # by up to 6 N (the film shifts launches by ~17 ms)
+    rounds: {max_knot_move_N: 6.0}
   tiny:                    # tests: 1 epoch each, a 3 x 3 grid, a coarse reachable set
     fit: {starts: 1, exclude_below: null}
     residual: {max_epochs: 1}

@@ -43,7 +43,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "fit": {"exclude_below": None, "starts": 2, "fit": None, "friction": None, "extra_args": []},
     "residual": {"max_epochs": 30, "extra_args": []},
     # the inverse models train only with export.source "inverse"
-    "inverse": {"max_epochs": 30, "extra_args": []},
+    "inverse": {"max_epochs": 8, "extra_args": []},
     "reachable": {"n_t": 8, "max_iter": 25, "continuation_rounds": 1},
     "grid": {"n_omega": 8, "n_t": 8, "omega_margin_rad_s": 0.5, "t_margin_s": 0.002},
     # source: "shooting" (the shooting solver on the model, from its seed library) or "inverse" (the
@@ -60,7 +60,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # weighted as targets, and the round takes longer than the first pass); a recorded outcome further
     # than max_move_* from the model (a fizzle, a misread launch) moves no target; a target whose corrected
     # knots move further than max_knot_move_N [N] from its own recorded knots keeps those
-    "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": False, "max_move_rad_s": 3.0, "max_move_s": 0.01,
+    "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": False, "max_move_rad_s": 15.0, "max_move_s": 0.05,
                "max_knot_move_N": 3.0},
 }
 
