@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.stamp
 # torch first, pinned: the CPU build lies on local disk; an unpinned torch would pull a multi-GB CUDA build
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup constraints demo demo-loop demo-loop-v2 demo-simulate test bench clean clean-runs
+.PHONY: setup constraints demo demo-loop demo-loop-v2 demo-simulate test bench bench-pipeline clean clean-runs
 
 setup: $(STAMP)
 
@@ -55,6 +55,10 @@ bench: setup
 	$(PY) benchmarks/bench_shoot.py
 	$(PY) benchmarks/bench_help.py
 	$(if $(INVERSE_CKPT),$(PY) benchmarks/bench_inverse.py --checkpoint $(INVERSE_CKPT),@echo "bench_inverse.py skipped: make bench INVERSE_CKPT=path/to/inverse.ckpt")
+
+# the main job against the settings it replaced, side by side (~20 min)
+bench-pipeline: setup
+	$(PY) benchmarks/bench_pipeline.py --out out/bench_pipeline_$$(date +%Y%m%d_%H%M%S)
 
 # build artefacts and caches only: out/ (runs, checkpoints, tables) and .venv stay; `make clean-runs` asks first
 clean:
