@@ -51,7 +51,7 @@ from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
 from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
-from sysid.solver.stepping import ModePlan, step_function, step_rows
+from sysid.solver.stepping import ModePlan, chunk_function, step_function, step_rows
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -365,6 +365,7 @@ def simulate(
     st.g0 = None
     st.plan = None
     eager = step_fn is step_rows
+    chunk_fn = None if dense else chunk_function(compile)
     max_steps = int(math.ceil(t_end / dt)) * 3 + 64 * (max_events + 1)
     maybe_pre = True   # whether a row may be in pre (rows enter it only at events)
     while True:
@@ -394,12 +395,30 @@ def simulate(
         if any_failed:
             active = active & ~failed
         stepping = bool(active.any())
-        if stepping:
+        one_step = stepping
+        if stepping and chunk_fn is not None:
+            # compiled: several steps in one call; the step that holds a row's event is then taken below
+            if st.g0 is None:
+                st.g0 = st.plan.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
+            # inputs that are one tensor twice (the rotor's tension is its delivered force) make the
+            # compiled graph guard on their aliasing: one copy keeps the graphs apart
+            aux_in = Aux(*(a.clone() if any(a is b for b in st.aux[:k]) else a for k, a in enumerate(st.aux)))
+            out = chunk_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, aux_in, st.u, st.peak_T, st.min_T,
+                           st.mode, active, t_end, dt)
+            stopped, bad_chunk, n_taken = out[8].tolist()
+            if not bad_chunk:   # else: discard it, the single step below meets the non-finite row
+                st.t, st.x, st.k1, st.g0, st.aux, st.u, st.peak_T, st.min_T = out[:8]
+                st.n_steps += n_taken
+                active = st.plan.moving & (st.t < t_end)
+                if any_failed:
+                    active = active & ~failed
+                one_step = bool(stopped) and bool(active.any())
+        if stepping and st.n_steps + one_step > max_steps:
+            t_now = st.t.tolist()
+            fail(active, lambda i: f"step limit {max_steps} reached at t={t_now[i]:.6g} s (t_end={t_end}, dt={dt})")
+            break
+        if one_step:
             st.n_steps += 1
-            if st.n_steps > max_steps:
-                t_now = st.t.tolist()
-                fail(active, lambda i: f"step limit {max_steps} reached at t={t_now[i]:.6g} s (t_end={t_end}, dt={dt})")
-                break
             if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record, eager):
                 maybe_pre = True
                 over = (st.n_events > max_events) & ~failed

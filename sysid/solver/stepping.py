@@ -21,7 +21,10 @@ import torch
 from sysid.model.hybrid import AbstractHybridModel
 from sysid.solver.events import grazing_candidates
 
-__all__ = ["step_rows", "ModePlan", "step_function"]
+__all__ = ["step_rows", "step_chunk", "ModePlan", "step_function", "chunk_function", "CHUNK_STEPS"]
+
+#: steps one call of :func:`step_chunk` takes at most (``simulate(..., compile=True)``)
+CHUNK_STEPS = 4
 
 
 def _tensor(v, ref: torch.Tensor) -> torch.Tensor:
@@ -89,6 +92,52 @@ def step_rows(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt:
     return x1, t1, h, f1, aux1, u1, g1, crossed, grazing
 
 
+def step_chunk(model, stepper, ctx, t, x, k1, g0, aux, u, peak_T, min_T, mode, active, t_end: float, dt: float,
+               n: int = CHUNK_STEPS):
+    """Up to ``n`` consecutive steps of every active row, each row stopping before its first eventful step.
+
+    A step is *accepted* for a row when :func:`step_rows` reports no crossing and no grazing
+    candidate for it and its end is finite; the row then moves to the step's end (state, time,
+    flow, :class:`Aux`, command, guards) and its tension extremes ``peak_T``/``min_T`` ``(B,)``
+    [N] take the end's tension. At the first step that is not accepted the row stops where it
+    is, at that step's start, for the caller to take that step itself (event location, reset,
+    or a failed row's bookkeeping): every row's sequence of steps is the one step-by-step
+    stepping gives, since a row's step depends on its own state only.
+
+    ``n`` steps are one graph with ``compile=True`` (one call instead of ``n``: at small batch a
+    compiled call's fixed cost exceeds the step's arithmetic).
+
+    Returns ``(t, x, k1, g0, aux, u, peak_T, min_T, flags)``; ``flags`` ``(3,)`` long: whether a
+    row stopped at an eventful step, whether a rejected step had a non-finite end (its values are
+    in the graph: the caller discards the chunk), the most steps any row accepted.
+    """
+    go = active
+    taken = torch.zeros_like(mode)
+    stopped = torch.zeros_like(active)
+    bad = torch.zeros_like(active)
+    for _ in range(n):
+        act = go & (t < t_end)
+        x1, t1, h, f1, aux1, u1, g1, crossed, grazing = step_rows(model, stepper, ctx, t, x, k1, g0, mode, act,
+                                                                  t_end, dt)
+        finite = torch.isfinite(x1.sum(dim=1) + f1.sum(dim=1) + t1)
+        ok = act & ~(crossed | grazing).any(dim=1) & finite
+        stop = act & ~ok
+        stopped = stopped | stop
+        bad = bad | (act & ~finite)
+        go = go & ~stop
+        t = torch.where(ok, t1, t)
+        x = torch.where(ok[:, None], x1, x)
+        k1 = torch.where(ok[:, None], f1, k1)
+        g0 = torch.where(ok[:, None], g1, g0)
+        u = torch.where(ok, u1, u)
+        aux = type(aux)(*(torch.where(ok, a1, a0) for a1, a0 in zip(aux1, aux)))
+        peak_T = torch.where(ok, torch.maximum(peak_T, aux1.tension), peak_T)
+        min_T = torch.where(ok, torch.minimum(min_T, aux1.tension), min_T)
+        taken = taken + ok.long()
+    flags = torch.stack([stopped.any().long(), bad.any().long(), taken.max()])
+    return t, x, k1, g0, aux, u, peak_T, min_T, flags
+
+
 class ModePlan:
     """What one step needs that depends on the rows' modes (and the parameters) alone (eager loop).
 
@@ -132,6 +181,7 @@ class ModePlan:
 
 
 _COMPILED_STEP = None
+_COMPILED_CHUNK = None
 
 
 def step_function(compile: bool):
@@ -142,3 +192,13 @@ def step_function(compile: bool):
     if _COMPILED_STEP is None:
         _COMPILED_STEP = torch.compile(step_rows, dynamic=True)
     return _COMPILED_STEP
+
+
+def chunk_function(compile: bool):
+    """The ``torch.compile`` d :func:`step_chunk` (compiled once per process, dynamic shapes), or None (eager)."""
+    global _COMPILED_CHUNK
+    if not compile:
+        return None
+    if _COMPILED_CHUNK is None:
+        _COMPILED_CHUNK = torch.compile(step_chunk, dynamic=True)
+    return _COMPILED_CHUNK
