@@ -33,10 +33,11 @@ from sysid.solver.integrators import hermite
 __all__ = ["grazing_candidates", "confirm_grazing", "locate", "release_time", "first_time_above", "entry_checks"]
 
 _ILLINOIS_ITERS = 40
+_BRACKET_POINTS = 16   # samples of a crossing's bracket (one evaluation) before the Illinois iterations
 _S_TOL = 1e-9
 _SLOPE_DS = 1e-5
-_SCAN_POINTS = 16      # interior samples of a grazing candidate's guard (then a golden-section refinement)
-_GOLDEN_ITERS = 24
+_SCAN_POINTS = 16      # samples per level of the zoom onto a grazing candidate's maximum (one evaluation)
+_ZOOM_LEVELS = 7       # levels of that zoom: each narrows the interval by 2 / (_SCAN_POINTS + 1)
 _GRAZE_MARGIN = 0.5    # relative enlargement of a step's guard bulge in the grazing test
 _GRAZE_TOL = 1e-9      # a grazing maximum must exceed this (guard units): below it is round-off of a flat guard
 _SCAN_ITERS = 4096     # breakpoints walked by first_time_above (a profile has far fewer before t_end)
@@ -101,9 +102,12 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
     """Turn confirmed grazing candidates into crossings bracketed by ``[0, s_max]``.
 
     For each candidate (row, guard) the interpolant's guard is sampled at ``_SCAN_POINTS`` interior
-    fractions and its largest sample refined by golden-section search; a maximum above
+    fractions, then (up to ``_ZOOM_LEVELS`` levels) at as many between the neighbours of the
+    largest sample so far, each level one evaluation of all its samples; a sample above
     ``_GRAZE_TOL`` (a guard that stays at zero to round-off, e.g. ``theta0 - theta`` of a leg
-    that barely moves, is not a crossing) is a crossing of the guard in ``[0, s_max]``.
+    that barely moves, is not a crossing) is a crossing of the guard in ``[0, s_max]``, ``s_max``
+    the largest sample's fraction (the first crossing lies before any positive sample, so that
+    any of them ends a bracket of it). The zoom stops once every candidate is confirmed.
 
     Returns
     -------
@@ -122,31 +126,28 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
             if not bool(cand.any()):
                 continue
             rows = cand.nonzero().squeeze(1)
-            ip = _StepInterpolant(ctx, rows, t, h, x0, f0, x1, f1, mode)
             R = rows.numel()
-            grid = (torch.arange(1, _SCAN_POINTS + 1, dtype=t.dtype, device=t.device) / (_SCAN_POINTS + 1))
-            vals = torch.stack([ip.guard(sv.expand(R), j, G) for sv in grid], dim=1)          # (R, S)
-            vals = torch.where(torch.isnan(vals), torch.full_like(vals, -math.inf), vals)
-            k = vals.argmax(dim=1)
-            dk = 1.0 / (_SCAN_POINTS + 1)
-            lo, hi = grid[k] - dk, grid[k] + dk
-            inv_phi = (math.sqrt(5.0) - 1.0) / 2.0
-            a, b = lo + (1 - inv_phi) * (hi - lo), lo + inv_phi * (hi - lo)
-            ga, gb = ip.guard(a, j, G), ip.guard(b, j, G)
-            for _ in range(_GOLDEN_ITERS):
-                left = ga >= gb                        # the maximum lies in [lo, b]
-                hi = torch.where(left, b, hi)
-                lo = torch.where(left, lo, a)
-                new = torch.where(left, lo + (1 - inv_phi) * (hi - lo), lo + inv_phi * (hi - lo))
-                gn = ip.guard(new, j, G)
-                a, b, ga, gb = (torch.where(left, new, b), torch.where(left, a, new),
-                                torch.where(left, gn, gb), torch.where(left, ga, gn))
-            s_best = torch.where(ga >= gb, a, b)
-            g_best = torch.maximum(ga, gb)
-            s_grid, g_grid = grid[k], vals.gather(1, k[:, None]).squeeze(1)
-            use_grid = g_grid > g_best
-            s_best = torch.where(use_grid, s_grid, s_best)
-            g_best = torch.where(use_grid, g_grid, g_best)
+            # every sample of a level in one evaluation: the rows repeated, one fraction each
+            ip = _StepInterpolant(ctx, rows.repeat_interleave(_SCAN_POINTS), t, h, x0, f0, x1, f1, mode)
+            frac = torch.arange(1, _SCAN_POINTS + 1, dtype=t.dtype, device=t.device) / (_SCAN_POINTS + 1)
+            lo, width = torch.zeros(R, dtype=t.dtype, device=t.device), torch.ones(R, dtype=t.dtype, device=t.device)
+            s_best = g_best = None
+            for _ in range(_ZOOM_LEVELS):
+                grid = lo[:, None] + width[:, None] * frac                                   # (R, S)
+                vals = ip.guard(grid.reshape(-1), j, G).view(R, _SCAN_POINTS)
+                vals = torch.where(torch.isnan(vals), torch.full_like(vals, -math.inf), vals)
+                k = vals.argmax(dim=1, keepdim=True)
+                s_k, g_k = grid.gather(1, k).squeeze(1), vals.gather(1, k).squeeze(1)
+                if s_best is None:
+                    s_best, g_best = s_k, g_k
+                else:
+                    better = g_k > g_best
+                    s_best, g_best = torch.where(better, s_k, s_best), torch.where(better, g_k, g_best)
+                if bool((g_best > _GRAZE_TOL).all()):
+                    break   # every candidate confirmed: a positive sample is a bracket's end as good as the maximum
+                # the next level spans the neighbouring samples of the best one
+                dk = width / (_SCAN_POINTS + 1)
+                lo, width = s_best - dk, 2.0 * dk
             hit = g_best > _GRAZE_TOL
             if not bool(hit.any()):
                 continue
@@ -189,6 +190,20 @@ def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed):
         a = torch.zeros(pr.shape, dtype=dt_, device=dev)
         b = s_hi[rows][pr, pj].detach().clone()
         ga, gb = g0[rows][pr, pj].detach().clone(), g_hi[rows][pr, pj].detach().clone()
+        # one evaluation at _BRACKET_POINTS interior fractions of every bracket: the first sample
+        # at or above zero and the one before it bracket the earliest crossing the samples show,
+        # and Illinois starts from a bracket (_BRACKET_POINTS + 1) times narrower
+        S = _BRACKET_POINTS
+        frac = torch.arange(1, S + 1, dtype=dt_, device=dev) / (S + 1)
+        grid = a[:, None] + (b - a)[:, None] * frac                                           # (P, S)
+        gip = _StepInterpolant(ctx, rows[pr].repeat_interleave(S), t, h, x0, f0, x1, f1, mode)
+        vals = gip.guard(grid.reshape(-1), jarg if one_col else pj.repeat_interleave(S), G).view(-1, S)
+        ext_s, ext_g = torch.cat([a[:, None], grid, b[:, None]], 1), torch.cat([ga[:, None], vals, gb[:, None]], 1)
+        fires = ext_g >= 0
+        fires[:, 0], fires[:, -1] = False, True
+        k = fires.to(torch.int8).argmax(dim=1, keepdim=True)                                  # first firing sample
+        a, ga = ext_s.gather(1, k - 1).squeeze(1), ext_g.gather(1, k - 1).squeeze(1)
+        b, gb = ext_s.gather(1, k).squeeze(1), ext_g.gather(1, k).squeeze(1)
         side = torch.zeros(pr.shape, dtype=torch.long, device=dev)
         for _ in range(_ILLINOIS_ITERS):
             denom = gb - ga

@@ -51,7 +51,7 @@ from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
 from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
-from sysid.solver.stepping import ModePlan, chunk_function, step_function, step_rows
+from sysid.solver.stepping import CHUNK_STEPS, ModePlan, chunk_function, step_function, step_rows
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -396,8 +396,9 @@ def simulate(
             active = active & ~failed
         stepping = bool(active.any())
         one_step = stepping
-        if stepping and chunk_fn is not None:
+        if stepping and chunk_fn is not None and st.n_steps + CHUNK_STEPS < max_steps:
             # compiled: several steps in one call; the step that holds a row's event is then taken below
+            # (near the step limit single steps: the limit is the same step's as without chunks)
             if st.g0 is None:
                 st.g0 = st.plan.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
             # inputs that are one tensor twice (the rotor's tension is its delivered force) make the

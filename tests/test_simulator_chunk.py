@@ -1,0 +1,125 @@
+"""The chunked stepping of ``simulate(..., compile=True)``: several steps per call, events outside.
+
+:func:`sysid.solver.stepping.step_chunk` advances every row until its first eventful step; the
+loop then takes that step itself. Each row's step sequence is then the step-by-step one, so the
+results (launch, modes, tension extremes, failures and their gradients) must be those of the
+plain loop. The chunk is run eagerly here (the loop is handed the uncompiled function): what is
+tested is the loop's use of it, not the compiler.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+import sysid.solver.simulator as simulator
+from sysid import Knots, PolyDecay, RotorModel, SimulationError, load_params
+from sysid.solver.integrators import RK4
+from sysid.solver.simulator import simulate
+from sysid.solver.stepping import step_chunk, step_rows
+
+P = load_params()
+F64 = torch.float64
+
+
+def _mix(B, seed):
+    g = torch.Generator().manual_seed(seed)
+    k = torch.rand(B, 41, generator=g, dtype=F64) * 6 - 3
+    k[:, :6] = 3.0
+    return [PolyDecay(3.0, 0.01 + 0.19 * torch.rand(B, generator=g, dtype=F64),
+                      0.5 + 7.5 * torch.rand(B, generator=g, dtype=F64)), Knots(k)]
+
+
+def _same(a, b):
+    assert torch.equal(a.mode_log, b.mode_log)
+    assert torch.equal(a.launched, b.launched) and torch.equal(a.failed, b.failed)
+    assert torch.allclose(a.t_launch, b.t_launch, atol=1e-11, rtol=0, equal_nan=True)
+    # event times are located to a 1e-9 step fraction: round-off of the inputs moves them that much
+    assert torch.allclose(a.omega_launch, b.omega_launch, atol=1e-8, rtol=0, equal_nan=True)
+    assert torch.allclose(a.mode_times, b.mode_times, atol=1e-11, rtol=0, equal_nan=True)
+    assert torch.allclose(a.peak_tension, b.peak_tension, atol=1e-9, rtol=0, equal_nan=True)
+    assert torch.allclose(a.min_tension, b.min_tension, atol=1e-9, rtol=0, equal_nan=True)
+    assert a.failure == b.failure
+
+
+def test_chunked_loop_gives_the_step_by_step_results(monkeypatch):
+    q = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
+                     "actuator.mass": 0.005})                       # slack lines, rotor stops and sticks
+    for params in (P, q):
+        for prof in _mix(12, seed=4):
+            plain = simulate(RotorModel(), params, prof)
+            with monkeypatch.context() as m:
+                m.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+                chunk = simulate(RotorModel(), params, prof)
+            _same(plain, chunk)
+
+
+def test_chunked_loop_fails_rows_as_the_plain_loop(monkeypatch):
+    """Non-finite rows, the event limit and the step limit: same statuses, reasons and frozen results."""
+    degenerate = -P.leg.projectile_mass * P.leg.projectile_radius ** 2
+    c = torch.tensor(P.actuator.damping, dtype=F64, requires_grad=True)
+    q = P.replace(**{"actuator.damping": c,
+                     "leg.arm_inertia": torch.tensor([P.leg.arm_inertia, degenerate], dtype=F64)})
+    slack = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
+                         "leg.arm_inertia": 3e-4})
+    tiny = slack.replace(**{"actuator.mass": 1e-6})
+    k = [[3.0] * 8 + [0.0] * 33, [3.0] * 41, [3.0] * 7 + [-3.0] * 2 + [0.0] * 32]
+    cases = [(q, PolyDecay(3.0, torch.full((2,), 0.1, dtype=F64), 2.0), {}),
+             (slack, Knots(k), dict(max_events=3, t_end=0.2)),
+             (tiny, Knots([k[2]]), dict(max_events=4, t_end=0.06))]
+    for params, prof, kw in cases:
+        plain = simulate(RotorModel(), params, prof, throw=False, **kw)
+        with monkeypatch.context() as m:
+            m.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+            chunk = simulate(RotorModel(), params, prof, throw=False, **kw)
+            if any(plain.failed.tolist()):
+                with pytest.raises(SimulationError, match=plain.failure[-1].split(" ")[0]):
+                    simulate(RotorModel(), params, prof, **kw)
+        _same(plain, chunk)
+    # the failed row left nothing non-finite in the graph: the healthy row's gradient is the plain loop's
+    plain = simulate(RotorModel(), q, cases[0][1], throw=False)
+    g1, = torch.autograd.grad(plain.omega_launch[0], c)
+    with monkeypatch.context() as m:
+        m.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+        chunk = simulate(RotorModel(), q, cases[0][1], throw=False)
+    g2, = torch.autograd.grad(chunk.omega_launch[0], c)
+    assert plain.status == chunk.status == ("launched", "failed")
+    assert math.isfinite(float(g2)) and float(g2) == pytest.approx(float(g1), rel=1e-9)
+
+
+def test_step_chunk_stops_each_row_before_its_first_eventful_step():
+    """Row-wise: the chunk's end is the state after the steps before the first crossing, as step_rows gives them."""
+    from sysid.solver.simulator import _Ctx, _eager_params
+    model, prof = RotorModel(), PolyDecay(3.0, torch.tensor([0.02, 0.2], dtype=F64), 2.0)
+    p = _eager_params(P, F64, "cpu")
+    ctx = _Ctx(model, p, prof, prof.f0 if isinstance(prof.f0, torch.Tensor) else torch.zeros(2, dtype=F64))
+    # both rows armed and spring-driven, 12 and 20 steps before their launch (the spring's end)
+    r = simulate(model, P, prof, dense=True)
+    tr = r.trajectory
+    i = [int((tr.valid[b] & (tr.mode[b] == model.TAUT)).nonzero()[-back, 0]) for b, back in ((0, 12), (1, 20))]
+    t = torch.stack([tr.t[b, i[b]] for b in range(2)])
+    x = torch.stack([tr.x[b, i[b]] for b in range(2)])
+    mode = torch.stack([tr.mode[b, i[b]] for b in range(2)])
+    k1, aux, u = ctx.evaluate(t, x, mode)
+    g0 = model.guards(t, x, u, aux, p, mode)
+    active = torch.ones(2, dtype=torch.bool)
+    n = 40
+    out = step_chunk(model, RK4(), ctx, t, x, k1, g0, aux, u, torch.full((2,), -math.inf, dtype=F64),
+                     torch.full((2,), math.inf, dtype=F64), mode, active, 0.5, 1e-3, n=n)
+    stopped, bad, taken = out[8].tolist()
+    assert stopped == 1 and bad == 0
+    ks = []
+    for b in range(2):   # the same row stepped one step at a time until its first crossing
+        tb, xb, kb, gb = t[b:b + 1], x[b:b + 1], k1[b:b + 1], g0[b:b + 1]
+        for k in range(n):
+            x1, t1, h, f1, aux1, u1, g1, crossed, grazing = step_rows(model, RK4(), ctx.index(torch.tensor([b])), tb, xb,
+                                                                      kb, gb, mode[b:b + 1], active[:1], 0.5, 1e-3)
+            if bool((crossed | grazing).any()):
+                break
+            tb, xb, kb, gb = t1, x1, f1, g1
+        ks.append(k)
+        assert float(out[0][b]) == pytest.approx(float(tb[0]), abs=1e-15)
+        assert torch.allclose(out[1][b], xb[0], rtol=1e-13, atol=1e-15)
+    assert 0 < ks[0] < ks[1] < n and taken == ks[1]   # each row stopped at its own first eventful step
