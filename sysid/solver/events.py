@@ -11,9 +11,10 @@ mode's constraint: a located state is off it by the interpolant's ``O(h^4)`` err
   flagged by the step (:func:`grazing_candidates`, from the guard at the step's midpoint) and
   confirmed here by a search for the interpolant's maximum (:func:`confirm_grazing`); a confirmed
   crossing is bracketed by ``[0, s_max]``;
-* :func:`locate` finds the first zero of each bracket (Illinois regula falsi to round-off); the
-  earliest crossing per row wins. The located fraction is refined by one Newton step carried by
-  autograd, so that gradients of event times follow the implicit function theorem:
+* :func:`locate` finds the first zero of each bracket (16 samples of the bracket in one
+  evaluation narrow it to the first sign change they show, then Illinois regula falsi to
+  round-off); the earliest crossing per row wins. The located fraction is refined by one Newton
+  step carried by autograd, so that gradients of event times follow the implicit function theorem:
   ``ds/dp = -(dg/dp) / (dg/ds)``.
 
 Release from ``pre`` is not a guard: the simulator jumps to the exact first time the clipped command

@@ -26,13 +26,22 @@ went non-finite is run again with that row restarted from the iteration's start,
 detached and its parameters replaced by a healthy row's (detached): nothing non-finite of it is
 left in the graph.
 
-The step itself (the region ``compile=True`` compiles) is :mod:`sysid.solver.stepping`. In the
+The step itself (the region ``compile=True`` compiles) is :mod:`sysid.solver.stepping`. The loop
+advances in chunks (:func:`sysid.solver.stepping.step_chunk`: up to ``CHUNK_STEPS`` steps per
+compiled call, ``EAGER_CHUNK_STEPS`` eager at batch 2 or more, each row stopping before its first step with a
+crossing, a grazing candidate or a non-finite end) and takes that step alone, with the event
+handling below; a chunk that met a non-finite end is discarded (the single step then fails that
+row as above). Every row's sequence of steps is the step-by-step one; the dense output is
+recorded step by step (no chunks). In the
 eager loop, parameter fields that are plain numbers stay Python floats (products of parameters are
 then not tensor operations), and the loop asks about rows in ``pre`` only after an event (rows
 enter ``pre`` only there) and tests finiteness on one sum over the batch before looking per row:
 at batch 1 a launch's cost is its number of tensor operations.
 
 Everything is batch-first torch (float64 by default) and device-agnostic.
+
+This module is over 600 lines: the loop, its failure handling (snapshot, restart) and the event
+bookkeeping share the loop's per-row state and closures; split, each part would take all of it.
 """
 
 from __future__ import annotations
@@ -51,7 +60,7 @@ from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
 from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
-from sysid.solver.stepping import CHUNK_STEPS, ModePlan, chunk_function, step_function, step_rows
+from sysid.solver.stepping import CHUNK_STEPS, EAGER_CHUNK_STEPS, ModePlan, chunk_function, step_function, step_rows
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -276,8 +285,10 @@ def simulate(
         those they have without them.
     compile
         Run the per-step hot path (step, flows, guards) through :func:`torch.compile` as one
-        fused graph. The first call compiles (tens of seconds on a small CPU); afterwards a
-        step at batch 1024 is several times faster. Results equal the eager path to round-off.
+        fused graph, several steps per call (module notes). The first call per profile type
+        and batch size 1 or more compiles (minutes on a small CPU); afterwards a launch is
+        several times faster. Results equal the eager path to round-off (event times to the
+        locator's tolerance).
 
     Returns
     -------
@@ -365,7 +376,10 @@ def simulate(
     st.g0 = None
     st.plan = None
     eager = step_fn is step_rows
-    chunk_fn = None if dense else chunk_function(compile)
+    # eager at batch 1 the chunk's selections and the repeated eventful step cost more operations
+    # than the loop's own bookkeeping they replace (counted: 469 -> 511 per step)
+    chunk_fn = None if dense or (B == 1 and not compile) else chunk_function(compile)
+    n_chunk = EAGER_CHUNK_STEPS if eager else CHUNK_STEPS
     max_steps = int(math.ceil(t_end / dt)) * 3 + 64 * (max_events + 1)
     maybe_pre = True   # whether a row may be in pre (rows enter it only at events)
     while True:
@@ -396,16 +410,17 @@ def simulate(
             active = active & ~failed
         stepping = bool(active.any())
         one_step = stepping
-        if stepping and chunk_fn is not None and st.n_steps + CHUNK_STEPS < max_steps:
-            # compiled: several steps in one call; the step that holds a row's event is then taken below
+        if stepping and chunk_fn is not None and st.n_steps + n_chunk < max_steps:
+            # several steps in one call; the step that holds a row's event is then taken below
             # (near the step limit single steps: the limit is the same step's as without chunks)
             if st.g0 is None:
                 st.g0 = st.plan.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
             # inputs that are one tensor twice (the rotor's tension is its delivered force) make the
             # compiled graph guard on their aliasing: one copy keeps the graphs apart
-            aux_in = Aux(*(a.clone() if any(a is b for b in st.aux[:k]) else a for k, a in enumerate(st.aux)))
+            aux_in = st.aux if eager else Aux(*(a.clone() if any(a is b for b in st.aux[:k]) else a
+                                                for k, a in enumerate(st.aux)))
             out = chunk_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, aux_in, st.u, st.peak_T, st.min_T,
-                           st.mode, active, t_end, dt)
+                           st.mode, active, t_end, dt, n_chunk, *((st.plan,) if eager else ()))
             stopped, bad_chunk, n_taken = out[8].tolist()
             if not bad_chunk:   # else: discard it, the single step below meets the non-finite row
                 st.t, st.x, st.k1, st.g0, st.aux, st.u, st.peak_T, st.min_T = out[:8]

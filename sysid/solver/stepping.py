@@ -4,7 +4,9 @@
 breakpoints, the command's kinks, the horizon and the model's step limit), evaluates the flow and
 the guards at the step's end, and flags the guards that crossed (end values) or may have crossed
 and recrossed inside the step (the guards at the midpoint stage). It is the region that
-``simulate(..., compile=True)`` runs through :func:`torch.compile` (:func:`step_function`).
+``simulate(..., compile=True)`` runs through :func:`torch.compile` (:func:`step_function`), and,
+several at a time, as :func:`step_chunk` (:func:`chunk_function`): a compiled call has a fixed
+cost (guards, wrapper) well above a step's arithmetic at small batch.
 
 In the eager loop a :class:`ModePlan` carries what depends on the rows' modes alone, built once
 per mode vector (modes change only at events): which guards any row activates (the others are not
@@ -21,10 +23,13 @@ import torch
 from sysid.model.hybrid import AbstractHybridModel
 from sysid.solver.events import grazing_candidates
 
-__all__ = ["step_rows", "step_chunk", "ModePlan", "step_function", "chunk_function", "CHUNK_STEPS"]
+__all__ = ["step_rows", "step_chunk", "ModePlan", "step_function", "chunk_function", "CHUNK_STEPS",
+           "EAGER_CHUNK_STEPS"]
 
-#: steps one call of :func:`step_chunk` takes at most (``simulate(..., compile=True)``)
+#: steps one call of :func:`step_chunk` takes at most (compiled: one graph of that many steps)
 CHUNK_STEPS = 4
+#: the same in the eager loop (no graph to grow: the chunk ends when no row steps)
+EAGER_CHUNK_STEPS = 16
 
 
 def _tensor(v, ref: torch.Tensor) -> torch.Tensor:
@@ -93,7 +98,7 @@ def step_rows(model, stepper, ctx, t, x, k1, g0, mode, active, t_end: float, dt:
 
 
 def step_chunk(model, stepper, ctx, t, x, k1, g0, aux, u, peak_T, min_T, mode, active, t_end: float, dt: float,
-               n: int = CHUNK_STEPS):
+               n: int = CHUNK_STEPS, plan=None):
     """Up to ``n`` consecutive steps of every active row, each row stopping before its first eventful step.
 
     A step is *accepted* for a row when :func:`step_rows` reports no crossing and no grazing
@@ -105,7 +110,9 @@ def step_chunk(model, stepper, ctx, t, x, k1, g0, aux, u, peak_T, min_T, mode, a
     stepping gives, since a row's step depends on its own state only.
 
     ``n`` steps are one graph with ``compile=True`` (one call instead of ``n``: at small batch a
-    compiled call's fixed cost exceeds the step's arithmetic).
+    compiled call's fixed cost exceeds the step's arithmetic). Eager (``plan``, the rows'
+    :class:`ModePlan`: modes do not change inside a chunk), the chunk ends as soon as no row
+    steps any more (one host sync per step, in place of the plain loop's several).
 
     Returns ``(t, x, k1, g0, aux, u, peak_T, min_T, flags)``; ``flags`` ``(3,)`` long: whether a
     row stopped at an eventful step, whether a rejected step had a non-finite end (its values are
@@ -117,8 +124,10 @@ def step_chunk(model, stepper, ctx, t, x, k1, g0, aux, u, peak_T, min_T, mode, a
     bad = torch.zeros_like(active)
     for _ in range(n):
         act = go & (t < t_end)
+        if plan is not None and not bool(act.any()):
+            break
         x1, t1, h, f1, aux1, u1, g1, crossed, grazing = step_rows(model, stepper, ctx, t, x, k1, g0, mode, act,
-                                                                  t_end, dt)
+                                                                  t_end, dt, plan)
         finite = torch.isfinite(x1.sum(dim=1) + f1.sum(dim=1) + t1)
         ok = act & ~(crossed | grazing).any(dim=1) & finite
         stop = act & ~ok
@@ -195,10 +204,10 @@ def step_function(compile: bool):
 
 
 def chunk_function(compile: bool):
-    """The ``torch.compile`` d :func:`step_chunk` (compiled once per process, dynamic shapes), or None (eager)."""
+    """The ``torch.compile`` d :func:`step_chunk` (compiled once per process, dynamic shapes), or the eager one."""
     global _COMPILED_CHUNK
     if not compile:
-        return None
+        return step_chunk
     if _COMPILED_CHUNK is None:
         _COMPILED_CHUNK = torch.compile(step_chunk, dynamic=True)
     return _COMPILED_CHUNK
