@@ -3,12 +3,13 @@
 :func:`sysid.solver.stepping.step_chunk` advances every row until its first eventful step; the
 loop then takes that step itself. Each row's step sequence is then the step-by-step one, so the
 results (launch, modes, tension extremes, failures and their gradients) must be those of the
-plain loop. The chunk is run eagerly here (the loop is handed the uncompiled function): what is
-tested is the loop's use of it, not the compiler.
+plain loop (no chunks, as the loop runs for dense output and eager at batch 1). The chunk is run
+eagerly here: what is tested is the loop's use of it, not the compiler.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import pytest
@@ -22,6 +23,34 @@ from sysid.solver.stepping import step_chunk, step_rows
 
 P = load_params()
 F64 = torch.float64
+
+
+def _as_compiled(*args, **kw):
+    """The uncompiled step behind the compiled loop's logic (no mode plan, ``CHUNK_STEPS`` per chunk)."""
+    return step_rows(*args, **kw)
+
+
+@pytest.fixture(params=["eager", "compiled_loop"])
+def chunked(request, monkeypatch):
+    """Patches ``simulate`` into its chunked loop: eager, or the compiled loop's with uncompiled functions."""
+    @contextlib.contextmanager
+    def use():
+        with monkeypatch.context() as m:
+            m.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+            if request.param == "compiled_loop":
+                m.setattr(simulator, "step_function", lambda compile: _as_compiled)
+            yield
+    return use
+
+
+def _plain(*args, **kw):
+    """``simulate`` step by step (no chunks)."""
+    old = simulator.chunk_function
+    simulator.chunk_function = lambda compile: None
+    try:
+        return simulate(*args, **kw)
+    finally:
+        simulator.chunk_function = old
 
 
 def _mix(B, seed):
@@ -44,19 +73,18 @@ def _same(a, b):
     assert a.failure == b.failure
 
 
-def test_chunked_loop_gives_the_step_by_step_results(monkeypatch):
+def test_chunked_loop_gives_the_step_by_step_results(chunked):
     q = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
                      "actuator.mass": 0.005})                       # slack lines, rotor stops and sticks
     for params in (P, q):
         for prof in _mix(12, seed=4):
-            plain = simulate(RotorModel(), params, prof)
-            with monkeypatch.context() as m:
-                m.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+            plain = _plain(RotorModel(), params, prof)
+            with chunked():
                 chunk = simulate(RotorModel(), params, prof)
             _same(plain, chunk)
 
 
-def test_chunked_loop_fails_rows_as_the_plain_loop(monkeypatch):
+def test_chunked_loop_fails_rows_as_the_plain_loop(chunked):
     """Non-finite rows, the event limit and the step limit: same statuses, reasons and frozen results."""
     degenerate = -P.leg.projectile_mass * P.leg.projectile_radius ** 2
     c = torch.tensor(P.actuator.damping, dtype=F64, requires_grad=True)
@@ -68,21 +96,19 @@ def test_chunked_loop_fails_rows_as_the_plain_loop(monkeypatch):
     k = [[3.0] * 8 + [0.0] * 33, [3.0] * 41, [3.0] * 7 + [-3.0] * 2 + [0.0] * 32]
     cases = [(q, PolyDecay(3.0, torch.full((2,), 0.1, dtype=F64), 2.0), {}),
              (slack, Knots(k), dict(max_events=3, t_end=0.2)),
-             (tiny, Knots([k[2]]), dict(max_events=4, t_end=0.06))]
+             (tiny, Knots([k[2], k[2]]), dict(max_events=4, t_end=0.06))]   # batch 2: chunked eager too
     for params, prof, kw in cases:
-        plain = simulate(RotorModel(), params, prof, throw=False, **kw)
-        with monkeypatch.context() as m:
-            m.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+        plain = _plain(RotorModel(), params, prof, throw=False, **kw)
+        with chunked():
             chunk = simulate(RotorModel(), params, prof, throw=False, **kw)
             if any(plain.failed.tolist()):
                 with pytest.raises(SimulationError, match=plain.failure[-1].split(" ")[0]):
                     simulate(RotorModel(), params, prof, **kw)
         _same(plain, chunk)
     # the failed row left nothing non-finite in the graph: the healthy row's gradient is the plain loop's
-    plain = simulate(RotorModel(), q, cases[0][1], throw=False)
+    plain = _plain(RotorModel(), q, cases[0][1], throw=False)
     g1, = torch.autograd.grad(plain.omega_launch[0], c)
-    with monkeypatch.context() as m:
-        m.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+    with chunked():
         chunk = simulate(RotorModel(), q, cases[0][1], throw=False)
     g2, = torch.autograd.grad(chunk.omega_launch[0], c)
     assert plain.status == chunk.status == ("launched", "failed")
