@@ -282,7 +282,9 @@ def test_batched_parameter_sets_match_single_runs():
     rb = simulate(RotorModel(), q, prof)
     for i, m in enumerate(masses.tolist()):
         r1 = simulate(RotorModel(), P.replace(**{"actuator.mass": m}), PolyDecay(3.0, 0.1, 2.0))
-        assert float(rb.omega_launch[i]) == pytest.approx(float(r1.omega_launch[0]), abs=1e-10)
+        # equal to the event locator's tolerance: a batch's locator iterates until every row's bracket
+        # is closed, and batches of 2 or more step in chunks (the same steps, the same events)
+        assert float(rb.omega_launch[i]) == pytest.approx(float(r1.omega_launch[0]), abs=1e-8)
         assert float(rb.t_launch[i]) == pytest.approx(float(r1.t_launch[0]), abs=1e-12)
 
 

@@ -33,6 +33,8 @@ def inverse_ckpt(tmp_path_factory) -> tuple[Path, dict]:
     torch.manual_seed(0)
     d = tmp_path_factory.mktemp("safety")
     inv = InverseSystem(box=[88.0, 104.0, 0.08, 0.14], hidden=[8], reach_hidden=[4])
+    with torch.no_grad():               # an untrained head: deem every target reachable (the refinement decides)
+        inv.reach.mlp[2].bias.fill_(5.0)
     ck = {"epoch": 0, "state_dict": inv.state_dict(), "hyper_parameters": dict(inv.hparams)}
     torch.save(ck, d / "inv.ckpt")
     return d / "inv.ckpt", ck
