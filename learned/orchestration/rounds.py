@@ -84,7 +84,8 @@ def _plan_rows(root: Path) -> list[dict]:
     return rows
 
 
-def _num(v) -> Optional[float]:
+def finite_or_none(v) -> Optional[float]:
+    """``float(v)`` when it is a finite number, else None (JSON-ready cells of the loop's records)."""
     try:
         f = float(v)
     except (TypeError, ValueError):
@@ -145,9 +146,9 @@ def recorded_outcomes(roots: Sequence[Path], offsets: Optional[Mapping[str, floa
             spec = trials[0].profile if trials else None
             tw, tt = float(r["target_omega_rad_s"]), float(r["target_t_launch_s"])
             out.append({
-                "folder": str(root), "profile_id": namespaced(name, pid), "index": _num(r.get("index")),
+                "folder": str(root), "profile_id": namespaced(name, pid), "index": finite_or_none(r.get("index")),
                 "target_omega_rad_s": tw, "target_t_launch_s": tt,
-                "aim_omega_rad_s": _num(r.get("aim_omega_rad_s")) or tw, "aim_t_launch_s": _num(r.get("aim_t_launch_s")) or tt,
+                "aim_omega_rad_s": finite_or_none(r.get("aim_omega_rad_s")) or tw, "aim_t_launch_s": finite_or_none(r.get("aim_t_launch_s")) or tt,
                 "knot_dt_s": None if spec is None else float(spec.knot_dt_s),
                 "knots_N": None if spec is None else [float(v) for v in spec.knots_N],
                 "n_trials": len(trials), "n_launched": len(w),

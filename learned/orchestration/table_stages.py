@@ -18,7 +18,7 @@ import json
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -26,16 +26,9 @@ from sysid._cli import json_ready, parse_float
 from sysid._errors import InputError
 
 from learned.orchestration.engine import StageContext
+from learned.orchestration.rounds import finite_or_none as _num
 
 __all__ = ["export_options", "stage_export", "stage_recorded"]
-
-
-def _num(v) -> Optional[float]:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if np.isfinite(f) else None
 
 
 # ============================================================================ export

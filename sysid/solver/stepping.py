@@ -189,25 +189,23 @@ class ModePlan:
         return torch.where(self.act, torch.stack(vals, dim=1), -1.0)
 
 
-_COMPILED_STEP = None
-_COMPILED_CHUNK = None
+#: ``torch.compile`` d versions of the step functions, made once per process (dynamic shapes)
+_COMPILED: dict = {}
+
+
+def _maybe_compiled(fn, compile: bool):
+    if not compile:
+        return fn
+    if fn not in _COMPILED:
+        _COMPILED[fn] = torch.compile(fn, dynamic=True)
+    return _COMPILED[fn]
 
 
 def step_function(compile: bool):
     """The eager step, or its ``torch.compile`` d version (compiled once per process, dynamic shapes)."""
-    global _COMPILED_STEP
-    if not compile:
-        return step_rows
-    if _COMPILED_STEP is None:
-        _COMPILED_STEP = torch.compile(step_rows, dynamic=True)
-    return _COMPILED_STEP
+    return _maybe_compiled(step_rows, compile)
 
 
 def chunk_function(compile: bool):
     """The ``torch.compile`` d :func:`step_chunk` (compiled once per process, dynamic shapes), or the eager one."""
-    global _COMPILED_CHUNK
-    if not compile:
-        return step_chunk
-    if _COMPILED_CHUNK is None:
-        _COMPILED_CHUNK = torch.compile(step_chunk, dynamic=True)
-    return _COMPILED_CHUNK
+    return _maybe_compiled(step_chunk, compile)
