@@ -42,7 +42,8 @@ closed_loop:
   split_rad_s: 80.0
 rounds:                    # the recording loop (--rounds N, or --dataset BASE --dataset RECORDINGS)
   trials: 3                # trials a profile in the export's recording plan
-  retrain: false           # true: refit and retrain on base + recordings (unweighted; slower than a first pass)
+  retrain: false           # true: refit and retrain on base + recordings (slower than a first pass)
+  recording_weight: 3.0    # with retrain: a recorded trial of the table weighs this many base trials
   max_knot_move_N: 3.0     # trust region: corrected knots further than this from the recorded ones keep those
   max_move_rad_s: 15.0     # a recording further than this (or max_move_s) from the model is a fizzle or a misread
   max_move_s: 0.05         # launch, not a model error: it moves no target (v2's film delays launches by ~17 ms)

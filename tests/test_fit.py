@@ -235,3 +235,25 @@ def test_cli_bad_input(tmp_path, capsys):
     msg = _bad_cli(base, capsys)
     assert "no usable trials" in msg
     assert not (tmp_path / "run").exists()
+
+
+def test_a_folders_weight_scales_its_trials_residuals_by_its_root():
+    """weights {folder: w}: the residuals (and their offset derivatives) of a trial with id '<folder>/<id>'
+    are sqrt(w) times the unweighted ones, so its squared errors count w times; other trials weigh 1."""
+    from types import SimpleNamespace
+
+    class Rows:                     # a dense output of theta = 0.1 t, rate 0.1, acceleration 0
+        def eval(self, k, t):
+            return 0.1 * t, np.full_like(t, 0.1), np.zeros_like(t)
+
+    t = np.linspace(0.0, 0.05, 11)
+    td = lambda tid: SimpleNamespace(trial_id=tid, t=t, t_w=t, theta=np.sin(t), omega_w=np.cos(t))  # noqa: E731
+    params = load_params()
+    fitter = TrialFitter(params, weights={"rec": 4.0})
+    data = [td("base/a"), td("rec/a"), td("a")]
+    r, d = fitter._residuals(Rows(), 0, data, np.zeros(3), jac=True)
+    assert np.allclose(r[1], 2.0 * r[0]) and np.allclose(d[1], 2.0 * d[0]) and np.allclose(r[2], r[0])
+    assert np.abs(r[0]).max() > 0 and [fitter.trial_weight(x.trial_id) for x in data] == [1.0, 4.0, 1.0]
+    for bad in (0.0, -1.0, float("nan"), 1e4):
+        with pytest.raises(FitError, match="weights: rec: a weight must be a number in"):
+            TrialFitter(params, weights={"rec": bad})

@@ -328,3 +328,33 @@ def test_launch_rate_term_and_its_gradient(tiny):
     fd = (up - down) / (2 * h)
     assert float(val) > 0 and abs(float(g[0])) > 1e-6
     assert float(g[0]) == pytest.approx(fd, rel=1e-4, abs=1e-8)
+
+
+def test_a_folders_weight_counts_its_trials_that_many_times(tiny, tmp_path):
+    """TrialDataModule.weights: with two folders, a trial of the folder weighted 2 scores exactly as the same
+    trial listed twice at weight 1 (the loss is a weighted mean over points); a bad weight is refused."""
+    import shutil
+    import warnings
+
+    root, _ = tiny
+    rec = tmp_path / "rec"
+    shutil.copytree(root, rec)
+    dm = TrialDataModule(dataset=[str(root), str(rec)], val_fraction=0.34, weights={"rec": 2.0})
+    dm.setup("fit")
+    items = dm.train_items_
+    assert {it["weight"] for it in items if it["trial_id"].startswith("rec/")} == {2.0}
+    assert {it["weight"] for it in items if not it["trial_id"].startswith("rec/")} == {1.0}
+    system = ResidualSystem(hidden=[8], output_penalty=0.0)      # the penalty is over states, not trials
+    torch.manual_seed(4)
+    torch.nn.init.normal_(system.net.head.weight, std=0.3)
+    unit = [dict(it, weight=1.0) for it in items]
+    twice = unit + [it for it in unit if it["trial_id"].startswith("rec/")]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")                  # self.log outside a trainer
+        with torch.no_grad():
+            weighted = float(system._common_step(collate_trials(items), "val"))
+            doubled = float(system._common_step(collate_trials(twice), "val"))
+            plain = float(system._common_step(collate_trials(unit), "val"))
+    assert weighted == pytest.approx(doubled, rel=1e-9) and abs(weighted - plain) > 1e-6 * abs(plain)
+    with pytest.raises(ValueError, match="--data.weights: rec: a weight must be a number in"):
+        TrialDataModule(dataset=[str(root), str(rec)], weights={"rec": -1.0})

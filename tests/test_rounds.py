@@ -246,9 +246,14 @@ def test_stages_of_a_round(recorded):
     assert names.index("recorded") < names.index("export") and "recorded" in both["export"].deps
     labels = {lab for lab, _ in both["fit"].input_files()}
     assert any(lab.startswith("dataset/recordings/") for lab in labels)
+    # retraining: the recordings' trials weigh rounds.recording_weight base trials in the fit and the residual
+    w = settings["rounds"]["recording_weight"]
+    assert both["fit"].settings["weights"] == {rec.resolve().name: w} == both["residual"].settings["weights"]
+    assert "weights" not in first["fit"].settings and "weights" not in first["residual"].settings
     settings["rounds"]["retrain"] = False
     keep = {s.name: s for s in build_stages([base, rec], default_config_path(), settings)}
     assert keep["fit"].input_files() == first["fit"].input_files()
+    assert keep["fit"].settings == first["fit"].settings      # the same hash as the round before: resumed
     assert any(lab.startswith("dataset/recordings/") for lab, _ in keep["recorded"].input_files())
 
 
@@ -305,3 +310,64 @@ def test_corrected_source_learns_from_recorded_knots_where_there_are_some():
     assert calls["base"] == [1] and len(calls["warm"]) == 1 and np.array_equal(calls["warm"][0], u0[:1])
     assert np.allclose(knots[0], 1.01) and np.allclose(knots[1], 2.0)
     assert info["summary"]["learned_from_recorded_knots"] == 1 and info["reasons"][1] == "b"
+
+
+class _LinearEv:
+    """``evaluate_knots`` of a fake model: omega = 80 rad/s + the first knot [N] x 1 rad/s/N, t = 50 ms."""
+
+    def __init__(self, knots):
+        import torch
+
+        k = knots.numpy()
+        self.omega = torch.as_tensor(80.0 + k[:, 0])
+        self.t = torch.full((len(k),), 0.05, dtype=torch.float64)
+        self.launched = torch.ones(len(k), dtype=torch.bool)
+
+
+def test_knots_beyond_the_trust_region_are_pulled_back_onto_it(monkeypatch):
+    """Partly corrected: corrected knots 2 N from the recorded ones (trust region 1 N) are pulled back to 1 N
+    along their step when the model lands them nearer the aim than u0; a step the wrong way keeps u0; an
+    aim the solve did not reach still takes its closest knots when they land nearer."""
+    import sysid.control.evaluation as ev_mod
+
+    from learned.deploy.calibration import calibrate
+
+    monkeypatch.setattr(ev_mod, "evaluate_knots", lambda m, p, k, dt: _LinearEv(k))
+    params = load_params(default_config_path())
+    u0 = np.zeros((3, 41))
+
+    def base(aims):
+        k = np.zeros((3, 41))
+        k[0, 0], k[1, 0], k[2, 0] = 2.0, -2.0, 0.6       # towards the aim; away from it; short of it (unsolved)
+        return k, np.array([True, True, False]), {"reasons": [None, None, "not converged"]}
+
+    src = corrected_source(base, RotorModel(), params, lambda t: t, calibration=calibrate(params), knot_dt=0.005,
+                           tolerances=(0.1, 1e-3), iterations=1, recorded_knots=lambda t: u0, max_knot_move=1.0)
+    knots, reach, info = src(np.array([[82.0, 0.05], [82.0, 0.05], [82.0, 0.05]]))
+    assert info["partly_corrected"] == [0, 2] and info["kept_recorded"] == [1]
+    assert knots[0, 0] == pytest.approx(1.0) and np.all(knots[0, 1:] == 0.0)      # on the trust region's edge
+    assert knots[2, 0] == pytest.approx(0.6) and np.array_equal(knots[1], u0[1])
+    assert reach.all() and info["reasons"][2] is None
+    assert info["model_outcome"][0, 0] == pytest.approx(81.0, abs=0.01)
+
+
+def test_aims_do_not_ask_the_rig_below_its_slowest_reliable_launch():
+    """rig_floor: the lowest recorded mean among profiles that launched every trial and are model errors;
+    an aim never asks the rig (aim + e) for less than it, nor the model for more than the target."""
+    from learned.orchestration.rounds import rig_floor
+
+    def row(w, t, mean, n=3, launched=3):
+        return {"target_omega_rad_s": w, "target_t_launch_s": t, "omega_mean_rad_s": mean, "n_trials": n,
+                "n_launched": launched}
+
+    rows = [row(79.4, 0.1, 79.8), row(79.4, 0.2, 79.6, launched=2), row(82.0, 0.1, 82.3), row(79.4, 0.3, 3.0)]
+    e = np.array([[0.4, 0.0], [0.2, 0.0], [0.3, 0.0], [np.nan, np.nan]])
+    assert rig_floor(rows, e) == pytest.approx(79.8)             # not the partly launched one, not the fizzle
+    assert rig_floor(rows[3:], e[3:]) is None
+    targets = np.array([[79.4, 0.1], [82.0, 0.1], [79.0, 0.1]])
+    free, src = desired_aims(targets, rows, e, spacing=(1.0, 0.1))
+    floored, _ = desired_aims(targets, rows, e, spacing=(1.0, 0.1), rig_floor=79.8)
+    assert np.allclose(free[:, 0], [79.0, 81.7, 78.6]) and list(src) == [0, 2, 0]
+    # 79.4 - 0.4 would ask the rig for 79.4 < 79.8: raised to 79.8 - 0.4; above the floor: unchanged;
+    # a target below the floor is aimed at itself, never above it
+    assert np.allclose(floored[:, 0], [79.4, 81.7, 79.0]) and np.allclose(floored[:, 1], free[:, 1])

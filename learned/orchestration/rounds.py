@@ -199,14 +199,16 @@ def model_errors(rows: Sequence[Mapping], model, params) -> np.ndarray:
 
 
 def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, spacing: tuple[float, float],
-                 bounds: Optional[tuple[float, float, float, float]] = None) -> tuple[np.ndarray, np.ndarray]:
+                 bounds: Optional[tuple[float, float, float, float]] = None,
+                 rig_floor: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
     """Aims ``(N, 2)`` for ``targets`` ``(N, 2)``: ``target - e`` of its own recording, else of the nearest one.
 
     ``spacing`` ``(omega [rad/s], t [s])`` scales the distance between targets. ``bounds``
-    ``(omega_lo, omega_hi, t_lo, t_hi)`` clip the aims: the grid the recorded table was made on lies
-    inside the model's reachable set with a margin, and an aim beyond it (below the slowest full
-    stroke, typically) is where the rig may not launch at all. Returns the aims and, per target, the
-    index into ``rows`` whose error it took (-1: none; the aim is the target).
+    ``(omega_lo, omega_hi, t_lo, t_hi)`` clip the aims: the model's reachable ranges, beyond which
+    (below the slowest full stroke, typically) the rig may not launch at all. ``rig_floor`` [rad/s]
+    (:func:`rig_floor`): no aim asks the rig for less than the slowest launch it made reliably, i.e.
+    ``aim_omega >= rig_floor - e``; below it the rig may stick mid-stroke. Returns the aims and, per
+    target, the index into ``rows`` whose error it took (-1: none; the aim is the target).
     """
     targets = np.asarray(targets, dtype=float)
     rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
@@ -223,10 +225,20 @@ def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, sp
         src[n] = j
         aims[n, 0] = w - e[j, 0]
         aims[n, 1] = t - (e[j, 1] if np.isfinite(e[j, 1]) else 0.0)
+    if rig_floor is not None and math.isfinite(rig_floor):
+        aims[:, 0] = np.maximum(aims[:, 0], np.minimum(targets[:, 0], rig_floor - e[src, 0]))
     if bounds is not None:
         aims[:, 0] = np.clip(aims[:, 0], bounds[0], bounds[1])
         aims[:, 1] = np.clip(aims[:, 1], bounds[2], bounds[3])
     return aims, src
+
+
+def rig_floor(rows: Sequence[Mapping], e: np.ndarray) -> Optional[float]:
+    """The slowest launch rate [rad/s] the rig made reliably: the lowest recorded mean of the profiles
+    whose every trial launched and whose recording is a model error (finite ``e``: no fizzle); None if none."""
+    w = [r["omega_mean_rad_s"] for r, ok in zip(rows, np.isfinite(np.asarray(e, dtype=float).reshape(-1, 2)[:, 0]))
+         if ok and r.get("omega_mean_rad_s") is not None and r.get("n_launched") == r.get("n_trials")]
+    return float(min(w)) if w else None
 
 
 def plan_grid(rows: Sequence[Mapping]) -> tuple[np.ndarray, np.ndarray]:
@@ -256,6 +268,14 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     knots move more than ``max_knot_move`` [N] from them in any knot (or that the source could not
     solve) keeps ``u0``, whose outcome on the rig is known: the correction never trades a measured
     profile for an unmeasured, distant one. ``info["kept_recorded"]`` lists those rows.
+
+    **Partly corrected.** An aim the model cannot reach (outside its reachable set, or a solve that
+    stalls), or knots that leave the trust region, still move: the solve's closest knots, pulled
+    back onto the trust region along their step (``u0 + a (u - u0)``, ``a = max_knot_move / max|u -
+    u0|`` where that is < 1), replace ``u0`` if the model says they land nearer the aim than ``u0``
+    does (summed misses in units of ``tolerances``). The rig then lands as near the target as the
+    model and the trust region let it, instead of repeating the recorded miss.
+    ``info["partly_corrected"]`` lists those rows; ``info["kept_recorded"]`` the rest that keep ``u0``.
 
     **Learning on the knots.** With ``warm`` (:func:`warm_source`: ``warm(aims (M, 2), u0 (M, K))``),
     a target with recorded knots is solved from them rather than by ``base``: the model's outcome
@@ -343,25 +363,44 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                 reasons[i] = (f"corrected: the model misses the aim {aims[i, 0]:.3f} rad/s at {aims[i, 1]:.5f} s "
                               f"({y[i, 0]:.3f} rad/s at {y[i, 1]:.5f} s)")
         kept: list[int] = []
-        if u0 is not None:
-            for i in range(len(targets)):
-                if u0.shape[1:] != knots.shape[1:] or not np.all(np.isfinite(u0[i])):
-                    continue
-                move = float(np.max(np.abs(knots[i] - u0[i]))) if reach[i] else math.inf
-                if move > max_knot_move:
-                    knots[i], reach[i], kept = u0[i], True, kept + [i]
-                    reasons[i] = None
+        partly: list[int] = []
+        with_u0 = [i for i in range(len(targets)) if u0 is not None and u0.shape[1:] == knots.shape[1:]
+                   and np.all(np.isfinite(u0[i]))]
+        # partly corrected (docstring): an aim the solve did not reach, or knots beyond the trust region,
+        # pulled back onto it along the solve's step, kept where the model lands them nearer the aim than u0
+        stalled = [i for i in with_u0 if np.all(np.isfinite(knots[i])) and la[i]
+                   and (not reach[i] or float(np.max(np.abs(knots[i] - u0[i]))) > max_knot_move)]
+        if stalled:
+            y0, la0 = outcome(u0[stalled])
+            trial = np.array([u0[i] + min(1.0, max_knot_move / max(float(np.max(np.abs(knots[i] - u0[i]))), 1e-300))
+                              * (knots[i] - u0[i]) for i in stalled])
+            yt, lat = outcome(trial)
+            for j, i in enumerate(stalled):
+                if la0[j] and lat[j] and _scaled_miss(yt[j], aims[i], tolerances) < _scaled_miss(y0[j], aims[i], tolerances):
+                    knots[i], y[i], reach[i], reasons[i], partly = trial[j], yt[j], True, None, partly + [i]
+        for i in with_u0:
+            move = float(np.max(np.abs(knots[i] - u0[i]))) if reach[i] else math.inf
+            if move > max_knot_move * (1.0 + 1e-9):
+                knots[i], reach[i], kept = u0[i], True, kept + [i]
+                reasons[i] = None
         info["kept_recorded"] = kept
+        info["partly_corrected"] = partly
         info["reasons"] = reasons
         info["aims"] = aims
         info["model_outcome"] = y
         summary = dict(info.get("summary") or {})
         summary["correction"] = "aim = target - (recorded - model) of the nearest recorded target"
         summary["kept_recorded_knots"] = len(kept)
+        summary["partly_corrected"] = len(partly)
         info["summary"] = summary
         return knots, reach, info
 
     return knots_fn
+
+
+def _scaled_miss(y: np.ndarray, aim: np.ndarray, tolerances: tuple[float, float]) -> float:
+    """``|y - aim|`` in units of the tolerances (omega [rad/s], t [s]), summed: the miss a correction minimises."""
+    return float(abs(y[0] - aim[0]) / tolerances[0] + abs(y[1] - aim[1]) / tolerances[1])
 
 
 def warm_source(model, params, *, knot_dt: float, n_knots: int, smooth_weight: float = 0.0) -> Callable:

@@ -56,12 +56,13 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # plan, solves of a corrected target, the virtual rig's seed of --rounds, and whether a round
     # refits and retrains with the recordings (false, the default: it keeps the models that made the
     # recorded table, from the base folders alone, and only corrects the targets, learning on the
-    # recorded knots: a minute instead of a first pass; true: the recordings count as trials, not
-    # weighted as targets, and the round takes longer than the first pass); a recorded outcome further
+    # recorded knots: a minute instead of a first pass; true: the recordings count as trials, each
+    # weighing recording_weight base trials in the fit and the residual's loss, since they are the very
+    # profiles the table plays, and the round takes longer than the first pass); a recorded outcome further
     # than max_move_* from the model (a fizzle, a misread launch) moves no target; a target whose corrected
     # knots move further than max_knot_move_N [N] from its own recorded knots keeps those
     "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": False, "max_move_rad_s": 15.0, "max_move_s": 0.05,
-               "max_knot_move_N": 3.0},
+               "max_knot_move_N": 3.0, "recording_weight": 3.0},
 }
 
 
@@ -78,6 +79,7 @@ LIMITS: dict[tuple[str, str], tuple[float, float]] = {
     ("fit", "starts"): (1, 1000), ("closed_loop", "variations"): (0, 1000),
     ("firmware", "make_timeout_s"): (1, 86_400),
     ("rounds", "max_move_rad_s"): (0.0, 100.0), ("rounds", "max_move_s"): (0.0, 1.0), ("rounds", "max_knot_move_N"): (0.0, 100.0), ("rounds", "trials"): (1, 100), ("rounds", "iterations"): (1, 10), ("rounds", "seed"): (0, 2**31),
+    ("rounds", "recording_weight"): (0.001, 1000.0),
 }
 #: Largest values of the size arguments a stage's ``extra_args`` may pass to LightningCLI
 #: (a list value such as ``--data.grid "[16, 12]"``: each entry).

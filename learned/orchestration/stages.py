@@ -143,7 +143,7 @@ def _run_fit(dataset, config: Path, out: Path, s: Mapping[str, Any], log, progre
                          "as fit.fit, fit.friction, fit.exclude_below and fit.starts")
     names = tuple(n.strip() for n in str(s["fit"]).split(",") if n.strip()) if s["fit"] else DEFAULT_FIT
     options = FitOptions(fit=names, friction=s["friction"] or None, exclude_below=s["exclude_below"],
-                         n_starts=int(s["starts"]), progress=progress)
+                         n_starts=int(s["starts"]), progress=progress, weights=dict(s.get("weights") or {}))
     outcome = fit_dataset(dataset, load_params(config), options, config=config)
     for w in outcome.warnings[:5]:
         log(f"warning: {w}")
@@ -179,7 +179,8 @@ def _stage_residual(dataset, seed: int):
         with _quiet(True):
             tr = train_residual(root_dir=ctx.out, dataset=dataset, physics=fit / "params.yaml",
                                 fit_report=fit / "report.json", max_epochs=ctx.settings["max_epochs"], seed=seed,
-                                progress=ctx.progress, extra_args=ctx.settings["extra_args"])
+                                progress=ctx.progress, extra_args=ctx.settings["extra_args"],
+                                weights=ctx.settings.get("weights") or None)
             ev = _run_evaluate(tr.checkpoint, dataset, ctx.out / "evaluate")
         res = {"checkpoint": tr.relative_checkpoint(), "best_score": tr.best_score, "epochs_run": tr.epochs_run}
         (ctx.out / "result.json").write_text(json.dumps(json_ready(res), indent=1) + "\n")
@@ -341,6 +342,10 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     plan_roots = tuple(r for r in roots if (r / PLAN_FILE).is_file())
     if not settings["rounds"]["retrain"]:         # keep the models of the base folders: only correct the targets
         roots = tuple(r for r in roots if r not in plan_roots) or roots
+    # retraining on base + recordings: a recorded trial of a table weighs recording_weight base trials
+    weights = ({r.resolve().name: float(settings["rounds"]["recording_weight"]) for r in plan_roots if r in roots}
+               if len(roots) > 1 else {})
+    w_set = {"weights": weights} if weights else {}
     dataset = _arg(roots)
     ds_files = lambda: _dataset_files(roots)                                     # noqa: E731
     cfg = [("config", config)]
@@ -352,9 +357,9 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     truth = lambda: [("dataset/truth.json", rig_truth(roots))] if rig_truth(roots) is not None else []  # noqa: E731
     stages = [
         Stage("data", _stage_data(dataset), (), ds_files, {}),
-        Stage("fit", _stage_fit(dataset, config), ("data",), lambda: ds_files() + cfg, settings["fit"]),
+        Stage("fit", _stage_fit(dataset, config), ("data",), lambda: ds_files() + cfg, {**settings["fit"], **w_set}),
         Stage("residual", _stage_residual(dataset, seed), ("fit",), lambda: ds_files() + res_in,
-              {**settings["residual"], "seed": seed}),
+              {**settings["residual"], "seed": seed, **w_set}),
         Stage("reachable", _stage_reachable(), ("fit",), (), {**settings["reachable"], "grid": settings["grid"]}),
     ]
     src, physics_table = settings["export"]["source"], settings["export"]["physics_table"]

@@ -95,7 +95,7 @@ def stage_recorded(roots: Sequence[Path]):
 
 def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     """The corrected export's pieces: ``(grid axes, aims_of, extra, report)`` (:mod:`learned.orchestration.rounds`)."""
-    from learned.orchestration.rounds import RECORDED_FILE, desired_aims, model_errors, plan_grid
+    from learned.orchestration.rounds import RECORDED_FILE, desired_aims, model_errors, plan_grid, rig_floor
 
     rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
     e = model_errors(rows, model, params)
@@ -106,15 +106,21 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     W, T = plan_grid(rows)
     spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
 
-    # aims stay inside the model's reachable range of launch rates (its slowest and fastest full strokes:
-    # beyond, the rig may not launch at all) and the recorded table's launch times
+    # aims stay inside the model's reachable ranges: of launch rates (its slowest and fastest full strokes:
+    # beyond, the rig may not launch at all) and of launch times (its earliest launch: a rig slower than the
+    # model at the table's earliest column is aimed earlier, into the margin the table's grid keeps)
     rs = json.loads((ctx.dep("reachable") / "summary.json").read_text())
     w_lo, w_hi = _num(rs.get("omega_min_rad_s")), _num(rs.get("omega_max_rad_s"))
+    t_lo, t_hi = _num(rs.get("t_fastest_s")), _num(rs.get("t_latest_s"))
     bounds = (min(float(W.min()), w_lo if w_lo is not None else np.inf),
-              max(float(W.max()), w_hi if w_hi is not None else -np.inf), float(T.min()), float(T.max()))
+              max(float(W.max()), w_hi if w_hi is not None else -np.inf),
+              min(float(T.min()), t_lo if t_lo is not None else np.inf),
+              max(float(T.max()), t_hi if t_hi is not None else -np.inf))
+
+    floor = rig_floor(rows, e)
 
     def aims_of(targets):
-        return desired_aims(targets, rows, e, spacing, bounds)[0]
+        return desired_aims(targets, rows, e, spacing, bounds, floor)[0]
 
     def recorded_knots(targets):
         """Each target's own recorded knots (a usable recording: finite error), NaN rows where none."""
@@ -127,22 +133,23 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
                     u0[n] = r["knots_N"]
                     break
         return u0
+    row_aims = aims_of(np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2))
     per = []
-    for r, (ew, et) in zip(rows, e):
+    for r, (ew, et), aim in zip(rows, e, row_aims):
         per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
                     "target_t_launch_s": r["target_t_launch_s"], "recorded_omega_rad_s": r["omega_mean_rad_s"],
                     "recorded_t_launch_s": r["t_mean_s"], "omega_sd_rad_s": r["omega_sd_rad_s"], "t_sd_s": r["t_sd_s"],
                     "n_launched": r["n_launched"], "model_error_omega_rad_s": _num(ew), "model_error_t_s": _num(et),
                     "previous_aim_omega_rad_s": r["aim_omega_rad_s"], "previous_aim_t_launch_s": r["aim_t_launch_s"],
-                    "aim_omega_rad_s": _num(np.clip(r["target_omega_rad_s"] - ew, bounds[0], bounds[1])),
-                    "aim_t_launch_s": _num(np.clip(r["target_t_launch_s"] - (et if np.isfinite(et) else 0.0),
-                                                   bounds[2], bounds[3]))})
+                    "aim_omega_rad_s": _num(aim[0]), "aim_t_launch_s": _num(aim[1])})
     ok = np.isfinite(e[:, 0])
     ew = np.abs(e[ok, 0])
     et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
     report = {"rule": "aim = target - (recorded mean - model prediction of the recorded knots); targets without "
                       "a recording of their own take the nearest recorded target's error",
               "n_recorded": len(rows), "n_with_error": int(ok.sum()), "ignored_too_far": ignored,
+              "aim_bounds": {"omega_rad_s": [bounds[0], bounds[1]], "t_s": [bounds[2], bounds[3]],
+                             "rig_floor_rad_s": floor},
               "moved_omega_median_rad_s": _num(np.median(ew)) if ew.size else None,
               "moved_omega_max_rad_s": _num(ew.max()) if ew.size else None,
               "moved_t_median_s": _num(np.median(et)) if et.size else None,

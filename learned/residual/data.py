@@ -86,6 +86,7 @@ def collate_trials(items: list[dict]) -> dict[str, Any]:
         out["mask_theta"][i, :m] = 1.0
         out["mask_omega"][i, :m] = torch.from_numpy(it["mask_omega"].astype(np.float64))
     out["offset"] = torch.tensor([it["offset"] for it in items], dtype=torch.float64)
+    out["weight"] = torch.tensor([float(it.get("weight", 1.0)) for it in items], dtype=torch.float64)
     # the recorded launch (hinge fit of the tracked angle, sysid.preprocess): camera time [s], rate [rad/s]
     out["t_launch"] = torch.tensor([it["t_launch"] for it in items], dtype=torch.float64)
     out["omega_launch"] = torch.tensor([it["omega_launch"] for it in items], dtype=torch.float64)
@@ -169,6 +170,9 @@ class TrialDataModule(L.LightningDataModule):
         Frames are decimated to about this rate [1/s].
     pre_onset_s, launch_margin_s, rate_guard_s : float
         Window before the onset, after the launch, and the rate mask's stop before the launch [s].
+    weights : dict or None
+        ``{folder name: w}`` with several folders: their trials (ids ``<folder name>/<id>``) weigh
+        ``w`` (> 0) in the loss, the others 1 (:class:`learned.residual.system.ResidualSystem`).
 
     Attributes (after :meth:`setup`)
     --------------------------------
@@ -186,7 +190,7 @@ class TrialDataModule(L.LightningDataModule):
     def __init__(self, dataset: str | list[str] = DEFAULT_DATASET, physics: str | None = None, fit_report: str | None = None,
                  val_fraction: float = 0.25, val_profiles: list[str] | None = None, split_seed: int = 0,
                  split: str = "random", friction_law: str | None = None, batch_size: int = 0, sample_hz: float = 1000.0, pre_onset_s: float = 0.005,
-                 launch_margin_s: float = 0.0, rate_guard_s: float = 0.002):
+                 launch_margin_s: float = 0.0, rate_guard_s: float = 0.002, weights: dict[str, float] | None = None):
         super().__init__()
         if not (0.0 < val_fraction < 1.0):
             raise ValueError(f"TrialDataModule: val_fraction must lie in (0, 1), got {val_fraction!r}")
@@ -201,6 +205,10 @@ class TrialDataModule(L.LightningDataModule):
         for name, v in (("pre_onset_s", pre_onset_s), ("launch_margin_s", launch_margin_s), ("rate_guard_s", rate_guard_s)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"TrialDataModule: {name} must be >= 0, got {v!r}")
+        for folder, w in (weights or {}).items():
+            if not (isinstance(w, (int, float)) and math.isfinite(w) and 0 < w <= 1000):
+                raise ValueError(f"TrialDataModule: --data.weights: {folder}: a weight must be a number in (0, 1000], got {w!r}")
+        self.weights = {str(k): float(v) for k, v in (weights or {}).items()}
         self.save_hyperparameters()
         dataset = str(dataset) if isinstance(dataset, (str, Path)) else [str(d) for d in dataset]
         self.dataset, self.physics, self.fit_report = dataset, physics, fit_report
@@ -256,6 +264,9 @@ class TrialDataModule(L.LightningDataModule):
             warnings.warn(f"TrialDataModule: {len(prepared.skipped)} of {len(prepared.skipped) + len(prepared)} "
                           f"trials skipped ({names}{more})", stacklevel=2)
         items = [trial_item(p) for p in prepared.trials]
+        for it in items:
+            folder = it["trial_id"].split("/", 1)[0] if "/" in it["trial_id"] else None
+            it["weight"] = self.weights.get(folder, 1.0) if folder is not None else 1.0
         launch = {}
         for it in items:
             launch.setdefault(it["profile_id"], []).append(float(it["omega_launch"]))

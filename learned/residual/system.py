@@ -6,11 +6,12 @@ hybrid model (one batched :func:`sysid.solver.simulator.simulate` call, dense ou
 simulated leg angle (cubic Hermite in theta and theta_dot) and rate (linear) at the recorded
 camera times shifted by the trials' trigger offsets, and minimises::
 
-    loss = sum(mask_th rho((theta - theta_sim) / angle_scale) + mask_om rho((omega - omega_sim) / rate_scale))
-           / sum(mask_th + mask_om)
+    loss = sum_b w_b sum(mask_th rho((theta - theta_sim) / angle_scale) + mask_om rho((omega - omega_sim) / rate_scale))
+           / sum_b w_b sum(mask_th + mask_om)
          + output_penalty mean(r_nn^2) / (1 N)^2          (over the simulated moving states)
          + launch_weight mean_trials rho((omega_launch - omega_launch_sim) / rate_scale)
 
+(``w_b`` the trial's weight: :class:`learned.residual.data.TrialDataModule`'s ``weights``, 1 by default)
 with the robust ``rho = soft_l1`` (:func:`learned.losses.soft_l1`, as in :mod:`sysid.identify.trial_fit`: a trial
 whose simulated launch comes far too early must not dominate the gradient), or ``rho(z) = z^2``.
 The last term (off by default) scores each trial's recorded launch rate (the hinge fit of
@@ -205,8 +206,10 @@ class ResidualSystem(L.LightningModule):
         tq = tq - shift[:, None]
         mt, mo = batch["mask_theta"], batch["mask_omega"]
         e_th, e_om = self._errors(tr, tq, batch)
-        n = (mt.sum() + mo.sum()).clamp(min=1.0)
-        traj_loss = self._row_loss(e_th, e_om, mt, mo).sum() / n
+        # a trial's weight (its folder's, TrialDataModule.weights; 1 without) scales its points' share
+        w = batch["weight"] if "weight" in batch else torch.ones_like(batch["offset"])
+        n = (w * (mt.sum(1) + mo.sum(1))).sum().clamp(min=1.0)
+        traj_loss = (w * self._row_loss(e_th, e_om, mt, mo)).sum() / n
         # residual magnitude over the simulated moving states
         x = tr.x.reshape(-1, tr.x.shape[-1])
         u = tr.command.reshape(-1)

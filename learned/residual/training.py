@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Union
@@ -116,7 +116,8 @@ def residual_cli(args: Sequence[str] | None = None):
 
 def train_residual(*, root_dir: PathLike, dataset: Optional[PathLike] = None, physics: Optional[PathLike] = None,
                    fit_report: Optional[PathLike] = None, max_epochs: Optional[int] = None, seed: Optional[int] = None,
-                   progress: Optional[bool] = None, extra_args: Sequence[str] = ()) -> TrainingResult:
+                   progress: Optional[bool] = None, extra_args: Sequence[str] = (),
+                   weights: Optional[Mapping[str, float]] = None) -> TrainingResult:
     """Train the residual network and return the best checkpoint.
 
     Parameters
@@ -135,10 +136,14 @@ def train_residual(*, root_dir: PathLike, dataset: Optional[PathLike] = None, ph
         ``trainer.enable_progress_bar``.
     extra_args : sequence of str
         More LightningCLI arguments, applied last.
+    weights : mapping, optional
+        ``data.weights``: ``{folder name: weight}`` of the trials of several folders.
 
     Omitted values are those of :data:`DEFAULT_CONFIG`.
     """
     argv: list[str] = []
+    if weights:
+        argv += ["--data.weights", json.dumps({str(k): float(v) for k, v in weights.items()})]
     for opt, value in (("--data.dataset", dataset), ("--model.physics", physics), ("--data.fit_report", fit_report)):
         if isinstance(value, (list, tuple)):              # several dataset folders: a list value
             argv += [opt, json.dumps([str(v) for v in value])]

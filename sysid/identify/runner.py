@@ -54,6 +54,8 @@ class FitOptions:
         Optimiser starts.
     progress : bool
         Progress bars on stderr (loading, fit evaluations).
+    weights : mapping
+        ``{folder name: weight}`` of the trials of several folders (:class:`TrialFitter`'s ``weights``).
     """
 
     fit: tuple[str, ...] = DEFAULT_FIT
@@ -62,11 +64,13 @@ class FitOptions:
     bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     n_starts: int = 2
     progress: bool = False
+    weights: Mapping[str, float] = field(default_factory=dict)
 
     def fitter(self, params: CatapultParams) -> TrialFitter:
         """The :class:`TrialFitter` of these settings on ``params`` (checks them: one-line ``FitError``)."""
         return TrialFitter(params, tuple(self.fit), friction=self.friction, exclude_below=self.exclude_below,
-                           bounds=dict(self.bounds), n_starts=self.n_starts, progress=self.progress)
+                           bounds=dict(self.bounds), n_starts=self.n_starts, progress=self.progress,
+                           weights=dict(self.weights))
 
 
 @dataclass(frozen=True, eq=False)

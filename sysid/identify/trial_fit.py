@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Optional
 
 import numpy as np
@@ -125,6 +125,11 @@ class TrialFitter:
         Seed of the start jitter.
     fd_step : float
         Forward-difference step in log space.
+    weights : mapping or None
+        ``{folder name: w}``: a trial of a dataset loaded from several folders (id ``<folder
+        name>/<id>``, :func:`sysid.data.sources.load_datasets`) of a named folder weighs ``w`` (> 0;
+        others 1): its residuals are scaled by ``sqrt(w)``, so that its squared errors count ``w``
+        times (e.g. recordings of the very profiles a table plays, among a base dataset).
 
     Attributes (after :meth:`fit`)
     ------------------------------
@@ -163,7 +168,7 @@ class TrialFitter:
                  rate_guard_s: float = 0.002, offset_range_s: float = 0.02, max_nfev: int = 60,
                  regime_angle_tol: float = 0.1, regime_omega_tol: float = 10.0,
                  preprocess: PreprocessConfig = PreprocessConfig(), progress: bool = False, seed: int = 0,
-                 fd_step: float = 1e-4):
+                 fd_step: float = 1e-4, weights: Optional[Mapping[str, float]] = None):
         if not isinstance(params, CatapultParams):
             raise TypeError(f"TrialFitter: params must be a CatapultParams, got {type(params).__name__}")
         fit = tuple(fit)
@@ -193,6 +198,11 @@ class TrialFitter:
                 ok = False
             if not ok:
                 raise FitError(f"{what} must be >= 1, got {v!r}")
+        weights = dict(weights or {})
+        for folder, w in weights.items():
+            if not (isinstance(w, (int, float)) and math.isfinite(w) and 0 < w <= 1000):
+                raise FitError(f"weights: {folder}: a weight must be a number in (0, 1000], got {w!r}")
+        self.weights = {str(k): float(v) for k, v in weights.items()}
         if friction is not None:
             params = params.replace(**{"friction.law": friction})
         start = params.to_dict()
@@ -259,10 +269,17 @@ class TrialFitter:
         for k, td in enumerate(data):
             th, om, _ = rows.eval(base + k, td.t - offsets[k])
             _, om_w, acc_w = rows.eval(base + k, td.t_w - offsets[k])
-            r.append(np.concatenate([(td.theta - th) / self.angle_scale, (td.omega_w - om_w) / self.rate_scale]))
+            s = self.trial_weight(td.trial_id) ** 0.5
+            r.append(s * np.concatenate([(td.theta - th) / self.angle_scale, (td.omega_w - om_w) / self.rate_scale]))
             if jac:
-                d.append(np.concatenate([om / self.angle_scale, acc_w / self.rate_scale]))
+                d.append(s * np.concatenate([om / self.angle_scale, acc_w / self.rate_scale]))
         return r, d
+
+    def trial_weight(self, trial_id: str) -> float:
+        """The weight of ``trial_id`` (``weights`` of its folder, the part before the first ``/``; else 1)."""
+        if not self.weights or "/" not in trial_id:
+            return 1.0
+        return self.weights.get(trial_id.split("/", 1)[0], 1.0)
 
     def _fit_offsets_only(self, data, rows: DenseRows, base: int, off0: np.ndarray) -> np.ndarray:
         """Offsets of ``data`` with the parameters fixed (independent 1-D problems)."""
