@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from html import escape
 from pathlib import Path
 
 import pytest
@@ -228,6 +229,8 @@ def test_end_to_end_tiny(tiny_pipeline_run):
             assert key in cl[name]["all"] and cl[name][key] == cl[name]["all"][key]
     html = (run / "report.html").read_text()
     assert "data:image/png;base64," in html and "<img" in html
+    # the report says whether the fitted physics explains what it was fitted to (else it absorbs model error)
+    assert isinstance(rep["model_adequacy"]["absorbs"], bool) and escape(rep["model_adequacy"]["summary"]) in html
     print(f"end-to-end tiny: {wall:.1f} s; " + ", ".join(f"{s['name']} {s['wall_time_s']:.1f}s" for s in rep["stages"]))
     # no timing assertion (machines are noisy): the wall time is printed and recorded in the notes
     # (issue 9's target is < 180 s; measured 115-145 s on the 2-core CPU)

@@ -221,6 +221,7 @@ def test_pipeline_rounds_tiny(tmp_path):
         for part in ("all", "low", "high"):
             assert "median_abs_domega_rad_s" in r["closed_loop"]["hybrid"][part]
         assert r["repeatability"]["omega_sd_median_rad_s"] is not None
+        assert r["model_adequacy"] and isinstance(r["fit_absorbs_model_error"], bool)
     assert "data:image/png;base64," in (run / "report.html").read_text()
     proc = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-3000:]

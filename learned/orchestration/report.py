@@ -23,6 +23,8 @@ from typing import Any, Mapping, Optional, Sequence
 
 from sysid._cli import AtomicOutputs, json_ready
 
+from learned.orchestration.adequacy import model_adequacy
+
 __all__ = ["write_report", "build_report", "retire_report", "verdict", "REPORT_TITLE", "FIRMWARE_TABLE"]
 
 #: The table the firmware stage builds into the board (its ``profiles.h``); the other is for comparison.
@@ -239,6 +241,7 @@ def build_report(run_dir: Path, results: Sequence[Any], *, settings: Mapping, da
     tol = (tables.get("hybrid") or {}).get("tolerances")
     rep["run_dir"] = str(run_dir)
     rep["verdict"] = verdict(rep, tol)
+    rep["model_adequacy"] = model_adequacy(fit, (rep["correction"] or {}).get("hybrid"), rep["repeatability"])
     rep["_figures_src"] = {"data": rep["data"], "fit": fit, "ev": ev, "tables": tables, "cl": cl}
     return rep
 
@@ -340,6 +343,8 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
              f"<h1>Pipeline report</h1><p>dataset <code>{html.escape(_names(rep['dataset']))}</code>, config "
              f"<code>{html.escape(rep['config'])}</code>, total {rep['total_wall_s']:.1f} s</p>",
              _verdict_html(rep.get("verdict")),
+             *([f"<h2>Model adequacy</h2><p>{html.escape(rep['model_adequacy']['summary'])}</p>"]
+               if rep.get("model_adequacy") else []),
              "<h2>Stages</h2>",
              _table([(s["name"], s["status"], s["wall_time_s"], s.get("cpu_time_s"), (s["input_hash"] or "")[:12])
                      for s in rep["stages"]],

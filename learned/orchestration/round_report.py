@@ -8,7 +8,9 @@ standard deviation of their recorded trials (``RUN/recordings/round<k>``, the ro
 rig recorded it; :func:`learned.orchestration.rounds.repeatability`); how far the round's
 correction moved the targets (``export/correction.json``); whether a round is worse than the one
 before (``worse_than_previous``, per table: its median ``|d omega|`` or ``|d t|`` grew by more than
-the repeatability's standard error, or a 95th percentile by more than that or 10 %). The figure shows every target's errors per round.
+the repeatability's standard error, or a 95th percentile by more than that or 10 %); whether the round's
+fit absorbs model error and how far the model misses the recorded table
+(:func:`learned.orchestration.adequacy.model_adequacy`). The figure shows every target's errors per round.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from typing import Any, Optional
 import numpy as np
 
 from sysid._cli import AtomicOutputs, json_ready
+
+from learned.orchestration.adequacy import model_adequacy
 
 __all__ = ["build_round_report", "write_round_report", "round_figure"]
 
@@ -57,6 +61,10 @@ def build_round_report(out: Path, rounds: Sequence[Mapping[str, Any]], *, settin
             if c:
                 corr[name] = {k: v for k, v in c.items() if k not in ("targets", "table")}
         item["correction"] = corr or None
+        rec_json = _read(run / "recorded" / "recorded.json") or {}
+        adequacy = model_adequacy(_read(run / "fit" / "report.json"), corr.get("hybrid"), rec_json.get("repeatability"))
+        item["model_adequacy"] = adequacy["summary"] if adequacy else None
+        item["fit_absorbs_model_error"] = adequacy["absorbs"] if adequacy else None
         rec = r.get("recordings")
         if rec and Path(rec).is_dir():
             item["recordings"] = rec
@@ -148,7 +156,9 @@ def _html(rep: Mapping[str, Any], png: Optional[str]) -> str:
     table = ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"
              + "".join("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in row) + "</tr>" for row in rows) + "</table>")
     links = "".join(f"<li><a href='{html.escape(Path(r['run_dir']).name)}/report.html'>round {r['round']}</a>: "
-                    f"{html.escape(' + '.join(r.get('datasets') or []))}</li>" for r in rep["rounds"])
+                    f"{html.escape(' + '.join(r.get('datasets') or []))}"
+                    + (f"<br><i>model:</i> {html.escape(r['model_adequacy'])}" if r.get("model_adequacy") else "")
+                    + "</li>" for r in rep["rounds"])
     img = f"<img alt='rounds' src='data:image/png;base64,{png}'>" if png else "<p><i>figure not available</i></p>"
     return ("<!doctype html><html><head><meta charset='utf-8'><title>" + TITLE + "</title><style>body{font-family:"
             "sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}td,th{border:1px solid #ccc;"
