@@ -372,3 +372,40 @@ def test_aims_do_not_ask_the_rig_below_its_slowest_reliable_launch():
     # 79.4 - 0.4 would ask the rig for 79.4 < 79.8: raised to 79.8 - 0.4; above the floor: unchanged;
     # a target below the floor is aimed at itself, never above it
     assert np.allclose(floored[:, 0], [79.4, 81.7, 79.0]) and np.allclose(floored[:, 1], free[:, 1])
+
+
+def test_a_corrected_round_keeps_the_recorded_tables_targets():
+    """recorded_only: targets the recorded table had left out stay out (with the reason); the others are
+    solved by the wrapped source, and its per-target info lines up with the full target list."""
+    from learned.orchestration.rounds import recorded_only
+
+    seen = []
+
+    def src(targets):
+        seen.append(np.array(targets))
+        info = {"reasons": ["r"] * len(targets), "aims": targets + 1.0, "model_outcome": targets + 2.0,
+                "kept_recorded": [1], "partly_corrected": [0], "summary": {"n": len(targets)}}
+        return np.tile(targets[:, :1], (1, 4)), np.ones(len(targets), dtype=bool), info
+
+    targets = np.array([[80.0, 0.1], [81.0, 0.1], [82.0, 0.1]])
+    knots, reach, info = recorded_only(src, lambda t: t[:, 0] != 81.0)(targets)
+    assert np.array_equal(seen[0], targets[[0, 2]]) and list(reach) == [True, False, True]
+    assert info["reasons"][1].startswith("not in the recorded table") and info["reasons"][0] == "r"
+    assert np.all(np.isnan(knots[1])) and np.allclose(knots[2], 82.0)
+    assert np.allclose(info["aims"][2], [83.0, 1.1]) and np.all(np.isnan(info["model_outcome"][1]))
+    assert info["kept_recorded"] == [2] and info["partly_corrected"] == [0]
+    assert info["summary"] == {"n": 2, "not_in_recorded_table": 1}
+    _, none, _ = recorded_only(src, lambda t: np.zeros(len(t), dtype=bool))(targets)
+    assert not none.any()
+
+
+def test_a_fizzled_recording_falls_back_to_the_rounds_before():
+    """latest_usable: per target the latest recording with a model error; where the latest fizzled (NaN
+    error), the earlier round's, flagged; a target only ever fizzled keeps its latest."""
+    from learned.orchestration.rounds import latest_usable
+
+    rows = [{"target_omega_rad_s": w, "target_t_launch_s": t} for w, t in
+            [(80.0, 0.1), (82.0, 0.1), (84.0, 0.1), (80.0, 0.1), (82.0, 0.1), (84.0, 0.1)]]
+    e = np.array([[0.3, 0.0], [0.2, 0.0], [np.nan, np.nan], [0.1, 0.0], [np.nan, np.nan], [np.nan, np.nan]])
+    sel, fell = latest_usable(rows, e)
+    assert sel == [3, 1, 5] and fell == [False, True, False]

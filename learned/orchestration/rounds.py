@@ -5,7 +5,8 @@ A table exported by one pipeline run is recorded (on the hardware, or on the vir
 (:mod:`learned.deploy.record_plan`). The next run, given that folder besides the base data
 (``--dataset base --dataset recordings``), corrects every target from its own recorded outcome,
 keeping the models of the base folders (``rounds.retrain: false``, the default) or refitting and
-retraining on both (``true``; the recordings then count as trials, not weighted as targets):
+retraining on both (``true``; a recorded trial of a table then weighs ``rounds.recording_weight``
+base trials in the fit and the residual's loss: they are the very profiles the table plays):
 
 **The recorded outcome** (:func:`recorded_outcomes`, the ``recorded`` stage): per planned profile
 the mean and standard deviation over its launched trials of the launch rate (the launch detector
@@ -20,9 +21,11 @@ table's knots for target ``y*`` are solved for the aim ``a = y* - e`` (the model
 ``a`` so that the rig, off by ``e``, lands at ``y*``). With an unchanged model this is the classic
 ``a_{k+1} = a_k + (y* - y_k)``; with a model that learnt from the recordings the error left, and so
 the move, is smaller. A target without a recording of its own takes the error of the nearest
-recorded target (scaled by the grid's spacing); no aim leaves the model's reachable range of launch
-rates (below its slowest full stroke the rig may not launch at all) or the recorded table's launch
-times. A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
+recorded target (scaled by the grid's spacing); no aim leaves the model's reachable ranges of launch
+rates (below its slowest full stroke the rig may not launch at all) and launch times, nor asks the
+rig for less than the slowest launch it made reliably (:func:`rig_floor`). With several rounds'
+recordings each target uses its latest usable one, an earlier round's where the latest fizzled
+(:func:`latest_usable`). A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
 ``u`` alone, without its smoothness term (:func:`warm_source`), makes the near-smallest knot change
 that moves the model's outcome by ``y* - y``, so the profile keeps the shape its error was
 measured on (iterative learning control on the knots, the model's Jacobian as the learning
@@ -30,13 +33,16 @@ gain). Targets without a usable recording are solved by the export's own source 
 solver from its seed library, or the inverse model). Every solution is checked against the model:
 :func:`corrected_source` re-aims up to ``iterations`` times by the model's own miss of its quantised
 knots, and leaves out a target whose quantised knots miss the aim by more than the export's
-tolerances; a target whose corrected knots move further than ``rounds.max_knot_move_N`` (3 N) from its
-own recorded knots keeps those (the error was measured there, not at distant knots).
+tolerances; corrected knots that move further than ``rounds.max_knot_move_N`` (3 N) from the target's
+own recorded knots are pulled back onto that trust region along their step, and kept where the model
+lands them nearer the aim than the recorded knots, else the recorded knots stay (the error was
+measured there, not at distant knots). Targets the recorded table had left out stay out
+(:func:`recorded_only`).
 ``correction.json`` of each export stage says, per target, how far the recordings moved it
 (``aim - target``).
 
 **The loop** (:func:`run_rounds`, ``learned.pipeline --rounds N``): round ``k`` is a whole
-pipeline run in ``RUN/round<k>`` on the base folders plus round ``k - 1``'s recordings (with
+pipeline run in ``RUN/round<k>`` on the base folders plus the recordings of rounds ``1 .. k - 1`` (with
 ``rounds.retrain: false``, the default, the round keeps the round before's models, fitted and trained on
 the base folders, and only corrects the targets: a minute instead of a full run); its table
 (``round<k>/export/record``) is recorded on the virtual rig of the base data's ``truth.json`` into
@@ -60,8 +66,8 @@ import numpy as np
 
 from sysid._errors import InputError
 
-__all__ = ["recorded_outcomes", "model_errors", "desired_aims", "corrected_source", "warm_source", "plan_grid", "run_rounds",
-           "RECORDED_FILE", "ROUND_DIR", "RECORDINGS_DIR"]
+__all__ = ["recorded_outcomes", "model_errors", "desired_aims", "rig_floor", "latest_usable", "corrected_source",
+           "recorded_only", "warm_source", "plan_grid", "run_rounds", "RECORDED_FILE", "ROUND_DIR", "RECORDINGS_DIR"]
 
 RECORDED_FILE = "recorded.json"
 ROUND_DIR = "round{k}"
@@ -241,6 +247,27 @@ def rig_floor(rows: Sequence[Mapping], e: np.ndarray) -> Optional[float]:
     return float(min(w)) if w else None
 
 
+def latest_usable(rows: Sequence[Mapping], e: np.ndarray) -> tuple[list[int], list[bool]]:
+    """One recording per target when several rounds recorded it: per distinct target (in first-seen
+    order), the index into ``rows`` of its latest recording that is a model error (finite ``e``),
+    else its latest one; and whether that falls back to an earlier round's (the latest fizzled).
+
+    ``rows`` are in the order of their folders, oldest round first. Falling back keeps the knots
+    the rig last launched reliably, and their error, rather than a neighbour's error on a profile
+    that did not launch."""
+    ok = np.isfinite(np.asarray(e, dtype=float).reshape(-1, 2)[:, 0])
+    by: dict[tuple[float, float], list[int]] = {}
+    for i, r in enumerate(rows):
+        by.setdefault((round(float(r["target_omega_rad_s"]), 6), round(float(r["target_t_launch_s"]), 9)), []).append(i)
+    sel, fell = [], []
+    for ii in by.values():
+        good = [i for i in ii if ok[i]]
+        j = good[-1] if good else ii[-1]
+        sel.append(j)
+        fell.append(j != ii[-1])
+    return sel, fell
+
+
 def plan_grid(rows: Sequence[Mapping]) -> tuple[np.ndarray, np.ndarray]:
     """The target grid's axes ``(omega (NW,), t (NT,))`` of the recorded plan's targets (sorted, distinct)."""
     W = np.unique(np.round([r["target_omega_rad_s"] for r in rows], 9))
@@ -398,6 +425,42 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     return knots_fn
 
 
+def recorded_only(source: Callable, in_plan: Callable[[np.ndarray], np.ndarray]) -> Callable:
+    """The knot source ``source`` restricted to the targets of the recorded table.
+
+    ``in_plan(targets (N, 2)) -> (N,) bool``. A corrected round re-aims the targets the recorded
+    table held; a target of the grid that table left out (the model could not reach it) stays out,
+    with the reason, instead of coming back through an aim moved by a neighbour's error: the rounds
+    then compare the same targets."""
+    def fn(targets: np.ndarray):
+        targets = np.asarray(targets, dtype=float)
+        keep = np.asarray(in_plan(targets), dtype=bool).reshape(-1)
+        reasons: list = ["not in the recorded table (the table the recordings played had left it out)"] * len(targets)
+        if not keep.any():                 # nothing recorded among them: the source's shapes, none kept
+            k, _, info = source(targets)
+            return np.asarray(k, dtype=float), np.zeros(len(targets), dtype=bool), {**dict(info or {}), "reasons": reasons}
+        k, r, info = source(targets[keep])
+        k, r, info = np.asarray(k, dtype=float), np.asarray(r, dtype=bool), dict(info or {})
+        knots = np.full((len(targets), k.shape[1]), np.nan)
+        reach = np.zeros(len(targets), dtype=bool)
+        knots[keep], reach[keep] = k, r
+        sub = iter(info.get("reasons") or [None] * int(keep.sum()))
+        info["reasons"] = [next(sub) if kp else why for kp, why in zip(keep, reasons)]
+        for key in ("aims", "model_outcome"):
+            if key in info:
+                full = np.full((len(targets), 2), np.nan)
+                full[keep] = np.asarray(info[key], dtype=float)
+                info[key] = full
+        for key in ("kept_recorded", "partly_corrected"):
+            if key in info:
+                idx = np.flatnonzero(keep)
+                info[key] = [int(idx[i]) for i in info[key]]
+        info["summary"] = {**(info.get("summary") or {}), "not_in_recorded_table": int((~keep).sum())}
+        return knots, reach, info
+
+    return fn
+
+
 def _scaled_miss(y: np.ndarray, aim: np.ndarray, tolerances: tuple[float, float]) -> float:
     """``|y - aim|`` in units of the tolerances (omega [rad/s], t [s]), summed: the miss a correction minimises."""
     return float(abs(y[0] - aim[0]) / tolerances[0] + abs(y[1] - aim[1]) / tolerances[1])
@@ -478,11 +541,11 @@ def run_rounds(datasets: Sequence[Path], out: Path, config: Path, settings: Mapp
     params, rig = rig_from_truth(truth, "--rounds: truth")
     out = Path(out)
     rounds: list[dict] = []
-    recordings: Optional[Path] = None
+    recordings: list[Path] = []                  # every round's, oldest first: a fizzle falls back to earlier knots
     seed = int(settings["rounds"]["seed"])
     for k in range(1, int(n_rounds) + 1):
         run_dir = out / ROUND_DIR.format(k=k)
-        roots = list(datasets) + ([recordings] if recordings is not None else [])
+        roots = list(datasets) + recordings
         stages = build_stages(roots if len(roots) > 1 else roots[0], config, settings)
         keep = k > 1 and not settings["rounds"]["retrain"]
         if keep:                                 # the models of the round before, unchanged: resumed, not redone
@@ -506,7 +569,7 @@ def run_rounds(datasets: Sequence[Path], out: Path, config: Path, settings: Mapp
                         command=f"learned.pipeline --rounds: round {k}'s table on the rig of {truth}")
             log(f"recorded round {k}'s table on the virtual rig: {rec} ({time.perf_counter() - t1:.0f} s)")
         rounds[-1]["recordings"] = str(rec)
-        recordings = rec
+        recordings.append(rec)
     return rounds
 
 

@@ -94,8 +94,11 @@ def stage_recorded(roots: Sequence[Path]):
 
 
 def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
-    """The corrected export's pieces: ``(grid axes, aims_of, extra, report)`` (:mod:`learned.orchestration.rounds`)."""
-    from learned.orchestration.rounds import RECORDED_FILE, desired_aims, model_errors, plan_grid, rig_floor
+    """The corrected export's pieces (:mod:`learned.orchestration.rounds`): ``(grid axes, aims_of, recorded_knots,
+    in_plan, tolerances, report)``: each target's aim, its own recorded knots (NaN rows: none), whether it is
+    one of the recorded table's, the export's tolerances widened by the largest model error, ``correction.json``."""
+    from learned.orchestration.rounds import (RECORDED_FILE, desired_aims, latest_usable, model_errors, plan_grid,
+                                              rig_floor)
 
     rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
     e = model_errors(rows, model, params)
@@ -103,6 +106,10 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     too_far = (np.abs(e[:, 0]) > ctx.settings["max_move_rad_s"]) | (np.abs(np.nan_to_num(e[:, 1])) > ctx.settings["max_move_s"])
     ignored = [rows[i]["profile_id"] for i in np.flatnonzero(too_far)]
     e[too_far] = np.nan
+    floor = rig_floor(rows, e)                   # over every round's recordings
+    # several rounds' recordings: per target its latest usable one (an earlier round's where the latest fizzled)
+    sel, fell_back = latest_usable(rows, e)
+    rows, e = [rows[i] for i in sel], e[sel]
     W, T = plan_grid(rows)
     spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
 
@@ -116,8 +123,6 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
               max(float(W.max()), w_hi if w_hi is not None else -np.inf),
               min(float(T.min()), t_lo if t_lo is not None else np.inf),
               max(float(T.max()), t_hi if t_hi is not None else -np.inf))
-
-    floor = rig_floor(rows, e)
 
     def aims_of(targets):
         return desired_aims(targets, rows, e, spacing, bounds, floor)[0]
@@ -133,21 +138,30 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
                     u0[n] = r["knots_N"]
                     break
         return u0
+
+    def in_plan(targets):
+        """Whether each target is one of the recorded table's (recorded, fizzled or not)."""
+        rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
+        t = np.asarray(targets, dtype=float).reshape(-1, 2)
+        return np.any((np.abs(t[:, None, 0] - rec[None, :, 0]) < 1e-6) & (np.abs(t[:, None, 1] - rec[None, :, 1]) < 1e-9),
+                      axis=1)
     row_aims = aims_of(np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2))
     per = []
-    for r, (ew, et), aim in zip(rows, e, row_aims):
+    for r, (ew, et), aim, fb in zip(rows, e, row_aims, fell_back):
         per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
                     "target_t_launch_s": r["target_t_launch_s"], "recorded_omega_rad_s": r["omega_mean_rad_s"],
                     "recorded_t_launch_s": r["t_mean_s"], "omega_sd_rad_s": r["omega_sd_rad_s"], "t_sd_s": r["t_sd_s"],
                     "n_launched": r["n_launched"], "model_error_omega_rad_s": _num(ew), "model_error_t_s": _num(et),
                     "previous_aim_omega_rad_s": r["aim_omega_rad_s"], "previous_aim_t_launch_s": r["aim_t_launch_s"],
-                    "aim_omega_rad_s": _num(aim[0]), "aim_t_launch_s": _num(aim[1])})
+                    "aim_omega_rad_s": _num(aim[0]), "aim_t_launch_s": _num(aim[1]),
+                    "recorded_in": r.get("folder"), "fell_back_to_an_earlier_round": bool(fb)})
     ok = np.isfinite(e[:, 0])
     ew = np.abs(e[ok, 0])
     et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
     report = {"rule": "aim = target - (recorded mean - model prediction of the recorded knots); targets without "
                       "a recording of their own take the nearest recorded target's error",
               "n_recorded": len(rows), "n_with_error": int(ok.sum()), "ignored_too_far": ignored,
+              "n_fell_back": int(sum(fell_back)),
               "aim_bounds": {"omega_rad_s": [bounds[0], bounds[1]], "t_s": [bounds[2], bounds[3]],
                              "rig_floor_rad_s": floor},
               "moved_omega_median_rad_s": _num(np.median(ew)) if ew.size else None,
@@ -155,7 +169,7 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
               "moved_t_median_s": _num(np.median(et)) if et.size else None,
               "moved_t_max_s": _num(et.max()) if et.size else None, "targets": per}
     wide = (tol[0] + (float(ew.max()) if ew.size else 0.0), tol[1] + (float(et.max()) if et.size else 0.0))
-    return (W, T), aims_of, recorded_knots, wide, report
+    return (W, T), aims_of, recorded_knots, in_plan, wide, report
 
 
 def _stage_model(ctx: StageContext, hybrid: bool):
@@ -197,7 +211,7 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
 
         from learned.deploy.calibration import calibrate
         from learned.deploy.record_plan import RECORD_DIR, record_plan
-        from learned.orchestration.rounds import corrected_source, warm_source
+        from learned.orchestration.rounds import corrected_source, recorded_only, warm_source
 
         opts = export_options(ctx.settings["extra_args"])
         grid = TargetGrid.from_dict(json.loads((ctx.dep("reachable") / "grid.json").read_text())).rounded(6)
@@ -222,12 +236,14 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
             axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
             if corrected:
                 cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
-                axes, aims_of, recorded_knots, tol, correction = _correction(ctx, model, params, opts["tolerances"])
+                axes, aims_of, recorded_knots, in_plan, tol, correction = _correction(ctx, model, params,
+                                                                                      opts["tolerances"])
                 warm = warm_source(model, params, knot_dt=knot_dt, n_knots=n_knots)
                 src = corrected_source(src, model, params, aims_of, calibration=cal, knot_dt=knot_dt,
                                        tolerances=opts["tolerances"], iterations=int(ctx.settings["iterations"]),
                                        recorded_knots=recorded_knots, warm=warm,
                                        max_knot_move=float(ctx.settings["max_knot_move_N"]))
+                src = recorded_only(src, in_plan)
                 extra = {"correction": correction["targets"]}
             table = export_table(kind, src, model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
                                  supply_v=opts["supply_v"], tolerances=tol, progress=False,
