@@ -148,6 +148,14 @@ def test_settings_presets_and_errors(tmp_path):
     s = load_settings(REPO / "configs" / "pipeline.yaml", "tiny")
     assert s["residual"]["max_epochs"] == 1 and s["inverse"]["max_epochs"] == 1
     assert load_settings(REPO / "configs" / "pipeline.yaml")["residual"]["max_epochs"] > 1
+    # a settings file that names one setting keeps the project's values (configs/pipeline.yaml) for the rest
+    from learned.orchestration.settings import DEFAULT_SETTINGS
+    assert load_settings(REPO / "configs" / "pipeline.yaml") == DEFAULT_SETTINGS == load_settings(None)
+    part = tmp_path / "part.yaml"
+    part.write_text("rounds: {retrain: true}\n")
+    one = load_settings(part)
+    assert one["rounds"]["retrain"] is True and one["fit"] == DEFAULT_SETTINGS["fit"]
+    assert {k: v for k, v in one.items() if k != "rounds"} == {k: v for k, v in DEFAULT_SETTINGS.items() if k != "rounds"}
     bad = tmp_path / "bad.yaml"
     bad.write_text("residual: {epochs: 3}\n")
     with pytest.raises(InputError, match=r"bad.yaml.*'residual.epochs'"):

@@ -37,14 +37,18 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 #: The settings file of a plain run.
 DEFAULT_SETTINGS_FILE = REPO_ROOT / "configs" / "pipeline.yaml"
 
-#: Every setting and its default (configs/pipeline.yaml mirrors it; presets override parts).
+#: Every setting and its default: the values of configs/pipeline.yaml (its comments say why; a test holds
+#: them equal), so that a settings file naming only some settings keeps the project's values for the rest.
 DEFAULT_SETTINGS: dict[str, Any] = {
     "seed": 0,
-    "fit": {"exclude_below": None, "starts": 2, "fit": None, "friction": None, "extra_args": []},
-    "residual": {"max_epochs": 30, "extra_args": []},
+    "fit": {"exclude_below": 88.0, "starts": 2, "fit": None, "friction": None, "extra_args": []},
+    "residual": {"max_epochs": 8,
+                 "extra_args": ["--model.v_gate", "0.5", "--model.f_scale", "3.0", "--model.lr", "0.0003",
+                                "--model.lr_schedule", "constant", "--model.friction_law", "null", "--data.split",
+                                "random", "--data.val_fraction", "0.25", "--model.launch_weight", "0.0"]},
     # the inverse models train only with export.source "inverse"
-    "inverse": {"max_epochs": 8, "extra_args": []},
-    "reachable": {"n_t": 8, "max_iter": 25, "continuation_rounds": 1},
+    "inverse": {"max_epochs": 8, "extra_args": ["--data.grid", "[16, 12]"]},
+    "reachable": {"n_t": 8, "max_iter": 25, "continuation_rounds": 0},
     "grid": {"n_omega": 8, "n_t": 8, "omega_margin_rad_s": 0.5, "t_margin_s": 0.002},
     # source: "shooting" (the shooting solver on the model, from its seed library) or "inverse" (the
     # inverse models' knots, refined by shooting with --refine); physics_table: also the physics-only
@@ -134,6 +138,10 @@ def _check_sizes(out: dict) -> None:
         raise InputError("export.extra_args: --refine refines the inverse model's knots (export.source: inverse)")
 
 
+#: Settings that may also be null (besides their default's type).
+NULLABLE = ("fit.exclude_below",)
+
+
 def _merge(base: dict, over: Mapping, where: str, schema: Mapping) -> dict:
     out = copy.deepcopy(base)
     for key, val in over.items():
@@ -146,7 +154,9 @@ def _merge(base: dict, over: Mapping, where: str, schema: Mapping) -> dict:
                 raise InputError(f"setting {name!r} must be a mapping, got {type(val).__name__}")
             out[key] = _merge(out[key], val, name, ref)
             continue
-        if isinstance(ref, bool):
+        if val is None and name in NULLABLE:
+            ok = True
+        elif isinstance(ref, bool):
             ok = isinstance(val, bool)
         elif isinstance(ref, int):
             ok = isinstance(val, int) and not isinstance(val, bool)
