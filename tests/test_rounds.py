@@ -18,7 +18,8 @@ from sysid.model.params import default_config_path, load_params
 from sysid.model.rotor import RotorModel
 
 from learned.deploy.record_plan import record_plan
-from learned.orchestration.rounds import corrected_source, desired_aims, model_errors, recorded_outcomes
+from learned.orchestration.correction import corrected_source, desired_aims, model_errors
+from learned.orchestration.rounds import recorded_outcomes
 
 REPO = Path(__file__).resolve().parents[1]
 TRUTH = REPO / "datasets" / "virtual-rig-v1" / "truth.json"
@@ -267,7 +268,7 @@ def test_learning_on_the_knots_moves_the_recorded_knots_least():
     from sysid.control.evaluation import evaluate_knots
 
     from learned.deploy.sources import shooting_source
-    from learned.orchestration.rounds import warm_source
+    from learned.orchestration.correction import warm_source
 
     params = load_params(default_config_path())
     model = RotorModel()
@@ -355,7 +356,7 @@ def test_knots_beyond_the_trust_region_are_pulled_back_onto_it(monkeypatch):
 def test_aims_do_not_ask_the_rig_below_its_slowest_reliable_launch():
     """rig_floor: the lowest recorded mean among profiles that launched every trial and are model errors;
     an aim never asks the rig (aim + e) for less than it, nor the model for more than the target."""
-    from learned.orchestration.rounds import rig_floor
+    from learned.orchestration.correction import rig_floor
 
     def row(w, t, mean, n=3, launched=3):
         return {"target_omega_rad_s": w, "target_t_launch_s": t, "omega_mean_rad_s": mean, "n_trials": n,
@@ -377,7 +378,7 @@ def test_aims_do_not_ask_the_rig_below_its_slowest_reliable_launch():
 def test_a_corrected_round_keeps_the_recorded_tables_targets():
     """recorded_only: targets the recorded table had left out stay out (with the reason); the others are
     solved by the wrapped source, and its per-target info lines up with the full target list."""
-    from learned.orchestration.rounds import recorded_only
+    from learned.orchestration.correction import recorded_only
 
     seen = []
 
@@ -402,7 +403,7 @@ def test_a_corrected_round_keeps_the_recorded_tables_targets():
 def test_a_fizzled_recording_falls_back_to_the_rounds_before():
     """latest_usable: per target the latest recording with a model error; where the latest fizzled (NaN
     error), the earlier round's, flagged; a target only ever fizzled keeps its latest."""
-    from learned.orchestration.rounds import latest_usable
+    from learned.orchestration.correction import latest_usable
 
     rows = [{"target_omega_rad_s": w, "target_t_launch_s": t} for w, t in
             [(80.0, 0.1), (82.0, 0.1), (84.0, 0.1), (80.0, 0.1), (82.0, 0.1), (84.0, 0.1)]]

@@ -6,7 +6,7 @@
   physics alone on the reachable stage's grid, its knots from the shooting solver on that model or
   from an inverse-model stage, with the hardware limits of the run's config; with ``recorded/`` every
   target re-aimed from its recorded outcome and solved from its recorded knots (:func:`_correction`,
-  :func:`learned.orchestration.rounds.corrected_source`);
+  :func:`learned.orchestration.correction.corrected_source`);
 * :func:`export_options`: the ``export.extra_args`` setting as keywords.
 
 :func:`learned.orchestration.stages.build_stages` puts them in the list of stages.
@@ -97,8 +97,8 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     """The corrected export's pieces (:mod:`learned.orchestration.rounds`): ``(grid axes, aims_of, recorded_knots,
     in_plan, tolerances, report)``: each target's aim, its own recorded knots (NaN rows: none), whether it is
     one of the recorded table's, the export's tolerances widened by the largest model error, ``correction.json``."""
-    from learned.orchestration.rounds import (RECORDED_FILE, desired_aims, latest_usable, model_errors, plan_grid,
-                                              rig_floor)
+    from learned.orchestration.correction import desired_aims, latest_usable, model_errors, plan_grid, rig_floor
+    from learned.orchestration.rounds import RECORDED_FILE
 
     rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
     e = model_errors(rows, model, params)
@@ -197,7 +197,7 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
 
     ``corrected``: the targets are the recorded plan's and every one is re-aimed from its recorded
     outcome (:func:`_correction`; ``correction.json``), its knots solved from its own recorded knots
-    (:func:`learned.orchestration.rounds.warm_source`). ``plan``: write the table's recording plan
+    (:func:`learned.orchestration.correction.warm_source`). ``plan``: write the table's recording plan
     (``record/``, :func:`learned.deploy.record_plan.record_plan`)."""
     def run(ctx: StageContext) -> dict:
         from sysid._threads import torch_threads
@@ -211,7 +211,7 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
 
         from learned.deploy.calibration import calibrate
         from learned.deploy.record_plan import RECORD_DIR, record_plan
-        from learned.orchestration.rounds import corrected_source, recorded_only, warm_source
+        from learned.orchestration.correction import corrected_source, recorded_only, warm_source
 
         opts = export_options(ctx.settings["extra_args"])
         grid = TargetGrid.from_dict(json.loads((ctx.dep("reachable") / "grid.json").read_text())).rounded(6)

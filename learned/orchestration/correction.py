@@ -1,0 +1,357 @@
+"""The correction of a round: re-aim each target by the model's error on its own recording, and solve its
+knots from its recorded knots.
+
+**The correction** (iterative learning control on the target, model-based): with ``u`` a recorded
+profile's knots, ``y`` its recorded mean outcome and ``M(u)`` the outcome the round's (refitted,
+retrained) model predicts for the same knots, the model's error there is ``e = y - M(u)``. The
+table's knots for target ``y*`` are solved for the aim ``a = y* - e`` (the model should land at
+``a`` so that the rig, off by ``e``, lands at ``y*``). With an unchanged model this is the classic
+``a_{k+1} = a_k + (y* - y_k)``; with a model that learnt from the recordings the error left, and so
+the move, is smaller. A target without a recording of its own takes the error of the nearest
+recorded target (scaled by the grid's spacing); no aim leaves the model's reachable ranges of launch
+rates (below its slowest full stroke the rig may not launch at all) and launch times, nor asks the
+rig for less than the slowest launch it made reliably (:func:`rig_floor`). With several rounds'
+recordings each target uses its latest usable one, an earlier round's where the latest fizzled
+(:func:`latest_usable`). A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
+``u`` alone, without its smoothness term (:func:`warm_source`), makes the near-smallest knot change
+that moves the model's outcome by ``y* - y``, so the profile keeps the shape its error was
+measured on (iterative learning control on the knots, the model's Jacobian as the learning
+gain). Targets without a usable recording are solved by the export's own source (the shooting
+solver from its seed library, or the inverse model). Every solution is checked against the model:
+:func:`corrected_source` re-aims up to ``iterations`` times by the model's own miss of its quantised
+knots, and leaves out a target whose quantised knots miss the aim by more than the export's
+tolerances; corrected knots that move further than ``rounds.max_knot_move_N`` (3 N) from the target's
+own recorded knots are pulled back onto that trust region along their step, and kept where the model
+lands them nearer the aim than the recorded knots, else the recorded knots stay (the error was
+measured there, not at distant knots). Targets the recorded table had left out stay out
+(:func:`recorded_only`).
+``correction.json`` of each export stage says, per target, how far the recordings moved it
+(``aim - target``).
+
+The recorded outcomes it reads are :func:`learned.orchestration.rounds.recorded_outcomes`; the
+export stage that uses it is :func:`learned.orchestration.table_stages.stage_export` (``corrected``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Callable, Optional
+
+import numpy as np
+
+__all__ = ["model_errors", "desired_aims", "rig_floor", "latest_usable", "plan_grid", "corrected_source",
+           "recorded_only", "warm_source"]
+
+
+def model_errors(rows: Sequence[Mapping], model, params) -> np.ndarray:
+    """``e = recorded mean - model(knots)``, shape ``(N, 2)`` (omega [rad/s], t [s]); NaN where unknown.
+
+    The recorded profiles are simulated in one batch (:func:`sysid.control.evaluation.evaluate_knots`).
+    """
+    import torch
+
+    from sysid.control.evaluation import evaluate_knots
+
+    e = np.full((len(rows), 2), np.nan)
+    idx = [i for i, r in enumerate(rows) if r["knots_N"] and r["omega_mean_rad_s"] is not None]
+    if not idx:
+        return e
+    by_dt: dict[tuple[float, int], list[int]] = {}
+    for i in idx:
+        by_dt.setdefault((rows[i]["knot_dt_s"], len(rows[i]["knots_N"])), []).append(i)
+    for (dt, _), ii in by_dt.items():
+        knots = torch.as_tensor(np.array([rows[i]["knots_N"] for i in ii]), dtype=torch.float64)
+        ev = evaluate_knots(model, params, knots, dt)
+        om, tl, la = ev.omega.numpy(), ev.t.numpy(), ev.launched.numpy()
+        for j, i in enumerate(ii):
+            if not la[j]:
+                continue
+            e[i, 0] = rows[i]["omega_mean_rad_s"] - om[j]
+            if rows[i]["t_mean_s"] is not None:
+                e[i, 1] = rows[i]["t_mean_s"] - tl[j]
+    return e
+
+
+def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, spacing: tuple[float, float],
+                 bounds: Optional[tuple[float, float, float, float]] = None,
+                 rig_floor: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
+    """Aims ``(N, 2)`` for ``targets`` ``(N, 2)``: ``target - e`` of its own recording, else of the nearest one.
+
+    ``spacing`` ``(omega [rad/s], t [s])`` scales the distance between targets. ``bounds``
+    ``(omega_lo, omega_hi, t_lo, t_hi)`` clip the aims: the model's reachable ranges, beyond which
+    (below the slowest full stroke, typically) the rig may not launch at all. ``rig_floor`` [rad/s]
+    (:func:`rig_floor`): no aim asks the rig for less than the slowest launch it made reliably, i.e.
+    ``aim_omega >= rig_floor - e``; below it the rig may stick mid-stroke. Returns the aims and, per
+    target, the index into ``rows`` whose error it took (-1: none; the aim is the target).
+    """
+    targets = np.asarray(targets, dtype=float)
+    rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
+    ok = np.isfinite(e[:, 0]) if len(rows) else np.zeros(0, dtype=bool)
+    aims = targets.copy()
+    src = np.full(len(targets), -1)
+    if not ok.any():
+        return aims, src
+    sw, st = (max(float(s), 1e-12) for s in spacing)
+    cand = np.flatnonzero(ok)
+    for n, (w, t) in enumerate(targets):
+        d = ((rec[cand, 0] - w) / sw) ** 2 + ((rec[cand, 1] - t) / st) ** 2
+        j = int(cand[int(np.argmin(d))])
+        src[n] = j
+        aims[n, 0] = w - e[j, 0]
+        aims[n, 1] = t - (e[j, 1] if np.isfinite(e[j, 1]) else 0.0)
+    if rig_floor is not None and math.isfinite(rig_floor):
+        aims[:, 0] = np.maximum(aims[:, 0], np.minimum(targets[:, 0], rig_floor - e[src, 0]))
+    if bounds is not None:
+        aims[:, 0] = np.clip(aims[:, 0], bounds[0], bounds[1])
+        aims[:, 1] = np.clip(aims[:, 1], bounds[2], bounds[3])
+    return aims, src
+
+
+def rig_floor(rows: Sequence[Mapping], e: np.ndarray) -> Optional[float]:
+    """The slowest launch rate [rad/s] the rig made reliably: the lowest recorded mean of the profiles
+    whose every trial launched and whose recording is a model error (finite ``e``: no fizzle); None if none."""
+    w = [r["omega_mean_rad_s"] for r, ok in zip(rows, np.isfinite(np.asarray(e, dtype=float).reshape(-1, 2)[:, 0]))
+         if ok and r.get("omega_mean_rad_s") is not None and r.get("n_launched") == r.get("n_trials")]
+    return float(min(w)) if w else None
+
+
+def latest_usable(rows: Sequence[Mapping], e: np.ndarray) -> tuple[list[int], list[bool]]:
+    """One recording per target when several rounds recorded it: per distinct target (in first-seen
+    order), the index into ``rows`` of its latest recording that is a model error (finite ``e``),
+    else its latest one; and whether that falls back to an earlier round's (the latest fizzled).
+
+    ``rows`` are in the order of their folders, oldest round first. Falling back keeps the knots
+    the rig last launched reliably, and their error, rather than a neighbour's error on a profile
+    that did not launch."""
+    ok = np.isfinite(np.asarray(e, dtype=float).reshape(-1, 2)[:, 0])
+    by: dict[tuple[float, float], list[int]] = {}
+    for i, r in enumerate(rows):
+        by.setdefault((round(float(r["target_omega_rad_s"]), 6), round(float(r["target_t_launch_s"]), 9)), []).append(i)
+    sel, fell = [], []
+    for ii in by.values():
+        good = [i for i in ii if ok[i]]
+        j = good[-1] if good else ii[-1]
+        sel.append(j)
+        fell.append(j != ii[-1])
+    return sel, fell
+
+
+def plan_grid(rows: Sequence[Mapping]) -> tuple[np.ndarray, np.ndarray]:
+    """The target grid's axes ``(omega (NW,), t (NT,))`` of the recorded plan's targets (sorted, distinct)."""
+    W = np.unique(np.round([r["target_omega_rad_s"] for r in rows], 9))
+    T = np.unique(np.round([r["target_t_launch_s"] for r in rows], 9))
+    return W, T
+
+
+def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarray], np.ndarray], *,
+                     calibration, knot_dt: float, tolerances: tuple[float, float], iterations: int = 2,
+                     settle: tuple[float, float] = (0.05, 1e-4),
+                     recorded_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+                     warm: Optional[Callable] = None, max_knot_move: float = math.inf) -> Callable:
+    """A knot source (:mod:`learned.deploy.sources`) that solves ``base`` for each target's aim, checked on the model.
+
+    ``aims_of(targets (N, 2)) -> aims (N, 2)``. After the first solve the quantised knots are
+    simulated on ``model`` (the hardware's counts: :func:`learned.deploy.calibration.quantise`); a
+    target whose outcome misses its aim by more than ``settle`` is solved again for ``aim + (aim -
+    outcome)`` (up to ``iterations`` times in all); one that still misses its aim by more than
+    ``tolerances`` is left out with the reason.
+
+    **Trust region.** The error ``e`` the aim corrects for was measured at the recorded knots
+    ``u0``; it says nothing about knots far from them (a re-aimed step profile may release at
+    another knot, or brake where the recorded one did not). ``recorded_knots(targets (N, 2)) ->
+    (N, K)`` gives each target's own recorded knots (NaN rows: none); a target whose corrected
+    knots move more than ``max_knot_move`` [N] from them in any knot (or that the source could not
+    solve) keeps ``u0``, whose outcome on the rig is known: the correction never trades a measured
+    profile for an unmeasured, distant one. ``info["kept_recorded"]`` lists those rows.
+
+    **Partly corrected.** An aim the model cannot reach (outside its reachable set, or a solve that
+    stalls), or knots that leave the trust region, still move: the solve's closest knots, pulled
+    back onto the trust region along their step (``u0 + a (u - u0)``, ``a = max_knot_move / max|u -
+    u0|`` where that is < 1), replace ``u0`` if the model says they land nearer the aim than ``u0``
+    does (summed misses in units of ``tolerances``). The rig then lands as near the target as the
+    model and the trust region let it, instead of repeating the recorded miss.
+    ``info["partly_corrected"]`` lists those rows; ``info["kept_recorded"]`` the rest that keep ``u0``.
+
+    **Learning on the knots.** With ``warm`` (:func:`warm_source`: ``warm(aims (M, 2), u0 (M, K))``),
+    a target with recorded knots is solved from them rather than by ``base``: the model's outcome
+    must move by ``aim - M(u0) = target - recorded``, and a damped Gauss-Newton solve started at
+    ``u0`` makes the smallest knot change that does it (iterative learning control with the
+    model's Jacobian as the learning gain). The profile keeps its structure (where it releases,
+    where it brakes), which is what the recorded error was measured on. ``base`` solves the rest.
+    """
+    import torch
+
+    from sysid.control.evaluation import evaluate_knots, knot_bounds
+
+    from learned.deploy.calibration import quantise
+
+    lo, hi = knot_bounds(model, params)
+
+    def outcome(knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = quantise(np.nan_to_num(knots), calibration, lo, hi).astype(np.float64) * calibration.newtons_per_count
+        ev = evaluate_knots(model, params, torch.as_tensor(q, dtype=torch.float64), knot_dt)
+        y = np.stack([ev.omega.numpy(), ev.t.numpy()], axis=1)
+        return y, ev.launched.numpy().astype(bool)
+
+    def knots_fn(targets: np.ndarray):
+        targets = np.asarray(targets, dtype=float)
+        aims = np.asarray(aims_of(targets), dtype=float)
+        u0 = None
+        if recorded_knots is not None:
+            u0 = np.asarray(recorded_knots(targets), dtype=float)
+        has_u0 = np.zeros(len(targets), dtype=bool)
+        if warm is not None and u0 is not None and u0.ndim == 2 and u0.shape[0] == len(targets):
+            has_u0 = np.all(np.isfinite(u0), axis=1)
+
+        def solve(rows: np.ndarray, aim_rows: np.ndarray, start: Optional[np.ndarray]):
+            """Knots for ``aim_rows`` of targets ``rows``: from ``start`` (or the recorded knots) where
+            there are some, by ``base`` elsewhere."""
+            k = np.full((len(rows), K), np.nan)
+            r = np.zeros(len(rows), dtype=bool)
+            inf: dict = {}
+            w = has_u0[rows]
+            if w.any():
+                st = (start if start is not None else u0[rows])[w]
+                kw, rw, inf_w = warm(aim_rows[w], st)
+                k[w], r[w] = np.asarray(kw, dtype=float), np.asarray(rw, dtype=bool)
+                inf = dict(inf_w or {})
+            if (~w).any():
+                kb, rb, inf_b = base(aim_rows[~w])
+                k[~w], r[~w] = np.asarray(kb, dtype=float), np.asarray(rb, dtype=bool)
+                inf_b = dict(inf_b or {})
+                reasons_b = iter(inf_b.get("reasons") or [None] * int((~w).sum()))
+                inf_b["reasons"] = [None if w[j] else next(reasons_b) for j in range(len(rows))]
+                inf = {**inf_b, "summary": {**(inf_b.get("summary") or {}), **(inf.get("summary") or {})}}
+            return k, r, inf
+
+        K = int(np.asarray(u0).shape[1]) if has_u0.any() else None
+        if K is None:                      # nothing recorded to learn from: the base source alone
+            knots, reach, info = base(aims)
+            K = int(np.asarray(knots).shape[1])
+        else:
+            knots, reach, info = solve(np.arange(len(targets)), aims, None)
+        solve_for = aims.copy()
+        knots = np.array(knots, dtype=float)
+        reach = np.array(reach, dtype=bool)
+        info = dict(info or {})
+        info.setdefault("summary", {})
+        info["summary"] = {**info["summary"], "learned_from_recorded_knots": int(has_u0.sum())}
+        reasons = list(info.get("reasons") or [None] * len(targets))
+        y, la = outcome(knots)
+        for _ in range(max(0, int(iterations) - 1)):
+            miss = reach & la & ((np.abs(y[:, 0] - aims[:, 0]) > settle[0]) | (np.abs(y[:, 1] - aims[:, 1]) > settle[1]))
+            ii = np.flatnonzero(miss)
+            if not ii.size:
+                break
+            solve_for[ii] = solve_for[ii] + (aims[ii] - y[ii])
+            k2, r2, _ = solve(ii, solve_for[ii], knots[ii])
+            k2, r2 = np.asarray(k2, dtype=float), np.asarray(r2, dtype=bool)
+            y2, la2 = outcome(k2)
+            better = r2 & la2 & (np.abs(y2[:, 0] - aims[ii, 0]) / tolerances[0] + np.abs(y2[:, 1] - aims[ii, 1]) / tolerances[1]
+                                 < np.abs(y[ii, 0] - aims[ii, 0]) / tolerances[0] + np.abs(y[ii, 1] - aims[ii, 1]) / tolerances[1])
+            for j, i in enumerate(ii):
+                if better[j]:
+                    knots[i], y[i], la[i] = k2[j], y2[j], la2[j]
+        for i in range(len(targets)):
+            if reach[i] and (not la[i] or abs(y[i, 0] - aims[i, 0]) > tolerances[0] or abs(y[i, 1] - aims[i, 1]) > tolerances[1]):
+                reach[i] = False
+                reasons[i] = (f"corrected: the model misses the aim {aims[i, 0]:.3f} rad/s at {aims[i, 1]:.5f} s "
+                              f"({y[i, 0]:.3f} rad/s at {y[i, 1]:.5f} s)")
+        kept: list[int] = []
+        partly: list[int] = []
+        with_u0 = [i for i in range(len(targets)) if u0 is not None and u0.shape[1:] == knots.shape[1:]
+                   and np.all(np.isfinite(u0[i]))]
+        # partly corrected (docstring): an aim the solve did not reach, or knots beyond the trust region,
+        # pulled back onto it along the solve's step, kept where the model lands them nearer the aim than u0
+        stalled = [i for i in with_u0 if np.all(np.isfinite(knots[i])) and la[i]
+                   and (not reach[i] or float(np.max(np.abs(knots[i] - u0[i]))) > max_knot_move)]
+        if stalled:
+            y0, la0 = outcome(u0[stalled])
+            trial = np.array([u0[i] + min(1.0, max_knot_move / max(float(np.max(np.abs(knots[i] - u0[i]))), 1e-300))
+                              * (knots[i] - u0[i]) for i in stalled])
+            yt, lat = outcome(trial)
+            for j, i in enumerate(stalled):
+                if la0[j] and lat[j] and _scaled_miss(yt[j], aims[i], tolerances) < _scaled_miss(y0[j], aims[i], tolerances):
+                    knots[i], y[i], reach[i], reasons[i], partly = trial[j], yt[j], True, None, partly + [i]
+        for i in with_u0:
+            move = float(np.max(np.abs(knots[i] - u0[i]))) if reach[i] else math.inf
+            if move > max_knot_move * (1.0 + 1e-9):
+                knots[i], reach[i], kept = u0[i], True, kept + [i]
+                reasons[i] = None
+        info["kept_recorded"] = kept
+        info["partly_corrected"] = partly
+        info["reasons"] = reasons
+        info["aims"] = aims
+        info["model_outcome"] = y
+        summary = dict(info.get("summary") or {})
+        summary["correction"] = "aim = target - (recorded - model) of the nearest recorded target"
+        summary["kept_recorded_knots"] = len(kept)
+        summary["partly_corrected"] = len(partly)
+        info["summary"] = summary
+        return knots, reach, info
+
+    return knots_fn
+
+
+def recorded_only(source: Callable, in_plan: Callable[[np.ndarray], np.ndarray]) -> Callable:
+    """The knot source ``source`` restricted to the targets of the recorded table.
+
+    ``in_plan(targets (N, 2)) -> (N,) bool``. A corrected round re-aims the targets the recorded
+    table held; a target of the grid that table left out (the model could not reach it) stays out,
+    with the reason, instead of coming back through an aim moved by a neighbour's error: the rounds
+    then compare the same targets."""
+    def fn(targets: np.ndarray):
+        targets = np.asarray(targets, dtype=float)
+        keep = np.asarray(in_plan(targets), dtype=bool).reshape(-1)
+        reasons: list = ["not in the recorded table (the table the recordings played had left it out)"] * len(targets)
+        if not keep.any():                 # nothing recorded among them: the source's shapes, none kept
+            k, _, info = source(targets)
+            return np.asarray(k, dtype=float), np.zeros(len(targets), dtype=bool), {**dict(info or {}), "reasons": reasons}
+        k, r, info = source(targets[keep])
+        k, r, info = np.asarray(k, dtype=float), np.asarray(r, dtype=bool), dict(info or {})
+        knots = np.full((len(targets), k.shape[1]), np.nan)
+        reach = np.zeros(len(targets), dtype=bool)
+        knots[keep], reach[keep] = k, r
+        sub = iter(info.get("reasons") or [None] * int(keep.sum()))
+        info["reasons"] = [next(sub) if kp else why for kp, why in zip(keep, reasons)]
+        for key in ("aims", "model_outcome"):
+            if key in info:
+                full = np.full((len(targets), 2), np.nan)
+                full[keep] = np.asarray(info[key], dtype=float)
+                info[key] = full
+        for key in ("kept_recorded", "partly_corrected"):
+            if key in info:
+                idx = np.flatnonzero(keep)
+                info[key] = [int(idx[i]) for i in info[key]]
+        info["summary"] = {**(info.get("summary") or {}), "not_in_recorded_table": int((~keep).sum())}
+        return knots, reach, info
+
+    return fn
+
+
+def _scaled_miss(y: np.ndarray, aim: np.ndarray, tolerances: tuple[float, float]) -> float:
+    """``|y - aim|`` in units of the tolerances (omega [rad/s], t [s]), summed: the miss a correction minimises."""
+    return float(abs(y[0] - aim[0]) / tolerances[0] + abs(y[1] - aim[1]) / tolerances[1])
+
+
+def warm_source(model, params, *, knot_dt: float, n_knots: int, smooth_weight: float = 0.0) -> Callable:
+    """``warm(aims (M, 2), u0 (M, K)) -> (knots (M, K) [N], converged (M,), info)``: the shooting solver
+    (:class:`sysid.control.shooting.ShootingProblem`) for ``aims``, started from ``u0`` alone (no library
+    seed first, no restarts, no continuation) and without the smoothness term (``smooth_weight`` 0):
+    the damped Gauss-Newton steps from ``u0`` then make a near-minimal knot change, so the profile
+    keeps its shape (:func:`corrected_source`, "learning on the knots")."""
+    from sysid.control.shooting import ShootingProblem
+
+    def fn(aims: np.ndarray, u0: np.ndarray):
+        prob = ShootingProblem(model, params, np.asarray(aims, dtype=float), knot_dt=knot_dt,
+                               horizon=(n_knots - 1) * knot_dt, initial_knots=np.asarray(u0, dtype=float),
+                               library_first=False, smooth_weight=smooth_weight, restarts=0, continuation=False)
+        res = prob.solve(progress=False)
+        reasons = [None if c else f"from the recorded knots: not converged (closest {w:.3f} rad/s at {t:.5f} s)"
+                   for c, w, t in zip(res.converged, res.omega, res.t_launch)]
+        info = {"reasons": reasons, "summary": {"learning": "shooting from the recorded knots (no smoothness term)",
+                                                "learned_converged": int(np.sum(res.converged))}}
+        return res.knots, np.asarray(res.converged, dtype=bool), info
+
+    return fn
