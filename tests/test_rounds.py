@@ -410,3 +410,30 @@ def test_a_fizzled_recording_falls_back_to_the_rounds_before():
     e = np.array([[0.3, 0.0], [0.2, 0.0], [np.nan, np.nan], [0.1, 0.0], [np.nan, np.nan], [np.nan, np.nan]])
     sel, fell = latest_usable(rows, e)
     assert sel == [3, 1, 5] and fell == [False, True, False]
+
+
+def test_reliable_knots_are_exported_as_they_are(monkeypatch):
+    """fixed_knots: a target whose latest recording fizzled keeps the knots the rig last launched reliably,
+    unchanged (re-solving from them would repeat the knots that fizzled); the others are corrected."""
+    import sysid.control.evaluation as ev_mod
+
+    from learned.deploy.calibration import calibrate
+
+    monkeypatch.setattr(ev_mod, "evaluate_knots", lambda m, p, k, dt: _LinearEv(k))
+    params = load_params(default_config_path())
+    u0 = np.zeros((2, 41))
+    reliable = np.full((2, 41), np.nan)
+    reliable[1] = 0.5
+
+    def base(aims):
+        k = np.zeros((len(aims), 41))
+        k[:, 0] = aims[:, 0] - 80.0
+        return k, np.ones(len(aims), dtype=bool), {"reasons": [None] * len(aims)}
+
+    src = corrected_source(base, RotorModel(), params, lambda t: t, calibration=calibrate(params), knot_dt=0.005,
+                           tolerances=(0.1, 1e-3), iterations=1, recorded_knots=lambda t: u0, max_knot_move=5.0,
+                           fixed_knots=lambda t: reliable)
+    knots, reach, info = src(np.array([[81.0, 0.05], [82.0, 0.05]]))
+    assert knots[0, 0] == pytest.approx(1.0) and np.array_equal(knots[1], reliable[1])
+    assert reach.all() and info["kept_reliable"] == [1] and info["summary"]["kept_reliable_knots"] == 1
+    assert info["model_outcome"][1, 0] == pytest.approx(80.5, abs=0.01)

@@ -12,7 +12,7 @@ recorded target (scaled by the grid's spacing); no aim leaves the model's reacha
 rates (below its slowest full stroke the rig may not launch at all) and launch times, nor asks the
 rig for less than the slowest launch it made reliably (:func:`rig_floor`). With several rounds'
 recordings each target uses its latest usable one, an earlier round's where the latest fizzled
-(:func:`latest_usable`). A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
+(:func:`latest_usable`), and then keeps that round's knots as they are. A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
 ``u`` alone, without its smoothness term (:func:`warm_source`), makes the near-smallest knot change
 that moves the model's outcome by ``y* - y``, so the profile keeps the shape its error was
 measured on (iterative learning control on the knots, the model's Jacobian as the learning
@@ -148,7 +148,8 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                      calibration, knot_dt: float, tolerances: tuple[float, float], iterations: int = 2,
                      settle: tuple[float, float] = (0.05, 1e-4),
                      recorded_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-                     warm: Optional[Callable] = None, max_knot_move: float = math.inf) -> Callable:
+                     warm: Optional[Callable] = None, max_knot_move: float = math.inf,
+                     fixed_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> Callable:
     """A knot source (:mod:`learned.deploy.sources`) that solves ``base`` for each target's aim, checked on the model.
 
     ``aims_of(targets (N, 2)) -> aims (N, 2)``. After the first solve the quantised knots are
@@ -172,6 +173,11 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     does (summed misses in units of ``tolerances``). The rig then lands as near the target as the
     model and the trust region let it, instead of repeating the recorded miss.
     ``info["partly_corrected"]`` lists those rows; ``info["kept_recorded"]`` the rest that keep ``u0``.
+
+    **Reliable knots.** ``fixed_knots(targets (N, 2)) -> (N, K)`` (NaN rows: none) are exported as
+    they are: a target whose latest recorded knots fizzled keeps the last knots the rig launched
+    reliably (:func:`latest_usable`); solving again from those would give the knots that fizzled.
+    ``info["kept_reliable"]`` lists them.
 
     **Learning on the knots.** With ``warm`` (:func:`warm_source`: ``warm(aims (M, 2), u0 (M, K))``),
     a target with recorded knots is solved from them rather than by ``base``: the model's outcome
@@ -258,10 +264,21 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                 reach[i] = False
                 reasons[i] = (f"corrected: the model misses the aim {aims[i, 0]:.3f} rad/s at {aims[i, 1]:.5f} s "
                               f"({y[i, 0]:.3f} rad/s at {y[i, 1]:.5f} s)")
+        fixed: list[int] = []
+        if fixed_knots is not None:
+            uf = np.asarray(fixed_knots(targets), dtype=float)
+            if uf.ndim == 2 and uf.shape == knots.shape:
+                fixed = [int(i) for i in np.flatnonzero(np.all(np.isfinite(uf), axis=1))]
+            if fixed:
+                knots[fixed] = uf[fixed]
+                y[fixed], la[fixed] = outcome(uf[fixed])
+                reach[fixed] = True
+                for i in fixed:
+                    reasons[i] = None
         kept: list[int] = []
         partly: list[int] = []
         with_u0 = [i for i in range(len(targets)) if u0 is not None and u0.shape[1:] == knots.shape[1:]
-                   and np.all(np.isfinite(u0[i]))]
+                   and np.all(np.isfinite(u0[i])) and i not in fixed]
         # partly corrected (docstring): an aim the solve did not reach, or knots beyond the trust region,
         # pulled back onto it along the solve's step, kept where the model lands them nearer the aim than u0
         stalled = [i for i in with_u0 if np.all(np.isfinite(knots[i])) and la[i]
@@ -281,6 +298,7 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                 reasons[i] = None
         info["kept_recorded"] = kept
         info["partly_corrected"] = partly
+        info["kept_reliable"] = fixed
         info["reasons"] = reasons
         info["aims"] = aims
         info["model_outcome"] = y
@@ -288,6 +306,7 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
         summary["correction"] = "aim = target - (recorded - model) of the nearest recorded target"
         summary["kept_recorded_knots"] = len(kept)
         summary["partly_corrected"] = len(partly)
+        summary["kept_reliable_knots"] = len(fixed)
         info["summary"] = summary
         return knots, reach, info
 
@@ -320,7 +339,7 @@ def recorded_only(source: Callable, in_plan: Callable[[np.ndarray], np.ndarray])
                 full = np.full((len(targets), 2), np.nan)
                 full[keep] = np.asarray(info[key], dtype=float)
                 info[key] = full
-        for key in ("kept_recorded", "partly_corrected"):
+        for key in ("kept_recorded", "partly_corrected", "kept_reliable"):
             if key in info:
                 idx = np.flatnonzero(keep)
                 info[key] = [int(idx[i]) for i in info[key]]

@@ -94,9 +94,11 @@ def stage_recorded(roots: Sequence[Path]):
 
 
 def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
-    """The corrected export's pieces (:mod:`learned.orchestration.rounds`): ``(grid axes, aims_of, recorded_knots,
-    in_plan, tolerances, report)``: each target's aim, its own recorded knots (NaN rows: none), whether it is
-    one of the recorded table's, the export's tolerances widened by the largest model error, ``correction.json``."""
+    """The corrected export's pieces (:mod:`learned.orchestration.correction`): ``(grid axes, aims_of,
+    recorded_knots, reliable_knots, in_plan, tolerances, report)``: each target's aim, its own recorded
+    knots (NaN rows: none), the knots kept as they are (a fizzled latest recording: the last reliable
+    ones), whether it is one of the recorded table's, the export's tolerances widened by the largest
+    model error, ``correction.json``."""
     from learned.orchestration.correction import desired_aims, latest_usable, model_errors, plan_grid, rig_floor
     from learned.orchestration.rounds import RECORDED_FILE
 
@@ -139,6 +141,15 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
                     break
         return u0
 
+    def reliable_knots(targets):
+        """The last reliably launched knots of each target whose latest recording fizzled, NaN rows elsewhere."""
+        u = recorded_knots(targets)
+        fb = {(round(r["target_omega_rad_s"], 6), round(r["target_t_launch_s"], 9)) for r, f in zip(rows, fell_back) if f}
+        for n, (w, t) in enumerate(np.asarray(targets, dtype=float).reshape(-1, 2)):
+            if (round(float(w), 6), round(float(t), 9)) not in fb:
+                u[n] = np.nan
+        return u
+
     def in_plan(targets):
         """Whether each target is one of the recorded table's (recorded, fizzled or not)."""
         rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
@@ -169,7 +180,7 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
               "moved_t_median_s": _num(np.median(et)) if et.size else None,
               "moved_t_max_s": _num(et.max()) if et.size else None, "targets": per}
     wide = (tol[0] + (float(ew.max()) if ew.size else 0.0), tol[1] + (float(et.max()) if et.size else 0.0))
-    return (W, T), aims_of, recorded_knots, in_plan, wide, report
+    return (W, T), aims_of, recorded_knots, reliable_knots, in_plan, wide, report
 
 
 def _stage_model(ctx: StageContext, hybrid: bool):
@@ -236,13 +247,14 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
             axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
             if corrected:
                 cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
-                axes, aims_of, recorded_knots, in_plan, tol, correction = _correction(ctx, model, params,
-                                                                                      opts["tolerances"])
+                axes, aims_of, recorded_knots, reliable_knots, in_plan, tol, correction = _correction(
+                    ctx, model, params, opts["tolerances"])
                 warm = warm_source(model, params, knot_dt=knot_dt, n_knots=n_knots)
                 src = corrected_source(src, model, params, aims_of, calibration=cal, knot_dt=knot_dt,
                                        tolerances=opts["tolerances"], iterations=int(ctx.settings["iterations"]),
                                        recorded_knots=recorded_knots, warm=warm,
-                                       max_knot_move=float(ctx.settings["max_knot_move_N"]))
+                                       max_knot_move=float(ctx.settings["max_knot_move_N"]),
+                                       fixed_knots=reliable_knots)
                 src = recorded_only(src, in_plan)
                 extra = {"correction": correction["targets"]}
             table = export_table(kind, src, model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
