@@ -402,14 +402,19 @@ def test_a_corrected_round_keeps_the_recorded_tables_targets():
 
 def test_a_fizzled_recording_falls_back_to_the_rounds_before():
     """latest_usable: per target the latest recording with a model error; where the latest fizzled (NaN
-    error), the earlier round's, flagged; a target only ever fizzled keeps its latest."""
+    error), the earlier round's (its latest differs); a target only ever fizzled keeps its latest."""
     from learned.orchestration.correction import latest_usable
 
     rows = [{"target_omega_rad_s": w, "target_t_launch_s": t} for w, t in
             [(80.0, 0.1), (82.0, 0.1), (84.0, 0.1), (80.0, 0.1), (82.0, 0.1), (84.0, 0.1)]]
     e = np.array([[0.3, 0.0], [0.2, 0.0], [np.nan, np.nan], [0.1, 0.0], [np.nan, np.nan], [np.nan, np.nan]])
-    sel, fell = latest_usable(rows, e)
-    assert sel == [3, 1, 5] and fell == [False, True, False]
+    sel, last = latest_usable(rows, e)
+    assert sel == [3, 1, 5] and last == [3, 4, 5]
+    # the step that fizzled (from the reliable knots u1 to u2) is halved, and halved again if that fizzles
+    from learned.orchestration.correction import backtracked_knots
+    u1, u2 = np.zeros(4), np.array([2.0, -2.0, 0.0, 1.0])
+    u3 = backtracked_knots(u1, u2)
+    assert np.allclose(u3, [1.0, -1.0, 0.0, 0.5]) and np.allclose(backtracked_knots(u1, u3), u2 / 4)
 
 
 def test_reliable_knots_are_exported_as_they_are(monkeypatch):

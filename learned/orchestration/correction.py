@@ -12,7 +12,8 @@ recorded target (scaled by the grid's spacing); no aim leaves the model's reacha
 rates (below its slowest full stroke the rig may not launch at all) and launch times, nor asks the
 rig for less than the slowest launch it made reliably (:func:`rig_floor`). With several rounds'
 recordings each target uses its latest usable one, an earlier round's where the latest fizzled
-(:func:`latest_usable`), and then keeps that round's knots as they are. A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
+(:func:`latest_usable`), and then exports the step from those knots to the ones that fizzled,
+halved (:func:`backtracked_knots`). A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
 ``u`` alone, without its smoothness term (:func:`warm_source`), makes the near-smallest knot change
 that moves the model's outcome by ``y* - y``, so the profile keeps the shape its error was
 measured on (iterative learning control on the knots, the model's Jacobian as the learning
@@ -40,8 +41,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-__all__ = ["model_errors", "desired_aims", "rig_floor", "latest_usable", "plan_grid", "corrected_source",
-           "recorded_only", "warm_source"]
+__all__ = ["model_errors", "desired_aims", "rig_floor", "latest_usable", "backtracked_knots", "plan_grid",
+           "corrected_source", "recorded_only", "warm_source"]
 
 
 def model_errors(rows: Sequence[Mapping], model, params) -> np.ndarray:
@@ -116,25 +117,32 @@ def rig_floor(rows: Sequence[Mapping], e: np.ndarray) -> Optional[float]:
     return float(min(w)) if w else None
 
 
-def latest_usable(rows: Sequence[Mapping], e: np.ndarray) -> tuple[list[int], list[bool]]:
+def latest_usable(rows: Sequence[Mapping], e: np.ndarray) -> tuple[list[int], list[int]]:
     """One recording per target when several rounds recorded it: per distinct target (in first-seen
     order), the index into ``rows`` of its latest recording that is a model error (finite ``e``),
-    else its latest one; and whether that falls back to an earlier round's (the latest fizzled).
+    else of its latest one; and the index of its latest one (the same, unless that fizzled).
 
-    ``rows`` are in the order of their folders, oldest round first. Falling back keeps the knots
-    the rig last launched reliably, and their error, rather than a neighbour's error on a profile
-    that did not launch."""
+    ``rows`` are in the order of their folders, oldest round first. Where the latest fizzled, the
+    knots the rig last launched reliably and their error are the ones to learn from, not a
+    neighbour's error (:func:`backtracked_knots`)."""
     ok = np.isfinite(np.asarray(e, dtype=float).reshape(-1, 2)[:, 0])
     by: dict[tuple[float, float], list[int]] = {}
     for i, r in enumerate(rows):
         by.setdefault((round(float(r["target_omega_rad_s"]), 6), round(float(r["target_t_launch_s"]), 9)), []).append(i)
-    sel, fell = [], []
+    sel, last = [], []
     for ii in by.values():
         good = [i for i in ii if ok[i]]
-        j = good[-1] if good else ii[-1]
-        sel.append(j)
-        fell.append(j != ii[-1])
-    return sel, fell
+        sel.append(good[-1] if good else ii[-1])
+        last.append(ii[-1])
+    return sel, last
+
+
+def backtracked_knots(reliable: np.ndarray, failed: np.ndarray, factor: float = 0.5) -> np.ndarray:
+    """``reliable + factor (failed - reliable)``, ``(K,)`` [N]: a correction step the rig did not launch
+    (``failed``, from the reliably launched ``reliable``) is shortened, as a trust-region method shrinks
+    a rejected step; a step that fails again is shortened again (its ``failed`` is the shortened one)."""
+    reliable, failed = np.asarray(reliable, dtype=float), np.asarray(failed, dtype=float)
+    return reliable + float(factor) * (failed - reliable)
 
 
 def plan_grid(rows: Sequence[Mapping]) -> tuple[np.ndarray, np.ndarray]:
@@ -174,10 +182,10 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     model and the trust region let it, instead of repeating the recorded miss.
     ``info["partly_corrected"]`` lists those rows; ``info["kept_recorded"]`` the rest that keep ``u0``.
 
-    **Reliable knots.** ``fixed_knots(targets (N, 2)) -> (N, K)`` (NaN rows: none) are exported as
-    they are: a target whose latest recorded knots fizzled keeps the last knots the rig launched
-    reliably (:func:`latest_usable`); solving again from those would give the knots that fizzled.
-    ``info["kept_reliable"]`` lists them.
+    **Fixed knots.** ``fixed_knots(targets (N, 2)) -> (N, K)`` (NaN rows: none) are exported as
+    they are: a target whose latest recorded knots fizzled gets the step from the last knots the
+    rig launched reliably towards those, halved (:func:`backtracked_knots`); solving again from the
+    reliable knots would give the knots that fizzled. ``info["kept_reliable"]`` lists them.
 
     **Learning on the knots.** With ``warm`` (:func:`warm_source`: ``warm(aims (M, 2), u0 (M, K))``),
     a target with recorded knots is solved from them rather than by ``base``: the model's outcome

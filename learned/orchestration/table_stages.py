@@ -99,7 +99,8 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     knots (NaN rows: none), the knots kept as they are (a fizzled latest recording: the last reliable
     ones), whether it is one of the recorded table's, the export's tolerances widened by the largest
     model error, ``correction.json``."""
-    from learned.orchestration.correction import desired_aims, latest_usable, model_errors, plan_grid, rig_floor
+    from learned.orchestration.correction import (backtracked_knots, desired_aims, latest_usable, model_errors,
+                                                  plan_grid, rig_floor)
     from learned.orchestration.rounds import RECORDED_FILE
 
     rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
@@ -110,7 +111,9 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     e[too_far] = np.nan
     floor = rig_floor(rows, e)                   # over every round's recordings
     # several rounds' recordings: per target its latest usable one (an earlier round's where the latest fizzled)
-    sel, fell_back = latest_usable(rows, e)
+    sel, last = latest_usable(rows, e)
+    fell_back = [j != k for j, k in zip(sel, last)]
+    failed_knots = [rows[k]["knots_N"] if j != k else None for j, k in zip(sel, last)]
     rows, e = [rows[i] for i in sel], e[sel]
     W, T = plan_grid(rows)
     spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
@@ -142,12 +145,14 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
         return u0
 
     def reliable_knots(targets):
-        """The last reliably launched knots of each target whose latest recording fizzled, NaN rows elsewhere."""
+        """Of each target whose latest recording fizzled: the step from its last reliably launched knots
+        towards the fizzled ones, halved (backtracked_knots); NaN rows elsewhere."""
         u = recorded_knots(targets)
-        fb = {(round(r["target_omega_rad_s"], 6), round(r["target_t_launch_s"], 9)) for r, f in zip(rows, fell_back) if f}
+        fb = {(round(r["target_omega_rad_s"], 6), round(r["target_t_launch_s"], 9)): k
+              for r, f, k in zip(rows, fell_back, failed_knots) if f and k}
         for n, (w, t) in enumerate(np.asarray(targets, dtype=float).reshape(-1, 2)):
-            if (round(float(w), 6), round(float(t), 9)) not in fb:
-                u[n] = np.nan
+            k = fb.get((round(float(w), 6), round(float(t), 9)))
+            u[n] = backtracked_knots(u[n], k) if k is not None and len(k) == u.shape[1] else np.nan
         return u
 
     def in_plan(targets):
