@@ -400,45 +400,11 @@ def test_a_corrected_round_keeps_the_recorded_tables_targets():
     assert not none.any()
 
 
-def test_a_fizzled_recording_falls_back_to_the_rounds_before():
-    """latest_usable: per target the latest recording with a model error; where the latest fizzled (NaN
-    error), the earlier round's (its latest differs); a target only ever fizzled keeps its latest."""
-    from learned.orchestration.correction import latest_usable
+def test_several_rounds_recordings_correct_each_target_from_its_latest():
+    """latest_per_target: a target recorded in several rounds (folders oldest first) is corrected from its
+    latest recording, fizzled or not (a fizzled one then takes a neighbour's error and a fresh solve)."""
+    from learned.orchestration.correction import latest_per_target
 
     rows = [{"target_omega_rad_s": w, "target_t_launch_s": t} for w, t in
-            [(80.0, 0.1), (82.0, 0.1), (84.0, 0.1), (80.0, 0.1), (82.0, 0.1), (84.0, 0.1)]]
-    e = np.array([[0.3, 0.0], [0.2, 0.0], [np.nan, np.nan], [0.1, 0.0], [np.nan, np.nan], [np.nan, np.nan]])
-    sel, last = latest_usable(rows, e)
-    assert sel == [3, 1, 5] and last == [3, 4, 5]
-    # the step that fizzled (from the reliable knots u1 to u2) is halved, and halved again if that fizzles
-    from learned.orchestration.correction import backtracked_knots
-    u1, u2 = np.zeros(4), np.array([2.0, -2.0, 0.0, 1.0])
-    u3 = backtracked_knots(u1, u2)
-    assert np.allclose(u3, [1.0, -1.0, 0.0, 0.5]) and np.allclose(backtracked_knots(u1, u3), u2 / 4)
-
-
-def test_reliable_knots_are_exported_as_they_are(monkeypatch):
-    """fixed_knots: a target whose latest recording fizzled keeps the knots the rig last launched reliably,
-    unchanged (re-solving from them would repeat the knots that fizzled); the others are corrected."""
-    import sysid.control.evaluation as ev_mod
-
-    from learned.deploy.calibration import calibrate
-
-    monkeypatch.setattr(ev_mod, "evaluate_knots", lambda m, p, k, dt: _LinearEv(k))
-    params = load_params(default_config_path())
-    u0 = np.zeros((2, 41))
-    reliable = np.full((2, 41), np.nan)
-    reliable[1] = 0.5
-
-    def base(aims):
-        k = np.zeros((len(aims), 41))
-        k[:, 0] = aims[:, 0] - 80.0
-        return k, np.ones(len(aims), dtype=bool), {"reasons": [None] * len(aims)}
-
-    src = corrected_source(base, RotorModel(), params, lambda t: t, calibration=calibrate(params), knot_dt=0.005,
-                           tolerances=(0.1, 1e-3), iterations=1, recorded_knots=lambda t: u0, max_knot_move=5.0,
-                           fixed_knots=lambda t: reliable)
-    knots, reach, info = src(np.array([[81.0, 0.05], [82.0, 0.05]]))
-    assert knots[0, 0] == pytest.approx(1.0) and np.array_equal(knots[1], reliable[1])
-    assert reach.all() and info["kept_reliable"] == [1] and info["summary"]["kept_reliable_knots"] == 1
-    assert info["model_outcome"][1, 0] == pytest.approx(80.5, abs=0.01)
+            [(80.0, 0.1), (82.0, 0.1), (84.0, 0.1), (80.0, 0.1), (82.0, 0.1 + 1e-12)]]
+    assert latest_per_target(rows) == [3, 4, 2]

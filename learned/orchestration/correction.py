@@ -11,9 +11,7 @@ the move, is smaller. A target without a recording of its own takes the error of
 recorded target (scaled by the grid's spacing); no aim leaves the model's reachable ranges of launch
 rates (below its slowest full stroke the rig may not launch at all) and launch times, nor asks the
 rig for less than the slowest launch it made reliably (:func:`rig_floor`). With several rounds'
-recordings each target uses its latest usable one, an earlier round's where the latest fizzled
-(:func:`latest_usable`), and then exports the step from those knots to the ones that fizzled,
-halved (:func:`backtracked_knots`). A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
+recordings each target is corrected from its latest one (:func:`latest_per_target`). A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
 ``u`` alone, without its smoothness term (:func:`warm_source`), makes the near-smallest knot change
 that moves the model's outcome by ``y* - y``, so the profile keeps the shape its error was
 measured on (iterative learning control on the knots, the model's Jacobian as the learning
@@ -41,8 +39,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-__all__ = ["model_errors", "desired_aims", "rig_floor", "latest_usable", "backtracked_knots", "plan_grid",
-           "corrected_source", "recorded_only", "warm_source"]
+__all__ = ["model_errors", "desired_aims", "rig_floor", "latest_per_target", "plan_grid", "corrected_source",
+           "recorded_only", "warm_source"]
 
 
 def model_errors(rows: Sequence[Mapping], model, params) -> np.ndarray:
@@ -117,32 +115,18 @@ def rig_floor(rows: Sequence[Mapping], e: np.ndarray) -> Optional[float]:
     return float(min(w)) if w else None
 
 
-def latest_usable(rows: Sequence[Mapping], e: np.ndarray) -> tuple[list[int], list[int]]:
-    """One recording per target when several rounds recorded it: per distinct target (in first-seen
-    order), the index into ``rows`` of its latest recording that is a model error (finite ``e``),
-    else of its latest one; and the index of its latest one (the same, unless that fizzled).
+def latest_per_target(rows: Sequence[Mapping]) -> list[int]:
+    """Per distinct target (in first-seen order), the index into ``rows`` of its latest recording.
 
-    ``rows`` are in the order of their folders, oldest round first. Where the latest fizzled, the
-    knots the rig last launched reliably and their error are the ones to learn from, not a
-    neighbour's error (:func:`backtracked_knots`)."""
-    ok = np.isfinite(np.asarray(e, dtype=float).reshape(-1, 2)[:, 0])
-    by: dict[tuple[float, float], list[int]] = {}
+    ``rows`` are in the order of their folders, oldest round first: a target recorded in several
+    rounds is corrected from its latest recording only. If that one fizzled (no model error), the
+    target takes the nearest recorded target's error and is solved afresh from the export's own
+    source: the profile shape that fizzled is abandoned (measured on v2: better than going back to
+    the last reliably launched knots, by re-solving from them or by halving the step that fizzled)."""
+    by: dict[tuple[float, float], int] = {}
     for i, r in enumerate(rows):
-        by.setdefault((round(float(r["target_omega_rad_s"]), 6), round(float(r["target_t_launch_s"]), 9)), []).append(i)
-    sel, last = [], []
-    for ii in by.values():
-        good = [i for i in ii if ok[i]]
-        sel.append(good[-1] if good else ii[-1])
-        last.append(ii[-1])
-    return sel, last
-
-
-def backtracked_knots(reliable: np.ndarray, failed: np.ndarray, factor: float = 0.5) -> np.ndarray:
-    """``reliable + factor (failed - reliable)``, ``(K,)`` [N]: a correction step the rig did not launch
-    (``failed``, from the reliably launched ``reliable``) is shortened, as a trust-region method shrinks
-    a rejected step; a step that fails again is shortened again (its ``failed`` is the shortened one)."""
-    reliable, failed = np.asarray(reliable, dtype=float), np.asarray(failed, dtype=float)
-    return reliable + float(factor) * (failed - reliable)
+        by[(round(float(r["target_omega_rad_s"]), 6), round(float(r["target_t_launch_s"]), 9))] = i
+    return list(by.values())
 
 
 def plan_grid(rows: Sequence[Mapping]) -> tuple[np.ndarray, np.ndarray]:
@@ -156,8 +140,7 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                      calibration, knot_dt: float, tolerances: tuple[float, float], iterations: int = 2,
                      settle: tuple[float, float] = (0.05, 1e-4),
                      recorded_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-                     warm: Optional[Callable] = None, max_knot_move: float = math.inf,
-                     fixed_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> Callable:
+                     warm: Optional[Callable] = None, max_knot_move: float = math.inf) -> Callable:
     """A knot source (:mod:`learned.deploy.sources`) that solves ``base`` for each target's aim, checked on the model.
 
     ``aims_of(targets (N, 2)) -> aims (N, 2)``. After the first solve the quantised knots are
@@ -181,18 +164,6 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     does (summed misses in units of ``tolerances``). The rig then lands as near the target as the
     model and the trust region let it, instead of repeating the recorded miss.
     ``info["partly_corrected"]`` lists those rows; ``info["kept_recorded"]`` the rest that keep ``u0``.
-
-    **Fixed knots.** ``fixed_knots(targets (N, 2)) -> (N, K)`` (NaN rows: none) are exported as
-    they are: a target whose latest recorded knots fizzled gets the step from the last knots the
-    rig launched reliably towards those, halved (:func:`backtracked_knots`); solving again from the
-    reliable knots would give the knots that fizzled. ``info["kept_reliable"]`` lists them.
-
-    **Learning on the knots.** With ``warm`` (:func:`warm_source`: ``warm(aims (M, 2), u0 (M, K))``),
-    a target with recorded knots is solved from them rather than by ``base``: the model's outcome
-    must move by ``aim - M(u0) = target - recorded``, and a damped Gauss-Newton solve started at
-    ``u0`` makes the smallest knot change that does it (iterative learning control with the
-    model's Jacobian as the learning gain). The profile keeps its structure (where it releases,
-    where it brakes), which is what the recorded error was measured on. ``base`` solves the rest.
     """
     import torch
 
@@ -272,21 +243,10 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                 reach[i] = False
                 reasons[i] = (f"corrected: the model misses the aim {aims[i, 0]:.3f} rad/s at {aims[i, 1]:.5f} s "
                               f"({y[i, 0]:.3f} rad/s at {y[i, 1]:.5f} s)")
-        fixed: list[int] = []
-        if fixed_knots is not None:
-            uf = np.asarray(fixed_knots(targets), dtype=float)
-            if uf.ndim == 2 and uf.shape == knots.shape:
-                fixed = [int(i) for i in np.flatnonzero(np.all(np.isfinite(uf), axis=1))]
-            if fixed:
-                knots[fixed] = uf[fixed]
-                y[fixed], la[fixed] = outcome(uf[fixed])
-                reach[fixed] = True
-                for i in fixed:
-                    reasons[i] = None
         kept: list[int] = []
         partly: list[int] = []
         with_u0 = [i for i in range(len(targets)) if u0 is not None and u0.shape[1:] == knots.shape[1:]
-                   and np.all(np.isfinite(u0[i])) and i not in fixed]
+                   and np.all(np.isfinite(u0[i]))]
         # partly corrected (docstring): an aim the solve did not reach, or knots beyond the trust region,
         # pulled back onto it along the solve's step, kept where the model lands them nearer the aim than u0
         stalled = [i for i in with_u0 if np.all(np.isfinite(knots[i])) and la[i]
@@ -306,7 +266,6 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                 reasons[i] = None
         info["kept_recorded"] = kept
         info["partly_corrected"] = partly
-        info["kept_reliable"] = fixed
         info["reasons"] = reasons
         info["aims"] = aims
         info["model_outcome"] = y
@@ -314,7 +273,6 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
         summary["correction"] = "aim = target - (recorded - model) of the nearest recorded target"
         summary["kept_recorded_knots"] = len(kept)
         summary["partly_corrected"] = len(partly)
-        summary["kept_reliable_knots"] = len(fixed)
         info["summary"] = summary
         return knots, reach, info
 
@@ -347,7 +305,7 @@ def recorded_only(source: Callable, in_plan: Callable[[np.ndarray], np.ndarray])
                 full = np.full((len(targets), 2), np.nan)
                 full[keep] = np.asarray(info[key], dtype=float)
                 info[key] = full
-        for key in ("kept_recorded", "partly_corrected", "kept_reliable"):
+        for key in ("kept_recorded", "partly_corrected"):
             if key in info:
                 idx = np.flatnonzero(keep)
                 info[key] = [int(idx[i]) for i in info[key]]

@@ -95,12 +95,10 @@ def stage_recorded(roots: Sequence[Path]):
 
 def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     """The corrected export's pieces (:mod:`learned.orchestration.correction`): ``(grid axes, aims_of,
-    recorded_knots, reliable_knots, in_plan, tolerances, report)``: each target's aim, its own recorded
-    knots (NaN rows: none), the knots kept as they are (a fizzled latest recording: the last reliable
-    ones), whether it is one of the recorded table's, the export's tolerances widened by the largest
+    recorded_knots, in_plan, tolerances, report)``: each target's aim, its own recorded knots (NaN rows:
+    none), whether it is one of the recorded table's, the export's tolerances widened by the largest
     model error, ``correction.json``."""
-    from learned.orchestration.correction import (backtracked_knots, desired_aims, latest_usable, model_errors,
-                                                  plan_grid, rig_floor)
+    from learned.orchestration.correction import desired_aims, latest_per_target, model_errors, plan_grid, rig_floor
     from learned.orchestration.rounds import RECORDED_FILE
 
     rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
@@ -110,10 +108,7 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     ignored = [rows[i]["profile_id"] for i in np.flatnonzero(too_far)]
     e[too_far] = np.nan
     floor = rig_floor(rows, e)                   # over every round's recordings
-    # several rounds' recordings: per target its latest usable one (an earlier round's where the latest fizzled)
-    sel, last = latest_usable(rows, e)
-    fell_back = [j != k for j, k in zip(sel, last)]
-    failed_knots = [rows[k]["knots_N"] if j != k else None for j, k in zip(sel, last)]
+    sel = latest_per_target(rows)                # several rounds' recordings: per target its latest
     rows, e = [rows[i] for i in sel], e[sel]
     W, T = plan_grid(rows)
     spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
@@ -144,17 +139,6 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
                     break
         return u0
 
-    def reliable_knots(targets):
-        """Of each target whose latest recording fizzled: the step from its last reliably launched knots
-        towards the fizzled ones, halved (backtracked_knots); NaN rows elsewhere."""
-        u = recorded_knots(targets)
-        fb = {(round(r["target_omega_rad_s"], 6), round(r["target_t_launch_s"], 9)): k
-              for r, f, k in zip(rows, fell_back, failed_knots) if f and k}
-        for n, (w, t) in enumerate(np.asarray(targets, dtype=float).reshape(-1, 2)):
-            k = fb.get((round(float(w), 6), round(float(t), 9)))
-            u[n] = backtracked_knots(u[n], k) if k is not None and len(k) == u.shape[1] else np.nan
-        return u
-
     def in_plan(targets):
         """Whether each target is one of the recorded table's (recorded, fizzled or not)."""
         rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
@@ -163,21 +147,20 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
                       axis=1)
     row_aims = aims_of(np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2))
     per = []
-    for r, (ew, et), aim, fb in zip(rows, e, row_aims, fell_back):
+    for r, (ew, et), aim in zip(rows, e, row_aims):
         per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
                     "target_t_launch_s": r["target_t_launch_s"], "recorded_omega_rad_s": r["omega_mean_rad_s"],
                     "recorded_t_launch_s": r["t_mean_s"], "omega_sd_rad_s": r["omega_sd_rad_s"], "t_sd_s": r["t_sd_s"],
                     "n_launched": r["n_launched"], "model_error_omega_rad_s": _num(ew), "model_error_t_s": _num(et),
                     "previous_aim_omega_rad_s": r["aim_omega_rad_s"], "previous_aim_t_launch_s": r["aim_t_launch_s"],
                     "aim_omega_rad_s": _num(aim[0]), "aim_t_launch_s": _num(aim[1]),
-                    "recorded_in": r.get("folder"), "fell_back_to_an_earlier_round": bool(fb)})
+                    "recorded_in": r.get("folder")})
     ok = np.isfinite(e[:, 0])
     ew = np.abs(e[ok, 0])
     et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
     report = {"rule": "aim = target - (recorded mean - model prediction of the recorded knots); targets without "
                       "a recording of their own take the nearest recorded target's error",
               "n_recorded": len(rows), "n_with_error": int(ok.sum()), "ignored_too_far": ignored,
-              "n_fell_back": int(sum(fell_back)),
               "aim_bounds": {"omega_rad_s": [bounds[0], bounds[1]], "t_s": [bounds[2], bounds[3]],
                              "rig_floor_rad_s": floor},
               "moved_omega_median_rad_s": _num(np.median(ew)) if ew.size else None,
@@ -185,7 +168,7 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
               "moved_t_median_s": _num(np.median(et)) if et.size else None,
               "moved_t_max_s": _num(et.max()) if et.size else None, "targets": per}
     wide = (tol[0] + (float(ew.max()) if ew.size else 0.0), tol[1] + (float(et.max()) if et.size else 0.0))
-    return (W, T), aims_of, recorded_knots, reliable_knots, in_plan, wide, report
+    return (W, T), aims_of, recorded_knots, in_plan, wide, report
 
 
 def _stage_model(ctx: StageContext, hybrid: bool):
@@ -252,14 +235,13 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
             axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
             if corrected:
                 cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
-                axes, aims_of, recorded_knots, reliable_knots, in_plan, tol, correction = _correction(
-                    ctx, model, params, opts["tolerances"])
+                axes, aims_of, recorded_knots, in_plan, tol, correction = _correction(ctx, model, params,
+                                                                                      opts["tolerances"])
                 warm = warm_source(model, params, knot_dt=knot_dt, n_knots=n_knots)
                 src = corrected_source(src, model, params, aims_of, calibration=cal, knot_dt=knot_dt,
                                        tolerances=opts["tolerances"], iterations=int(ctx.settings["iterations"]),
                                        recorded_knots=recorded_knots, warm=warm,
-                                       max_knot_move=float(ctx.settings["max_knot_move_N"]),
-                                       fixed_knots=reliable_knots)
+                                       max_knot_move=float(ctx.settings["max_knot_move_N"]))
                 src = recorded_only(src, in_plan)
                 extra = {"correction": correction["targets"]}
             table = export_table(kind, src, model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
