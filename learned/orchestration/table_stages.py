@@ -107,9 +107,9 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     too_far = (np.abs(e[:, 0]) > ctx.settings["max_move_rad_s"]) | (np.abs(np.nan_to_num(e[:, 1])) > ctx.settings["max_move_s"])
     ignored = [rows[i]["profile_id"] for i in np.flatnonzero(too_far)]
     e[too_far] = np.nan
-    floor = rig_floor(rows, e)                   # over every round's recordings
     sel = latest_per_target(rows)                # several rounds' recordings: per target its latest
     rows, e = [rows[i] for i in sel], e[sel]
+    floor = rig_floor(rows, e)
     W, T = plan_grid(rows)
     spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
 
