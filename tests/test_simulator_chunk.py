@@ -135,7 +135,7 @@ def test_step_chunk_stops_each_row_before_its_first_eventful_step():
     out = step_chunk(model, RK4(), ctx, t, x, k1, g0, aux, u, torch.full((2,), -math.inf, dtype=F64),
                      torch.full((2,), math.inf, dtype=F64), mode, active, 0.5, 1e-3, n=n)
     stopped, bad, taken = out[8].tolist()
-    assert stopped == 1 and bad == 0
+    assert stopped == 1 and bad == 0 and out[9].tolist() == [True, True]
     ks = []
     for b in range(2):   # the same row stepped one step at a time until its first crossing
         tb, xb, kb, gb = t[b:b + 1], x[b:b + 1], k1[b:b + 1], g0[b:b + 1]
@@ -149,3 +149,85 @@ def test_step_chunk_stops_each_row_before_its_first_eventful_step():
         assert float(out[0][b]) == pytest.approx(float(tb[0]), abs=1e-15)
         assert torch.allclose(out[1][b], xb[0], rtol=1e-13, atol=1e-15)
     assert 0 < ks[0] < ks[1] < n and taken == ks[1]   # each row stopped at its own first eventful step
+
+
+def test_step_chunk_reports_which_rows_stopped():
+    """A row that steps through the whole chunk is not among the stopped rows: the loop goes on with it."""
+    from sysid.solver.simulator import _Ctx, _eager_params
+    model, prof = RotorModel(), PolyDecay(3.0, torch.tensor([0.02, 0.2], dtype=F64), 2.0)
+    p = _eager_params(P, F64, "cpu")
+    ctx = _Ctx(model, p, prof, prof.f0 if isinstance(prof.f0, torch.Tensor) else torch.zeros(2, dtype=F64))
+    r = simulate(model, P, prof, dense=True)
+    tr = r.trajectory
+    # row 0 is 3 steps before its launch, row 1 is 30 steps before its own: a 10-step chunk stops row 0 only
+    i = [int((tr.valid[b] & (tr.mode[b] == model.TAUT)).nonzero()[-back, 0]) for b, back in ((0, 3), (1, 30))]
+    t = torch.stack([tr.t[b, i[b]] for b in range(2)])
+    x = torch.stack([tr.x[b, i[b]] for b in range(2)])
+    mode = torch.stack([tr.mode[b, i[b]] for b in range(2)])
+    k1, aux, u = ctx.evaluate(t, x, mode)
+    g0 = model.guards(t, x, u, aux, p, mode)
+    out = step_chunk(model, RK4(), ctx, t, x, k1, g0, aux, u, torch.full((2,), -math.inf, dtype=F64),
+                     torch.full((2,), math.inf, dtype=F64), mode, torch.ones(2, dtype=torch.bool), 0.5, 1e-3, n=10)
+    assert out[8].tolist() == [1, 0, 10] and out[9].tolist() == [True, False]
+    assert float(out[0][1] - t[1]) == pytest.approx(10e-3, abs=1e-12)   # row 1 took all 10 steps
+
+
+def test_round_of_chunks_handles_events_of_rows_that_stopped_at_different_chunks(monkeypatch):
+    """Rows stop in different chunk calls of one round and wait there: the results stay the step-by-step ones."""
+    seq = []
+
+    def chunk_fn(*args, **kw):
+        out = step_chunk(*args, **kw)
+        seq.append("stop" if bool(out[9].any()) else "chunk")
+        return out
+
+    def step_fn(*args, **kw):
+        seq.append("step")
+        return step_rows(*args, **kw)
+    monkeypatch.setattr(simulator, "chunk_function", lambda compile: chunk_fn)
+    monkeypatch.setattr(simulator, "step_function", lambda compile: step_fn)   # the compiled loop: 4-step chunks
+    prof = _mix(16, seed=11)[1]
+    chunk = simulate(RotorModel(), P, prof)
+    monkeypatch.undo()
+    _same(_plain(RotorModel(), P, prof), chunk)
+    # a chunk that stopped rows was followed by another chunk of the same round (no single step between)
+    assert any(a == "stop" and b in ("stop", "chunk") for a, b in zip(seq, seq[1:]))
+    assert seq.count("step") < seq.count("stop")    # fewer event rounds than chunks that stopped a row
+
+
+def test_event_blocks_of_the_compiled_loop_give_the_eager_search(monkeypatch):
+    """The compiled loop's event searches (Illinois in gated blocks, the grazing zoom as one region),
+    run uncompiled: the same events, times and launch rates as the eager loop's searches."""
+    import sysid.solver.events as events
+    used = {"illinois": 0, "zoom": 0}
+
+    def counted(name, fn):
+        def run(*args, **kw):
+            used[name] += 1
+            return fn(*args, **kw)
+        return lambda: run
+    monkeypatch.setattr(events, "_compiled_illinois", counted("illinois", events.illinois_block))
+    monkeypatch.setattr(events, "_compiled_zoom", counted("zoom", events.zoom_levels))
+    monkeypatch.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+    monkeypatch.setattr(simulator, "step_function", lambda compile: _as_compiled)
+    q = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
+                     "actuator.mass": 0.005})                       # slack lines, rotor stops and sticks
+    advance = simulator._advance
+
+    def eager_search(*args):   # the compiled loop with the eager loops' searches
+        return advance(*args[:-1], False)
+    for params in (P, q):
+        for prof in _mix(12, seed=4) + [_mix(1, seed=5)[1]]:
+            blocks = simulate(RotorModel(), params, prof, compile=True)
+            with monkeypatch.context() as m:
+                m.setattr(simulator, "_advance", eager_search)
+                ref = simulate(RotorModel(), params, prof, compile=True)
+            # the blocks take exactly the eager loops' iterations: the same values, not only close ones
+            for name in ("t_launch", "omega_launch", "mode_times", "peak_tension"):
+                assert torch.equal(getattr(ref, name).nan_to_num(), getattr(blocks, name).nan_to_num()), name
+            assert torch.equal(ref.mode_log, blocks.mode_log)
+            with monkeypatch.context() as m:
+                m.setattr(simulator, "chunk_function", lambda compile: None)
+                m.setattr(simulator, "step_function", lambda compile: step_rows)
+                _same(simulate(RotorModel(), params, prof), blocks)
+    assert used["illinois"] > 0 and used["zoom"] > 0

@@ -34,6 +34,7 @@ from sysid.solver.integrators import hermite
 __all__ = ["grazing_candidates", "confirm_grazing", "locate", "release_time", "first_time_above", "entry_checks"]
 
 _ILLINOIS_ITERS = 40
+_ILLINOIS_BLOCK = 8    # Illinois iterations per compiled call (compile=True; divides _ILLINOIS_ITERS)
 _BRACKET_POINTS = 16   # samples of a crossing's bracket (one evaluation) before the Illinois iterations
 _S_TOL = 1e-9
 _SLOPE_DS = 1e-5
@@ -99,7 +100,55 @@ class _StepInterpolant:
         return m.guards(ts, xs, us, aux, p, self.mode).gather(1, j[:, None]).squeeze(1)
 
 
-def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
+def _zoom_level(ip, j, n_guards: int, lo, width, frac, s_best, g_best):
+    """One level of :func:`confirm_grazing`'s zoom: the samples ``lo + width frac`` of every candidate.
+
+    Returns the next level's ``(lo, width)`` (the neighbouring samples of the best one so far) and
+    the best sample so far ``(s_best, g_best)`` (``None`` before the first level).
+    """
+    R = lo.shape[0]
+    grid = lo[:, None] + width[:, None] * frac                                   # (R, S)
+    vals = ip.guard(grid.reshape(-1), j, n_guards).view(R, -1)
+    vals = torch.where(torch.isnan(vals), torch.full_like(vals, -math.inf), vals)
+    k = vals.argmax(dim=1, keepdim=True)
+    s_k, g_k = grid.gather(1, k).squeeze(1), vals.gather(1, k).squeeze(1)
+    if s_best is None:
+        s_best, g_best = s_k, g_k
+    else:
+        better = g_k > g_best
+        s_best, g_best = torch.where(better, s_k, s_best), torch.where(better, g_k, g_best)
+    dk = width / (frac.shape[0] + 1)
+    return s_best - dk, 2.0 * dk, s_best, g_best
+
+
+def zoom_levels(ip, j, n_guards: int, lo, width, frac):
+    """Every level of :func:`confirm_grazing`'s zoom in one graph (the region ``compile=True`` compiles).
+
+    A level after the first is applied only while some candidate is unconfirmed (its best sample not
+    above ``_GRAZE_TOL``): the eager loop's stopping rule. ``j`` ``(R S,)`` is the guard column of
+    every sample (every guard from one flow evaluation, then the sample's: one graph for all
+    columns). Returns the best sample ``(s_best, g_best)`` ``(R,)`` of each candidate.
+    """
+    lo, width, s_best, g_best = _zoom_level(ip, j, n_guards, lo, width, frac, None, None)
+    for _ in range(_ZOOM_LEVELS - 1):
+        cont = ~(g_best > _GRAZE_TOL).all()
+        lo1, width1, s1, g1 = _zoom_level(ip, j, n_guards, lo, width, frac, s_best, g_best)
+        lo, width = torch.where(cont, lo1, lo), torch.where(cont, width1, width)
+        s_best, g_best = torch.where(cont, s1, s_best), torch.where(cont, g1, g_best)
+    return s_best, g_best
+
+
+_COMPILED_ZOOM: list = []
+
+
+def _compiled_zoom():
+    """:func:`zoom_levels` through :func:`torch.compile` (once per process, dynamic shapes)."""
+    if not _COMPILED_ZOOM:
+        _COMPILED_ZOOM.append(torch.compile(zoom_levels, dynamic=True))
+    return _COMPILED_ZOOM[0]
+
+
+def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates, compiled: bool = False):
     """Turn confirmed grazing candidates into crossings bracketed by ``[0, s_max]``.
 
     For each candidate (row, guard) the interpolant's guard is sampled at ``_SCAN_POINTS`` interior
@@ -108,7 +157,8 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
     ``_GRAZE_TOL`` (a guard that stays at zero to round-off, e.g. ``theta0 - theta`` of a leg
     that barely moves, is not a crossing) is a crossing of the guard in ``[0, s_max]``, ``s_max``
     the largest sample's fraction (the first crossing lies before any positive sample, so that
-    any of them ends a bracket of it). The zoom stops once every candidate is confirmed.
+    any of them ends a bracket of it). The zoom stops once every candidate is confirmed. With
+    ``compiled`` the levels run as one graph through :func:`torch.compile` (:func:`zoom_levels`).
 
     Returns
     -------
@@ -132,23 +182,15 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
             ip = _StepInterpolant(ctx, rows.repeat_interleave(_SCAN_POINTS), t, h, x0, f0, x1, f1, mode)
             frac = torch.arange(1, _SCAN_POINTS + 1, dtype=t.dtype, device=t.device) / (_SCAN_POINTS + 1)
             lo, width = torch.zeros(R, dtype=t.dtype, device=t.device), torch.ones(R, dtype=t.dtype, device=t.device)
-            s_best = g_best = None
-            for _ in range(_ZOOM_LEVELS):
-                grid = lo[:, None] + width[:, None] * frac                                   # (R, S)
-                vals = ip.guard(grid.reshape(-1), j, G).view(R, _SCAN_POINTS)
-                vals = torch.where(torch.isnan(vals), torch.full_like(vals, -math.inf), vals)
-                k = vals.argmax(dim=1, keepdim=True)
-                s_k, g_k = grid.gather(1, k).squeeze(1), vals.gather(1, k).squeeze(1)
-                if s_best is None:
-                    s_best, g_best = s_k, g_k
-                else:
-                    better = g_k > g_best
-                    s_best, g_best = torch.where(better, s_k, s_best), torch.where(better, g_k, g_best)
-                if bool((g_best > _GRAZE_TOL).all()):
-                    break   # every candidate confirmed: a positive sample is a bracket's end as good as the maximum
-                # the next level spans the neighbouring samples of the best one
-                dk = width / (_SCAN_POINTS + 1)
-                lo, width = s_best - dk, 2.0 * dk
+            if compiled:
+                s_best, g_best = _compiled_zoom()(ip, torch.full((R * _SCAN_POINTS,), j, device=t.device), G, lo,
+                                                  width, frac)
+            else:
+                s_best = g_best = None
+                for _ in range(_ZOOM_LEVELS):
+                    lo, width, s_best, g_best = _zoom_level(ip, j, G, lo, width, frac, s_best, g_best)
+                    if bool((g_best > _GRAZE_TOL).all()):
+                        break   # every candidate confirmed: a positive sample is a bracket's end as good as the maximum
             hit = g_best > _GRAZE_TOL
             if not bool(hit.any()):
                 continue
@@ -159,7 +201,55 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates):
     return crossed, s_hi, g_hi
 
 
-def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed):
+def _illinois_iteration(ip, j, n_guards: int, a, b, ga, gb, side):
+    """One Illinois (modified regula falsi) iteration on the brackets ``[a, b]`` of every pair, ``(P,)`` each.
+
+    ``ga < 0 <= gb`` are the guard's values at the ends; ``side`` is the end replaced last (``1``:
+    ``b``, ``-1``: ``a``, ``0``: none yet). Returns the new ``(a, b, ga, gb, side)`` and the
+    guard at the new point.
+    """
+    denom = gb - ga
+    s = torch.where(denom > 0, (a * gb - b * ga) / torch.where(denom > 0, denom, torch.ones_like(denom)), 0.5 * (a + b))
+    s = torch.where((s <= a) | (s >= b), 0.5 * (a + b), s)
+    gs = ip.guard(s, j, n_guards)
+    fire = gs >= 0
+    # Illinois: halve the retained end's value when the same end is kept twice
+    ga = torch.where(fire & (side == 1), 0.5 * ga, ga)
+    gb = torch.where(~fire & (side == -1), 0.5 * gb, gb)
+    b, gb = torch.where(fire, s, b), torch.where(fire, gs, gb)
+    a, ga = torch.where(fire, a, s), torch.where(fire, ga, gs)
+    side = torch.where(fire, torch.ones_like(side), -torch.ones_like(side))
+    return a, b, ga, gb, side, gs
+
+
+def illinois_block(ip, j, n_guards: int, a, b, ga, gb, side, cont, n: int = 0):
+    """``n`` (default ``_ILLINOIS_BLOCK``) gated Illinois iterations: the region ``compile=True`` compiles.
+
+    An iteration is applied only while ``cont`` (0-d bool) holds, and ``cont`` then becomes
+    whether any pair is unconverged (bracket wider than ``_S_TOL`` and the new guard value not 0):
+    the eager loop's stopping rule, so that the blocks take the eager loop's iterations. ``j``
+    ``(P,)`` are the pairs' guard columns (every guard from one flow evaluation, then each pair's:
+    one graph for all columns). Returns ``(a, b, ga, gb, side, cont)``.
+    """
+    for _ in range(n or _ILLINOIS_BLOCK):
+        a1, b1, ga1, gb1, side1, gs = _illinois_iteration(ip, j, n_guards, a, b, ga, gb, side)
+        a, b = torch.where(cont, a1, a), torch.where(cont, b1, b)
+        ga, gb, side = torch.where(cont, ga1, ga), torch.where(cont, gb1, gb), torch.where(cont, side1, side)
+        cont = cont & ((b1 - a1 > _S_TOL) & (gs != 0)).any()
+    return a, b, ga, gb, side, cont
+
+
+_COMPILED_ILLINOIS: list = []
+
+
+def _compiled_illinois():
+    """:func:`illinois_block` through :func:`torch.compile` (once per process, dynamic shapes)."""
+    if not _COMPILED_ILLINOIS:
+        _COMPILED_ILLINOIS.append(torch.compile(illinois_block, dynamic=True))
+    return _COMPILED_ILLINOIS[0]
+
+
+def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed, compiled: bool = False):
     """Earliest guard crossing in the step for each of ``rows``.
 
     Each crossing of guard ``j`` is bracketed by ``[0, s_hi[:, j]]`` with the guard ``g0 < 0`` at 0
@@ -170,7 +260,9 @@ def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed):
     All crossings (row, guard pairs) are searched together: one Illinois iteration evaluates each
     pair's guard at its own fraction (a single guard column by itself, several from one flow
     evaluation), so the search costs one loop whatever the number of guards that crossed; the
-    earliest root of each row wins (the lowest column on a tie).
+    earliest root of each row wins (the lowest column on a tie). With ``compiled`` the iterations
+    run in blocks of ``_ILLINOIS_BLOCK`` through :func:`torch.compile` (:func:`illinois_block`):
+    one call instead of as many flow evaluations and host syncs.
     """
     ip = _StepInterpolant(ctx, rows, t, h, x0, f0, x1, f1, mode)
     sub = ip.sub
@@ -206,20 +298,20 @@ def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed):
         a, ga = ext_s.gather(1, k - 1).squeeze(1), ext_g.gather(1, k - 1).squeeze(1)
         b, gb = ext_s.gather(1, k).squeeze(1), ext_g.gather(1, k).squeeze(1)
         side = torch.zeros(pr.shape, dtype=torch.long, device=dev)
-        for _ in range(_ILLINOIS_ITERS):
-            denom = gb - ga
-            s = torch.where(denom > 0, (a * gb - b * ga) / torch.where(denom > 0, denom, torch.ones_like(denom)), 0.5 * (a + b))
-            s = torch.where((s <= a) | (s >= b), 0.5 * (a + b), s)
-            gs = pip.guard(s, jarg, G)
-            fire = gs >= 0
-            # Illinois: halve the retained end's value when the same end is kept twice
-            ga = torch.where(fire & (side == 1), 0.5 * ga, ga)
-            gb = torch.where(~fire & (side == -1), 0.5 * gb, gb)
-            b, gb = torch.where(fire, s, b), torch.where(fire, gs, gb)
-            a, ga = torch.where(fire, a, s), torch.where(fire, ga, gs)
-            side = torch.where(fire, torch.ones_like(side), -torch.ones_like(side))
-            if not bool(((b - a > _S_TOL) & (gs != 0)).any()):
-                break
+        if compiled:
+            # blocks of _ILLINOIS_BLOCK iterations in one graph, each applied while the previous one
+            # left a pair unconverged (the eager loop's stopping rule, tested in the graph)
+            block, cont = _compiled_illinois(), torch.ones((), dtype=torch.bool, device=dev)
+            jt = pj if not one_col else torch.full_like(pj, cols[0])
+            for _ in range(_ILLINOIS_ITERS // _ILLINOIS_BLOCK):
+                a, b, ga, gb, side, cont = block(pip, jt, G, a, b, ga, gb, side, cont)
+                if not bool(cont):
+                    break
+        else:
+            for _ in range(_ILLINOIS_ITERS):
+                a, b, ga, gb, side, gs = _illinois_iteration(pip, jarg, G, a, b, ga, gb, side)
+                if not bool(((b - a > _S_TOL) & (gs != 0)).any()):
+                    break
         # dg/ds by a central difference on the (smooth) interpolant, for the IFT step below;
         # the final bracket is too narrow to give it (its ends differ by round-off only)
         if need_grad:

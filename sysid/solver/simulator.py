@@ -60,7 +60,8 @@ from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
 from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
-from sysid.solver.stepping import CHUNK_STEPS, EAGER_CHUNK_STEPS, ModePlan, chunk_function, step_function, step_rows
+from sysid.solver.stepping import (CHUNK_STEPS, EAGER_CHUNK_STEPS, ROUND_STEPS, ModePlan, chunk_function, step_function,
+                                   step_rows)
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -415,27 +416,40 @@ def simulate(
             # (near the step limit single steps: the limit is the same step's as without chunks)
             if st.g0 is None:
                 st.g0 = st.plan.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
-            # inputs that are one tensor twice (the rotor's tension is its delivered force) make the
-            # compiled graph guard on their aliasing: one copy keeps the graphs apart
-            aux_in = st.aux if eager else Aux(*(a.clone() if any(a is b for b in st.aux[:k]) else a
-                                                for k, a in enumerate(st.aux)))
-            out = chunk_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, aux_in, st.u, st.peak_T, st.min_T,
-                           st.mode, active, t_end, dt, n_chunk, *((st.plan,) if eager else ()))
-            stopped, bad_chunk, n_taken = out[8].tolist()
-            if not bad_chunk:   # else: discard it, the single step below meets the non-finite row
+            # chunks until ROUND_STEPS steps, each with the rows that have not stopped yet: the rows
+            # that stopped wait at their eventful step, which the single step below takes for all
+            go, any_stopped = active, False
+            for _ in range(max(1, ROUND_STEPS // n_chunk)):
+                if st.n_steps + n_chunk >= max_steps:
+                    break
+                # inputs that are one tensor twice (the rotor's tension is its delivered force) make the
+                # compiled graph guard on their aliasing: one copy keeps the graphs apart
+                aux_in = st.aux if eager else Aux(*(a.clone() if any(a is b for b in st.aux[:k]) else a
+                                                    for k, a in enumerate(st.aux)))
+                out = chunk_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, aux_in, st.u, st.peak_T, st.min_T,
+                               st.mode, go, t_end, dt, n_chunk, *((st.plan,) if eager else ()))
+                stopped, bad_chunk, n_taken = out[8].tolist()
+                if bad_chunk:   # discard it: the single step below meets the non-finite row
+                    any_stopped = True
+                    break
                 st.t, st.x, st.k1, st.g0, st.aux, st.u, st.peak_T, st.min_T = out[:8]
                 st.n_steps += n_taken
-                active = st.plan.moving & (st.t < t_end)
-                if any_failed:
-                    active = active & ~failed
-                one_step = bool(stopped) and bool(active.any())
+                any_stopped = any_stopped or bool(stopped)
+                if n_taken < n_chunk:   # every row stopped or reached t_end
+                    break
+                go = go & ~out[9]
+            active = st.plan.moving & (st.t < t_end)
+            if any_failed:
+                active = active & ~failed
+            one_step = any_stopped and bool(active.any())
         if stepping and st.n_steps + one_step > max_steps:
             t_now = st.t.tolist()
             fail(active, lambda i: f"step limit {max_steps} reached at t={t_now[i]:.6g} s (t_end={t_end}, dt={dt})")
             break
         if one_step:
             st.n_steps += 1
-            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record, eager):
+            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record, eager,
+                        compile):
                 maybe_pre = True
                 over = (st.n_events > max_events) & ~failed
                 if bool(over.any()):
@@ -486,8 +500,11 @@ def simulate(
 
 
 def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float, dt: float, any_failed: bool,
-             failed: torch.Tensor, log, record, eager: bool = True) -> bool:
-    """One step of the active rows, with the located event and reset of each row that has one (returns whether any)."""
+             failed: torch.Tensor, log, record, eager: bool = True, compiled_events: bool = False) -> bool:
+    """One step of the active rows, with the located event and reset of each row that has one (returns whether any).
+
+    ``compiled_events``: the event location's iterations through :func:`torch.compile` as well.
+    """
     B = st.t.shape[0]
     POST = model.POST
     if st.g0 is None:
@@ -499,7 +516,8 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         t1 = torch.where(failed, st.t, t1)
     event = bool((crossed | grazing).any())
     if event and bool(grazing.any()):
-        crossed, s_hi, g_hi = confirm_grazing(cx, st.t, h, st.x, st.k1, x1, f1, st.mode, g1, crossed, grazing)
+        crossed, s_hi, g_hi = confirm_grazing(cx, st.t, h, st.x, st.k1, x1, f1, st.mode, g1, crossed, grazing,
+                                               compiled=compiled_events)
         event = bool(crossed.any())
     else:
         s_hi, g_hi = torch.ones_like(g1), g1
@@ -508,7 +526,8 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         T_now = st.aux.tension
     else:
         rows = crossed.any(dim=1).nonzero().squeeze(1)
-        s, j, xe_r, aux_e = locate(cx, rows, st.t, h, st.x, st.k1, x1, f1, st.mode, st.g0, g_hi, s_hi, crossed)
+        s, j, xe_r, aux_e = locate(cx, rows, st.t, h, st.x, st.k1, x1, f1, st.mode, st.g0, g_hi, s_hi, crossed,
+                                   compiled=compiled_events)
         te_r = st.t[rows] + s * h[rows]
         # tension bookkeeping at the located point
         T_now = aux1.tension.index_put((rows,), aux_e.tension)

@@ -24,12 +24,15 @@ from sysid.model.hybrid import AbstractHybridModel
 from sysid.solver.events import grazing_candidates
 
 __all__ = ["step_rows", "step_chunk", "ModePlan", "step_function", "chunk_function", "CHUNK_STEPS",
-           "EAGER_CHUNK_STEPS"]
+           "EAGER_CHUNK_STEPS", "ROUND_STEPS"]
 
 #: steps one call of :func:`step_chunk` takes at most (compiled: one graph of that many steps)
 CHUNK_STEPS = 4
 #: the same in the eager loop (no graph to grow: the chunk ends when no row steps)
 EAGER_CHUNK_STEPS = 16
+#: steps of chunks (several calls) the loop takes before it handles the events of the rows that
+#: stopped meanwhile: the event handling is a fixed cost per round, whatever the number of rows
+ROUND_STEPS = 32
 
 
 def _tensor(v, ref: torch.Tensor) -> torch.Tensor:
@@ -114,9 +117,11 @@ def step_chunk(model, stepper, ctx, t, x, k1, g0, aux, u, peak_T, min_T, mode, a
     :class:`ModePlan`: modes do not change inside a chunk), the chunk ends as soon as no row
     steps any more (one host sync per step, in place of the plain loop's several).
 
-    Returns ``(t, x, k1, g0, aux, u, peak_T, min_T, flags)``; ``flags`` ``(3,)`` long: whether a
-    row stopped at an eventful step, whether a rejected step had a non-finite end (its values are
-    in the graph: the caller discards the chunk), the most steps any row accepted.
+    Returns ``(t, x, k1, g0, aux, u, peak_T, min_T, flags, stopped)``; ``flags`` ``(3,)`` long:
+    whether a row stopped at an eventful step, whether a rejected step had a non-finite end (its
+    values are in the graph: the caller discards the chunk), the most steps any row accepted;
+    ``stopped`` ``(B,)`` bool: the rows that stopped (a caller may go on with the others, another
+    chunk, and take the stopped rows' eventful steps together afterwards).
     """
     go = active
     taken = torch.zeros_like(mode)
@@ -144,7 +149,7 @@ def step_chunk(model, stepper, ctx, t, x, k1, g0, aux, u, peak_T, min_T, mode, a
         min_T = torch.where(ok, torch.minimum(min_T, aux1.tension), min_T)
         taken = taken + ok.long()
     flags = torch.stack([stopped.any().long(), bad.any().long(), taken.max()])
-    return t, x, k1, g0, aux, u, peak_T, min_T, flags
+    return t, x, k1, g0, aux, u, peak_T, min_T, flags, stopped
 
 
 class ModePlan:
@@ -197,7 +202,8 @@ def _maybe_compiled(fn, compile: bool):
     if not compile:
         return fn
     if fn not in _COMPILED:
-        _COMPILED[fn] = torch.compile(fn, dynamic=True)
+        import os, json  # TEMP experiment
+        _COMPILED[fn] = torch.compile(fn, dynamic=True, options=json.loads(os.environ.get("SIM_OPTS", "{}")))
     return _COMPILED[fn]
 
 
