@@ -13,7 +13,9 @@ mode's constraint: a located state is off it by the interpolant's ``O(h^4)`` err
   crossing is bracketed by ``[0, s_max]``;
 * :func:`locate` finds the first zero of each bracket (16 samples of the bracket in one
   evaluation narrow it to the first sign change they show, then Illinois regula falsi to
-  round-off); the earliest crossing per row wins. The located fraction is refined by one Newton
+  round-off); the earliest crossing per row wins. With ``compile=True`` the iterations run in
+  compiled blocks (:func:`illinois_block`, :func:`zoom_levels`) that apply an iteration only while
+  the eager loop would still run it: the same iterations, one call and one host sync per block. The located fraction is refined by one Newton
   step carried by autograd, so that gradients of event times follow the implicit function theorem:
   ``ds/dp = -(dg/dp) / (dg/ds)``.
 
@@ -31,7 +33,8 @@ import torch
 from sysid.model.hybrid import Aux
 from sysid.solver.integrators import hermite
 
-__all__ = ["grazing_candidates", "confirm_grazing", "locate", "release_time", "first_time_above", "entry_checks"]
+__all__ = ["grazing_candidates", "confirm_grazing", "locate", "illinois_block", "zoom_levels", "release_time",
+           "first_time_above", "entry_checks"]
 
 _ILLINOIS_ITERS = 40
 _ILLINOIS_BLOCK = 8    # Illinois iterations per compiled call (compile=True; divides _ILLINOIS_ITERS)
@@ -404,23 +407,28 @@ def release_time(ctx, t: torch.Tensor, x: torch.Tensor, t_end: float):
     return torch.where(use_up, t_up, t_down), torch.where(use_up, torch.full_like(mode, model.release_up_mode), mode)
 
 
-def entry_checks(ctx, t, x, mode, rows, log, passes: int = 4):
+def entry_checks(ctx, t, x, mode, rows, log, passes: int = 4, evaluation: bool = False):
     """Fire guards that already hold (``g > 0``) on entry to a new mode (e.g. slack at release).
 
     Works on the rows of the boolean mask ``rows`` only; ``log(rows, modes, times)`` records the
-    public states entered. Returns the new ``(x, mode)``.
+    public states entered. Returns the new ``(x, mode)``; with ``evaluation`` also the first pass's
+    ``ctx.index(r).guards(t[r], x[r], mode[r])`` for the rows ``r`` of the mask (guards, flow,
+    :class:`Aux`, command at the returned state) where no guard fired, else None.
     """
     model = ctx.model
     r = rows.nonzero().squeeze(1)
-    for _ in range(passes):
+    first = None
+    for k_pass in range(passes):
         if r.numel() == 0:
             break
         sub = ctx.index(r)
         tr, xr, mr = t[r], x[r], mode[r]
-        g, _, aux, u = sub.guards(tr, xr, mr)
+        g, xdot, aux, u = sub.guards(tr, xr, mr)
         fire = (g > 0) & (mr != model.POST)[:, None] & (mr != model.PRE)[:, None]
         hit = fire.any(dim=1)
         if not bool(hit.any()):
+            if k_pass == 0:
+                first = (g, xdot, aux, u)
             break
         k = hit.nonzero().squeeze(1)
         r = r[k]
@@ -433,4 +441,4 @@ def entry_checks(ctx, t, x, mode, rows, log, passes: int = 4):
         x = x.index_put((r,), new_x)
         log(sel & (via_full >= 0), via_full, t)
         log(sel, mode, t)
-    return x, mode
+    return (x, mode, first) if evaluation else (x, mode)

@@ -27,12 +27,17 @@ detached and its parameters replaced by a healthy row's (detached): nothing non-
 left in the graph.
 
 The step itself (the region ``compile=True`` compiles) is :mod:`sysid.solver.stepping`. The loop
-advances in chunks (:func:`sysid.solver.stepping.step_chunk`: up to ``CHUNK_STEPS`` steps per
-compiled call, ``EAGER_CHUNK_STEPS`` eager at batch 2 or more, each row stopping before its first step with a
-crossing, a grazing candidate or a non-finite end) and takes that step alone, with the event
-handling below; a chunk that met a non-finite end is discarded (the single step then fails that
-row as above). Every row's sequence of steps is the step-by-step one; the dense output is
-recorded step by step (no chunks). In the
+advances in rounds of chunks (:func:`sysid.solver.stepping.step_chunk`: up to ``CHUNK_STEPS`` steps
+per compiled call, ``SINGLE_CHUNK_STEPS`` at batch 1, ``EAGER_CHUNK_STEPS`` eager at batch 2 or
+more, each row stopping before its first step with a crossing, a grazing candidate or a
+non-finite end): the rows that have not stopped go on in further chunks, up to ``ROUND_STEPS``
+steps, while the stopped rows wait at their eventful step; then one step of every active row
+takes those steps together, with the event handling below (a fixed cost per round, whatever the
+number of rows in it). A chunk that met a non-finite end is discarded (the single step then
+fails that row as above). Every row's sequence of steps is the step-by-step one; the dense output
+is recorded step by step (no chunks). With ``compile=True`` the event location's iterations are
+compiled regions too (:func:`sysid.solver.events.illinois_block`,
+:func:`sysid.solver.events.zoom_levels`). In the
 eager loop, parameter fields that are plain numbers stay Python floats (products of parameters are
 then not tensor operations), and the loop asks about rows in ``pre`` only after an event (rows
 enter ``pre`` only there) and tests finiteness on one sum over the batch before looking per row:
@@ -60,8 +65,8 @@ from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
 from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
-from sysid.solver.stepping import (CHUNK_STEPS, EAGER_CHUNK_STEPS, ROUND_STEPS, ModePlan, chunk_function, step_function,
-                                   step_rows)
+from sysid.solver.stepping import (CHUNK_STEPS, EAGER_CHUNK_STEPS, ROUND_STEPS, SINGLE_CHUNK_STEPS, ModePlan,
+                                   chunk_function, step_function, step_rows)
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -286,10 +291,10 @@ def simulate(
         those they have without them.
     compile
         Run the per-step hot path (step, flows, guards) through :func:`torch.compile` as one
-        fused graph, several steps per call (module notes). The first call per profile type
-        and batch size 1 or more compiles (minutes on a small CPU); afterwards a launch is
-        several times faster. Results equal the eager path to round-off (event times to the
-        locator's tolerance).
+        fused graph, several steps per call, and the event location's iterations as compiled
+        regions (module notes). The first call per profile type and batch size 1 or more
+        compiles (minutes on a small CPU); afterwards a launch is several times faster. Results
+        equal the eager path to round-off (event times to the locator's tolerance).
 
     Returns
     -------
@@ -380,7 +385,7 @@ def simulate(
     # eager at batch 1 the chunk's selections and the repeated eventful step cost more operations
     # than the loop's own bookkeeping they replace (counted: 469 -> 511 per step)
     chunk_fn = None if dense or (B == 1 and not compile) else chunk_function(compile)
-    n_chunk = EAGER_CHUNK_STEPS if eager else CHUNK_STEPS
+    n_chunk = EAGER_CHUNK_STEPS if eager else SINGLE_CHUNK_STEPS if B == 1 else CHUNK_STEPS
     max_steps = int(math.ceil(t_end / dt)) * 3 + 64 * (max_events + 1)
     maybe_pre = True   # whether a row may be in pre (rows enter it only at events)
     while True:
@@ -555,9 +560,9 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         log(ev & (via_full >= 0), via_full, t)
         log(ev, st.mode, t)
         st.n_events = st.n_events + ev.long()
-        st.x, st.mode = entry_checks(cx, t, x, st.mode, ev, log)
-        # refresh the cached flow and guards of the event rows only
-        g_r, k_r, aux_r, u_r = sub.guards(t[rows], st.x[rows], st.mode[rows])
+        st.x, st.mode, now = entry_checks(cx, t, x, st.mode, ev, log, evaluation=True)
+        # refresh the cached flow and guards of the event rows only (the entry checks' own where none fired)
+        g_r, k_r, aux_r, u_r = now if now is not None else sub.guards(t[rows], st.x[rows], st.mode[rows])
         st.k1 = f1.index_put((rows,), k_r)
         st.aux = Aux(*(a.index_put((rows,), ar) for a, ar in zip(aux1, aux_r)))
         st.u = u1.index_put((rows,), u_r)

@@ -24,10 +24,12 @@ from sysid.model.hybrid import AbstractHybridModel
 from sysid.solver.events import grazing_candidates
 
 __all__ = ["step_rows", "step_chunk", "ModePlan", "step_function", "chunk_function", "CHUNK_STEPS",
-           "EAGER_CHUNK_STEPS", "ROUND_STEPS"]
+           "EAGER_CHUNK_STEPS", "SINGLE_CHUNK_STEPS", "ROUND_STEPS"]
 
 #: steps one call of :func:`step_chunk` takes at most (compiled: one graph of that many steps)
 CHUNK_STEPS = 4
+#: the same at batch 1 (compiled): there a call's fixed cost is most of a chunk's time
+SINGLE_CHUNK_STEPS = 8
 #: the same in the eager loop (no graph to grow: the chunk ends when no row steps)
 EAGER_CHUNK_STEPS = 16
 #: steps of chunks (several calls) the loop takes before it handles the events of the rows that
@@ -202,8 +204,7 @@ def _maybe_compiled(fn, compile: bool):
     if not compile:
         return fn
     if fn not in _COMPILED:
-        import os, json  # TEMP experiment
-        _COMPILED[fn] = torch.compile(fn, dynamic=True, options=json.loads(os.environ.get("SIM_OPTS", "{}")))
+        _COMPILED[fn] = torch.compile(fn, dynamic=True)
     return _COMPILED[fn]
 
 
