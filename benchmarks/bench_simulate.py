@@ -133,8 +133,8 @@ def main():
     for name, comp in variants:
         simulate(RotorModel(), p, make_profiles(64, seed=9)[0], dt=args.dt, compile=comp)  # warm-up / compile
         simulate(RotorModel(), p, make_profiles(64, seed=9)[1], dt=args.dt, compile=comp)
-        simulate(RotorModel(), p, one[0], dt=args.dt, compile=comp)    # batch 1: a graph of its own per profile type
-        simulate(RotorModel(), p, one[-1], dt=args.dt, compile=comp)
+        for pr in one:   # batch 1: graphs of their own per profile type (and per event region a launch meets)
+            simulate(RotorModel(), p, pr, dt=args.dt, compile=comp)
     bps = {B: make_profiles(B, seed=3) for B in batches if B > 1}
     rt_m = chosen[("RK45", "matched")]
     base_rounds, rate_rounds = [], {}
