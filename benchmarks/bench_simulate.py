@@ -130,12 +130,15 @@ def main():
         el, _, _ = run_scipy(p, profs, m, rt, rt * 1e-3)
         scipy_rate[(m, kind)] = n_scipy / el
     one = singles(make_profiles(8, seed=3))
-    for name, comp in variants:
-        simulate(RotorModel(), p, make_profiles(64, seed=9)[0], dt=args.dt, compile=comp)  # warm-up / compile
-        simulate(RotorModel(), p, make_profiles(64, seed=9)[1], dt=args.dt, compile=comp)
-        for pr in one:   # batch 1: graphs of their own per profile type (and per event region a launch meets)
-            simulate(RotorModel(), p, pr, dt=args.dt, compile=comp)
     bps = {B: make_profiles(B, seed=3) for B in batches if B > 1}
+    # warm-up / compile: a graph per profile type, for batch 1 and batch > 1, and per event region
+    # (locator, grazing zoom) a batch meets, so that every timed set is run once first
+    for name, comp in variants:
+        simulate(RotorModel(), p, make_profiles(64, seed=9)[0], dt=args.dt, compile=comp)
+        simulate(RotorModel(), p, make_profiles(64, seed=9)[1], dt=args.dt, compile=comp)
+        run_batched(p, bps[64], args.dt, comp)
+        for pr in one:
+            simulate(RotorModel(), p, pr, dt=args.dt, compile=comp)
     rt_m = chosen[("RK45", "matched")]
     base_rounds, rate_rounds = [], {}
     for _ in range(args.repeats):
