@@ -31,7 +31,8 @@ advances in rounds of chunks (:func:`sysid.solver.stepping.step_chunk`: up to ``
 per compiled call, ``SINGLE_CHUNK_STEPS`` at batch 1, ``EAGER_CHUNK_STEPS`` eager at batch 2 or
 more, each row stopping before its first step with a crossing, a grazing candidate or a
 non-finite end): the rows that have not stopped go on in further chunks, up to ``ROUND_STEPS``
-steps, while the stopped rows wait at their eventful step; then one step of every active row
+steps (fewer where the waiting rows' share of the chunks' arithmetic exceeds ``ROUND_WASTE``
+row-steps), while the stopped rows wait at their eventful step; then one step of every active row
 takes those steps together, with the event handling below (a fixed cost per round, whatever the
 number of rows in it). A chunk that met a non-finite end is discarded (the single step then
 fails that row as above). Every row's sequence of steps is the step-by-step one; the dense output
@@ -65,8 +66,8 @@ from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
 from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
-from sysid.solver.stepping import (CHUNK_STEPS, EAGER_CHUNK_STEPS, ROUND_STEPS, SINGLE_CHUNK_STEPS, ModePlan,
-                                   chunk_function, step_function, step_rows)
+from sysid.solver.stepping import (CHUNK_STEPS, EAGER_CHUNK_STEPS, ROUND_STEPS, ROUND_WASTE, SINGLE_CHUNK_STEPS,
+                                   ModePlan, chunk_function, step_function, step_rows)
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -423,8 +424,11 @@ def simulate(
                 st.g0 = st.plan.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
             # chunks until ROUND_STEPS steps, each with the rows that have not stopped yet: the rows
             # that stopped wait at their eventful step, which the single step below takes for all
-            go, any_stopped = active, False
+            go, any_stopped, waiting, waste = active, False, 0, 0
             for _ in range(max(1, ROUND_STEPS // n_chunk)):
+                waste += waiting * n_chunk
+                if waste > ROUND_WASTE:   # the waiting rows' arithmetic would outweigh an event round
+                    break
                 if st.n_steps + n_chunk >= max_steps:
                     break
                 # inputs that are one tensor twice (the rotor's tension is its delivered force) make the
@@ -443,6 +447,8 @@ def simulate(
                 if n_taken < n_chunk:   # every row stopped or reached t_end
                     break
                 go = go & ~out[9]
+                if stopped:
+                    waiting = int((active & ~go).sum())
             active = st.plan.moving & (st.t < t_end)
             if any_failed:
                 active = active & ~failed

@@ -24,7 +24,8 @@ from sysid.model.hybrid import AbstractHybridModel
 from sysid.solver.events import grazing_candidates
 
 __all__ = ["step_rows", "step_chunk", "ModePlan", "step_function", "chunk_function", "CHUNK_STEPS",
-           "EAGER_CHUNK_STEPS", "SINGLE_CHUNK_STEPS", "ROUND_STEPS"]
+           "EAGER_CHUNK_STEPS", "SINGLE_CHUNK_STEPS", "ROUND_STEPS",
+           "ROUND_WASTE"]
 
 #: steps one call of :func:`step_chunk` takes at most (compiled: one graph of that many steps)
 CHUNK_STEPS = 4
@@ -35,6 +36,10 @@ EAGER_CHUNK_STEPS = 16
 #: steps of chunks (several calls) the loop takes before it handles the events of the rows that
 #: stopped meanwhile: the event handling is a fixed cost per round, whatever the number of rows
 ROUND_STEPS = 32
+#: ... as long as the waiting rows' share of the chunks (a chunk computes every row) stays below
+#: this many row-steps per round (about one event round's cost at small batch; at large batch the
+#: chunks' arithmetic dominates and the rounds end early)
+ROUND_WASTE = 16384
 
 
 def _tensor(v, ref: torch.Tensor) -> torch.Tensor:
