@@ -38,6 +38,10 @@ __all__ = ["grazing_candidates", "confirm_grazing", "locate", "illinois_block", 
 
 _ILLINOIS_ITERS = 40
 _ILLINOIS_BLOCK = 8    # Illinois iterations per compiled call (compile=True; divides _ILLINOIS_ITERS)
+# the compiled blocks compute every iteration of a block (gated, not skipped): for more pairs or
+# candidates than these the arithmetic of the iterations they skip outweighs a call's fixed cost
+_COMPILED_MAX_PAIRS = 1024
+_COMPILED_MAX_ZOOM = 64
 _BRACKET_POINTS = 16   # samples of a crossing's bracket (one evaluation) before the Illinois iterations
 _S_TOL = 1e-9
 _SLOPE_DS = 1e-5
@@ -161,7 +165,8 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates, co
     that barely moves, is not a crossing) is a crossing of the guard in ``[0, s_max]``, ``s_max``
     the largest sample's fraction (the first crossing lies before any positive sample, so that
     any of them ends a bracket of it). The zoom stops once every candidate is confirmed. With
-    ``compiled`` the levels run as one graph through :func:`torch.compile` (:func:`zoom_levels`).
+    ``compiled`` the levels run as one graph through :func:`torch.compile` (:func:`zoom_levels`)
+    for up to ``_COMPILED_MAX_ZOOM`` candidates of a column.
 
     Returns
     -------
@@ -185,7 +190,7 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates, co
             ip = _StepInterpolant(ctx, rows.repeat_interleave(_SCAN_POINTS), t, h, x0, f0, x1, f1, mode)
             frac = torch.arange(1, _SCAN_POINTS + 1, dtype=t.dtype, device=t.device) / (_SCAN_POINTS + 1)
             lo, width = torch.zeros(R, dtype=t.dtype, device=t.device), torch.ones(R, dtype=t.dtype, device=t.device)
-            if compiled:
+            if compiled and R <= _COMPILED_MAX_ZOOM:
                 s_best, g_best = _compiled_zoom()(ip, torch.full((R * _SCAN_POINTS,), j, device=t.device), G, lo,
                                                   width, frac)
             else:
@@ -265,7 +270,8 @@ def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed, compi
     evaluation), so the search costs one loop whatever the number of guards that crossed; the
     earliest root of each row wins (the lowest column on a tie). With ``compiled`` the iterations
     run in blocks of ``_ILLINOIS_BLOCK`` through :func:`torch.compile` (:func:`illinois_block`):
-    one call instead of as many flow evaluations and host syncs.
+    one call instead of as many flow evaluations and host syncs (up to ``_COMPILED_MAX_PAIRS``
+    pairs; beyond, the iterations' arithmetic dominates and the eager loop skips more of it).
     """
     ip = _StepInterpolant(ctx, rows, t, h, x0, f0, x1, f1, mode)
     sub = ip.sub
@@ -301,7 +307,7 @@ def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed, compi
         a, ga = ext_s.gather(1, k - 1).squeeze(1), ext_g.gather(1, k - 1).squeeze(1)
         b, gb = ext_s.gather(1, k).squeeze(1), ext_g.gather(1, k).squeeze(1)
         side = torch.zeros(pr.shape, dtype=torch.long, device=dev)
-        if compiled:
+        if compiled and pr.numel() <= _COMPILED_MAX_PAIRS:
             # blocks of _ILLINOIS_BLOCK iterations in one graph, each applied while the previous one
             # left a pair unconverged (the eager loop's stopping rule, tested in the graph)
             block, cont = _compiled_illinois(), torch.ones((), dtype=torch.bool, device=dev)
