@@ -13,11 +13,11 @@ mode's constraint: a located state is off it by the interpolant's ``O(h^4)`` err
   crossing is bracketed by ``[0, s_max]``;
 * :func:`locate` finds the first zero of each bracket (16 samples of the bracket in one
   evaluation narrow it to the first sign change they show, then Illinois regula falsi to
-  round-off); the earliest crossing per row wins. With ``compile=True`` the iterations run in
-  compiled blocks (:func:`illinois_block`, :func:`zoom_levels`) that apply an iteration only while
-  the eager loop would still run it: the same iterations, one call and one host sync per block. The located fraction is refined by one Newton
+  round-off); the earliest crossing per row wins. The located fraction is refined by one Newton
   step carried by autograd, so that gradients of event times follow the implicit function theorem:
-  ``ds/dp = -(dg/dp) / (dg/ds)``.
+  ``ds/dp = -(dg/dp) / (dg/ds)``. With ``compile=True`` the iterations run in compiled blocks
+  (:func:`illinois_block`, :func:`zoom_levels`) that apply an iteration only while the eager loop
+  would still run it: the same iterations, one call and one host sync per block.
 
 Release from ``pre`` is not a guard: the simulator jumps to the exact first time the clipped command
 leaves the hold band ``[F_hold - static, F_hold + static]`` (:func:`release_time`), downward (the leg

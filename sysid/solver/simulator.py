@@ -30,9 +30,9 @@ The step itself (the region ``compile=True`` compiles) is :mod:`sysid.solver.ste
 advances in rounds of chunks (:func:`sysid.solver.stepping.step_chunk`: up to ``CHUNK_STEPS`` steps
 per compiled call, ``SINGLE_CHUNK_STEPS`` at batch 1, ``EAGER_CHUNK_STEPS`` eager at batch 2 or
 more, each row stopping before its first step with a crossing, a grazing candidate or a
-non-finite end): the rows that have not stopped go on in further chunks, up to ``ROUND_STEPS``
-steps (fewer where the waiting rows' share of the chunks' arithmetic exceeds ``ROUND_WASTE``
-row-steps), while the stopped rows wait at their eventful step; then one step of every active row
+non-finite end): compiled, the rows that have not stopped go on in further chunks, up to
+``ROUND_STEPS`` steps (fewer where the waiting rows' share of the chunks' arithmetic exceeds
+``ROUND_WASTE`` row-steps), while the stopped rows wait at their eventful step; then one step of every active row
 takes those steps together, with the event handling below (a fixed cost per round, whatever the
 number of rows in it). A chunk that met a non-finite end is discarded (the single step then
 fails that row as above). Every row's sequence of steps is the step-by-step one; the dense output
@@ -425,7 +425,9 @@ def simulate(
             # chunks until ROUND_STEPS steps, each with the rows that have not stopped yet: the rows
             # that stopped wait at their eventful step, which the single step below takes for all
             go, any_stopped, waiting, waste = active, False, 0, 0
-            for _ in range(max(1, ROUND_STEPS // n_chunk)):
+            # (compiled only: an eager chunk of EAGER_CHUNK_STEPS is its round, its fixed cost per
+            # step is its host sync, and at large batch the waiting rows' arithmetic costs more)
+            for _ in range(1 if eager else ROUND_STEPS // n_chunk):
                 waste += waiting * n_chunk
                 if waste > ROUND_WASTE:   # the waiting rows' arithmetic would outweigh an event round
                     break
