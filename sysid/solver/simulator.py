@@ -32,9 +32,9 @@ per compiled call, ``SINGLE_CHUNK_STEPS`` at batch 1, ``EAGER_CHUNK_STEPS`` eage
 more, each row stopping before its first step with a crossing, a grazing candidate or a
 non-finite end): compiled, the rows that have not stopped go on in further chunks, up to
 ``ROUND_STEPS`` steps (fewer where the waiting rows' share of the chunks' arithmetic exceeds
-``ROUND_WASTE`` row-steps), while the stopped rows wait at their eventful step; then one step of every active row
-takes those steps together, with the event handling below (a fixed cost per round, whatever the
-number of rows in it). A chunk that met a non-finite end is discarded (the single step then
+``ROUND_WASTE`` row-steps), while the stopped rows wait at their eventful step; then one step of
+every active row takes those steps together, with the event handling below (a fixed cost per
+round, whatever the number of rows in it). A chunk that met a non-finite end is discarded (the single step then
 fails that row as above). Every row's sequence of steps is the step-by-step one; the dense output
 is recorded step by step (no chunks). With ``compile=True`` the event location's iterations are
 compiled regions too (:func:`sysid.solver.events.illinois_block`,
