@@ -27,12 +27,18 @@ detached and its parameters replaced by a healthy row's (detached): nothing non-
 left in the graph.
 
 The step itself (the region ``compile=True`` compiles) is :mod:`sysid.solver.stepping`. The loop
-advances in chunks (:func:`sysid.solver.stepping.step_chunk`: up to ``CHUNK_STEPS`` steps per
-compiled call, ``EAGER_CHUNK_STEPS`` eager at batch 2 or more, each row stopping before its first step with a
-crossing, a grazing candidate or a non-finite end) and takes that step alone, with the event
-handling below; a chunk that met a non-finite end is discarded (the single step then fails that
-row as above). Every row's sequence of steps is the step-by-step one; the dense output is
-recorded step by step (no chunks). In the
+advances in rounds of chunks (:func:`sysid.solver.stepping.step_chunk`: up to ``CHUNK_STEPS`` steps
+per compiled call, ``SINGLE_CHUNK_STEPS`` at batch 1, ``EAGER_CHUNK_STEPS`` eager at batch 2 or
+more, each row stopping before its first step with a crossing, a grazing candidate or a
+non-finite end): compiled, the rows that have not stopped go on in further chunks, up to
+``ROUND_STEPS`` steps (fewer where the waiting rows' share of the chunks' arithmetic exceeds
+``ROUND_WASTE`` row-steps), while the stopped rows wait at their eventful step; then one step of
+every active row takes those steps together, with the event handling below (a fixed cost per
+round, whatever the number of rows in it). A chunk that met a non-finite end is discarded (the single step then
+fails that row as above). Every row's sequence of steps is the step-by-step one; the dense output
+is recorded step by step (no chunks). With ``compile=True`` the event location's iterations are
+compiled regions too (:func:`sysid.solver.events.illinois_block`,
+:func:`sysid.solver.events.zoom_levels`). In the
 eager loop, parameter fields that are plain numbers stay Python floats (products of parameters are
 then not tensor operations), and the loop asks about rows in ``pre`` only after an event (rows
 enter ``pre`` only there) and tests finiteness on one sum over the batch before looking per row:
@@ -60,7 +66,8 @@ from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
 from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
-from sysid.solver.stepping import CHUNK_STEPS, EAGER_CHUNK_STEPS, ModePlan, chunk_function, step_function, step_rows
+from sysid.solver.stepping import (CHUNK_STEPS, EAGER_CHUNK_STEPS, ROUND_STEPS, ROUND_WASTE, SINGLE_CHUNK_STEPS,
+                                   ModePlan, chunk_function, step_function, step_rows)
 
 __all__ = ["simulate", "SimResult", "Trajectory", "DEFAULT_DT", "DEFAULT_T_END", "STATUSES"]
 
@@ -285,10 +292,10 @@ def simulate(
         those they have without them.
     compile
         Run the per-step hot path (step, flows, guards) through :func:`torch.compile` as one
-        fused graph, several steps per call (module notes). The first call per profile type
-        and batch size 1 or more compiles (minutes on a small CPU); afterwards a launch is
-        several times faster. Results equal the eager path to round-off (event times to the
-        locator's tolerance).
+        fused graph, several steps per call, and the event location's iterations as compiled
+        regions (module notes). The first call per profile type and batch size 1 or more
+        compiles (minutes on a small CPU); afterwards a launch is several times faster. Results
+        equal the eager path to round-off (event times to the locator's tolerance).
 
     Returns
     -------
@@ -379,7 +386,7 @@ def simulate(
     # eager at batch 1 the chunk's selections and the repeated eventful step cost more operations
     # than the loop's own bookkeeping they replace (counted: 469 -> 511 per step)
     chunk_fn = None if dense or (B == 1 and not compile) else chunk_function(compile)
-    n_chunk = EAGER_CHUNK_STEPS if eager else CHUNK_STEPS
+    n_chunk = EAGER_CHUNK_STEPS if eager else SINGLE_CHUNK_STEPS if B == 1 else CHUNK_STEPS
     max_steps = int(math.ceil(t_end / dt)) * 3 + 64 * (max_events + 1)
     maybe_pre = True   # whether a row may be in pre (rows enter it only at events)
     while True:
@@ -415,27 +422,47 @@ def simulate(
             # (near the step limit single steps: the limit is the same step's as without chunks)
             if st.g0 is None:
                 st.g0 = st.plan.guards(st.t, st.x, st.u, st.aux, cx.p, st.mode)
-            # inputs that are one tensor twice (the rotor's tension is its delivered force) make the
-            # compiled graph guard on their aliasing: one copy keeps the graphs apart
-            aux_in = st.aux if eager else Aux(*(a.clone() if any(a is b for b in st.aux[:k]) else a
-                                                for k, a in enumerate(st.aux)))
-            out = chunk_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, aux_in, st.u, st.peak_T, st.min_T,
-                           st.mode, active, t_end, dt, n_chunk, *((st.plan,) if eager else ()))
-            stopped, bad_chunk, n_taken = out[8].tolist()
-            if not bad_chunk:   # else: discard it, the single step below meets the non-finite row
+            # chunks until ROUND_STEPS steps, each with the rows that have not stopped yet: the rows
+            # that stopped wait at their eventful step, which the single step below takes for all
+            go, any_stopped, waiting, waste = active, False, 0, 0
+            # (compiled only: an eager chunk of EAGER_CHUNK_STEPS is its round, its fixed cost per
+            # step is its host sync, and at large batch the waiting rows' arithmetic costs more)
+            for _ in range(1 if eager else ROUND_STEPS // n_chunk):
+                waste += waiting * n_chunk
+                if waste > ROUND_WASTE:   # the waiting rows' arithmetic would outweigh an event round
+                    break
+                if st.n_steps + n_chunk >= max_steps:
+                    break
+                # inputs that are one tensor twice (the rotor's tension is its delivered force) make the
+                # compiled graph guard on their aliasing: one copy keeps the graphs apart
+                aux_in = st.aux if eager else Aux(*(a.clone() if any(a is b for b in st.aux[:k]) else a
+                                                    for k, a in enumerate(st.aux)))
+                out = chunk_fn(model, stepper, cx, st.t, st.x, st.k1, st.g0, aux_in, st.u, st.peak_T, st.min_T,
+                               st.mode, go, t_end, dt, n_chunk, *((st.plan,) if eager else ()))
+                stopped, bad_chunk, n_taken = out[8].tolist()
+                if bad_chunk:   # discard it: the single step below meets the non-finite row
+                    any_stopped = True
+                    break
                 st.t, st.x, st.k1, st.g0, st.aux, st.u, st.peak_T, st.min_T = out[:8]
                 st.n_steps += n_taken
-                active = st.plan.moving & (st.t < t_end)
-                if any_failed:
-                    active = active & ~failed
-                one_step = bool(stopped) and bool(active.any())
+                any_stopped = any_stopped or bool(stopped)
+                if n_taken < n_chunk:   # every row stopped or reached t_end
+                    break
+                go = go & ~out[9]
+                if stopped:
+                    waiting = int((active & ~go).sum())
+            active = st.plan.moving & (st.t < t_end)
+            if any_failed:
+                active = active & ~failed
+            one_step = any_stopped and bool(active.any())
         if stepping and st.n_steps + one_step > max_steps:
             t_now = st.t.tolist()
             fail(active, lambda i: f"step limit {max_steps} reached at t={t_now[i]:.6g} s (t_end={t_end}, dt={dt})")
             break
         if one_step:
             st.n_steps += 1
-            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record, eager):
+            if _advance(st, cx, model, stepper, step_fn, active, t_end, dt, any_failed, failed, log, record, eager,
+                        compile):
                 maybe_pre = True
                 over = (st.n_events > max_events) & ~failed
                 if bool(over.any()):
@@ -486,8 +513,11 @@ def simulate(
 
 
 def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float, dt: float, any_failed: bool,
-             failed: torch.Tensor, log, record, eager: bool = True) -> bool:
-    """One step of the active rows, with the located event and reset of each row that has one (returns whether any)."""
+             failed: torch.Tensor, log, record, eager: bool = True, compiled_events: bool = False) -> bool:
+    """One step of the active rows, with the located event and reset of each row that has one (returns whether any).
+
+    ``compiled_events``: the event location's iterations through :func:`torch.compile` as well.
+    """
     B = st.t.shape[0]
     POST = model.POST
     if st.g0 is None:
@@ -499,7 +529,8 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         t1 = torch.where(failed, st.t, t1)
     event = bool((crossed | grazing).any())
     if event and bool(grazing.any()):
-        crossed, s_hi, g_hi = confirm_grazing(cx, st.t, h, st.x, st.k1, x1, f1, st.mode, g1, crossed, grazing)
+        crossed, s_hi, g_hi = confirm_grazing(cx, st.t, h, st.x, st.k1, x1, f1, st.mode, g1, crossed, grazing,
+                                               compiled=compiled_events)
         event = bool(crossed.any())
     else:
         s_hi, g_hi = torch.ones_like(g1), g1
@@ -508,7 +539,8 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         T_now = st.aux.tension
     else:
         rows = crossed.any(dim=1).nonzero().squeeze(1)
-        s, j, xe_r, aux_e = locate(cx, rows, st.t, h, st.x, st.k1, x1, f1, st.mode, st.g0, g_hi, s_hi, crossed)
+        s, j, xe_r, aux_e = locate(cx, rows, st.t, h, st.x, st.k1, x1, f1, st.mode, st.g0, g_hi, s_hi, crossed,
+                                   compiled=compiled_events)
         te_r = st.t[rows] + s * h[rows]
         # tension bookkeeping at the located point
         T_now = aux1.tension.index_put((rows,), aux_e.tension)
@@ -536,9 +568,9 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         log(ev & (via_full >= 0), via_full, t)
         log(ev, st.mode, t)
         st.n_events = st.n_events + ev.long()
-        st.x, st.mode = entry_checks(cx, t, x, st.mode, ev, log)
-        # refresh the cached flow and guards of the event rows only
-        g_r, k_r, aux_r, u_r = sub.guards(t[rows], st.x[rows], st.mode[rows])
+        st.x, st.mode, now = entry_checks(cx, t, x, st.mode, ev, log, evaluation=True)
+        # refresh the cached flow and guards of the event rows only (the entry checks' own where none fired)
+        g_r, k_r, aux_r, u_r = now if now is not None else sub.guards(t[rows], st.x[rows], st.mode[rows])
         st.k1 = f1.index_put((rows,), k_r)
         st.aux = Aux(*(a.index_put((rows,), ar) for a, ar in zip(aux1, aux_r)))
         st.u = u1.index_put((rows,), u_r)
