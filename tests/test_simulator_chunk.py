@@ -115,21 +115,27 @@ def test_chunked_loop_fails_rows_as_the_plain_loop(chunked):
     assert math.isfinite(float(g2)) and float(g2) == pytest.approx(float(g1), rel=1e-9)
 
 
-def test_step_chunk_stops_each_row_before_its_first_eventful_step():
-    """Row-wise: the chunk's end is the state after the steps before the first crossing, as step_rows gives them."""
+def _taut_state(backs):
+    """Two rows of a fast and a slow decay, each ``backs[b]`` steps before its launch in the taut mode:
+    ``(model, params, ctx, t, x, mode, k1, aux, u, g0)`` as the loop holds them before a chunk."""
     from sysid.solver.simulator import _Ctx, _eager_params
     model, prof = RotorModel(), PolyDecay(3.0, torch.tensor([0.02, 0.2], dtype=F64), 2.0)
     p = _eager_params(P, F64, "cpu")
     ctx = _Ctx(model, p, prof, prof.f0 if isinstance(prof.f0, torch.Tensor) else torch.zeros(2, dtype=F64))
-    # both rows armed and spring-driven, 12 and 20 steps before their launch (the spring's end)
-    r = simulate(model, P, prof, dense=True)
-    tr = r.trajectory
-    i = [int((tr.valid[b] & (tr.mode[b] == model.TAUT)).nonzero()[-back, 0]) for b, back in ((0, 12), (1, 20))]
+    tr = simulate(model, P, prof, dense=True).trajectory
+    i = [int((tr.valid[b] & (tr.mode[b] == model.TAUT)).nonzero()[-back, 0]) for b, back in enumerate(backs)]
     t = torch.stack([tr.t[b, i[b]] for b in range(2)])
     x = torch.stack([tr.x[b, i[b]] for b in range(2)])
     mode = torch.stack([tr.mode[b, i[b]] for b in range(2)])
     k1, aux, u = ctx.evaluate(t, x, mode)
     g0 = model.guards(t, x, u, aux, p, mode)
+    return model, p, ctx, t, x, mode, k1, aux, u, g0
+
+
+def test_step_chunk_stops_each_row_before_its_first_eventful_step():
+    """Row-wise: the chunk's end is the state after the steps before the first crossing, as step_rows gives them."""
+    # both rows armed and spring-driven, 12 and 20 steps before their launch (the spring's end)
+    model, p, ctx, t, x, mode, k1, aux, u, g0 = _taut_state((12, 20))
     active = torch.ones(2, dtype=torch.bool)
     n = 40
     out = step_chunk(model, RK4(), ctx, t, x, k1, g0, aux, u, torch.full((2,), -math.inf, dtype=F64),
@@ -153,19 +159,8 @@ def test_step_chunk_stops_each_row_before_its_first_eventful_step():
 
 def test_step_chunk_reports_which_rows_stopped():
     """A row that steps through the whole chunk is not among the stopped rows: the loop goes on with it."""
-    from sysid.solver.simulator import _Ctx, _eager_params
-    model, prof = RotorModel(), PolyDecay(3.0, torch.tensor([0.02, 0.2], dtype=F64), 2.0)
-    p = _eager_params(P, F64, "cpu")
-    ctx = _Ctx(model, p, prof, prof.f0 if isinstance(prof.f0, torch.Tensor) else torch.zeros(2, dtype=F64))
-    r = simulate(model, P, prof, dense=True)
-    tr = r.trajectory
     # row 0 is 3 steps before its launch, row 1 is 30 steps before its own: a 10-step chunk stops row 0 only
-    i = [int((tr.valid[b] & (tr.mode[b] == model.TAUT)).nonzero()[-back, 0]) for b, back in ((0, 3), (1, 30))]
-    t = torch.stack([tr.t[b, i[b]] for b in range(2)])
-    x = torch.stack([tr.x[b, i[b]] for b in range(2)])
-    mode = torch.stack([tr.mode[b, i[b]] for b in range(2)])
-    k1, aux, u = ctx.evaluate(t, x, mode)
-    g0 = model.guards(t, x, u, aux, p, mode)
+    model, p, ctx, t, x, mode, k1, aux, u, g0 = _taut_state((3, 30))
     out = step_chunk(model, RK4(), ctx, t, x, k1, g0, aux, u, torch.full((2,), -math.inf, dtype=F64),
                      torch.full((2,), math.inf, dtype=F64), mode, torch.ones(2, dtype=torch.bool), 0.5, 1e-3, n=10)
     assert out[8].tolist() == [1, 0, 10] and out[9].tolist() == [True, False]
