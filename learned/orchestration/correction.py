@@ -233,8 +233,7 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
             k2, r2, _ = solve(ii, solve_for[ii], knots[ii])
             k2, r2 = np.asarray(k2, dtype=float), np.asarray(r2, dtype=bool)
             y2, la2 = outcome(k2)
-            better = r2 & la2 & (np.abs(y2[:, 0] - aims[ii, 0]) / tolerances[0] + np.abs(y2[:, 1] - aims[ii, 1]) / tolerances[1]
-                                 < np.abs(y[ii, 0] - aims[ii, 0]) / tolerances[0] + np.abs(y[ii, 1] - aims[ii, 1]) / tolerances[1])
+            better = r2 & la2 & (_scaled_miss(y2, aims[ii], tolerances) < _scaled_miss(y[ii], aims[ii], tolerances))
             for j, i in enumerate(ii):
                 if better[j]:
                     knots[i], y[i], la[i] = k2[j], y2[j], la2[j]
@@ -315,9 +314,11 @@ def recorded_only(source: Callable, in_plan: Callable[[np.ndarray], np.ndarray])
     return fn
 
 
-def _scaled_miss(y: np.ndarray, aim: np.ndarray, tolerances: tuple[float, float]) -> float:
-    """``|y - aim|`` in units of the tolerances (omega [rad/s], t [s]), summed: the miss a correction minimises."""
-    return float(abs(y[0] - aim[0]) / tolerances[0] + abs(y[1] - aim[1]) / tolerances[1])
+def _scaled_miss(y: np.ndarray, aim: np.ndarray, tolerances: tuple[float, float]) -> np.ndarray:
+    """``|y - aim|`` in units of the tolerances (omega [rad/s], t [s]), summed over the last axis
+    (``(..., 2)`` -> ``(...)``): the miss a correction minimises."""
+    y, aim = np.asarray(y, dtype=float), np.asarray(aim, dtype=float)
+    return np.abs(y[..., 0] - aim[..., 0]) / tolerances[0] + np.abs(y[..., 1] - aim[..., 1]) / tolerances[1]
 
 
 def warm_source(model, params, *, knot_dt: float, n_knots: int, smooth_weight: float = 0.0) -> Callable:
