@@ -34,6 +34,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from sysid.data.preprocess import PreprocessConfig
+from sysid.data.sources import folder_weight, folder_weights
 from sysid.data.trials import PreparedTrial, TrialWindow, prepare_trials
 
 from learned._paths import resolve_path
@@ -205,10 +206,10 @@ class TrialDataModule(L.LightningDataModule):
         for name, v in (("pre_onset_s", pre_onset_s), ("launch_margin_s", launch_margin_s), ("rate_guard_s", rate_guard_s)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"TrialDataModule: {name} must be >= 0, got {v!r}")
-        for folder, w in (weights or {}).items():
-            if not (isinstance(w, (int, float)) and math.isfinite(w) and 0 < w <= 1000):
-                raise ValueError(f"TrialDataModule: --data.weights: {folder}: a weight must be a number in (0, 1000], got {w!r}")
-        self.weights = {str(k): float(v) for k, v in (weights or {}).items()}
+        try:
+            self.weights = folder_weights(weights)
+        except ValueError as exc:
+            raise ValueError(f"TrialDataModule: --data.weights: {exc}") from None
         self.save_hyperparameters()
         dataset = str(dataset) if isinstance(dataset, (str, Path)) else [str(d) for d in dataset]
         self.dataset, self.physics, self.fit_report = dataset, physics, fit_report
@@ -265,8 +266,7 @@ class TrialDataModule(L.LightningDataModule):
                           f"trials skipped ({names}{more})", stacklevel=2)
         items = [trial_item(p) for p in prepared.trials]
         for it in items:
-            folder = it["trial_id"].split("/", 1)[0] if "/" in it["trial_id"] else None
-            it["weight"] = self.weights.get(folder, 1.0) if folder is not None else 1.0
+            it["weight"] = folder_weight(it["trial_id"], self.weights)
         launch = {}
         for it in items:
             launch.setdefault(it["profile_id"], []).append(float(it["omega_launch"]))

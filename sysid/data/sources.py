@@ -23,6 +23,7 @@ loads each folder with :func:`sysid.data.dataset.load_dataset` and merges them i
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -35,7 +36,8 @@ from sysid.data.dataset import Dataset, DatasetWarning, Rejection, load_dataset
 from sysid.data.format import MANIFEST, DatasetError
 from sysid.data.validation import Limits
 
-__all__ = ["DatasetSource", "PLAN_FILE", "SEPARATOR", "dataset_roots", "load_datasets", "namespaced"]
+__all__ = ["DatasetSource", "PLAN_FILE", "SEPARATOR", "dataset_roots", "folder_weight", "folder_weights", "load_datasets",
+           "namespaced"]
 
 #: Between a folder's name and an id in a merged dataset.
 SEPARATOR = "/"
@@ -87,6 +89,23 @@ class DatasetSource:
 def namespaced(name: str, ident: str) -> str:
     """``<name>/<ident>`` (``ident`` itself when ``name`` is empty: a one-folder dataset)."""
     return f"{name}{SEPARATOR}{ident}" if name else ident
+
+
+def folder_weights(weights) -> dict[str, float]:
+    """``{folder name: weight}`` checked: each weight a number in (0, 1000]; ValueError ``"<folder>: ..."``."""
+    out: dict[str, float] = {}
+    for folder, w in dict(weights or {}).items():
+        if not (isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and 0 < w <= 1000):
+            raise ValueError(f"{folder}: a weight must be a number in (0, 1000], got {w!r}")
+        out[str(folder)] = float(w)
+    return out
+
+
+def folder_weight(trial_id: str, weights: dict[str, float]) -> float:
+    """The weight of a merged dataset's trial ``<folder name>/<id>``: its folder's in ``weights``, else 1."""
+    if not weights or SEPARATOR not in trial_id:
+        return 1.0
+    return weights.get(trial_id.split(SEPARATOR, 1)[0], 1.0)
 
 
 def dataset_roots(folders: Union[PathLike, Sequence[PathLike]], what: str = "dataset") -> tuple[Path, ...]:

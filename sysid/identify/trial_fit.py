@@ -55,6 +55,7 @@ from sysid._defaults import DEFAULT_FIT
 from sysid._errors import InputError, NotFittedError
 from sysid.data.dataset import Dataset
 from sysid.data.preprocess import PreprocessConfig
+from sysid.data.sources import folder_weight, folder_weights
 from sysid.data.trials import PreparedTrial, PreparedTrials, TrialWindow, onset_offsets, prepare_trials
 from sysid.identify.regimes import profile_errors, regime
 from sysid.identify.report import fit_report
@@ -198,11 +199,10 @@ class TrialFitter:
                 ok = False
             if not ok:
                 raise FitError(f"{what} must be >= 1, got {v!r}")
-        weights = dict(weights or {})
-        for folder, w in weights.items():
-            if not (isinstance(w, (int, float)) and math.isfinite(w) and 0 < w <= 1000):
-                raise FitError(f"weights: {folder}: a weight must be a number in (0, 1000], got {w!r}")
-        self.weights = {str(k): float(v) for k, v in weights.items()}
+        try:
+            self.weights = folder_weights(weights)
+        except ValueError as exc:
+            raise FitError(f"weights: {exc}") from None
         if friction is not None:
             params = params.replace(**{"friction.law": friction})
         start = params.to_dict()
@@ -277,9 +277,7 @@ class TrialFitter:
 
     def trial_weight(self, trial_id: str) -> float:
         """The weight of ``trial_id`` (``weights`` of its folder, the part before the first ``/``; else 1)."""
-        if not self.weights or "/" not in trial_id:
-            return 1.0
-        return self.weights.get(trial_id.split("/", 1)[0], 1.0)
+        return folder_weight(trial_id, self.weights)
 
     def _fit_offsets_only(self, data, rows: DenseRows, base: int, off0: np.ndarray) -> np.ndarray:
         """Offsets of ``data`` with the parameters fixed (independent 1-D problems)."""
