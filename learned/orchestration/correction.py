@@ -39,8 +39,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-__all__ = ["model_errors", "desired_aims", "rig_floor", "latest_per_target", "plan_grid", "corrected_source",
-           "recorded_only", "warm_source"]
+__all__ = ["model_errors", "desired_aims", "rig_floor", "latest_per_target", "target_key", "plan_grid",
+           "corrected_source", "recorded_only", "warm_source"]
 
 
 def model_errors(rows: Sequence[Mapping], model, params) -> np.ndarray:
@@ -125,8 +125,14 @@ def latest_per_target(rows: Sequence[Mapping]) -> list[int]:
     the last reliably launched knots, by re-solving from them or by halving the step that fizzled)."""
     by: dict[tuple[float, float], int] = {}
     for i, r in enumerate(rows):
-        by[(round(float(r["target_omega_rad_s"]), 6), round(float(r["target_t_launch_s"]), 9))] = i
+        by[target_key(r["target_omega_rad_s"], r["target_t_launch_s"])] = i
     return list(by.values())
+
+
+def target_key(omega, t) -> tuple[float, float]:
+    """The key under which two plans' targets are the same target: ``(omega [rad/s], t [s])`` rounded to
+    1e-6 rad/s and 1e-9 s (plans write 9 digits)."""
+    return round(float(omega), 6), round(float(t), 9)
 
 
 def plan_grid(rows: Sequence[Mapping]) -> tuple[np.ndarray, np.ndarray]:

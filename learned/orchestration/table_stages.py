@@ -98,7 +98,8 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     recorded_knots, in_plan, tolerances, report)``: each target's aim, its own recorded knots (NaN rows:
     none), whether it is one of the recorded table's, the export's tolerances widened by the largest
     model error, ``correction.json``."""
-    from learned.orchestration.correction import desired_aims, latest_per_target, model_errors, plan_grid, rig_floor
+    from learned.orchestration.correction import (desired_aims, latest_per_target, model_errors, plan_grid, rig_floor,
+                                                  target_key)
     from learned.orchestration.rounds import RECORDED_FILE
 
     rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
@@ -127,24 +128,22 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     def aims_of(targets):
         return desired_aims(targets, rows, e, spacing, bounds, floor)[0]
 
+    keys = {target_key(r["target_omega_rad_s"], r["target_t_launch_s"]): i for i, r in enumerate(rows)}
+
     def recorded_knots(targets):
         """Each target's own recorded knots (a usable recording: finite error), NaN rows where none."""
         K = max((len(r["knots_N"] or []) for r in rows), default=0)
         u0 = np.full((len(targets), K), np.nan)
         for n, (w, t) in enumerate(np.asarray(targets, dtype=float)):
-            for r, ok_r in zip(rows, np.isfinite(e[:, 0])):
-                if (ok_r and r["knots_N"] and len(r["knots_N"]) == K and abs(r["target_omega_rad_s"] - w) < 1e-6
-                        and abs(r["target_t_launch_s"] - t) < 1e-9):
-                    u0[n] = r["knots_N"]
-                    break
+            i = keys.get(target_key(w, t))
+            if i is not None and np.isfinite(e[i, 0]) and rows[i]["knots_N"] and len(rows[i]["knots_N"]) == K:
+                u0[n] = rows[i]["knots_N"]
         return u0
 
     def in_plan(targets):
         """Whether each target is one of the recorded table's (recorded, fizzled or not)."""
-        rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
-        t = np.asarray(targets, dtype=float).reshape(-1, 2)
-        return np.any((np.abs(t[:, None, 0] - rec[None, :, 0]) < 1e-6) & (np.abs(t[:, None, 1] - rec[None, :, 1]) < 1e-9),
-                      axis=1)
+        return np.array([target_key(w, t) in keys for w, t in np.asarray(targets, dtype=float).reshape(-1, 2)],
+                        dtype=bool)
     row_aims = aims_of(np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2))
     per = []
     for r, (ew, et), aim in zip(rows, e, row_aims):
