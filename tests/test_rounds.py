@@ -408,3 +408,33 @@ def test_several_rounds_recordings_correct_each_target_from_its_latest():
     rows = [{"target_omega_rad_s": w, "target_t_launch_s": t} for w, t in
             [(80.0, 0.1), (82.0, 0.1), (84.0, 0.1), (80.0, 0.1), (82.0, 0.1 + 1e-12)]]
     assert latest_per_target(rows) == [3, 4, 2]
+
+
+def test_learning_gain_scales_the_move_on_a_linear_rig():
+    """eq. S1 on a rig whose outcome is y = G m + c of the model's (G, c unknown to the correction): the
+    aim m + L (y* - y) leaves (1 - L G) of the recorded miss, per component; L = 1 is y* - e, L = 1/G
+    lands exactly; the floor applies to the rig's rate; a neighbour's error is borrowed at gain 1;
+    a gain that is not positive is an error."""
+    G, c = np.array([1.3, 1.25]), np.array([-24.0, -0.02])
+    targets = np.array([[82.0, 0.08], [86.0, 0.12], [90.0, 0.16]])
+    m = targets + [[-0.7, 0.004], [0.3, -0.006], [0.5, 0.01]]          # the model's outcome of the recorded knots
+    y = G * m + c
+    rows = [{"target_omega_rad_s": w, "target_t_launch_s": t, "omega_mean_rad_s": yw, "t_mean_s": yt}
+            for (w, t), (yw, yt) in zip(targets, y)]
+    e = y - m
+    for L in ((1.0, 1.0), (0.9, 0.8), tuple(1.0 / G)):
+        aims, src = desired_aims(targets, rows, e, spacing=(1.0, 0.01), learning_gain=L)
+        assert list(src) == [0, 1, 2]
+        miss = (G * aims + c) - targets
+        assert miss == pytest.approx((1.0 - np.asarray(L) * G) * (y - targets), abs=1e-9)
+    assert desired_aims(targets, rows, e, spacing=(1.0, 0.01))[0] == pytest.approx(targets - e)
+    # the floor asks the rig (through L) for no less than its slowest reliable launch; targets above it keep theirs
+    L = tuple(1.0 / G)
+    floored, _ = desired_aims(targets, rows, e, spacing=(1.0, 0.01), rig_floor=82.4, learning_gain=L)
+    assert G[0] * floored[0, 0] + c[0] == pytest.approx(82.4) and np.allclose(floored[1:], desired_aims(
+        targets, rows, e, spacing=(1.0, 0.01), learning_gain=L)[0][1:])
+    lifted, _ = desired_aims(targets + [[0.6, 0.0], [0, 0], [0, 0]], rows, e, spacing=(1.0, 0.01), rig_floor=82.4,
+                             learning_gain=L)
+    assert lifted[0] == pytest.approx(targets[0] + [0.6, 0.0] - e[0])          # borrowed: gain 1
+    with pytest.raises(ValueError, match="learning_gain must be positive"):
+        desired_aims(targets, rows, e, spacing=(1.0, 0.01), learning_gain=(1.0, 0.0))

@@ -4,10 +4,14 @@ knots from its recorded knots.
 **The correction** (iterative learning control on the target, model-based): with ``u`` a recorded
 profile's knots, ``y`` its recorded mean outcome and ``M(u)`` the outcome the round's (refitted,
 retrained) model predicts for the same knots, the model's error there is ``e = y - M(u)``. The
-table's knots for target ``y*`` are solved for the aim ``a = y* - e`` (the model should land at
-``a`` so that the rig, off by ``e``, lands at ``y*``). With an unchanged model this is the classic
-``a_{k+1} = a_k + (y* - y_k)``; with a model that learnt from the recordings the error left, and so
-the move, is smaller. A target without a recording of its own takes the error of the nearest
+table's knots for target ``y*`` are solved for the aim ``a = M(u) + L (y* - y)`` (eq. S1; at the
+learning gain ``L = 1`` it is ``y* - e``: the model should land at ``a`` so that the rig, off by
+``e``, lands at ``y*``). With an unchanged model this is the classic ``a_{k+1} = a_k + L (y* -
+y_k)``; with a model that learnt from the recordings the error left, and so the move, is smaller.
+The default gains ``L = (0.9, 0.8)`` (``rounds.learning_gain_*``): the bundled rigs' launch times
+move 1.2-1.5 times as far as the model's for the same knot change near their slow edge, where ``L =
+1`` overshoots (measured on v1 round 2: p95 |dt| 2.31 ms at ``L = 1``, 1.21 ms at (0.9, 0.8);
+:func:`desired_aims`). A target without a recording of its own takes the error of the nearest
 recorded target (scaled by the grid's spacing); no aim leaves the model's reachable ranges of launch
 rates (below its slowest full stroke the rig may not launch at all) and launch times, nor asks the
 rig for less than the slowest launch it made reliably (:func:`rig_floor`). With several rounds'
@@ -74,8 +78,17 @@ def model_errors(rows: Sequence[Mapping], model, params) -> np.ndarray:
 
 def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, spacing: tuple[float, float],
                  bounds: Optional[tuple[float, float, float, float]] = None,
-                 rig_floor: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
+                 rig_floor: Optional[float] = None,
+                 learning_gain: tuple[float, float] = (1.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
     """Aims ``(N, 2)`` for ``targets`` ``(N, 2)``: ``target - e`` of its own recording, else of the nearest one.
+
+    ``learning_gain`` ``L = (L_omega, L_t)``: a target with its own recording ``y`` (the model's
+    outcome of the same knots ``m = y - e``) aims at ``m + L (y* - y)`` (eq. S1, iterative learning
+    control with a learning gain; ``L = 1`` is ``y* - e``). On a rig whose outcome moves ``G`` times
+    as far as the model's for the same knot change the miss after the round is ``(1 - L G)`` of the
+    one before: ``L = 1`` overshoots where ``G > 1`` and diverges for ``G > 2``; ``L < 1`` converges
+    for ``G < 2 / L`` and leaves ``1 - L`` of the miss where ``G = 1``. A target that borrows a
+    neighbour's error aims at ``y* - e`` (that ``y`` is not its own).
 
     ``spacing`` ``(omega [rad/s], t [s])`` scales the distance between targets. ``bounds``
     ``(omega_lo, omega_hi, t_lo, t_hi)`` clip the aims: the model's reachable ranges, beyond which
@@ -91,16 +104,29 @@ def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, sp
     src = np.full(len(targets), -1)
     if not ok.any():
         return aims, src
+    L = np.asarray(learning_gain, dtype=float).reshape(2)
+    if not np.all(np.isfinite(L) & (L > 0)):
+        raise ValueError(f"desired_aims: learning_gain must be positive and finite, got {L.tolist()}")
     sw, st = (max(float(s), 1e-12) for s in spacing)
     cand = np.flatnonzero(ok)
+    ej = np.where(np.isfinite(e), e, 0.0)
+    y = np.array([[r.get("omega_mean_rad_s"), r.get("t_mean_s")] for r in rows], dtype=float).reshape(-1, 2)
+    gain = np.ones((len(targets), 2))                 # L where an aim uses its own recording, else 1
     for n, (w, t) in enumerate(targets):
         d = ((rec[cand, 0] - w) / sw) ** 2 + ((rec[cand, 1] - t) / st) ** 2
         j = int(cand[int(np.argmin(d))])
         src[n] = j
-        aims[n, 0] = w - e[j, 0]
-        aims[n, 1] = t - (e[j, 1] if np.isfinite(e[j, 1]) else 0.0)
+        if target_key(w, t) == target_key(*rec[j]):
+            gain[n] = np.where(np.isfinite(y[j]) & np.isfinite(e[j]), L, 1.0)
+
+    def aim(goal: np.ndarray) -> np.ndarray:
+        """eq. S1 for goals ``(N, 2)``: ``m + L (goal - y) = goal - e + (L - 1) (goal - y)``."""
+        return goal - ej[src] + (gain - 1.0) * (goal - np.nan_to_num(y[src]))
+    aims = aim(targets)
     if rig_floor is not None and math.isfinite(rig_floor):
-        aims[:, 0] = np.maximum(aims[:, 0], np.minimum(targets[:, 0], rig_floor - e[src, 0]))
+        # the aim whose rig outcome is the floor's rate, for targets the floor would otherwise undercut
+        floor_aim = aim(np.column_stack([np.full(len(targets), rig_floor), targets[:, 1]]))[:, 0]
+        aims[:, 0] = np.maximum(aims[:, 0], np.minimum(targets[:, 0], floor_aim))
     if bounds is not None:
         aims[:, 0] = np.clip(aims[:, 0], bounds[0], bounds[1])
         aims[:, 1] = np.clip(aims[:, 1], bounds[2], bounds[3])
@@ -275,7 +301,8 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
         info["aims"] = aims
         info["model_outcome"] = y
         summary = dict(info.get("summary") or {})
-        summary["correction"] = "aim = target - (recorded - model) of the nearest recorded target"
+        summary["correction"] = ("aim = model(recorded knots) + learning gain x (target - recorded) of its own "
+                                 "recording, else target - (recorded - model) of the nearest recorded target")
         summary["kept_recorded_knots"] = len(kept)
         summary["partly_corrected"] = len(partly)
         info["summary"] = summary

@@ -396,8 +396,9 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
     if rep.get("correction"):
         rp = rep.get("repeatability") or {}
         ms = lambda v: None if v is None else 1e3 * float(v)  # noqa: E731
-        parts.append("<h2>Corrected from the recordings</h2><p>Each target re-aimed at target - (recorded - "
-                     "model) of its recorded profile (<code>export/correction.json</code>: per target); the rig's "
+        parts.append("<h2>Corrected from the recordings</h2><p>Each target re-aimed at model + learning gain "
+                     "&times; (target - recorded) of its recorded profile (<code>export/correction.json</code>: "
+                     "per target, and the gains); the rig's "
                      f"repeatability (median per-profile sd): {_fmt(rp.get('omega_sd_median_rad_s'))} rad/s, "
                      f"{_fmt(ms(rp.get('t_sd_median_s')))} ms.</p>")
         parts.append(_table([(n, c.get("n_recorded"), c.get("moved_omega_median_rad_s"), c.get("moved_omega_max_rad_s"),

@@ -15,7 +15,8 @@ in camera time minus the manifest's synchronised ``t_trigger_s``; without one th
 offset of that trial). The standard deviation over a profile's trials is the rig's repeatability.
 
 **The correction** (:mod:`learned.orchestration.correction`): every target is re-aimed by the
-model's error on its own recording, ``aim = target - (recorded - model)``, and its knots are solved
+model's error on its own recording, ``aim = model + L (target - recorded)`` (``L``: the learning
+gains ``rounds.learning_gain_*``; at 1, ``target - (recorded - model)``), and its knots are solved
 from its recorded knots (iterative learning control on the knots).
 
 **The loop** (:func:`run_rounds`, ``learned.pipeline --rounds N``): round ``k`` is a whole

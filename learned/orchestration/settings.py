@@ -64,9 +64,11 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # weighing recording_weight base trials in the fit and the residual's loss, since they are the very
     # profiles the table plays, and the round takes longer than the first pass); a recorded outcome further
     # than max_move_* from the model (a fizzle, a misread launch) moves no target; a target whose corrected
-    # knots move further than max_knot_move_N [N] from its own recorded knots keeps those
+    # knots move further than max_knot_move_N [N] from its own recorded knots keeps those; a target is
+    # moved by learning_gain_* of its recorded miss (iterative learning control's gain: < 1 converges
+    # on a rig that moves further than the model for the same knot change)
     "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": False, "max_move_rad_s": 15.0, "max_move_s": 0.05,
-               "max_knot_move_N": 3.0, "recording_weight": 3.0},
+               "max_knot_move_N": 3.0, "recording_weight": 3.0, "learning_gain_omega": 0.9, "learning_gain_t": 0.8},
 }
 
 
@@ -83,7 +85,8 @@ LIMITS: dict[tuple[str, str], tuple[float, float]] = {
     ("fit", "starts"): (1, 1000), ("closed_loop", "variations"): (0, 1000),
     ("firmware", "make_timeout_s"): (1, 86_400),
     ("rounds", "max_move_rad_s"): (0.0, 100.0), ("rounds", "max_move_s"): (0.0, 1.0), ("rounds", "max_knot_move_N"): (0.0, 100.0), ("rounds", "trials"): (1, 100), ("rounds", "iterations"): (1, 10), ("rounds", "seed"): (0, 2**31),
-    ("rounds", "recording_weight"): (0.001, 1000.0),
+    ("rounds", "recording_weight"): (0.001, 1000.0), ("rounds", "learning_gain_omega"): (0.1, 1.5),
+    ("rounds", "learning_gain_t"): (0.1, 1.5),
 }
 #: Largest values of the size arguments a stage's ``extra_args`` may pass to LightningCLI
 #: (a list value such as ``--data.grid "[16, 12]"``: each entry).

@@ -376,7 +376,8 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     # the plan's trials always; how a correction solves and what it ignores only where there is one
     ex_set = {**settings["export"], "trials": settings["rounds"]["trials"]}
     if corrected:
-        ex_set.update({k: settings["rounds"][k] for k in ("iterations", "max_move_rad_s", "max_move_s", "max_knot_move_N")})
+        ex_set.update({k: settings["rounds"][k] for k in ("iterations", "max_move_rad_s", "max_move_s", "max_knot_move_N",
+                                                           "learning_gain_omega", "learning_gain_t")})
     hyb_src, phy_src = ("inverse", "inverse_physics") if src == "inverse" else ("shooting", "shooting")
     hyb_deps = ("fit", "residual", "reachable") if src == "shooting" else ("fit", "inverse", "reachable")
     phy_deps = ("fit", "reachable") if src == "shooting" else ("fit", "inverse_physics", "reachable")

@@ -111,6 +111,7 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     sel = latest_per_target(rows)                # several rounds' recordings: per target its latest
     rows, e = [rows[i] for i in sel], e[sel]
     floor = rig_floor(rows, e)
+    gain = (float(ctx.settings["learning_gain_omega"]), float(ctx.settings["learning_gain_t"]))
     W, T = plan_grid(rows)
     spacing = (float(np.diff(W).min()) if W.size > 1 else 1.0, float(np.diff(T).min()) if T.size > 1 else 1e-3)
 
@@ -126,7 +127,7 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
               max(float(T.max()), t_hi if t_hi is not None else -np.inf))
 
     def aims_of(targets):
-        return desired_aims(targets, rows, e, spacing, bounds, floor)[0]
+        return desired_aims(targets, rows, e, spacing, bounds, floor, learning_gain=gain)[0]
 
     keys = {target_key(r["target_omega_rad_s"], r["target_t_launch_s"]): i for i, r in enumerate(rows)}
 
@@ -157,8 +158,10 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     ok = np.isfinite(e[:, 0])
     ew = np.abs(e[ok, 0])
     et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
-    report = {"rule": "aim = target - (recorded mean - model prediction of the recorded knots); targets without "
-                      "a recording of their own take the nearest recorded target's error",
+    report = {"rule": "aim = model prediction of the recorded knots + learning gain x (target - recorded mean), "
+                      "i.e. target - (recorded - model) at gain 1; targets without a recording of their own take "
+                      "the nearest recorded target's error",
+              "learning_gain": {"omega": gain[0], "t": gain[1]},
               "n_recorded": len(rows), "n_with_error": int(ok.sum()), "ignored_too_far": ignored,
               "aim_bounds": {"omega_rad_s": [bounds[0], bounds[1]], "t_s": [bounds[2], bounds[3]],
                              "rig_floor_rad_s": floor},
