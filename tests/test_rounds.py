@@ -438,3 +438,36 @@ def test_learning_gain_scales_the_move_on_a_linear_rig():
     assert lifted[0] == pytest.approx(targets[0] + [0.6, 0.0] - e[0])          # borrowed: gain 1
     with pytest.raises(ValueError, match="learning_gain must be positive"):
         desired_aims(targets, rows, e, spacing=(1.0, 0.01), learning_gain=(1.0, 0.0))
+
+
+def test_fizzled_trials_do_not_count_as_launches(recorded):
+    """recorded_outcomes: a trial whose launch rate is further than fizzle_rad_s from its target counts
+    as not launched (mean and spread over the others); the bundled rig launches this plan near its
+    targets, so the default (15 rad/s) counts every trial, and a bound tighter than any trial's miss
+    counts none."""
+    _, rec = recorded
+    every = recorded_outcomes([rec], fizzle_rad_s=None)
+    assert recorded_outcomes([rec]) == every and all(r["n_launched"] == 3 for r in every)
+    miss = max(abs(r["omega_mean_rad_s"] - r["target_omega_rad_s"]) for r in every)
+    none = recorded_outcomes([rec], fizzle_rad_s=1e-9)
+    assert miss > 1e-9 and all(r["n_launched"] == 0 and r["omega_mean_rad_s"] is None and r["n_trials"] == 3
+                               for r in none)
+
+
+def test_a_profile_at_the_rigs_edge_is_not_aimed_slower():
+    """desired_aims: a target whose own recording fizzled in some trials (n_launched < n_trials) keeps
+    at least the model's rate of its recorded knots (y - e); its time is corrected as usual; a target
+    that borrows that recording's error, and one whose every trial launched, are aimed as before."""
+    def row(w, t, y, launched):
+        return {"target_omega_rad_s": w, "target_t_launch_s": t, "omega_mean_rad_s": y[0], "t_mean_s": y[1],
+                "n_trials": 3, "n_launched": launched}
+
+    rows = [row(79.4, 0.10, (80.0, 0.102), 2), row(79.4, 0.20, (80.1, 0.203), 3)]
+    e = np.array([[0.6, 0.002], [0.7, 0.003]])
+    targets = np.array([[79.4, 0.10], [79.4, 0.20], [79.5, 0.10]])
+    aims, src = desired_aims(targets, rows, e, spacing=(1.0, 0.1), learning_gain=(0.9, 0.8))
+    assert list(src) == [0, 1, 0]
+    assert aims[0, 0] == pytest.approx(80.0 - 0.6)                             # not slower than m = 79.4
+    assert aims[0, 1] == pytest.approx(0.102 - 0.002 + 0.8 * (0.10 - 0.102))   # the time as usual
+    assert aims[1] == pytest.approx([80.1 - 0.7 + 0.9 * (79.4 - 80.1), 0.203 - 0.003 + 0.8 * (0.20 - 0.203)])
+    assert aims[2] == pytest.approx([79.5 - 0.6, 0.10 - 0.002])                # borrowed: gain 1, no edge rule

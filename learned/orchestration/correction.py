@@ -88,7 +88,10 @@ def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, sp
     as far as the model's for the same knot change the miss after the round is ``(1 - L G)`` of the
     one before: ``L = 1`` overshoots where ``G > 1`` and diverges for ``G > 2``; ``L < 1`` converges
     for ``G < 2 / L`` and leaves ``1 - L`` of the miss where ``G = 1``. A target that borrows a
-    neighbour's error aims at ``y* - e`` (that ``y`` is not its own).
+    neighbour's error aims at ``y* - e`` (that ``y`` is not its own). A target whose own recording
+    fizzled in some of its trials (``n_launched < n_trials``: it sits at the rig's stick-slip edge)
+    is not aimed slower than the model's outcome of its recorded knots: measured on v1, a fresh,
+    slower solve for such a target fizzled on the rig.
 
     ``spacing`` ``(omega [rad/s], t [s])`` scales the distance between targets. ``bounds``
     ``(omega_lo, omega_hi, t_lo, t_hi)`` clip the aims: the model's reachable ranges, beyond which
@@ -111,18 +114,22 @@ def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, sp
     cand = np.flatnonzero(ok)
     ej = np.where(np.isfinite(e), e, 0.0)
     y = np.array([[r.get("omega_mean_rad_s"), r.get("t_mean_s")] for r in rows], dtype=float).reshape(-1, 2)
-    gain = np.ones((len(targets), 2))                 # L where an aim uses its own recording, else 1
+    own = np.zeros(len(targets), dtype=bool)          # the aim uses the target's own recording
     for n, (w, t) in enumerate(targets):
         d = ((rec[cand, 0] - w) / sw) ** 2 + ((rec[cand, 1] - t) / st) ** 2
         j = int(cand[int(np.argmin(d))])
         src[n] = j
-        if target_key(w, t) == target_key(*rec[j]):
-            gain[n] = np.where(np.isfinite(y[j]) & np.isfinite(e[j]), L, 1.0)
+        own[n] = target_key(w, t) == target_key(*rec[j])
+    gain = np.where(own[:, None] & np.isfinite(y[src]) & np.isfinite(e[src]), L, 1.0)   # L on its own, else 1
 
     def aim(goal: np.ndarray) -> np.ndarray:
         """eq. S1 for goals ``(N, 2)``: ``m + L (goal - y) = goal - e + (L - 1) (goal - y)``."""
         return goal - ej[src] + (gain - 1.0) * (goal - np.nan_to_num(y[src]))
     aims = aim(targets)
+    # a profile some of whose trials fizzled sits at the rig's stick-slip edge: it is not moved slower
+    edge = np.array([bool(r.get("n_trials")) and (r.get("n_launched") or 0) < r["n_trials"] for r in rows], dtype=bool)
+    at_edge = own & edge[src] & np.isfinite(y[src, 0])
+    aims[at_edge, 0] = np.maximum(aims[at_edge, 0], (y[src, 0] - ej[src, 0])[at_edge])
     if rig_floor is not None and math.isfinite(rig_floor):
         # the aim whose rig outcome is the floor's rate, for targets the floor would otherwise undercut
         floor_aim = aim(np.column_stack([np.full(len(targets), rig_floor), targets[:, 1]]))[:, 0]

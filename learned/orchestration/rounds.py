@@ -77,7 +77,8 @@ def finite_or_none(v) -> Optional[float]:
     return f if math.isfinite(f) else None
 
 
-def recorded_outcomes(roots: Sequence[Path], offsets: Optional[Mapping[str, float]] = None) -> list[dict]:
+def recorded_outcomes(roots: Sequence[Path], offsets: Optional[Mapping[str, float]] = None,
+                      fizzle_rad_s: Optional[float] = 15.0) -> list[dict]:
     """Per planned profile of every folder in ``roots`` that has a ``plan.csv``: target, knots, recorded outcome.
 
     Parameters
@@ -87,14 +88,19 @@ def recorded_outcomes(roots: Sequence[Path], offsets: Optional[Mapping[str, floa
     offsets
         ``{trial id: trigger offset [s]}`` (a fit's ``offsets_s``; ids namespaced as the run's
         dataset names them) for trials without a synchronised trigger.
+    fizzle_rad_s
+        A trial whose detected launch rate is further than this from its profile's target
+        (``rounds.max_move_rad_s``) fizzled (the leg stuck mid-stroke and the detector read a crawl):
+        it counts as not launched, so a profile with one fizzled trial of three keeps the mean and
+        spread of the two that launched (None: every detected launch counts).
 
     Returns
     -------
     list of dict
         ``folder, profile_id, index, target_omega_rad_s, target_t_launch_s, aim_omega_rad_s,
         aim_t_launch_s, knot_dt_s, knots_N, n_trials, n_launched, omega_mean_rad_s, omega_sd_rad_s,
-        t_mean_s, t_sd_s`` (means and standard deviations over the launched trials; None where
-        none launched, sd None with fewer than 2).
+        t_mean_s, t_sd_s`` (means and standard deviations over the launched trials, fizzles not
+        counted; None where none launched, sd None with fewer than 2).
     """
     from sysid.data.dataset import DatasetWarning, load_dataset
     from sysid.data.preprocess import process_trial
@@ -120,6 +126,8 @@ def recorded_outcomes(roots: Sequence[Path], offsets: Optional[Mapping[str, floa
                 except InputError:
                     continue
                 if not k.launched:
+                    continue
+                if fizzle_rad_s is not None and abs(float(k.omega_launch_rad_s) - float(r["target_omega_rad_s"])) > fizzle_rad_s:
                     continue
                 w.append(float(k.omega_launch_rad_s))
                 trig = tr.t_trigger_s

@@ -372,7 +372,8 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     rec = ("recorded",) if corrected else ()
     if corrected:
         all_roots = tuple(dict.fromkeys(roots + plan_roots))
-        stages.append(Stage("recorded", stage_recorded(all_roots), ("fit",), lambda: _dataset_files(all_roots), {}))
+        stages.append(Stage("recorded", stage_recorded(all_roots), ("fit",), lambda: _dataset_files(all_roots),
+                            {"max_move_rad_s": settings["rounds"]["max_move_rad_s"]}))
     # the plan's trials always; how a correction solves and what it ignores only where there is one
     ex_set = {**settings["export"], "trials": settings["rounds"]["trials"]}
     if corrected:

@@ -78,7 +78,7 @@ def stage_recorded(roots: Sequence[Path]):
         from learned.orchestration.rounds import RECORDED_FILE, recorded_outcomes, repeatability
 
         fit = json.loads((ctx.dep("fit") / "report.json").read_text())
-        rows = recorded_outcomes(roots, fit.get("offsets_s") or {})
+        rows = recorded_outcomes(roots, fit.get("offsets_s") or {}, fizzle_rad_s=float(ctx.settings["max_move_rad_s"]))
         if not rows:
             raise InputError("--dataset: the recordings' plan.csv lists no profile")
         from sysid.data.sources import load_datasets
