@@ -47,7 +47,7 @@ rounds:                    # the recording loop (--rounds N, or --dataset BASE -
   max_knot_move_N: 3.0     # trust region: corrected knots further than this from the recorded ones keep those
   max_move_rad_s: 15.0     # a recording further than this (or max_move_s) from the model is a fizzle or a misread
   max_move_s: 0.05         # launch, not a model error: it moves no target (v2's film delays launches by ~17 ms)
-  learning_gain_omega: 0.9 # a target moves by this share of its recorded miss (iterative learning control's gain;
+  learning_gain_omega: 0.7 # a target moves by this share of its recorded miss (iterative learning control's gain;
   learning_gain_t: 0.8     # < 1: converges where the rig moves further than the model, 1: target - error)
 presets:
   virtual-rig-v2:          # datasets/virtual-rig-v2: every profile fitted, configs/residual.yaml's own settings

@@ -8,10 +8,11 @@ table's knots for target ``y*`` are solved for the aim ``a = M(u) + L (y* - y)``
 learning gain ``L = 1`` it is ``y* - e``: the model should land at ``a`` so that the rig, off by
 ``e``, lands at ``y*``). With an unchanged model this is the classic ``a_{k+1} = a_k + L (y* -
 y_k)``; with a model that learnt from the recordings the error left, and so the move, is smaller.
-The default gains ``L = (0.9, 0.8)`` (``rounds.learning_gain_*``): the bundled rigs' launch times
-move 1.2-1.5 times as far as the model's for the same knot change near their slow edge, where ``L =
-1`` overshoots (measured on v1 round 2: p95 |dt| 2.31 ms at ``L = 1``, 1.21 ms at (0.9, 0.8);
-:func:`desired_aims`). A target without a recording of its own takes the error of the nearest
+The default gains ``L = (0.7, 0.8)`` (``rounds.learning_gain_*``): the bundled rigs' launch times
+move 1.2-1.5 times as far as the model's for the same knot change near their slow edge, and on v2
+a knot change that moves the time by 10 ms moves the rig's rate about twice as far as the model's,
+where ``L = 1`` overshoots (measured on v1 round 2: p95 |dt| 2.31 ms at ``L = 1``, 1.16 ms at (0.7,
+0.8); :func:`desired_aims`). A target without a recording of its own takes the error of the nearest
 recorded target (scaled by the grid's spacing); no aim leaves the model's reachable ranges of launch
 rates (below its slowest full stroke the rig may not launch at all) and launch times, nor asks the
 rig for less than the slowest launch it made reliably (:func:`rig_floor`). With several rounds'

@@ -68,7 +68,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # moved by learning_gain_* of its recorded miss (iterative learning control's gain: < 1 converges
     # on a rig that moves further than the model for the same knot change)
     "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": False, "max_move_rad_s": 15.0, "max_move_s": 0.05,
-               "max_knot_move_N": 3.0, "recording_weight": 3.0, "learning_gain_omega": 0.9, "learning_gain_t": 0.8},
+               "max_knot_move_N": 3.0, "recording_weight": 3.0, "learning_gain_omega": 0.7, "learning_gain_t": 0.8},
 }
 
 
