@@ -81,7 +81,8 @@ def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, sp
                  bounds: Optional[tuple[float, float, float, float]] = None,
                  rig_floor: Optional[float] = None,
                  learning_gain: tuple[float, float] = (1.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
-    """Aims ``(N, 2)`` for ``targets`` ``(N, 2)``: ``target - e`` of its own recording, else of the nearest one.
+    """Aims ``(N, 2)`` for ``targets`` ``(N, 2)``: by each target's own recording (eq. S1), else by the
+    nearest recorded target's error (``target - e``).
 
     ``learning_gain`` ``L = (L_omega, L_t)``: a target with its own recording ``y`` (the model's
     outcome of the same knots ``m = y - e``) aims at ``m + L (y* - y)`` (eq. S1, iterative learning
