@@ -34,7 +34,7 @@ from sysid.model.hybrid import Aux
 from sysid.solver.integrators import hermite
 
 __all__ = ["grazing_candidates", "confirm_grazing", "locate", "illinois_block", "zoom_levels", "release_time",
-           "first_time_above", "entry_checks"]
+           "first_time_above", "entry_checks", "compiled_evaluation", "compiled_reset"]
 
 _ILLINOIS_ITERS = 40
 _ILLINOIS_BLOCK = 8    # Illinois iterations per compiled call (compile=True; divides _ILLINOIS_ITERS)
@@ -93,6 +93,13 @@ class _StepInterpolant:
         """The interpolant at ``s`` by Horner's rule (equal to :meth:`state` to round-off)."""
         s = s[:, None]
         return self.x0 + s * (self._c1 + s * (self._c2 + s * self._c3))
+
+    def guard_samples(self, s: torch.Tensor, j, n_guards: int) -> torch.Tensor:
+        """:meth:`guard` outside a compiled region: through the context's compiled evaluation where it has one."""
+        if self.sub.evaluation is None:
+            return self.guard(s, j, n_guards)
+        g = self.sub.evaluation(self.sub, self.t0 + s * self.h, self._state_horner(s), self.mode)[0]
+        return g[:, j] if isinstance(j, int) else g.gather(1, j[:, None]).squeeze(1)
 
     def guard(self, s: torch.Tensor, j, n_guards: int) -> torch.Tensor:
         """Guard ``j`` (an int, or a per-row tensor of columns) at fractions ``s``."""
@@ -153,6 +160,52 @@ def _compiled_zoom():
     if not _COMPILED_ZOOM:
         _COMPILED_ZOOM.append(torch.compile(zoom_levels, dynamic=True))
     return _COMPILED_ZOOM[0]
+
+
+def _evaluation(ctx, t, x, mode):
+    return ctx.flow_guards(t, x, mode)
+
+
+_COMPILED_EVALUATION: list = []
+
+
+def compiled_evaluation(ctx, t, x, mode):
+    """``ctx.flow_guards(t, x, mode)`` (guards ``(R, G)``, flow, :class:`Aux`, command) as one compiled graph.
+
+    The event handling's evaluations at one state per row (the located crossing, the entry
+    checks, the release) and the locator's bracket samples: at small batch one compiled call
+    costs less than the flow's hundred-odd eager operations. Run without gradients (the
+    simulator uses it only where nothing requires grad: one graph per profile type and size
+    class, no backward). Compiled once per process (dynamic shapes).
+    """
+    if not _COMPILED_EVALUATION:
+        _COMPILED_EVALUATION.append(torch.compile(_evaluation, dynamic=True))
+    with torch.no_grad():
+        return _COMPILED_EVALUATION[0](ctx, t, x, mode)
+
+
+def _reset(ctx, j, t, x, aux, mode):
+    u = ctx.command(t)
+    new_mode, new_x, via = ctx.model.transition(j, t, x, u, aux, ctx.p, mode)
+    return u, new_mode, new_x, via, ctx.flow_guards(t, new_x, new_mode)
+
+
+_COMPILED_RESET: list = []
+
+
+def compiled_reset(ctx, j, t, x, aux, mode):
+    """The reset of guard ``j`` at the located crossings and the evaluation after it, as one compiled graph.
+
+    Rows are the event rows (``ctx`` indexed to them): ``t`` ``(R,)``, ``x`` ``(R, n_state)`` and
+    ``aux`` the located state and its :class:`Aux`, ``mode`` the old modes. Returns the clipped
+    command at ``t``, ``model.transition``'s ``(new_mode, new_x, via)`` and
+    ``ctx.flow_guards(t, new_x, new_mode)`` (the entry checks' first evaluation). Without
+    gradients, as :func:`compiled_evaluation`.
+    """
+    if not _COMPILED_RESET:
+        _COMPILED_RESET.append(torch.compile(_reset, dynamic=True))
+    with torch.no_grad():
+        return _COMPILED_RESET[0](ctx, j, t, x, aux, mode)
 
 
 def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates, compiled: bool = False):
@@ -280,7 +333,7 @@ def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed, compi
     dev, dt_ = t.device, t.dtype
 
     # gradients wanted? then the located time gets an IFT (Newton) step carried by autograd
-    need_grad = torch.is_grad_enabled() and (
+    need_grad = torch.is_grad_enabled() and sub.evaluation is None and (   # (set only where nothing requires grad)
         any(v.requires_grad for v in (ip.x0, ip.f0, ip.x1, ip.f1, ip.t0, ip.h)) or sub.p.requires_grad())
     with torch.no_grad():
         pr, pj = cr.nonzero(as_tuple=True)                       # the crossings: (P,) rows and columns
@@ -299,7 +352,7 @@ def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed, compi
         frac = torch.arange(1, S + 1, dtype=dt_, device=dev) / (S + 1)
         grid = a[:, None] + (b - a)[:, None] * frac                                           # (P, S)
         gip = _StepInterpolant(ctx, rows[pr].repeat_interleave(S), t, h, x0, f0, x1, f1, mode)
-        vals = gip.guard(grid.reshape(-1), jarg if one_col else pj.repeat_interleave(S), G).view(-1, S)
+        vals = gip.guard_samples(grid.reshape(-1), jarg if one_col else pj.repeat_interleave(S), G).view(-1, S)
         ext_s, ext_g = torch.cat([a[:, None], grid, b[:, None]], 1), torch.cat([ga[:, None], vals, gb[:, None]], 1)
         fires = ext_g >= 0
         fires[:, 0], fires[:, -1] = False, True
@@ -413,13 +466,14 @@ def release_time(ctx, t: torch.Tensor, x: torch.Tensor, t_end: float):
     return torch.where(use_up, t_up, t_down), torch.where(use_up, torch.full_like(mode, model.release_up_mode), mode)
 
 
-def entry_checks(ctx, t, x, mode, rows, log, passes: int = 4, evaluation: bool = False):
+def entry_checks(ctx, t, x, mode, rows, log, passes: int = 4, evaluation: bool = False, first_eval=None):
     """Fire guards that already hold (``g > 0``) on entry to a new mode (e.g. slack at release).
 
     Works on the rows of the boolean mask ``rows`` only; ``log(rows, modes, times)`` records the
     public states entered. Returns the new ``(x, mode)``; with ``evaluation`` also the first pass's
     ``ctx.index(r).guards(t[r], x[r], mode[r])`` for the rows ``r`` of the mask (guards, flow,
-    :class:`Aux`, command at the returned state) where no guard fired, else None.
+    :class:`Aux`, command at the returned state) where no guard fired, else None. ``first_eval``:
+    that evaluation already computed (at ``x``, ``mode`` of the mask's rows, in their order).
     """
     model = ctx.model
     r = rows.nonzero().squeeze(1)
@@ -429,7 +483,7 @@ def entry_checks(ctx, t, x, mode, rows, log, passes: int = 4, evaluation: bool =
             break
         sub = ctx.index(r)
         tr, xr, mr = t[r], x[r], mode[r]
-        g, xdot, aux, u = sub.guards(tr, xr, mr)
+        g, xdot, aux, u = first_eval if (k_pass == 0 and first_eval is not None) else sub.guards(tr, xr, mr)
         fire = (g > 0) & (mr != model.POST)[:, None] & (mr != model.PRE)[:, None]
         hit = fire.any(dim=1)
         if not bool(hit.any()):

@@ -64,7 +64,7 @@ from sysid._errors import SimulationError
 from sysid.model.hybrid import AbstractHybridModel, Aux
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import AbstractProfile, require_float64
-from sysid.solver.events import confirm_grazing, entry_checks, locate, release_time
+from sysid.solver.events import compiled_evaluation, compiled_reset, confirm_grazing, entry_checks, locate, release_time
 from sysid.solver.integrators import RK4, AbstractStepper
 from sysid.solver.stepping import (CHUNK_STEPS, EAGER_CHUNK_STEPS, ROUND_STEPS, ROUND_WASTE, SINGLE_CHUNK_STEPS,
                                    ModePlan, chunk_function, step_function, step_rows)
@@ -207,6 +207,9 @@ class _Ctx:
         self.lo, self.hi = _tensor(lo, ref), _tensor(hi, ref)
         self.finite_limits = [v for v in (self.lo, self.hi) if bool(torch.isfinite(v).all())]
         self.clip = True   # False once the profile is known to lie within [lo, hi] (the clip is then the identity)
+        # the event handling's flow and guard evaluations through one compiled graph (compile=True
+        # without gradients: sysid.solver.events.compiled_evaluation), or None: computed here
+        self.evaluation = None
 
     def index(self, idx: torch.Tensor) -> "_Ctx":
         out = _Ctx.__new__(_Ctx)
@@ -215,6 +218,7 @@ class _Ctx:
         out.hi = self.hi[idx] if self.hi.dim() else self.hi
         out.finite_limits = [v[idx] if v.dim() else v for v in self.finite_limits]
         out.clip = self.clip
+        out.evaluation = self.evaluation
         return out
 
     def with_params(self, p: CatapultParams) -> "_Ctx":
@@ -223,6 +227,7 @@ class _Ctx:
         if not self.finite_limits:
             out.finite_limits = []
         out.clip = self.clip
+        out.evaluation = self.evaluation
         return out
 
     def command(self, t: torch.Tensor) -> torch.Tensor:
@@ -231,12 +236,24 @@ class _Ctx:
         return torch.minimum(torch.maximum(self.profile.value(t), self.lo), self.hi)
 
     def evaluate(self, t, x, mode):
+        """Flow ``(R, n_state)``, :class:`Aux` and clipped command ``(R,)`` at ``(t, x)`` in each row's mode."""
+        if self.evaluation is not None:
+            _, xdot, aux, u = self.evaluation(self, t, x, mode)
+            return xdot, aux, u
         u = self.command(t)
         xdot, aux = self.model.flow(t, x, u, self.p, mode)
         return xdot, aux, u
 
     def guards(self, t, x, mode):
-        xdot, aux, u = self.evaluate(t, x, mode)
+        """Guards ``(R, G)`` and :meth:`evaluate`'s values at ``(t, x)`` (through ``evaluation`` where set)."""
+        if self.evaluation is not None:
+            return self.evaluation(self, t, x, mode)
+        return self.flow_guards(t, x, mode)
+
+    def flow_guards(self, t, x, mode):
+        """:meth:`guards` computed here (the region :func:`sysid.solver.events.compiled_evaluation` compiles)."""
+        u = self.command(t)
+        xdot, aux = self.model.flow(t, x, u, self.p, mode)
         return self.model.guards(t, x, u, aux, self.p, mode), xdot, aux, u
 
 
@@ -327,6 +344,8 @@ def simulate(
         ctx.finite_limits = []  # the clipped command has no kinks beyond the profile's breakpoints
         # and equals the raw command where no value touches a limit (at a tie the clip splits its gradient)
         ctx.clip = not bool(((lo_raw > ctx.lo) & (hi_raw < ctx.hi)).all())
+    if compile and not _requires_grad(model, p, profile):
+        ctx.evaluation = compiled_evaluation
     cx = ctx                    # the context the loop runs with (failed rows' parameters replaced)
 
     nan = torch.full((B,), math.nan, dtype=ref.dtype, device=dev)
@@ -549,14 +568,18 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         ev = torch.zeros(B, dtype=torch.bool, device=t.device)
         ev[rows] = True
         sub = cx.index(rows)
-        u_e = sub.command(te_r)
+        mode = st.mode
+        if cx.evaluation is not None:   # reset and the entry checks' first evaluation in one compiled call
+            u_e, new_m, new_x, via, first = compiled_reset(sub, j, te_r, xe_r, aux_e, mode[rows])
+        else:
+            u_e, first = sub.command(te_r), None
         # the state before the jump (in the old mode) is a point of the dense output too
         if record.dense:
             record(ev, t=t, x=x_pre, u=u1.index_put((rows,), u_e), tension=T_now, mode=st.mode,
                    delivered=aux1.delivered.index_put((rows,), aux_e.delivered))
         # apply resets on the event rows
-        mode = st.mode
-        new_m, new_x, via = model.transition(j, te_r, xe_r, u_e, aux_e, sub.p, mode[rows])
+        if first is None:
+            new_m, new_x, via = model.transition(j, te_r, xe_r, u_e, aux_e, sub.p, mode[rows])
         launched_now = (new_m == POST) & (mode[rows] != POST)
         st.t_launch = st.t_launch.index_put((rows,), torch.where(launched_now, te_r, st.t_launch[rows]))
         st.om_launch = st.om_launch.index_put((rows,), torch.where(launched_now, xe_r[:, 1], st.om_launch[rows]))
@@ -568,7 +591,7 @@ def _advance(st: _State, cx: _Ctx, model, stepper, step_fn, active, t_end: float
         log(ev & (via_full >= 0), via_full, t)
         log(ev, st.mode, t)
         st.n_events = st.n_events + ev.long()
-        st.x, st.mode, now = entry_checks(cx, t, x, st.mode, ev, log, evaluation=True)
+        st.x, st.mode, now = entry_checks(cx, t, x, st.mode, ev, log, evaluation=True, first_eval=first)
         # refresh the cached flow and guards of the event rows only (the entry checks' own where none fired)
         g_r, k_r, aux_r, u_r = now if now is not None else sub.guards(t[rows], st.x[rows], st.mode[rows])
         st.k1 = f1.index_put((rows,), k_r)
@@ -590,6 +613,27 @@ def _require_float64_params(params: CatapultParams) -> None:
             v = getattr(grp, field.name)
             if isinstance(v, torch.Tensor) and v.is_floating_point():
                 require_float64(v.dtype, f"simulate: parameter '{group.name}.{field.name}'")
+
+
+def _requires_grad(model: AbstractHybridModel, p: CatapultParams, profile: AbstractProfile) -> bool:
+    """Whether gradients are on and a tensor of ``p``, of the profile or of the model (a learned part) requires them."""
+    if not torch.is_grad_enabled():
+        return False
+    if p.requires_grad():
+        return True
+
+    def any_grad(obj, depth: int = 0) -> bool:
+        if isinstance(obj, torch.nn.Module) and any(q.requires_grad for q in obj.parameters()):
+            return True
+        for v in vars(obj).values():
+            if isinstance(v, torch.Tensor) and v.requires_grad:
+                return True
+            if isinstance(v, torch.nn.Module) and any(q.requires_grad for q in v.parameters()):
+                return True
+            if isinstance(v, AbstractProfile) and depth < 4 and any_grad(v, depth + 1):
+                return True
+        return False
+    return any_grad(profile) or any_grad(model)
 
 
 def _eager_params(params: CatapultParams, dtype: torch.dtype, device) -> CatapultParams:
