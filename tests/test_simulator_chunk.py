@@ -203,6 +203,8 @@ def test_event_blocks_of_the_compiled_loop_give_the_eager_search(monkeypatch):
         return lambda: run
     monkeypatch.setattr(events, "_compiled_illinois", counted("illinois", events.illinois_block))
     monkeypatch.setattr(events, "_compiled_zoom", counted("zoom", events.zoom_levels))
+    monkeypatch.setattr(events, "_compiled_evaluation", lambda: events._evaluation)
+    monkeypatch.setattr(events, "_compiled_reset", lambda: events._reset)
     monkeypatch.setattr(simulator, "chunk_function", lambda compile: step_chunk)
     monkeypatch.setattr(simulator, "step_function", lambda compile: _as_compiled)
     q = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
@@ -226,3 +228,59 @@ def test_event_blocks_of_the_compiled_loop_give_the_eager_search(monkeypatch):
                 m.setattr(simulator, "step_function", lambda compile: step_rows)
                 _same(simulate(RotorModel(), params, prof), blocks)
     assert used["illinois"] > 0 and used["zoom"] > 0
+
+
+def _compiled_loop_uncompiled(monkeypatch, used):
+    """``simulate(..., compile=True)``'s loop with every compiled region run as the plain function."""
+    import sysid.solver.events as events
+
+    def counted(name, fn):
+        def run(*args, **kw):
+            used[name] += 1
+            return fn(*args, **kw)
+        return lambda: run
+    for name, fn in (("evaluation", events._evaluation), ("reset", events._reset)):
+        monkeypatch.setattr(events, f"_compiled_{name}", counted(name, fn))
+    monkeypatch.setattr(events, "_compiled_illinois", lambda: events.illinois_block)
+    monkeypatch.setattr(events, "_compiled_zoom", lambda: events.zoom_levels)
+    monkeypatch.setattr(simulator, "chunk_function", lambda compile: step_chunk)
+    monkeypatch.setattr(simulator, "step_function", lambda compile: _as_compiled)
+
+
+def test_compiled_loop_evaluations_and_resets_give_the_eager_results(monkeypatch):
+    """The compiled loop's event evaluations (located state, bracket samples, entry checks) and its
+    reset with the entry checks' first evaluation in one region: the eager loop's events and values."""
+    used = {"evaluation": 0, "reset": 0}
+    _compiled_loop_uncompiled(monkeypatch, used)
+    q = P.replace(**{"friction.coulomb": 1.0, "friction.static": 2.85, "actuator.damping": 0.3,
+                     "actuator.mass": 0.005})                       # slack lines, rotor stops and sticks
+    results = []
+    for params in (P, q):
+        for prof in _mix(12, seed=6) + [_mix(1, seed=7)[1]]:
+            results.append((params, prof, simulate(RotorModel(), params, prof, compile=True)))
+    assert used["evaluation"] > 0 and used["reset"] > 0
+    monkeypatch.undo()
+    for params, prof, res in results:
+        _same(simulate(RotorModel(), params, prof), res)
+
+
+def test_compiled_loop_with_gradients_evaluates_with_the_graph(monkeypatch):
+    """Where a parameter or the profile requires grad the compiled loop's event evaluations keep the
+    graph (no region without gradients): the gradients are the eager loop's."""
+    used = {"evaluation": 0, "reset": 0}
+    _compiled_loop_uncompiled(monkeypatch, used)
+    c = torch.tensor(P.actuator.damping, dtype=F64, requires_grad=True)
+    k = _mix(2, seed=8)[1].values.clone().requires_grad_(True)
+    for params, prof, wrt in ((P.replace(**{"actuator.damping": c}), _mix(2, seed=8)[1], c), (P, Knots(k), k)):
+        g, = torch.autograd.grad(simulate(RotorModel(), params, prof, compile=True).omega_launch.sum(), wrt)
+        with monkeypatch.context() as m:
+            m.setattr(simulator, "chunk_function", lambda compile: None)
+            m.setattr(simulator, "step_function", lambda compile: step_rows)
+            g_ref, = torch.autograd.grad(simulate(RotorModel(), params, prof).omega_launch.sum(), wrt)
+        assert torch.isfinite(g).all() and bool((g != 0).any())
+        assert torch.allclose(g, g_ref, rtol=1e-6, atol=1e-9)
+    assert used == {"evaluation": 0, "reset": 0}
+    # without gradients (no_grad) the same call uses them
+    with torch.no_grad():
+        simulate(RotorModel(), P.replace(**{"actuator.damping": c}), _mix(2, seed=8)[1], compile=True)
+    assert used["evaluation"] > 0 and used["reset"] > 0

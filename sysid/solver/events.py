@@ -178,10 +178,15 @@ def compiled_evaluation(ctx, t, x, mode):
     simulator uses it only where nothing requires grad: one graph per profile type and size
     class, no backward). Compiled once per process (dynamic shapes).
     """
+    with torch.no_grad():
+        return _compiled_evaluation()(ctx, t, x, mode)
+
+
+def _compiled_evaluation():
+    """``ctx.flow_guards`` through :func:`torch.compile` (once per process, dynamic shapes)."""
     if not _COMPILED_EVALUATION:
         _COMPILED_EVALUATION.append(torch.compile(_evaluation, dynamic=True))
-    with torch.no_grad():
-        return _COMPILED_EVALUATION[0](ctx, t, x, mode)
+    return _COMPILED_EVALUATION[0]
 
 
 def _reset(ctx, j, t, x, aux, mode):
@@ -202,10 +207,15 @@ def compiled_reset(ctx, j, t, x, aux, mode):
     ``ctx.flow_guards(t, new_x, new_mode)`` (the entry checks' first evaluation). Without
     gradients, as :func:`compiled_evaluation`.
     """
+    with torch.no_grad():
+        return _compiled_reset()(ctx, j, t, x, aux, mode)
+
+
+def _compiled_reset():
+    """The reset and evaluation of :func:`compiled_reset` through :func:`torch.compile` (once per process)."""
     if not _COMPILED_RESET:
         _COMPILED_RESET.append(torch.compile(_reset, dynamic=True))
-    with torch.no_grad():
-        return _COMPILED_RESET[0](ctx, j, t, x, aux, mode)
+    return _COMPILED_RESET[0]
 
 
 def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates, compiled: bool = False):
