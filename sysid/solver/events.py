@@ -243,10 +243,11 @@ def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates, co
     g_hi = g1.detach().clone()
     crossed = crossed.clone()
     with torch.no_grad():
-        for j in range(G):
-            cand = candidates[:, j] & ~crossed[:, j]
-            if not bool(cand.any()):
+        todo = candidates & ~crossed
+        for j, any_j in enumerate(todo.any(dim=0).tolist()):   # one host sync for every column
+            if not any_j:
                 continue
+            cand = todo[:, j]
             rows = cand.nonzero().squeeze(1)
             R = rows.numel()
             # every sample of a level in one evaluation: the rows repeated, one fraction each

@@ -422,8 +422,11 @@ def simulate(
             st.t_release = torch.where(released & torch.isnan(st.t_release), st.t, st.t_release)
             st.mode = torch.where(released, m_rel, st.mode)
             log(released, st.mode, st.t)
-            st.x, st.mode = entry_checks(cx, st.t, st.x, st.mode, released, log)
-            st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)
+            st.x, st.mode, now = entry_checks(cx, st.t, st.x, st.mode, released, log, evaluation=True)
+            if now is not None and int(released.sum()) == B:   # every row released: the entry checks' evaluation
+                g_now, st.k1, st.aux, st.u = now
+            else:
+                st.k1, st.aux, st.u = cx.evaluate(st.t, st.x, st.mode)
             st.g0 = None
             moving_now = released & (st.mode != POST)
             st.peak_T = torch.where(moving_now, torch.maximum(st.peak_T, st.aux.tension), st.peak_T)
