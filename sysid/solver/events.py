@@ -17,7 +17,10 @@ mode's constraint: a located state is off it by the interpolant's ``O(h^4)`` err
   step carried by autograd, so that gradients of event times follow the implicit function theorem:
   ``ds/dp = -(dg/dp) / (dg/ds)``. With ``compile=True`` the iterations run in compiled blocks
   (:func:`illinois_block`, :func:`zoom_levels`) that apply an iteration only while the eager loop
-  would still run it: the same iterations, one call and one host sync per block.
+  would still run it: the same iterations, one call and one host sync per block. Where nothing
+  requires grad, the evaluations at one state per row (the located state, the bracket samples,
+  the entry checks) are one compiled graph (:func:`compiled_evaluation`), and so are a reset and
+  the evaluation after it (:func:`compiled_reset`).
 
 Release from ``pre`` is not a guard: the simulator jumps to the exact first time the clipped command
 leaves the hold band ``[F_hold - static, F_hold + static]`` (:func:`release_time`), downward (the leg

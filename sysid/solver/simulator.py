@@ -38,7 +38,11 @@ round, whatever the number of rows in it). A chunk that met a non-finite end is 
 fails that row as above). Every row's sequence of steps is the step-by-step one; the dense output
 is recorded step by step (no chunks). With ``compile=True`` the event location's iterations are
 compiled regions too (:func:`sysid.solver.events.illinois_block`,
-:func:`sysid.solver.events.zoom_levels`). In the
+:func:`sysid.solver.events.zoom_levels`), and, where nothing requires grad, so are the event
+handling's flow and guard evaluations (the located state, the locator's bracket samples, the entry
+checks: :func:`sysid.solver.events.compiled_evaluation`) and each event's reset with the entry
+checks' first evaluation after it (:func:`sysid.solver.events.compiled_reset`): at batch 1 one
+compiled call costs less than the flow's eager operations. In the
 eager loop, parameter fields that are plain numbers stay Python floats (products of parameters are
 then not tensor operations), and the loop asks about rows in ``pre`` only after an event (rows
 enter ``pre`` only there) and tests finiteness on one sum over the batch before looking per row:
