@@ -37,7 +37,19 @@ from sysid.model.hybrid import Aux
 from sysid.solver.integrators import hermite
 
 __all__ = ["grazing_candidates", "confirm_grazing", "locate", "illinois_block", "zoom_levels", "release_time",
-           "first_time_above", "entry_checks", "compiled_evaluation", "compiled_reset"]
+           "first_time_above", "entry_checks", "compiled_evaluation", "compiled_reset", "compiled_once"]
+
+#: ``torch.compile`` d versions of the solver's compiled regions, made once per process (dynamic shapes)
+_COMPILED: dict = {}
+
+
+def compiled_once(fn):
+    """``torch.compile(fn, dynamic=True)``, made once per process and kept (the event regions here and
+    the step functions of :mod:`sysid.solver.stepping`)."""
+    if fn not in _COMPILED:
+        _COMPILED[fn] = torch.compile(fn, dynamic=True)
+    return _COMPILED[fn]
+
 
 _ILLINOIS_ITERS = 40
 _ILLINOIS_BLOCK = 8    # Illinois iterations per compiled call (compile=True; divides _ILLINOIS_ITERS)
@@ -155,21 +167,13 @@ def zoom_levels(ip, j, n_guards: int, lo, width, frac):
     return s_best, g_best
 
 
-_COMPILED_ZOOM: list = []
-
-
 def _compiled_zoom():
     """:func:`zoom_levels` through :func:`torch.compile` (once per process, dynamic shapes)."""
-    if not _COMPILED_ZOOM:
-        _COMPILED_ZOOM.append(torch.compile(zoom_levels, dynamic=True))
-    return _COMPILED_ZOOM[0]
+    return compiled_once(zoom_levels)
 
 
 def _evaluation(ctx, t, x, mode):
     return ctx.flow_guards(t, x, mode)
-
-
-_COMPILED_EVALUATION: list = []
 
 
 def compiled_evaluation(ctx, t, x, mode):
@@ -187,18 +191,13 @@ def compiled_evaluation(ctx, t, x, mode):
 
 def _compiled_evaluation():
     """``ctx.flow_guards`` through :func:`torch.compile` (once per process, dynamic shapes)."""
-    if not _COMPILED_EVALUATION:
-        _COMPILED_EVALUATION.append(torch.compile(_evaluation, dynamic=True))
-    return _COMPILED_EVALUATION[0]
+    return compiled_once(_evaluation)
 
 
 def _reset(ctx, j, t, x, aux, mode):
     u = ctx.command(t)
     new_mode, new_x, via = ctx.model.transition(j, t, x, u, aux, ctx.p, mode)
     return u, new_mode, new_x, via, ctx.flow_guards(t, new_x, new_mode)
-
-
-_COMPILED_RESET: list = []
 
 
 def compiled_reset(ctx, j, t, x, aux, mode):
@@ -216,9 +215,7 @@ def compiled_reset(ctx, j, t, x, aux, mode):
 
 def _compiled_reset():
     """The reset and evaluation of :func:`compiled_reset` through :func:`torch.compile` (once per process)."""
-    if not _COMPILED_RESET:
-        _COMPILED_RESET.append(torch.compile(_reset, dynamic=True))
-    return _COMPILED_RESET[0]
+    return compiled_once(_reset)
 
 
 def confirm_grazing(ctx, t, h, x0, f0, x1, f1, mode, g1, crossed, candidates, compiled: bool = False):
@@ -314,14 +311,9 @@ def illinois_block(ip, j, n_guards: int, a, b, ga, gb, side, cont, n: int = 0):
     return a, b, ga, gb, side, cont
 
 
-_COMPILED_ILLINOIS: list = []
-
-
 def _compiled_illinois():
     """:func:`illinois_block` through :func:`torch.compile` (once per process, dynamic shapes)."""
-    if not _COMPILED_ILLINOIS:
-        _COMPILED_ILLINOIS.append(torch.compile(illinois_block, dynamic=True))
-    return _COMPILED_ILLINOIS[0]
+    return compiled_once(illinois_block)
 
 
 def locate(ctx, rows, t, h, x0, f0, x1, f1, mode, g0, g_hi, s_hi, crossed, compiled: bool = False):

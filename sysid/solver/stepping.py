@@ -21,7 +21,7 @@ import math
 import torch
 
 from sysid.model.hybrid import AbstractHybridModel
-from sysid.solver.events import grazing_candidates
+from sysid.solver.events import compiled_once, grazing_candidates
 
 __all__ = ["step_rows", "step_chunk", "ModePlan", "step_function", "chunk_function", "CHUNK_STEPS",
            "EAGER_CHUNK_STEPS", "SINGLE_CHUNK_STEPS", "ROUND_STEPS",
@@ -201,16 +201,9 @@ class ModePlan:
         return torch.where(self.act, torch.stack(vals, dim=1), -1.0)
 
 
-#: ``torch.compile`` d versions of the step functions, made once per process (dynamic shapes)
-_COMPILED: dict = {}
-
-
 def _maybe_compiled(fn, compile: bool):
-    if not compile:
-        return fn
-    if fn not in _COMPILED:
-        _COMPILED[fn] = torch.compile(fn, dynamic=True)
-    return _COMPILED[fn]
+    """``fn``, or its ``torch.compile`` d version (:func:`sysid.solver.events.compiled_once`)."""
+    return compiled_once(fn) if compile else fn
 
 
 def step_function(compile: bool):
