@@ -14,10 +14,12 @@ Runs side by side in one process (machines are noisy: read the ratios):
 Profiles: a fixed, seeded mix of polynomial decays (t_d in [0.01, 0.2] s, n in [0.5, 8],
 f0 = 3 N) and random 41-knot profiles (5 ms, +-3 N, starting at +3 N).
 
-Throughput is measured in ``--repeats`` rounds (default 5); each round times the scipy baseline
-(RK45, matched tolerance) and then every batch size, so that each round gives its own ratio. The
-table reports the median over the rounds of each rate and of each ratio (a shared machine's load
-drifts between rounds; within a round both sides see about the same).
+Throughput is measured in ``--repeats`` rounds (default 5); in each round every batched timing is
+one of a pair: the scipy baseline (RK45, matched tolerance, 64 launches, ~2 s) timed just before it,
+so that both sides of a ratio see about the same load (a shared machine's load drifts within
+seconds; with one baseline per round, timed before all eight batched timings, the rounds' ratios
+swung by +-30 %). The table reports the median over the rounds of each rate and of each pair's
+ratio; the JSON line also has every pair's ratio and the smallest.
 
 Prints a table, then, last, one JSON line with the figures and the ratios at batch 1 and 1024.
 Usage: ``python benchmarks/bench_simulate.py [--quick] [--repeats N] [--no-compile]``.
@@ -140,12 +142,15 @@ def main():
         for pr in one:
             simulate(RotorModel(), p, pr, dt=args.dt, compile=comp)
     rt_m = chosen[("RK45", "matched")]
-    base_rounds, rate_rounds = [], {}
+    base_rounds, rate_rounds, pair_base = [], {}, {}
     for _ in range(args.repeats):
-        el, _, _ = run_scipy(p, profs, "RK45", rt_m, rt_m * 1e-3)
-        base_rounds.append(n_scipy / el)
         for name, comp in variants:
             for B in batches:
+                # the pair: the scipy baseline, then this batch size at once (a shared machine's load
+                # drifts within seconds; the ratio of the pair is what the table reports)
+                el, _, _ = run_scipy(p, profs, "RK45", rt_m, rt_m * 1e-3)
+                base_rounds.append(n_scipy / el)
+                pair_base.setdefault((name, B), []).append(n_scipy / el)
                 if B == 1:   # one launch per call: launches per second over the 8 singles
                     el = sum(run_batched(p, [pr], args.dt, comp)[0] for pr in one)
                     rate = len(one) / el
@@ -160,7 +165,7 @@ def main():
     batched_rate, ratio = {}, {}
     for (name, B), rates in rate_rounds.items():
         batched_rate[(name, B)] = med(rates)
-        ratio[(name, B)] = med([r / b for r, b in zip(rates, base_rounds)])
+        ratio[(name, B)] = med([r / b for r, b in zip(rates, pair_base[(name, B)])])
         rows.append((f"batched RK4 dt={args.dt:g} {name}", B, B / batched_rate[(name, B)], batched_rate[(name, B)],
                      acc_b, ratio[(name, B)]))
 
@@ -177,8 +182,10 @@ def main():
         "max_abs_domega_rad_s": {"batched": acc_b[0], **{f"{m}_rtol{rt:g}": v[0] for (m, rt), v in acc_s.items()}},
         "max_abs_dt_s": {"batched": acc_b[1], **{f"{m}_rtol{rt:g}": v[1] for (m, rt), v in acc_s.items()}},
         "ratio_vs_rk45_matched": {f"{n}_{B}": round(r, 2) for (n, B), r in ratio.items()},
-        "ratio_rounds_vs_rk45_matched": {f"{n}_{B}": [round(r / b, 2) for r, b in zip(rs, base_rounds)]
+        "ratio_rounds_vs_rk45_matched": {f"{n}_{B}": [round(r / b, 2) for r, b in zip(rs, pair_base[(n, B)])]
                                          for (n, B), rs in rate_rounds.items()},
+        "min_ratio_vs_rk45_matched": {f"{n}_{B}": round(min(r / b for r, b in zip(rs, pair_base[(n, B)])), 2)
+                                      for (n, B), rs in rate_rounds.items()},
         "ratio_at_1024_vs_rk45_matched": round(best_1024, 1),
         "ratio_at_1024_vs_rk45_target": round(best_1024 * base / scipy_rate[("RK45", "target")], 1),
         "ratio_at_1024_vs_radau_matched": round(best_1024 * base / scipy_rate[("Radau", "matched")], 1),

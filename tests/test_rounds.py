@@ -471,3 +471,29 @@ def test_a_profile_at_the_rigs_edge_is_not_aimed_slower():
     assert aims[0, 1] == pytest.approx(0.102 - 0.002 + 0.8 * (0.10 - 0.102))   # the time as usual
     assert aims[1] == pytest.approx([80.1 - 0.7 + 0.9 * (79.4 - 80.1), 0.203 - 0.003 + 0.8 * (0.20 - 0.203)])
     assert aims[2] == pytest.approx([79.5 - 0.6, 0.10 - 0.002])                # borrowed: gain 1, no edge rule
+
+
+def test_targets_below_the_rigs_recorded_reach_are_named_and_left_out_of_within_reach():
+    """below_rig_floor: a target more than the rig's spread below its slowest reliable launch is below its
+    reach (none without a floor; no margin without a spread); the loop report's within-reach closed loop
+    leaves exactly those targets out (matched by target_key), and says nothing when none is below."""
+    from learned.orchestration.correction import below_rig_floor
+    from learned.orchestration.round_report import _within_reach
+
+    targets = np.array([[79.0, 0.1], [79.85, 0.1], [80.5, 0.2]])
+    assert below_rig_floor(targets, 80.0, 0.2).tolist() == [True, False, False]
+    assert below_rig_floor(targets, 80.0, None).tolist() == [True, True, False]
+    assert not below_rig_floor(targets, None, 0.2).any() and not below_rig_floor(targets, float("nan"), 0.2).any()
+
+    corr = {"below_rig_floor": {"rig_floor_rad_s": 80.0, "spread_rad_s": 0.2},
+            "targets": [{"target_omega_rad_s": 79.0, "target_t_launch_s": 0.1, "below_rig_floor": True},
+                        {"target_omega_rad_s": 79.85, "target_t_launch_s": 0.1, "below_rig_floor": False}]}
+    rows = [{"target_omega_rad_s": w, "target_t_launch_s": t + 1e-12, "domega_rad_s": d, "dt_s": 1e-4, "launched": True}
+            for (w, t), d in zip(targets, (0.9, 0.3, -0.1))]
+    r = _within_reach(corr, rows, 80.0)
+    assert r["n_targets"] == 1 and r["rig_floor_rad_s"] == 80.0
+    inside = r["closed_loop_within_reach"]
+    assert inside["all"]["n_targets"] == 2 and inside["all"]["median_abs_domega_rad_s"] == pytest.approx(0.2)
+    assert inside["low"]["n_targets"] == 1 and inside["low"]["median_abs_domega_rad_s"] == pytest.approx(0.3)
+    corr["targets"][0]["below_rig_floor"] = False
+    assert _within_reach(corr, rows, 80.0) is None and _within_reach({"targets": []}, rows, 80.0) is None

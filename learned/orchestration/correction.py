@@ -30,7 +30,8 @@ lands them nearer the aim than the recorded knots, else the recorded knots stay 
 measured there, not at distant knots). Targets the recorded table had left out stay out
 (:func:`recorded_only`).
 ``correction.json`` of each export stage says, per target, how far the recordings moved it
-(``aim - target``).
+(``aim - target``), and which targets lie below the rig's recorded reach (:func:`below_rig_floor`:
+more than its repeatability below its slowest reliable launch; their miss is the rig's, not the model's).
 
 The recorded outcomes it reads are :func:`learned.orchestration.rounds.recorded_outcomes`; the
 export stage that uses it is :func:`learned.orchestration.table_stages.stage_export` (``corrected``).
@@ -44,7 +45,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-__all__ = ["model_errors", "desired_aims", "rig_floor", "latest_per_target", "target_key", "plan_grid",
+__all__ = ["model_errors", "desired_aims", "rig_floor", "below_rig_floor", "latest_per_target", "target_key", "plan_grid",
            "corrected_source", "recorded_only", "warm_source"]
 
 
@@ -148,6 +149,23 @@ def rig_floor(rows: Sequence[Mapping], e: np.ndarray) -> Optional[float]:
     w = [r["omega_mean_rad_s"] for r, ok in zip(rows, np.isfinite(np.asarray(e, dtype=float).reshape(-1, 2)[:, 0]))
          if ok and r.get("omega_mean_rad_s") is not None and r.get("n_launched") == r.get("n_trials")]
     return float(min(w)) if w else None
+
+
+def below_rig_floor(targets: np.ndarray, floor: Optional[float], spread: Optional[float]) -> np.ndarray:
+    """Which targets ``(N, 2)`` ask for a launch rate below the rig's recorded reach: more than ``spread``
+    [rad/s] (the rig's repeatability: the sd of a profile's recorded trials) below ``floor`` [rad/s], its
+    slowest reliable launch (:func:`rig_floor`). Shape ``(N,)`` bool; all False without a floor.
+
+    :func:`desired_aims` aims such a target at the floor, not below it (below it the rig sticks
+    mid-stroke), so the rig lands it near the floor: its miss, ``floor - target`` and more, is where the
+    rig can go, not the model's error, and no round of recordings takes it away. A lab reads these
+    targets as outside the rig's reach, unless a recording launches there reliably (which lowers the floor).
+    """
+    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+    if floor is None or not math.isfinite(floor):
+        return np.zeros(len(targets), dtype=bool)
+    margin = float(spread) if spread is not None and math.isfinite(spread) else 0.0
+    return targets[:, 0] < float(floor) - max(margin, 0.0)
 
 
 def latest_per_target(rows: Sequence[Mapping]) -> list[int]:

@@ -6,7 +6,9 @@ table replayed on the rig's base truth (:mod:`learned.deploy.closed_loop`), over
 split at ``split_rad_s`` (80 rad/s); the rig's repeatability, the median over the profiles of the
 standard deviation of their recorded trials (``RUN/recordings/round<k>``, the round's table as the
 rig recorded it; :func:`learned.orchestration.rounds.repeatability`); how far the round's
-correction moved the targets (``export/correction.json``); whether a round is worse than the one
+correction moved the targets (``export/correction.json``), which targets lie below the rig's recorded
+reach (``below_rig_floor``: the closed loop again without them, ``closed_loop_within_reach``; the
+statistics above count them); whether a round is worse than the one
 before (``worse_than_previous``, per table: its median ``|d omega|`` or ``|d t|`` grew by more than
 the repeatability's standard error, or a 95th percentile by more than that or 10 %); whether the round's
 fit absorbs model error and how far the model misses the recorded table
@@ -55,12 +57,14 @@ def build_round_report(out: Path, rounds: Sequence[Mapping[str, Any]], *, settin
                                 "errors": {name: [{"target_omega_rad_s": t["target_omega_rad_s"],
                                                    "domega_rad_s": t["domega_rad_s"], "dt_s": t["dt_s"]}
                                                   for t in rows] for name, rows in (cl.get("targets") or {}).items()}}
-        corr = {}
+        corr, reach = {}, {}
         for name, st in (("hybrid", "export"), ("physics", "export_physics")):
             c = _read(run / st / "correction.json")
             if c:
                 corr[name] = {k: v for k, v in c.items() if k not in ("targets", "table")}
+                reach[name] = _within_reach(c, (cl.get("targets") or {}).get(name), float(settings["closed_loop"]["split_rad_s"]))
         item["correction"] = corr or None
+        item["below_rig_floor"] = {k: v for k, v in reach.items() if v} or None
         rec_json = _read(run / "recorded" / "recorded.json") or {}
         adequacy = model_adequacy(_read(run / "fit" / "report.json"), corr.get("hybrid"), rec_json.get("repeatability"))
         item["model_adequacy"] = adequacy["summary"] if adequacy else None
@@ -90,6 +94,24 @@ def build_round_report(out: Path, rounds: Sequence[Mapping[str, Any]], *, settin
         cur["worse_than_previous"] = worse
     return {"kind": "rounds", "n_rounds": len(per), "settings": dict(settings), "total_wall_s": total_wall_s,
             "split_rad_s": float(settings["closed_loop"]["split_rad_s"]), "rounds": per}
+
+
+def _within_reach(correction: Mapping, rows: Optional[Sequence[Mapping]], split_rad_s: float) -> Optional[dict]:
+    """The round's targets below the rig's recorded reach (``correction.json``'s ``below_rig_floor``,
+    :func:`learned.orchestration.correction.below_rig_floor`) and the closed loop over the others; None
+    when no target is below it or there is no closed loop."""
+    from learned.deploy.closed_loop import summarize
+    from learned.orchestration.correction import target_key
+
+    low = {target_key(t["target_omega_rad_s"], t["target_t_launch_s"])
+           for t in correction.get("targets") or [] if t.get("below_rig_floor")}
+    if not low or not rows:
+        return None
+    inside = [r for r in rows if target_key(r["target_omega_rad_s"], r["target_t_launch_s"]) not in low]
+    info = correction.get("below_rig_floor") or {}
+    return {"n_targets": len(rows) - len(inside), "rig_floor_rad_s": info.get("rig_floor_rad_s"),
+            "spread_rad_s": info.get("spread_rad_s"),
+            "closed_loop_within_reach": summarize(inside, split_rad_s) if inside else None}
 
 
 def round_figure(rep: Mapping[str, Any]):
@@ -151,6 +173,13 @@ def _html(rep: Mapping[str, Any], png: Optional[str]) -> str:
                              c.get("moved_omega_median_rad_s") if part == "all" else None,
                              ms(c.get("moved_t_median_s")) if part == "all" else None,
                              (r.get("worse_than_previous") or {}).get(name) if part == "all" else None])
+            b = (r.get("below_rig_floor") or {}).get(name) or {}
+            m = (b.get("closed_loop_within_reach") or {}).get("all") or {}
+            if m:
+                rows.append([r["round"], name, f"within reach (without {b['n_targets']} below the rig's floor "
+                             f"{_cell(b.get('rig_floor_rad_s'))} rad/s)", m.get("n_targets"),
+                             m.get("median_abs_domega_rad_s"), m.get("p95_abs_domega_rad_s"),
+                             ms(m.get("median_abs_dt_s")), ms(m.get("p95_abs_dt_s")), None, None, None, None, None])
     head = ["round", "table", "targets", "n", "median |dω| [rad/s]", "p95 |dω|", "median |dt| [ms]", "p95 |dt|",
             "rig sd ω [rad/s]", "rig sd t [ms]", "moved ω (median)", "moved t [ms] (median)", "worse than before"]
     table = ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"
@@ -165,7 +194,10 @@ def _html(rep: Mapping[str, Any], png: Optional[str]) -> str:
             "padding:2px 6px;font-size:13px}img{max-width:100%}</style></head><body>"
             f"<h1>Recording loop: {rep['n_rounds']} rounds</h1><p>total {rep['total_wall_s']:.0f} s. Each round's "
             "table is replayed on the rig's base truth (closed loop) and recorded on the rig for the next round; "
-            f"split at {rep['split_rad_s']:g} rad/s.</p><h2>Closed loop per round</h2>" + table
+            f"split at {rep['split_rad_s']:g} rad/s. A target more than the rig's repeatability below its slowest "
+            "reliable recorded launch (its floor) is aimed at the floor: its miss is the rig's reach, not the "
+            "model's; the rows 'within reach' leave those out (all rows count them).</p>"
+            "<h2>Closed loop per round</h2>" + table
             + "<h2>Errors per round</h2>" + img + f"<h2>Rounds</h2><ol>{links}</ol></body></html>\n")
 
 

@@ -98,9 +98,9 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
     recorded_knots, in_plan, tolerances, report)``: each target's aim, its own recorded knots (NaN rows:
     none), whether it is one of the recorded table's, the export's tolerances widened by the largest
     model error, ``correction.json``."""
-    from learned.orchestration.correction import (desired_aims, latest_per_target, model_errors, plan_grid, rig_floor,
-                                                  target_key)
-    from learned.orchestration.rounds import RECORDED_FILE
+    from learned.orchestration.correction import (below_rig_floor, desired_aims, latest_per_target, model_errors,
+                                                  plan_grid, rig_floor, target_key)
+    from learned.orchestration.rounds import RECORDED_FILE, repeatability
 
     rows = json.loads((ctx.dep("recorded") / RECORDED_FILE).read_text())["profiles"]
     e = model_errors(rows, model, params)
@@ -145,16 +145,19 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
         """Whether each target is one of the recorded table's (recorded, fizzled or not)."""
         return np.array([target_key(w, t) in keys for w, t in np.asarray(targets, dtype=float).reshape(-1, 2)],
                         dtype=bool)
-    row_aims = aims_of(np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2))
+    row_targets = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
+    row_aims = aims_of(row_targets)
+    spread = repeatability([r for r, ok in zip(rows, np.isfinite(e[:, 0])) if ok])["omega_sd_median_rad_s"]
+    below = below_rig_floor(row_targets, floor, spread)
     per = []
-    for r, (ew, et), aim in zip(rows, e, row_aims):
+    for r, (ew, et), aim, low in zip(rows, e, row_aims, below):
         per.append({"profile_id": r["profile_id"], "target_omega_rad_s": r["target_omega_rad_s"],
                     "target_t_launch_s": r["target_t_launch_s"], "recorded_omega_rad_s": r["omega_mean_rad_s"],
                     "recorded_t_launch_s": r["t_mean_s"], "omega_sd_rad_s": r["omega_sd_rad_s"], "t_sd_s": r["t_sd_s"],
                     "n_launched": r["n_launched"], "model_error_omega_rad_s": _num(ew), "model_error_t_s": _num(et),
                     "previous_aim_omega_rad_s": r["aim_omega_rad_s"], "previous_aim_t_launch_s": r["aim_t_launch_s"],
                     "aim_omega_rad_s": _num(aim[0]), "aim_t_launch_s": _num(aim[1]),
-                    "recorded_in": r.get("folder")})
+                    "below_rig_floor": bool(low), "recorded_in": r.get("folder")})
     ok = np.isfinite(e[:, 0])
     ew = np.abs(e[ok, 0])
     et = np.abs(e[ok, 1][np.isfinite(e[ok, 1])])
@@ -165,6 +168,10 @@ def _correction(ctx: StageContext, model, params, tol: tuple[float, float]):
               "n_recorded": len(rows), "n_with_error": int(ok.sum()), "ignored_too_far": ignored,
               "aim_bounds": {"omega_rad_s": [bounds[0], bounds[1]], "t_s": [bounds[2], bounds[3]],
                              "rig_floor_rad_s": floor},
+              "below_rig_floor": {"n_targets": int(below.sum()), "rig_floor_rad_s": floor, "spread_rad_s": spread,
+                                  "rule": "target omega more than the rig's repeatability (median sd of a recorded "
+                                          "profile's trials) below its slowest reliable launch: aimed at the floor, "
+                                          "its miss is the rig's reach"},
               "moved_omega_median_rad_s": _num(np.median(ew)) if ew.size else None,
               "moved_omega_max_rad_s": _num(ew.max()) if ew.size else None,
               "moved_t_median_s": _num(np.median(et)) if et.size else None,
