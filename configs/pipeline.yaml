@@ -33,6 +33,8 @@ export:
                            # inverse: 2 s for 225 targets); "inverse": train the inverse models and export their knots
   physics_table: false     # true: also the physics-only table and its closed loop, for comparison
   extra_args: []           # with source inverse: ["--refine"] refines the inverse model's knots by shooting
+  robust_friction_scale: 1.2  # every profile must still make a full stroke with 1.2x the fitted friction, else it is
+                           # re-solved from its robust neighbours' knots (a dip that barely releases fizzles on a rig; 0: off)
 firmware:
   build: true              # build with make when avr-gcc is installed
   make_timeout_s: 300

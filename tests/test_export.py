@@ -395,3 +395,64 @@ def test_header_compiles_for_the_uno(exported, tmp_path):
     size = subprocess.run(["avr-size", "-A", str(obj)], check=True, capture_output=True, text=True).stdout
     progmem = sum(int(line.split()[1]) for line in size.splitlines() if line.startswith(".progmem"))
     assert progmem == doc["budget"]["table_bytes"]
+
+
+def _dip_then_hold(dip: float, hold: float, switch: int = 10, n_knots: int = 41) -> np.ndarray:
+    """+3 N until knot ``switch``, ``dip`` [N] for one knot, then ``hold`` [N]."""
+    k = np.full(n_knots, 3.0)
+    k[switch] = dip
+    k[switch + 1:] = hold
+    return k
+
+
+def test_fragile_profiles_fail_a_full_stroke_with_more_friction():
+    """fragile: on the physics of configs/catapult.yaml, a drop to -1 N then a hold at 2.5 N launches a full
+    stroke at 81.45 rad/s with the fitted friction but not with 1.2x its Coulomb and static levels (the
+    hold catches the leg), while a shallow dip to 2 N then the same hold launches at the same rate either
+    way; at 1x nothing is fragile; a scale that is not positive is an error."""
+    from sysid import RotorModel, load_params
+    from sysid.control.evaluation import evaluate_knots
+
+    from learned.deploy.sources import fragile
+
+    p = load_params()
+    k = np.array([_dip_then_hold(-1.0, 2.5), _dip_then_hold(2.0, 2.5)])
+    ev = evaluate_knots(RotorModel(), p, torch.as_tensor(k), 0.005)
+    assert ev.launched.all() and ev.omega.numpy() == pytest.approx([81.45, 81.44], abs=0.02)
+    assert fragile(RotorModel(), p, k, 0.005, 1.2).tolist() == [True, False]
+    assert not fragile(RotorModel(), p, k, 0.005, 1.0).any()
+    assert fragile(RotorModel(), p, np.zeros((0, 41)), 0.005).shape == (0,)
+    with pytest.raises(InputError, match="friction_scale must be a positive number"):
+        fragile(RotorModel(), p, k, 0.005, 0.0)
+
+
+def test_robust_source_re_solves_a_fragile_solution_from_its_robust_neighbour():
+    """robust_source: the fragile solution of one target is re-solved from its robust neighbour's knots,
+    delayed to its launch time; the replacement lands on the target (within the shooting tolerance), is
+    not fragile, and is named in the summary; the robust target keeps its knots."""
+    from sysid import RotorModel, load_params
+    from sysid.control.evaluation import evaluate_knots
+
+    from learned.deploy.sources import fragile, robust_source
+
+    p = load_params()
+    k = np.array([_dip_then_hold(-1.0, 2.5), _dip_then_hold(2.0, 2.5)])
+    # the targets: the robust profile's outcome switched two knots (10 ms) earlier, and switched at knot 10;
+    # the fragile profile reaches the first within the shooting tolerance (0.5 rad/s, 1 ms)
+    ev = evaluate_knots(RotorModel(), p, torch.as_tensor(np.array([_dip_then_hold(2.0, 2.5, switch=8), k[1], k[0]])),
+                        0.005)
+    targets = np.column_stack([ev.omega.numpy(), ev.t.numpy()])[:2]
+    miss = np.abs([float(ev.omega[2]) - targets[0, 0], float(ev.t[2]) - targets[0, 1]])
+    assert targets[1, 1] - targets[0, 1] == pytest.approx(0.010, abs=1e-9) and miss[0] < 0.5 and miss[1] < 1e-3
+
+    def base(tg):
+        return k.copy(), np.ones(len(tg), dtype=bool), {"reasons": [None] * len(tg), "summary": {"solver": "given"}}
+
+    knots, ok, info = robust_source(base, RotorModel(), p, knot_dt=0.005, n_knots=41)(targets)
+    assert ok.all() and np.array_equal(knots[1], k[1]) and not np.array_equal(knots[0], k[0])
+    assert not fragile(RotorModel(), p, knots, 0.005, 1.2).any()
+    ev2 = evaluate_knots(RotorModel(), p, torch.as_tensor(knots[:1]), 0.005)
+    assert abs(float(ev2.omega[0]) - targets[0, 0]) < 0.5 and abs(float(ev2.t[0]) - targets[0, 1]) < 1e-3
+    rob = info["summary"]["robust"]
+    assert info["summary"]["solver"] == "given" and rob["n_fragile"] == 1 and rob["still_fragile"] == []
+    assert rob["replaced"] == [pytest.approx(targets[0].tolist())]

@@ -174,6 +174,14 @@ def test_settings_presets_and_errors(tmp_path):
     bad.write_text("inverse: {physics_variant: true}\n")      # the physics-only table is export.physics_table
     with pytest.raises(InputError, match="unknown setting 'inverse.physics_variant'"):
         load_settings(bad)
+    bad.write_text("export: {robust_friction_scale: 0.5}\n")  # less friction than the fit's tests nothing
+    with pytest.raises(InputError, match=r"bad.yaml: export.robust_friction_scale must be 0 \(off\) or at least 1, got 0.5"):
+        load_settings(bad)
+    bad.write_text("export: {robust_friction_scale: 20}\n")
+    with pytest.raises(InputError, match=r"export.robust_friction_scale must be between 0.0 and 10.0, got 20"):
+        load_settings(bad)
+    bad.write_text("export: {robust_friction_scale: 0}\n")
+    assert load_settings(bad)["export"]["robust_friction_scale"] == 0
 
 
 def test_stages_follow_the_knot_source():

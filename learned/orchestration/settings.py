@@ -52,8 +52,10 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "grid": {"n_omega": 8, "n_t": 8, "omega_margin_rad_s": 0.5, "t_margin_s": 0.002},
     # source: "shooting" (the shooting solver on the model, from its seed library) or "inverse" (the
     # inverse models' knots, refined by shooting with --refine); physics_table: also the physics-only
-    # table and its closed loop, for comparison
-    "export": {"source": "shooting", "physics_table": False, "extra_args": []},
+    # table and its closed loop, for comparison; robust_friction_scale: every exported profile must still
+    # make a full stroke on the model with this many times the fitted friction, else it is re-solved from
+    # its robust neighbours' knots (learned.deploy.sources.robust_source; 0: off)
+    "export": {"source": "shooting", "physics_table": False, "extra_args": [], "robust_friction_scale": 1.2},
     "firmware": {"build": True, "make_timeout_s": 300},
     "closed_loop": {"variations": 3, "seed": 0, "split_rad_s": 80.0},
     # the recording loop (learned.orchestration.rounds): trials a profile in the export's recording
@@ -86,7 +88,7 @@ LIMITS: dict[tuple[str, str], tuple[float, float]] = {
     ("firmware", "make_timeout_s"): (1, 86_400),
     ("rounds", "max_move_rad_s"): (0.0, 100.0), ("rounds", "max_move_s"): (0.0, 1.0), ("rounds", "max_knot_move_N"): (0.0, 100.0), ("rounds", "trials"): (1, 100), ("rounds", "iterations"): (1, 10), ("rounds", "seed"): (0, 2**31),
     ("rounds", "recording_weight"): (0.001, 1000.0), ("rounds", "learning_gain_omega"): (0.1, 1.5),
-    ("rounds", "learning_gain_t"): (0.1, 1.5),
+    ("rounds", "learning_gain_t"): (0.1, 1.5), ("export", "robust_friction_scale"): (0.0, 10.0),
 }
 #: Largest values of the size arguments a stage's ``extra_args`` may pass to LightningCLI
 #: (a list value such as ``--data.grid "[16, 12]"``: each entry).
@@ -134,6 +136,9 @@ def _check_sizes(out: dict) -> None:
                          "as fit.fit, fit.friction, fit.exclude_below and fit.starts")
     for grp in ("residual", "inverse"):
         _check_arg_sizes(grp, out[grp]["extra_args"])
+    if 0.0 < out["export"]["robust_friction_scale"] < 1.0:
+        raise InputError(f"export.robust_friction_scale must be 0 (off) or at least 1, got "
+                         f"{out['export']['robust_friction_scale']}")
     if out["export"]["source"] not in EXPORT_SOURCES:
         raise InputError(f"export.source must be one of {', '.join(EXPORT_SOURCES)}, got {out['export']['source']!r}")
     opts = export_options(out["export"]["extra_args"])

@@ -214,7 +214,7 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
         from sysid.model.profiles import DEFAULT_KNOT_DT
 
         from learned.deploy.export import check_checkpoint_limits, export_table
-        from learned.deploy.sources import inverse_source, shooting_source
+        from learned.deploy.sources import inverse_source, robust_source, shooting_source
         from learned.inversion.network import load_inverse
 
         from learned.deploy.calibration import calibrate
@@ -241,6 +241,9 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
                 model, knot_dt, n_knots = policy.model, float(policy.knot_dt), int(policy.n_knots)
                 kind = "inverse+shooting" if opts["refine"] else "inverse"
                 src = inverse_source(policy, refine=opts["refine"], model=model, params=params, progress=False)
+            scale = float(ctx.settings["robust_friction_scale"])
+            if scale > 0:
+                src = robust_source(src, model, params, knot_dt=knot_dt, n_knots=n_knots, friction_scale=scale)
             axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
             if corrected:
                 cal = calibrate(params, pwm_hz=opts["pwm_hz"], supply_v=opts["supply_v"], hardware=hardware)
