@@ -95,6 +95,10 @@ def build_parser() -> ArgumentParser:
     ap.add_argument("--tol-t", default=None, metavar="S",
                     help=f"... and within this of the target time [s] (launch time, default {DEFAULT_TOLERANCES[1]}; "
                          f"with --land-grid the arrival time, default {DEFAULT_LANDING_TOLERANCES[1]})")
+    ap.add_argument("--robust-friction", default=None, metavar="SCALE",
+                    help="re-solve every profile that no longer makes a full stroke with SCALE times the model's "
+                         "friction, from its robust neighbours' knots (launch grids; default 0: off; the pipeline "
+                         "uses export.robust_friction_scale 1.2)")
     ap.add_argument("--out", default="out/export", metavar="DIR", help="output folder (default out/export)")
     ap.add_argument("--force", action="store_true", help="replace the files of an existing --out folder")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -134,7 +138,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from sysid.shoot import parse_land_grid
 
     from learned.deploy.export import check_checkpoint_limits, export_table
-    from learned.deploy.sources import inverse_source, shooting_source
+    from learned.deploy.sources import inverse_source, robust_source, shooting_source
 
     land = parse_land_grid(args.land_grid, max_targets=MAX_TARGETS) if args.land_grid is not None else None
     W, T = (None, None) if land is not None else _parse_grid(args.grid if args.grid is not None
@@ -159,6 +163,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     tol_ta = DEFAULT_LANDING_TOLERANCES[1] if args.tol_t is None else tol_t
     if args.refine and args.checkpoint is None:
         raise InputError("--refine applies to --checkpoint only")
+    robust = 0.0 if args.robust_friction is None else parse_float(args.robust_friction, "--robust-friction")
+    if not (robust == 0.0 or 1.0 <= robust <= 10.0):
+        raise InputError(f"--robust-friction must be 0 (off) or from 1 to 10, got {args.robust_friction}")
+    if robust and land is not None:
+        raise InputError("--robust-friction applies to launch grids only (not --land-grid)")
     if not args.out.strip():
         raise InputError("--out: empty path")
     out = Path(args.out)
@@ -192,6 +201,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             knot_dt, n_knots = float(policy.knot_dt), int(policy.n_knots)
             kind = "inverse+shooting" if args.refine else "inverse"
             fn = inverse_source(policy, refine=args.refine, model=model, params=params, progress=progress)
+        if robust:
+            fn = robust_source(fn, model, params, knot_dt=knot_dt, n_knots=n_knots, friction_scale=robust,
+                               progress=progress)
         res = export_table(kind, fn, model, params, W, T, pwm_hz=pwm_hz, supply_v=supply_v,
                            tolerances=(tol_w, tol_t), progress=progress, knot_dt=knot_dt, n_knots=n_knots,
                            checkpoint=ckpt, hardware=hardware, hardware_source=str(hw_file), landing_grid=land,

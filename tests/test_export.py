@@ -196,6 +196,22 @@ def test_byte_identical_reexport_cli(tmp_path, capsys):
     assert _files(tmp_path / "a") == b
 
 
+def test_cli_robust_friction_checks_the_table(tmp_path, capsys):
+    """--robust-friction 1.2 on a grid away from the slowest strokes: no profile is fragile, the knots are
+    those of the plain export, and profiles.json says what was checked."""
+    argv = ["--shoot-grid", "--grid", "85", "95", "2", "0.08", "0.15", "2", "--no-progress"]
+    docs = []
+    for name, extra in (("plain", []), ("robust", ["--robust-friction", "1.2"])):
+        with pytest.raises(SystemExit) as e:
+            run_cli(export_main, argv + extra + ["--out", str(tmp_path / name)])
+        assert e.value.code == 0, capsys.readouterr().err
+        docs.append(json.loads((tmp_path / name / "profiles.json").read_text()))
+    plain, robust = docs
+    assert "robust" not in plain["source_info"]
+    assert robust["source_info"]["robust"] == {"friction_scale": 1.2, "n_fragile": 0, "replaced": [], "still_fragile": []}
+    assert [p["knots_counts"] for p in robust["profiles"]] == [p["knots_counts"] for p in plain["profiles"]]
+
+
 def test_model_hash_depends_on_inputs(solved, params, tmp_path):
     _, knots, _ = solved
     src = _fixed_source(knots)
@@ -358,6 +374,10 @@ def test_checkpoint_path_with_fake_policy(solved, params, tmp_path, monkeypatch,
     (["--shoot-grid", "--tol-omega", "0"], "--tol"),
     ([], "required"),
     (["--shoot-grid", "--checkpoint", "x"], "not allowed"),
+    (["--shoot-grid", "--robust-friction", "0.5"], "--robust-friction must be 0 (off) or from 1 to 10"),
+    (["--shoot-grid", "--robust-friction", "nan"], "--robust-friction"),
+    (["--shoot-grid", "--robust-friction", "1.2", "--land-grid", "0.5", "1.0", "2", "0.2", "0.3", "2"],
+     "--robust-friction applies to launch grids only"),
 ])
 def test_cli_bad_input(tmp_path, capsys, extra, match):
     out = tmp_path / "o"
