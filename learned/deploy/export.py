@@ -63,7 +63,7 @@ import numpy as np
 
 from sysid._cli import AtomicOutputs, json_ready
 from sysid._errors import InputError
-from sysid.model.hybrid import FULL_STROKE_EPS
+from sysid.model.hybrid import FULL_STROKE_EPS, full_stroke
 from sysid.control.targets import grid_targets
 
 from learned._defaults import (DEFAULT_EXPORT_GRID, DEFAULT_LANDING_TOLERANCES, DEFAULT_TOLERANCES, MAX_TARGETS,
@@ -467,7 +467,7 @@ def export_table(source_kind: str, knots_fn: KnotsFn, model, params, grid_omega:
         if land:
             from sysid.control.landing import landing_of
 
-            full_q = la[:m] & (np.nan_to_num(th[:m], nan=-np.inf) >= theta_k - FULL_STROKE_EPS)
+            full_q = full_stroke(la[:m], th[:m], theta_k)
             r_q[idx], ta_q[idx] = landing_of(np.where(full_q, om[:m], np.nan), th[:m], tl[:m], params)
         for j, i in enumerate(idx):
             if not la[j]:

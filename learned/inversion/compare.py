@@ -42,7 +42,7 @@ from sysid._cli import AtomicOutputs, json_ready
 from sysid._threads import torch_threads
 from sysid.control.seeds import build_library, clear_library_cache
 from sysid.control.shooting import ShootingProblem
-from sysid.model.hybrid import FULL_STROKE_EPS
+from sysid.model.hybrid import full_stroke
 
 from learned.inversion.network import InversePolicy
 
@@ -117,7 +117,7 @@ def compare(policy: InversePolicy, targets: np.ndarray, *, progress: bool = True
             t_inf = min(t_inf, time.perf_counter() - t0)
         knots_inv = pred["knots_N"]
         out = policy.simulate(knots_inv)
-        full = out["launched"] & (np.nan_to_num(out["theta_launch_rad"], nan=-1.0) >= theta_k - FULL_STROKE_EPS)
+        full = full_stroke(out["launched"], out["theta_launch_rad"], theta_k)
         dw_inv, dt_inv = _abs_err(out["omega_launch_rad_s"], out["t_launch_s"], full, targets)
         # shooting: library first (timed apart), then cold and warm solves
         prob = lambda **kw: ShootingProblem(policy.model, policy.params, targets, knot_dt=policy.knot_dt,  # noqa: E731

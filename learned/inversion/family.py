@@ -36,7 +36,7 @@ from typing import Optional, Sequence
 import torch
 import torch.nn.functional as F
 
-from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
+from sysid.model.hybrid import AbstractHybridModel, full_stroke
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import Knots
 from sysid.solver.simulator import simulate
@@ -110,7 +110,7 @@ def family_table(model: AbstractHybridModel, params: CatapultParams, box: Sequen
                      throw=False)
     wall = time.perf_counter() - t0
     theta_k = float(params.extensor.theta_k)
-    full = r.launched & (torch.nan_to_num(r.theta_launch, nan=-1.0) >= theta_k - FULL_STROKE_EPS)
+    full = full_stroke(r.launched, r.theta_launch, theta_k)
     omega = torch.nan_to_num(r.omega_launch, nan=0.0).reshape(n_s, n_a)
     t = torch.nan_to_num(r.t_launch, nan=t_end).reshape(n_s, n_a)
     return FamilyTable(S, A, omega, t, full.reshape(n_s, n_a), wall)

@@ -53,7 +53,7 @@ from sysid.model.params import CatapultParams
 from sysid.model.profiles import Knots
 from sysid.control.evaluation import n_knots_for
 from sysid.control.shooting import DEFAULT_HORIZON
-from sysid.model.hybrid import FULL_STROKE_EPS
+from sysid.model.hybrid import full_stroke
 from sysid.solver.simulator import simulate
 
 from learned._paths import resolve_path
@@ -176,7 +176,7 @@ class InverseSystem(L.LightningModule):
         """Simulated launch of ``(B, K)`` knots: ``(omega, t, ok, launched, theta)`` (ok: at full stroke)."""
         r = simulate(self.model, self._params_on(knots.device), Knots(knots, self.hparams.knot_dt),
                      dt=self.hparams.dt, t_end=self.hparams.t_end, throw=False)
-        ok = r.launched & (torch.nan_to_num(r.theta_launch, nan=-1.0) >= self.theta_k - FULL_STROKE_EPS)
+        ok = full_stroke(r.launched, r.theta_launch, self.theta_k)
         return r.omega_launch, r.t_launch, ok, r.launched, r.theta_launch
 
     def _losses(self, targets: torch.Tensor, fallback: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -52,7 +52,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from sysid._errors import InputError
-from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
+from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel, full_stroke
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import DEFAULT_KNOT_DT
 from sysid.control.seeds import Library, build_library, time_shift
@@ -350,7 +350,7 @@ def reachable_set(model: AbstractHybridModel, params: CatapultParams, t_values: 
                       launched=np.concatenate([lib.launched, ev.launched.numpy()]),
                       spec=np.concatenate([lib.spec, np.full((xk.shape[0], lib.spec.shape[1]), np.nan)]),
                       wall_time_s=lib.wall_time_s)
-    full = lib.launched & (np.nan_to_num(lib.theta, nan=-np.inf) >= theta_k - FULL_STROKE_EPS)
+    full = full_stroke(lib.launched, lib.theta, theta_k)
     t_grid = t_req
     if extend and full.any():
         t_grid = np.unique(np.concatenate([t_req, _extension(t_req, float(np.nanmin(lib.t[full])),

@@ -62,7 +62,7 @@ from sysid._errors import InputError
 from sysid.control.evaluation import Evaluation, evaluate_knots, knot_bounds, n_knots_for
 from sysid.control.levenberg_marquardt import LMEvaluation, LMOptions, levenberg_marquardt
 from sysid.control.seeds import Library, build_library, continuation_seeds, library_cached, nearest_seeds
-from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
+from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel, full_stroke
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import DEFAULT_KNOT_DT
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END
@@ -165,7 +165,7 @@ class ShootingResult:
     @property
     def full_stroke(self) -> np.ndarray:
         """Launched at the spring's end (``theta_launch >= theta_k``)."""
-        return self.launched & (np.nan_to_num(self.theta_launch, nan=-np.inf) >= self.theta_k - FULL_STROKE_EPS)
+        return full_stroke(self.launched, self.theta_launch, self.theta_k)
 
     @property
     def time_per_target_s(self) -> float:

@@ -25,7 +25,7 @@ import torch
 
 from sysid._defaults import DEFAULT_N_RANGE, DEFAULT_SWEEP_POINTS, DEFAULT_TD_RANGE
 from sysid._errors import InputError
-from sysid.model.hybrid import FULL_STROKE_EPS, AbstractHybridModel
+from sysid.model.hybrid import AbstractHybridModel, full_stroke
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import PolyDecay
 from sysid.solver.simulator import DEFAULT_DT, DEFAULT_T_END, simulate
@@ -78,7 +78,7 @@ class SweepResult:
     @property
     def full_stroke(self) -> np.ndarray:
         """``(NT, NN)`` bool: launched at the spring's end ``theta_k`` (to ``FULL_STROKE_EPS``)."""
-        return self.launched & (np.nan_to_num(self.theta_launch, nan=-np.inf) >= self.theta_k - FULL_STROKE_EPS)
+        return full_stroke(self.launched, self.theta_launch, self.theta_k)
 
     def _range(self, values: np.ndarray) -> dict[str, Any]:
         ok = self.launched & np.isfinite(values)

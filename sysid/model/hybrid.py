@@ -40,6 +40,7 @@ __all__ = [
     "AbstractHybridModel",
     "ARM_OMEGA",
     "FULL_STROKE_EPS",
+    "full_stroke",
     "guard_spring_end",
     "guard_back_at_stop",
     "guard_decelerating",
@@ -50,6 +51,20 @@ __all__ = [
 
 ARM_OMEGA = 1e-3  # rad/s: the theta_ddot <= 0 launch test is armed once theta_dot reaches this
 FULL_STROKE_EPS = 1e-9  # rad: a launch at theta >= theta_k - FULL_STROKE_EPS is a full stroke
+
+
+def full_stroke(launched: Any, theta: Any, theta_k: Any) -> Any:
+    """Which launches are full strokes: ``launched & (theta >= theta_k - FULL_STROKE_EPS)``, elementwise.
+
+    ``launched`` (bool) and ``theta`` [rad] (the launch angle, NaN where none) are numpy arrays or
+    torch tensors of one shape; the result is of their kind. ``theta_k`` [rad]: the spring's end.
+    """
+    if isinstance(theta, torch.Tensor):
+        return launched & (torch.nan_to_num(theta, nan=-math.inf) >= theta_k - FULL_STROKE_EPS)
+    import numpy as np
+
+    return np.asarray(launched, dtype=bool) & (np.nan_to_num(np.asarray(theta, dtype=float), nan=-np.inf)
+                                               >= theta_k - FULL_STROKE_EPS)
 
 
 class Aux(NamedTuple):
