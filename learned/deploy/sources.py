@@ -120,12 +120,10 @@ def fragile(model, params, knots: np.ndarray, knot_dt: float, friction_scale: fl
     it is the one that fizzles on the rig; a solution that drops to -1.0 N there launches at 1.2x and
     on the rig.
     """
-    import dataclasses
-
     import torch
 
     from sysid.control.evaluation import evaluate_knots
-    from sysid.model.hybrid import FULL_STROKE_EPS
+    from sysid.model.hybrid import full_stroke
 
     knots = np.asarray(knots, dtype=float)
     if knots.ndim != 2 or knots.shape[0] == 0:
@@ -133,15 +131,12 @@ def fragile(model, params, knots: np.ndarray, knot_dt: float, friction_scale: fl
     if not (np.isfinite(friction_scale) and friction_scale > 0):
         raise InputError(f"robust: friction_scale must be a positive number, got {friction_scale!r}")
     fr = params.friction
-    hard = dataclasses.replace(params, friction=dataclasses.replace(fr, coulomb=fr.coulomb * friction_scale,
-                                                                    static=fr.static * friction_scale))
+    hard = params.replace(**{"friction.coulomb": fr.coulomb * friction_scale, "friction.static": fr.static * friction_scale})
     ok_rows = np.isfinite(knots).all(axis=1)
     out = np.zeros(knots.shape[0], dtype=bool)
     if ok_rows.any():
         ev = evaluate_knots(model, hard, torch.as_tensor(knots[ok_rows], dtype=torch.float64), knot_dt)
-        theta_k = float(params.extensor.theta_k)
-        full = ev.launched.numpy() & (np.nan_to_num(ev.theta.numpy(), nan=-np.inf) >= theta_k - FULL_STROKE_EPS)
-        out[ok_rows] = ~full
+        out[ok_rows] = ~full_stroke(ev.launched.numpy(), ev.theta.numpy(), float(params.extensor.theta_k))
     return out
 
 
@@ -159,6 +154,7 @@ def robust_source(base: KnotsFn, model, params, *, knot_dt: float, n_knots: int,
     The friction here only tests the profiles: every solution is still solved and checked on the
     fitted parameters.
     """
+    from sysid.control.evaluation import knot_bounds
     from sysid.control.seeds import continuation_seeds
 
     def knots_fn(targets: np.ndarray):
@@ -169,7 +165,7 @@ def robust_source(base: KnotsFn, model, params, *, knot_dt: float, n_knots: int,
         replaced: list[int] = []
         idx = np.flatnonzero(weak)
         if idx.size:
-            lo, hi = -float(params.actuator.f_max), float(params.actuator.f_max)
+            lo, hi = knot_bounds(model, params)       # the box the shooting solver keeps its knots in
             seeds, _ = continuation_seeds(targets, knots, ok & ~weak, idx, knot_dt, lo, hi, count=neighbours)
             left = idx
             for x0 in seeds:
