@@ -34,7 +34,7 @@ demo-loop: setup
 	@echo "open out/loop/report.html; each round's run is out/loop/round<k>, its recordings out/loop/recordings/round<k>"
 
 # the loop on datasets/virtual-rig-v2 (the plain physics fails at every speed there): a first pass and three
-# rounds that learn from the recordings of the table before (docs/measurements.md, 2026-12-18: round 4 median 0.69 rad/s, 1.34 ms)
+# rounds that learn from the recordings of the table before (docs/measurements.md, 2026-12-18 session 11: round 4 median 0.51 rad/s, 1.27 ms)
 demo-loop-v2: setup
 	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v2 --out out/loop-v2 --preset virtual-rig-v2 --rounds 4 --resume
 	@echo "open out/loop-v2/report.html"
