@@ -428,11 +428,14 @@ def test_learning_gain_scales_the_move_on_a_linear_rig():
         miss = (G * aims + c) - targets
         assert miss == pytest.approx((1.0 - np.asarray(L) * G) * (y - targets), abs=1e-9)
     assert desired_aims(targets, rows, e, spacing=(1.0, 0.01))[0] == pytest.approx(targets - e)
-    # the floor asks the rig (through L) for no less than its slowest reliable launch; targets above it keep theirs
+    # the floor asks the rig for no less than its slowest reliable launch at full gain (floor - e, not
+    # through L: near its floor the rig moves less than the model); targets above it keep theirs
     L = tuple(1.0 / G)
-    floored, _ = desired_aims(targets, rows, e, spacing=(1.0, 0.01), rig_floor=82.4, learning_gain=L)
-    assert G[0] * floored[0, 0] + c[0] == pytest.approx(82.4) and np.allclose(floored[1:], desired_aims(
-        targets, rows, e, spacing=(1.0, 0.01), learning_gain=L)[0][1:])
+    damped = desired_aims(targets, rows, e, spacing=(1.0, 0.01), learning_gain=L)[0]
+    floored, _ = desired_aims(targets, rows, e, spacing=(1.0, 0.01), rig_floor=82.2, learning_gain=L)
+    assert damped[0, 0] < 82.2 - e[0, 0] < targets[0, 0]                      # the floor binds, the target does not
+    assert floored[0, 0] == pytest.approx(82.2 - e[0, 0]) and np.allclose(floored[1:], damped[1:])
+    assert floored[0, 1] == pytest.approx(damped[0, 1])                         # the floor moves rates only
     lifted, _ = desired_aims(targets + [[0.6, 0.0], [0, 0], [0, 0]], rows, e, spacing=(1.0, 0.01), rig_floor=82.4,
                              learning_gain=L)
     assert lifted[0] == pytest.approx(targets[0] + [0.6, 0.0] - e[0])          # borrowed: gain 1

@@ -15,7 +15,7 @@ where ``L = 1`` overshoots (measured on v1 round 2: p95 |dt| 2.31 ms at ``L = 1`
 0.8); :func:`desired_aims`). A target without a recording of its own takes the error of the nearest
 recorded target (scaled by the grid's spacing); no aim leaves the model's reachable ranges of launch
 rates (below its slowest full stroke the rig may not launch at all) and launch times, nor asks the
-rig for less than the slowest launch it made reliably (:func:`rig_floor`). With several rounds'
+rig for less than the slowest launch it made reliably (:func:`rig_floor`; ``a >= floor - e``, at full gain). With several rounds'
 recordings each target is corrected from its latest one (:func:`latest_per_target`). A target with recorded knots ``u`` is solved *from them*: the shooting solver started at
 ``u`` alone, without its smoothness term (:func:`warm_source`), makes the near-smallest knot change
 that moves the model's outcome by ``y* - y``, so the profile keeps the shape its error was
@@ -100,8 +100,14 @@ def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, sp
     ``(omega_lo, omega_hi, t_lo, t_hi)`` clip the aims: the model's reachable ranges, beyond which
     (below the slowest full stroke, typically) the rig may not launch at all. ``rig_floor`` [rad/s]
     (:func:`rig_floor`): no aim asks the rig for less than the slowest launch it made reliably, i.e.
-    ``aim_omega >= rig_floor - e``; below it the rig may stick mid-stroke. Returns the aims and, per
-    target, the index into ``rows`` whose error it took (-1: none; the aim is the target).
+    ``aim_omega >= rig_floor - e``, the model's rate at which its recorded error puts the rig at its
+    floor; below it the rig may stick mid-stroke. That floor aim is taken at full gain, not through
+    ``L``: ``L < 1`` damps the overshoot of a rig that moves further than the model, but near its
+    floor the rig moves less (0.5-0.7 times the model's move, measured on v1's lowest row) and cannot go
+    below it, so a damped floor aim leaves it short of the floor (v1 after one round of recordings:
+    median miss below 80 rad/s 0.524 rad/s through ``L = 0.7``, 0.479 at full gain; the rig's own
+    slowest stroke there is 0.39-0.47 rad/s above that row: ``scripts/rig_reach.py``). Returns the
+    aims and, per target, the index into ``rows`` whose error it took (-1: none; the aim is the target).
     """
     targets = np.asarray(targets, dtype=float)
     rec = np.array([[r["target_omega_rad_s"], r["target_t_launch_s"]] for r in rows], dtype=float).reshape(-1, 2)
@@ -134,8 +140,9 @@ def desired_aims(targets: np.ndarray, rows: Sequence[Mapping], e: np.ndarray, sp
     at_edge = own & edge[src] & np.isfinite(y[src, 0])
     aims[at_edge, 0] = np.maximum(aims[at_edge, 0], (y[src, 0] - ej[src, 0])[at_edge])
     if rig_floor is not None and math.isfinite(rig_floor):
-        # the aim whose rig outcome is the floor's rate, for targets the floor would otherwise undercut
-        floor_aim = aim(np.column_stack([np.full(len(targets), rig_floor), targets[:, 1]]))[:, 0]
+        # the aim at which the recorded error puts the rig at its floor (full gain: see the docstring),
+        # for targets the floor would otherwise undercut
+        floor_aim = rig_floor - ej[src, 0]
         aims[:, 0] = np.maximum(aims[:, 0], np.minimum(targets[:, 0], floor_aim))
     if bounds is not None:
         aims[:, 0] = np.clip(aims[:, 0], bounds[0], bounds[1])
