@@ -51,6 +51,8 @@ rounds:                    # the recording loop (--rounds N, or --dataset BASE -
   max_move_s: 0.05         # launch, not a model error: it moves no target (v2's film delays launches by ~17 ms)
   learning_gain_omega: 0.7 # a target moves by this share of its recorded miss (iterative learning control's gain;
   learning_gain_t: 0.8     # < 1: converges where the rig moves further than the model, 1: target - error)
+  robust_friction_scale: 2.0  # a corrected profile that fails a full stroke with this many times the fitted
+                           # friction, where its recorded knots pass, moves only part of its step (0: off)
 presets:
   virtual-rig-v2:          # datasets/virtual-rig-v2: every profile fitted, configs/residual.yaml's own settings
     fit: {exclude_below: null}  # (tuned for v2's film), 30 epochs; the loop's learning steps may move a knot

@@ -182,6 +182,10 @@ def test_settings_presets_and_errors(tmp_path):
         load_settings(bad)
     bad.write_text("export: {robust_friction_scale: 0}\n")
     assert load_settings(bad)["export"]["robust_friction_scale"] == 0
+    bad.write_text("rounds: {robust_friction_scale: 0.9}\n")  # the corrected rounds' test likewise
+    with pytest.raises(InputError, match=r"bad.yaml: rounds.robust_friction_scale must be 0 \(off\) or at least 1, got 0.9"):
+        load_settings(bad)
+    assert load_settings(None)["rounds"]["robust_friction_scale"] == 2.0
 
 
 def test_stages_follow_the_knot_source():

@@ -353,6 +353,47 @@ def test_knots_beyond_the_trust_region_are_pulled_back_onto_it(monkeypatch):
     assert info["model_outcome"][0, 0] == pytest.approx(81.0, abs=0.01)
 
 
+def test_fragile_corrections_move_only_part_of_their_step(monkeypatch):
+    """Robust pull-back: a corrected profile the fragility test flags (here: first knot below -1 N, a
+    deeper brake) moves the largest part of its step that passes; one whose every part fails keeps its
+    recorded knots; one whose recorded knots fail too is left as solved; one that passes is untouched;
+    without a test nothing moves."""
+    import sysid.control.evaluation as ev_mod
+
+    from learned.deploy.calibration import calibrate
+
+    monkeypatch.setattr(ev_mod, "evaluate_knots", lambda m, p, k, dt: _LinearEv(k))
+    params = load_params(default_config_path())
+    u0 = np.zeros((4, 41))
+    u0[2, 0] = -1.5                                   # recorded knots the test flags as well
+    u0[3, 0] = -0.99                                  # a step of any size past -1 N fails the test
+
+    def base(aims):
+        k = np.zeros((4, 41))
+        k[:, 0] = [-2.0, -0.5, -2.5, -1.5]
+        return k, np.ones(4, dtype=bool), {"reasons": [None] * 4}
+
+    def fragile(knots):
+        return np.asarray(knots)[:, 0] < -1.0 - 1e-9
+
+    def make(test):
+        return corrected_source(base, RotorModel(), params, lambda t: t, calibration=calibrate(params),
+                                knot_dt=0.005, tolerances=(5.0, 1e-3), iterations=1, recorded_knots=lambda t: u0,
+                                warm=None, max_knot_move=10.0, fragile=test)
+    targets = np.array([[78.0, 0.05], [79.5, 0.05], [77.5, 0.05], [78.5, 0.05]])
+    knots, reach, info = make(fragile)(targets)
+    assert reach.all()
+    # row 0: -2 N fails, 0.75 (-1.5 N) fails, 0.5 (-1.0 N) passes; row 3: u0 + 0.25 (-1.1175 N) fails -> u0
+    assert info["robust_pulled_back"] == [(0, 0.5), (3, 0.0)]
+    assert knots[0, 0] == pytest.approx(-1.0, abs=1e-12) and np.array_equal(knots[3], u0[3])
+    assert knots[1, 0] == -0.5 and knots[2, 0] == -2.5                # passes; u0 flagged too: as solved
+    assert info["model_outcome"][0, 0] == pytest.approx(79.0, abs=0.02)
+    assert info["summary"]["robust_pulled_back"] == 2
+    plain, _, info_off = make(None)(targets)
+    assert np.array_equal(plain[:, 0], [-2.0, -0.5, -2.5, -1.5]) and info_off["robust_pulled_back"] == []
+    assert "robust_pulled_back" not in info_off["summary"]
+
+
 def test_aims_do_not_ask_the_rig_below_its_slowest_reliable_launch():
     """rig_floor: the lowest recorded mean among profiles that launched every trial and are model errors;
     an aim never asks the rig (aim + e) for less than it, nor the model for more than the target."""

@@ -27,8 +27,10 @@ knots, and leaves out a target whose quantised knots miss the aim by more than t
 tolerances; corrected knots that move further than ``rounds.max_knot_move_N`` (3 N) from the target's
 own recorded knots are pulled back onto that trust region along their step, and kept where the model
 lands them nearer the aim than the recorded knots, else the recorded knots stay (the error was
-measured there, not at distant knots). Targets the recorded table had left out stay out
-(:func:`recorded_only`).
+measured there, not at distant knots); a corrected profile that no longer makes a full stroke with
+``rounds.robust_friction_scale`` (2) times the fitted friction, where its recorded knots still do,
+moves only part of its step (the robust pull-back of :func:`corrected_source`). Targets the recorded
+table had left out stay out (:func:`recorded_only`).
 ``correction.json`` of each export stage says, per target, how far the recordings moved it
 (``aim - target``), and which targets lie below the rig's recorded reach (:func:`below_rig_floor`:
 more than its repeatability below its slowest reliable launch; their miss is the rig's, not the model's).
@@ -206,7 +208,9 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                      calibration, knot_dt: float, tolerances: tuple[float, float], iterations: int = 2,
                      settle: tuple[float, float] = (0.05, 1e-4),
                      recorded_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-                     warm: Optional[Callable] = None, max_knot_move: float = math.inf) -> Callable:
+                     warm: Optional[Callable] = None, max_knot_move: float = math.inf,
+                     fragile: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+                     pull_back: Sequence[float] = (0.75, 0.5, 0.25)) -> Callable:
     """A knot source (:mod:`learned.deploy.sources`) that solves ``base`` for each target's aim, checked on the model.
 
     ``aims_of(targets (N, 2)) -> aims (N, 2)``. After the first solve the quantised knots are
@@ -230,6 +234,14 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     does (summed misses in units of ``tolerances``). The rig then lands as near the target as the
     model and the trust region let it, instead of repeating the recorded miss.
     ``info["partly_corrected"]`` lists those rows; ``info["kept_recorded"]`` the rest that keep ``u0``.
+
+    **Robust pull-back.** ``fragile(knots (N, K)) -> (N,) bool`` (e.g. :func:`learned.deploy.sources.fragile`
+    at a friction scale): a corrected profile it flags, whose recorded knots ``u0`` it does not flag,
+    moves only part of its step, ``u0 + a (u - u0)`` with the largest ``a`` of ``pull_back`` that it
+    does not flag and that launches on the model, else keeps ``u0`` (which launched on the rig). A
+    profile whose ``u0`` is flagged too is left as solved: the test cannot tell it from its recording.
+    The step of a correction brakes harder or releases later than the recorded profile; near the
+    rig's stick-slip edge that is where it fizzles. ``info["robust_pulled_back"]`` lists ``(row, a)``.
     """
     import torch
 
@@ -329,8 +341,31 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
             if move > max_knot_move * (1.0 + 1e-9):
                 knots[i], reach[i], kept = u0[i], True, kept + [i]
                 reasons[i] = None
+        pulled: list[tuple[int, float]] = []
+        if fragile is not None:
+            moved = [i for i in with_u0 if reach[i] and np.all(np.isfinite(knots[i])) and not np.array_equal(knots[i], u0[i])]
+            if moved:
+                flag = np.asarray(fragile(knots[moved]), dtype=bool) & ~np.asarray(fragile(u0[moved]), dtype=bool)
+                todo = [i for i, f in zip(moved, flag) if f]
+                for a in sorted((float(v) for v in pull_back if 0.0 < float(v) < 1.0), reverse=True):
+                    if not todo:
+                        break
+                    trial = np.array([u0[i] + a * (knots[i] - u0[i]) for i in todo])
+                    yt, lat = outcome(trial)
+                    ok = lat & ~np.asarray(fragile(trial), dtype=bool)
+                    for j, i in enumerate(todo):
+                        if ok[j]:
+                            knots[i], y[i], reasons[i] = trial[j], yt[j], None
+                            pulled.append((i, a))
+                    todo = [i for j, i in enumerate(todo) if not ok[j]]
+                if todo:                              # no part of the step passes: the recorded knots
+                    y0, _ = outcome(u0[todo])
+                    for j, i in enumerate(todo):
+                        knots[i], y[i], reasons[i] = u0[i], y0[j], None
+                        pulled.append((i, 0.0))
         info["kept_recorded"] = kept
         info["partly_corrected"] = partly
+        info["robust_pulled_back"] = pulled
         info["reasons"] = reasons
         info["aims"] = aims
         info["model_outcome"] = y
@@ -339,6 +374,8 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                                  "recording, else target - (recorded - model) of the nearest recorded target")
         summary["kept_recorded_knots"] = len(kept)
         summary["partly_corrected"] = len(partly)
+        if fragile is not None:
+            summary["robust_pulled_back"] = len(pulled)
         info["summary"] = summary
         return knots, reach, info
 

@@ -68,9 +68,13 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # than max_move_* from the model (a fizzle, a misread launch) moves no target; a target whose corrected
     # knots move further than max_knot_move_N [N] from its own recorded knots keeps those; a target is
     # moved by learning_gain_* of its recorded miss (iterative learning control's gain: < 1 converges
-    # on a rig that moves further than the model for the same knot change)
+    # on a rig that moves further than the model for the same knot change); robust_friction_scale: a
+    # corrected profile that fails a full stroke with this many times the fitted friction, where its
+    # recorded knots pass, moves only part of its step (correction.corrected_source; 0: off; 2, not the
+    # export's 1.2: on v2 the corrected profiles that fizzle on the rig fail at 2 and pass at 1.2)
     "rounds": {"trials": 3, "iterations": 2, "seed": 0, "retrain": False, "max_move_rad_s": 15.0, "max_move_s": 0.05,
-               "max_knot_move_N": 3.0, "recording_weight": 3.0, "learning_gain_omega": 0.7, "learning_gain_t": 0.8},
+               "max_knot_move_N": 3.0, "recording_weight": 3.0, "learning_gain_omega": 0.7, "learning_gain_t": 0.8,
+               "robust_friction_scale": 2.0},
 }
 
 
@@ -88,7 +92,7 @@ LIMITS: dict[tuple[str, str], tuple[float, float]] = {
     ("firmware", "make_timeout_s"): (1, 86_400),
     ("rounds", "max_move_rad_s"): (0.0, 100.0), ("rounds", "max_move_s"): (0.0, 1.0), ("rounds", "max_knot_move_N"): (0.0, 100.0), ("rounds", "trials"): (1, 100), ("rounds", "iterations"): (1, 10), ("rounds", "seed"): (0, 2**31),
     ("rounds", "recording_weight"): (0.001, 1000.0), ("rounds", "learning_gain_omega"): (0.1, 1.5),
-    ("rounds", "learning_gain_t"): (0.1, 1.5), ("export", "robust_friction_scale"): (0.0, 10.0),
+    ("rounds", "learning_gain_t"): (0.1, 1.5), ("export", "robust_friction_scale"): (0.0, 10.0), ("rounds", "robust_friction_scale"): (0.0, 10.0),
 }
 #: Largest values of the size arguments a stage's ``extra_args`` may pass to LightningCLI
 #: (a list value such as ``--data.grid "[16, 12]"``: each entry).
@@ -136,9 +140,10 @@ def _check_sizes(out: dict) -> None:
                          "as fit.fit, fit.friction, fit.exclude_below and fit.starts")
     for grp in ("residual", "inverse"):
         _check_arg_sizes(grp, out[grp]["extra_args"])
-    if 0.0 < out["export"]["robust_friction_scale"] < 1.0:
-        raise InputError(f"export.robust_friction_scale must be 0 (off) or at least 1, got "
-                         f"{out['export']['robust_friction_scale']}")
+    for grp in ("export", "rounds"):
+        if 0.0 < out[grp]["robust_friction_scale"] < 1.0:
+            raise InputError(f"{grp}.robust_friction_scale must be 0 (off) or at least 1, got "
+                             f"{out[grp]['robust_friction_scale']}")
     if out["export"]["source"] not in EXPORT_SOURCES:
         raise InputError(f"export.source must be one of {', '.join(EXPORT_SOURCES)}, got {out['export']['source']!r}")
     opts = export_options(out["export"]["extra_args"])

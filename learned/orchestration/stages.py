@@ -379,6 +379,7 @@ def build_stages(dataset: Path | Sequence[Path], config: Path, settings: Mapping
     if corrected:
         ex_set.update({k: settings["rounds"][k] for k in ("iterations", "max_move_rad_s", "max_move_s", "max_knot_move_N",
                                                            "learning_gain_omega", "learning_gain_t")})
+        ex_set["corrected_robust_friction_scale"] = settings["rounds"]["robust_friction_scale"]
     hyb_src, phy_src = ("inverse", "inverse_physics") if src == "inverse" else ("shooting", "shooting")
     hyb_deps = ("fit", "residual", "reachable") if src == "shooting" else ("fit", "inverse", "reachable")
     phy_deps = ("fit", "reachable") if src == "shooting" else ("fit", "inverse_physics", "reachable")

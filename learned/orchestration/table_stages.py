@@ -214,7 +214,7 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
         from sysid.model.profiles import DEFAULT_KNOT_DT
 
         from learned.deploy.export import check_checkpoint_limits, export_table
-        from learned.deploy.sources import inverse_source, robust_source, shooting_source
+        from learned.deploy.sources import fragile, inverse_source, robust_source, shooting_source
         from learned.inversion.network import load_inverse
 
         from learned.deploy.calibration import calibrate
@@ -250,10 +250,12 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
                 axes, aims_of, recorded_knots, in_plan, tol, correction = _correction(ctx, model, params,
                                                                                       opts["tolerances"])
                 warm = warm_source(model, params, knot_dt=knot_dt, n_knots=n_knots)
+                c_scale = float(ctx.settings.get("corrected_robust_friction_scale") or 0.0)
+                is_fragile = ((lambda k: fragile(model, params, k, knot_dt, c_scale)) if c_scale > 0 else None)
                 src = corrected_source(src, model, params, aims_of, calibration=cal, knot_dt=knot_dt,
                                        tolerances=opts["tolerances"], iterations=int(ctx.settings["iterations"]),
                                        recorded_knots=recorded_knots, warm=warm,
-                                       max_knot_move=float(ctx.settings["max_knot_move_N"]))
+                                       max_knot_move=float(ctx.settings["max_knot_move_N"]), fragile=is_fragile)
                 src = recorded_only(src, in_plan)
                 extra = {"correction": correction["targets"]}
             table = export_table(kind, src, model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
