@@ -29,13 +29,13 @@ demo: setup
 
 # the recording loop: two rounds on the bundled rig (round 1's table recorded by the virtual rig, 3 trials a
 # profile, learnt from and corrected in round 2); out/loop/report.html compares the rounds' closed loops
-# (docs/measurements.md, 2026-12-18 session 12: round 2 median 0.168 rad/s, 0.30 ms; p95 0.570 rad/s, 1.11 ms)
+# (docs/measurements.md, 2026-12-18 session 12: round 2 median 0.168 rad/s, 0.30 ms; p95 0.570 rad/s, 1.13 ms)
 demo-loop: setup
 	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v1 --out out/loop --rounds 2 --resume
 	@echo "open out/loop/report.html; each round's run is out/loop/round<k>, its recordings out/loop/recordings/round<k>"
 
 # the loop on datasets/virtual-rig-v2 (the plain physics fails at every speed there): a first pass and three
-# rounds that learn from the recordings of the table before (docs/measurements.md, 2026-12-18 session 11: round 4 median 0.51 rad/s, 1.27 ms)
+# rounds that learn from the recordings of the table before (docs/measurements.md, 2026-12-18 session 12: round 4 median 0.63 rad/s, 1.30 ms, no fizzle)
 demo-loop-v2: setup
 	$(PY) -m learned.pipeline --dataset datasets/virtual-rig-v2 --out out/loop-v2 --preset virtual-rig-v2 --rounds 4 --resume
 	@echo "open out/loop-v2/report.html"

@@ -315,7 +315,8 @@ def test_corrected_source_learns_from_recorded_knots_where_there_are_some():
 
 
 class _LinearEv:
-    """``evaluate_knots`` of a fake model: omega = 80 rad/s + the first knot [N] x 1 rad/s/N, t = 50 ms."""
+    """``evaluate_knots`` of a fake model: omega = 80 rad/s + the first knot [N] x 1 rad/s/N, t = 50 ms;
+    a full stroke (theta 3 rad) unless the second knot exceeds 0.5 N (theta 0.25 rad: launched early)."""
 
     def __init__(self, knots):
         import torch
@@ -324,6 +325,7 @@ class _LinearEv:
         self.omega = torch.as_tensor(80.0 + k[:, 0])
         self.t = torch.full((len(k),), 0.05, dtype=torch.float64)
         self.launched = torch.ones(len(k), dtype=torch.bool)
+        self.theta = torch.as_tensor(np.where(k[:, 1] > 0.5, 0.25, 3.0))
 
 
 def test_knots_beyond_the_trust_region_are_pulled_back_onto_it(monkeypatch):
@@ -354,43 +356,50 @@ def test_knots_beyond_the_trust_region_are_pulled_back_onto_it(monkeypatch):
 
 
 def test_fragile_corrections_move_only_part_of_their_step(monkeypatch):
-    """Robust pull-back: a corrected profile the fragility test flags (here: first knot below -1 N, a
-    deeper brake) moves the largest part of its step that passes; one whose every part fails keeps its
-    recorded knots; one whose recorded knots fail too is left as solved; one that passes is untouched;
-    without a test nothing moves."""
+    """Robust pull-back: a corrected profile that fails the fragility test at the scale, where its
+    recorded knots pass, moves the largest part of its step that passes, or keeps its recorded knots;
+    one whose recorded knots fail too is left as solved, and so is one for which neither a part of its
+    step nor its recorded knots make a full stroke on the model; one that passes is untouched; without
+    a test nothing moves. The fake test: a first knot below -2/scale N (a deeper brake) fails."""
     import sysid.control.evaluation as ev_mod
 
     from learned.deploy.calibration import calibrate
 
     monkeypatch.setattr(ev_mod, "evaluate_knots", lambda m, p, k, dt: _LinearEv(k))
     params = load_params(default_config_path())
-    u0 = np.zeros((4, 41))
-    u0[2, 0] = -1.5                                   # recorded knots the test flags as well
-    u0[3, 0] = -0.99                                  # a step of any size past -1 N fails the test
+    u0 = np.zeros((6, 41))
+    u0[:, 0] = [0.0, 0.0, -0.9, -0.99, -1.5, -0.99]  # row 4: its recorded knots fail too
+    u0[5, 1] = 1.0                                   # row 5: no full stroke on the model, nor any part of its step
+    solved = [-2.0, -0.5, -1.2, -1.5, -2.5, -1.5]
 
     def base(aims):
-        k = np.zeros((4, 41))
-        k[:, 0] = [-2.0, -0.5, -2.5, -1.5]
-        return k, np.ones(4, dtype=bool), {"reasons": [None] * 4}
+        k = np.zeros((6, 41))
+        k[:, 0] = solved
+        k[5, 1] = 1.0
+        return k, np.ones(6, dtype=bool), {"reasons": [None] * 6}
 
-    def fragile(knots):
-        return np.asarray(knots)[:, 0] < -1.0 - 1e-9
+    def fragile(knots, scale):
+        return np.asarray(knots)[:, 0] < -2.0 / scale - 1e-9
 
     def make(test):
         return corrected_source(base, RotorModel(), params, lambda t: t, calibration=calibrate(params),
                                 knot_dt=0.005, tolerances=(5.0, 1e-3), iterations=1, recorded_knots=lambda t: u0,
-                                warm=None, max_knot_move=10.0, fragile=test)
-    targets = np.array([[78.0, 0.05], [79.5, 0.05], [77.5, 0.05], [78.5, 0.05]])
+                                warm=None, max_knot_move=10.0, fragile=test, robust_scale=2.0)
+    targets = np.array([[78.0, 0.05], [79.5, 0.05], [78.1, 0.05], [78.5, 0.05], [77.5, 0.05], [78.5, 0.05]])
     knots, reach, info = make(fragile)(targets)
     assert reach.all()
-    # row 0: -2 N fails, 0.75 (-1.5 N) fails, 0.5 (-1.0 N) passes; row 3: u0 + 0.25 (-1.1175 N) fails -> u0
-    assert info["robust_pulled_back"] == [(0, 0.5), (3, 0.0)]
-    assert knots[0, 0] == pytest.approx(-1.0, abs=1e-12) and np.array_equal(knots[3], u0[3])
-    assert knots[1, 0] == -0.5 and knots[2, 0] == -2.5                # passes; u0 flagged too: as solved
+    # at scale 2 a first knot below -1 N fails. Row 0: -2 and 0.75 (-1.5 N) fail, 0.5 (-1.0 N) passes;
+    # row 2: 0.75 (-1.125 N) fails, 0.5 (-1.05 N) fails, 0.25 (-0.975 N) passes;
+    # row 3: u0 + 0.25 (-1.1175 N) still fails -> u0
+    assert sorted(info["robust_pulled_back"]) == [(0, 0.5), (2, 0.25), (3, 0.0)]
+    assert knots[0, 0] == pytest.approx(-1.0, abs=1e-12) and knots[2, 0] == pytest.approx(-0.975, abs=1e-12)
+    assert np.array_equal(knots[3], u0[3])
+    assert knots[1, 0] == -0.5 and knots[4, 0] == -2.5                # passes; u0 fails too: as solved
+    assert knots[5, 0] == -1.5                 # neither a part of the step nor u0 strokes fully on the model: as solved
     assert info["model_outcome"][0, 0] == pytest.approx(79.0, abs=0.02)
-    assert info["summary"]["robust_pulled_back"] == 2
+    assert info["summary"]["robust_pulled_back"] == 3
     plain, _, info_off = make(None)(targets)
-    assert np.array_equal(plain[:, 0], [-2.0, -0.5, -2.5, -1.5]) and info_off["robust_pulled_back"] == []
+    assert np.array_equal(plain[:, 0], solved) and info_off["robust_pulled_back"] == []
     assert "robust_pulled_back" not in info_off["summary"]
 
 

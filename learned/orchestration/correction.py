@@ -209,8 +209,8 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                      settle: tuple[float, float] = (0.05, 1e-4),
                      recorded_knots: Optional[Callable[[np.ndarray], np.ndarray]] = None,
                      warm: Optional[Callable] = None, max_knot_move: float = math.inf,
-                     fragile: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-                     pull_back: Sequence[float] = (0.75, 0.5, 0.25)) -> Callable:
+                     fragile: Optional[Callable[[np.ndarray, float], np.ndarray]] = None,
+                     robust_scale: float = 2.0, pull_back: Sequence[float] = (0.75, 0.5, 0.25)) -> Callable:
     """A knot source (:mod:`learned.deploy.sources`) that solves ``base`` for each target's aim, checked on the model.
 
     ``aims_of(targets (N, 2)) -> aims (N, 2)``. After the first solve the quantised knots are
@@ -235,27 +235,37 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
     model and the trust region let it, instead of repeating the recorded miss.
     ``info["partly_corrected"]`` lists those rows; ``info["kept_recorded"]`` the rest that keep ``u0``.
 
-    **Robust pull-back.** ``fragile(knots (N, K)) -> (N,) bool`` (e.g. :func:`learned.deploy.sources.fragile`
-    at a friction scale): a corrected profile it flags, whose recorded knots ``u0`` it does not flag,
-    moves only part of its step, ``u0 + a (u - u0)`` with the largest ``a`` of ``pull_back`` that it
-    does not flag and that launches on the model, else keeps ``u0`` (which launched on the rig). A
-    profile whose ``u0`` is flagged too is left as solved: the test cannot tell it from its recording.
-    The step of a correction brakes harder or releases later than the recorded profile; near the
-    rig's stick-slip edge that is where it fizzles. ``info["robust_pulled_back"]`` lists ``(row, a)``.
+    **Robust pull-back.** ``fragile(knots (N, K), scale) -> (N,) bool`` (:func:`learned.deploy.sources.fragile`:
+    no full stroke with ``scale`` times the fitted friction). A corrected profile that fails at
+    ``robust_scale``, whose recorded knots ``u0`` pass, moves only part of its step, ``u0 + a (u -
+    u0)`` with the largest ``a`` of ``pull_back`` that passes and makes a full stroke on the model,
+    else keeps ``u0`` (which launched on the rig; as solved where the model does not stroke ``u0``
+    fully, since the export would leave it out). A profile whose ``u0`` fails too is left as solved:
+    the test cannot tell it from its recording. (Holding each correction to its recording's own
+    margin, the highest of 1.25, 1.5, 2 at which ``u0`` passes, took one more fizzle out of v2's
+    round 2 but pulled back v1's floor-aimed lowest row: its median miss went from 0.48 to 0.63
+    rad/s with no fizzle to avoid.) The step of a correction brakes harder or releases later than
+    the recorded profile; near the rig's stick-slip edge that is where it fizzles.
+    ``info["robust_pulled_back"]`` lists ``(row, a)``.
     """
     import torch
 
     from sysid.control.evaluation import evaluate_knots, knot_bounds
+    from sysid.model.hybrid import full_stroke
 
     from learned.deploy.calibration import quantise
 
     lo, hi = knot_bounds(model, params)
 
-    def outcome(knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def outcome(knots: np.ndarray, stroke: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The model's ``(omega, t)`` of the quantised knots and whether they launch (``stroke``: at full stroke)."""
         q = quantise(np.nan_to_num(knots), calibration, lo, hi).astype(np.float64) * calibration.newtons_per_count
         ev = evaluate_knots(model, params, torch.as_tensor(q, dtype=torch.float64), knot_dt)
         y = np.stack([ev.omega.numpy(), ev.t.numpy()], axis=1)
-        return y, ev.launched.numpy().astype(bool)
+        la = ev.launched.numpy().astype(bool)
+        if stroke:
+            la = np.asarray(full_stroke(la, ev.theta.numpy(), float(params.extensor.theta_k)), dtype=bool)
+        return y, la
 
     def knots_fn(targets: np.ndarray):
         targets = np.asarray(targets, dtype=float)
@@ -343,26 +353,30 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
                 reasons[i] = None
         pulled: list[tuple[int, float]] = []
         if fragile is not None:
+            sc = float(robust_scale)
             moved = [i for i in with_u0 if reach[i] and np.all(np.isfinite(knots[i])) and not np.array_equal(knots[i], u0[i])]
+            todo = []
             if moved:
-                flag = np.asarray(fragile(knots[moved]), dtype=bool) & ~np.asarray(fragile(u0[moved]), dtype=bool)
+                flag = np.asarray(fragile(knots[moved], sc), dtype=bool) & ~np.asarray(fragile(u0[moved], sc), dtype=bool)
                 todo = [i for i, f in zip(moved, flag) if f]
+            if todo:
                 for a in sorted((float(v) for v in pull_back if 0.0 < float(v) < 1.0), reverse=True):
                     if not todo:
                         break
                     trial = np.array([u0[i] + a * (knots[i] - u0[i]) for i in todo])
-                    yt, lat = outcome(trial)
-                    ok = lat & ~np.asarray(fragile(trial), dtype=bool)
+                    yt, lat = outcome(trial, stroke=True)
+                    ok = lat & ~np.asarray(fragile(trial, sc), dtype=bool)
                     for j, i in enumerate(todo):
                         if ok[j]:
                             knots[i], y[i], reasons[i] = trial[j], yt[j], None
                             pulled.append((i, a))
                     todo = [i for j, i in enumerate(todo) if not ok[j]]
-                if todo:                              # no part of the step passes: the recorded knots
-                    y0, _ = outcome(u0[todo])
+                if todo:                              # no part of the step passes: the recorded knots, where
+                    y0, full0 = outcome(u0[todo], stroke=True)    # the model strokes them fully (else as solved)
                     for j, i in enumerate(todo):
-                        knots[i], y[i], reasons[i] = u0[i], y0[j], None
-                        pulled.append((i, 0.0))
+                        if full0[j]:
+                            knots[i], y[i], reasons[i] = u0[i], y0[j], None
+                            pulled.append((i, 0.0))
         info["kept_recorded"] = kept
         info["partly_corrected"] = partly
         info["robust_pulled_back"] = pulled

@@ -242,6 +242,11 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
                 kind = "inverse+shooting" if opts["refine"] else "inverse"
                 src = inverse_source(policy, refine=opts["refine"], model=model, params=params, progress=False)
             scale = float(ctx.settings["robust_friction_scale"])
+            c_scale = float(ctx.settings.get("corrected_robust_friction_scale") or 0.0) if corrected else 0.0
+            if scale > 0 and c_scale > 0:
+                # a corrected round's fresh solves are for targets whose own recording fizzled or is missing:
+                # they are held to the corrections' stricter test
+                scale = max(scale, c_scale)
             if scale > 0:
                 src = robust_source(src, model, params, knot_dt=knot_dt, n_knots=n_knots, friction_scale=scale)
             axes, tol, extra, correction = (grid.omega, grid.t), opts["tolerances"], None, None
@@ -250,12 +255,12 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
                 axes, aims_of, recorded_knots, in_plan, tol, correction = _correction(ctx, model, params,
                                                                                       opts["tolerances"])
                 warm = warm_source(model, params, knot_dt=knot_dt, n_knots=n_knots)
-                c_scale = float(ctx.settings.get("corrected_robust_friction_scale") or 0.0)
-                is_fragile = ((lambda k: fragile(model, params, k, knot_dt, c_scale)) if c_scale > 0 else None)
+                is_fragile = ((lambda k, sc: fragile(model, params, k, knot_dt, sc)) if c_scale > 0 else None)
                 src = corrected_source(src, model, params, aims_of, calibration=cal, knot_dt=knot_dt,
                                        tolerances=opts["tolerances"], iterations=int(ctx.settings["iterations"]),
                                        recorded_knots=recorded_knots, warm=warm,
-                                       max_knot_move=float(ctx.settings["max_knot_move_N"]), fragile=is_fragile)
+                                       max_knot_move=float(ctx.settings["max_knot_move_N"]), fragile=is_fragile,
+                                       robust_scale=c_scale or 2.0)
                 src = recorded_only(src, in_plan)
                 extra = {"correction": correction["targets"]}
             table = export_table(kind, src, model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
