@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import sys
 from pathlib import Path
@@ -69,6 +70,34 @@ def test_replay_on_plain_physics_reproduces_prediction(tmp_path, params, solved)
     s = summarize(rows)
     assert s["all"]["n_targets"] == 2 and s["high"]["n_targets"] == 2 and s["low"]["n_targets"] == 0
     assert s["all"]["median_abs_domega_rad_s"] < 0.5
+
+
+def test_a_profile_stuck_mid_stroke_counts_as_a_fizzle(tmp_path, params):
+    """A drop to -1 N then a 2.5 N hold makes a full stroke on the plain physics but sticks mid-stroke on a
+    rig with 1.2x its Coulomb and static friction (tests/test_export.py's fragile profile): that row
+    "launches" at a crawl with full_stroke False, a shallow dip to 2 N strokes fully on both, and
+    n_full_stroke counts them (the fizzles are n_targets - n_full_stroke), in targets.csv too."""
+    def dip_then_hold(dip):
+        k = np.full(41, 3.0)
+        k[10], k[11:] = dip, 2.5
+        return k
+    table = _table(np.array([dip_then_hold(-1.0), dip_then_hold(2.0)]), 0.005, params, [(81.4, 0.1), (81.4, 0.1)])
+    plain = replay(table, load_truth(_plain_truth(tmp_path, params)))
+    assert [r["full_stroke"] for r in plain] == [True, True] and summarize(plain)["all"]["n_full_stroke"] == 2
+    hard = params.to_dict()
+    hard["friction"]["coulomb"] *= 1.2
+    hard["friction"]["static"] *= 1.2
+    rig = tmp_path / "hard.json"
+    rig.write_text(json.dumps({"base_parameters": hard, "friction_law": {"name": "coulomb"}}))
+    rows = replay(table, load_truth(rig))
+    assert [r["full_stroke"] for r in rows] == [False, True]
+    assert rows[0]["launched"] and rows[0]["achieved_omega_rad_s"] < 40.0         # a crawl, not a launch
+    s = summarize(rows)["all"]
+    assert s["n_targets"] == 2 and s["n_launched"] == 2 and s["n_full_stroke"] == 1
+    (tmp_path / "t.json").write_text(json.dumps(table))
+    run_closed_loop({"hybrid": tmp_path / "t.json"}, rig, tmp_path / "out")
+    csv_rows = list(csv.DictReader((tmp_path / "out" / "targets.csv").open()))
+    assert [r["full_stroke"] for r in csv_rows] == ["False", "True"]
 
 
 def test_rig_law_truth_changes_slow_releases(tmp_path, params):

@@ -24,10 +24,13 @@ truth (no trial variation); ``variations > 0`` adds that many log-normal draws p
 rig's trial-to-trial variation (``settings.variation``), reported separately.
 
 Metrics (per table, ``physics`` and ``hybrid``): ``median_abs_domega_rad_s, median_abs_dt_s,
-p95_abs_domega_rad_s, p95_abs_dt_s, n_targets, n_launched``, over all targets and split at
-``split_rad_s`` (80 rad/s) of the target launch rate (``low`` below, ``high`` at or above). A
-profile that does not launch counts with achieved omega 0 (its ``|domega|`` is the target) and is
-left out of the launch-time errors (``n_launched`` says how many did launch).
+p95_abs_domega_rad_s, p95_abs_dt_s, n_targets, n_launched, n_full_stroke``, over all targets and
+split at ``split_rad_s`` (80 rad/s) of the target launch rate (``low`` below, ``high`` at or above).
+A profile that does not launch counts with achieved omega 0 (its ``|domega|`` is the target) and is
+left out of the launch-time errors (``n_launched`` says how many did launch). A profile whose leg
+sticks mid-stroke on the rig (a fizzle: it "launches" at a crawl, ``theta_launch < theta_k``;
+``full_stroke`` False in its row) counts with what it achieved, in both errors;
+``n_targets - n_full_stroke`` is the number of fizzles.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ import torch
 from sysid._cli import AtomicOutputs, json_ready
 from sysid._errors import InputError
 from sysid.model.friction import LAW_NAMES, LowSpeedFriction
+from sysid.model.hybrid import full_stroke
 from sysid.model.params import CatapultParams
 from sysid.model.profiles import Knots
 from sysid.model.rotor import RotorModel
@@ -172,8 +176,10 @@ def _simulate(truth: Truth, knots_N: np.ndarray, knot_dt: float, overrides: Opti
         **{k: torch.as_tensor(v, dtype=torch.float64) for k, v in overrides.items()})
     res = simulate(RotorModel(), p, Knots(torch.as_tensor(knots_N, dtype=torch.float64), knot_dt=knot_dt,
                                           dtype=torch.float64), t_end=t_end, throw=False)
-    return (res.launched.cpu().numpy().astype(bool), res.omega_launch.detach().cpu().numpy(),
-            res.t_launch.detach().cpu().numpy())
+    launched = res.launched.cpu().numpy().astype(bool)
+    full = np.asarray(full_stroke(launched, res.theta_launch.detach().cpu().numpy(),
+                                  float(truth.params.extensor.theta_k)), dtype=bool)
+    return launched, res.omega_launch.detach().cpu().numpy(), res.t_launch.detach().cpu().numpy(), full
 
 
 def replay(table: Mapping, truth: Truth, *, variations: int = 0, seed: int = 0) -> list[dict]:
@@ -181,14 +187,14 @@ def replay(table: Mapping, truth: Truth, *, variations: int = 0, seed: int = 0) 
 
     Each row: ``index, target_omega_rad_s, target_t_launch_s, predicted_omega_rad_s,
     predicted_t_launch_s, launched, achieved_omega_rad_s, achieved_t_launch_s, domega_rad_s,
-    dt_s`` and, with ``variations``, ``varied_abs_domega_median_rad_s, varied_abs_dt_median_s``.
+    dt_s, full_stroke`` and, with ``variations``, ``varied_abs_domega_median_rad_s, varied_abs_dt_median_s``.
     """
     profs = table["profiles"]
     if not profs:
         return []
     knots = _forces(table)
     dt = float(table["knot_dt_s"])
-    launched, om, tl = _simulate(truth, knots, dt)
+    launched, om, tl, full = _simulate(truth, knots, dt)
     rows = []
     for i, pr in enumerate(profs):
         pred = pr.get("predicted") or {}
@@ -199,7 +205,7 @@ def replay(table: Mapping, truth: Truth, *, variations: int = 0, seed: int = 0) 
                      "predicted_omega_rad_s": pred.get("omega_launch_rad_s"),
                      "predicted_t_launch_s": pred.get("t_launch_s"), "launched": bool(launched[i]),
                      "achieved_omega_rad_s": a_w, "achieved_t_launch_s": a_t,
-                     "domega_rad_s": a_w - w_t, "dt_s": a_t - t_t})
+                     "domega_rad_s": a_w - w_t, "dt_s": a_t - t_t, "full_stroke": bool(full[i])})
     if variations > 0 and truth.variation:
         rng = np.random.default_rng(seed)
         B = len(profs)
@@ -208,7 +214,7 @@ def replay(table: Mapping, truth: Truth, *, variations: int = 0, seed: int = 0) 
         for key in sorted(truth.variation):
             g, _, name = key.partition(".")
             ov[key] = base[g][name] * np.exp(float(truth.variation[key]) * rng.standard_normal(B * variations))
-        l2, o2, t2 = _simulate(truth, np.repeat(knots, variations, axis=0), dt, ov)
+        l2, o2, t2, _ = _simulate(truth, np.repeat(knots, variations, axis=0), dt, ov)
         for i, r in enumerate(rows):
             sl = slice(i * variations, (i + 1) * variations)
             dw = np.where(l2[sl], o2[sl], 0.0) - r["target_omega_rad_s"]
@@ -227,7 +233,8 @@ def _stats(rows: Sequence[dict]) -> dict:
         return float(np.percentile(v, p)) if v.size else None
     out = {"median_abs_domega_rad_s": q(dw, 50), "median_abs_dt_s": q(dt, 50),
            "p95_abs_domega_rad_s": q(dw, 95), "p95_abs_dt_s": q(dt, 95), "n_targets": len(rows),
-           "n_launched": int(sum(r["launched"] for r in rows))}
+           "n_launched": int(sum(r["launched"] for r in rows)),
+           "n_full_stroke": int(sum(bool(r.get("full_stroke", r["launched"])) for r in rows))}
     if rows and "varied_abs_domega_median_rad_s" in rows[0]:
         v = np.array([r["varied_abs_domega_median_rad_s"] for r in rows], dtype=float)
         out["varied_median_abs_domega_rad_s"] = q(v, 50)
@@ -246,7 +253,8 @@ def summarize(rows: Sequence[dict], split_rad_s: float = SPLIT_RAD_S) -> dict:
 
 def _rows_csv(per: Mapping[str, list[dict]]) -> str:
     cols = ["pipeline", "index", "target_omega_rad_s", "target_t_launch_s", "predicted_omega_rad_s",
-            "predicted_t_launch_s", "launched", "achieved_omega_rad_s", "achieved_t_launch_s", "domega_rad_s", "dt_s"]
+            "predicted_t_launch_s", "launched", "achieved_omega_rad_s", "achieved_t_launch_s", "domega_rad_s", "dt_s",
+            "full_stroke"]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)

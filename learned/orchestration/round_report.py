@@ -167,7 +167,8 @@ def _html(rep: Mapping[str, Any], png: Optional[str]) -> str:
                 m = s.get(part) or {}
                 ms = lambda v: None if v is None else 1e3 * float(v)  # noqa: E731
                 c = ((r.get("correction") or {}).get(name) or {})
-                rows.append([r["round"], name, part, m.get("n_targets"), m.get("median_abs_domega_rad_s"),
+                fizzled = (m["n_targets"] - m["n_full_stroke"]) if m.get("n_full_stroke") is not None else None
+                rows.append([r["round"], name, part, m.get("n_targets"), fizzled, m.get("median_abs_domega_rad_s"),
                              m.get("p95_abs_domega_rad_s"), ms(m.get("median_abs_dt_s")), ms(m.get("p95_abs_dt_s")),
                              rp.get("omega_sd_median_rad_s"), ms(rp.get("t_sd_median_s")),
                              c.get("moved_omega_median_rad_s") if part == "all" else None,
@@ -176,11 +177,12 @@ def _html(rep: Mapping[str, Any], png: Optional[str]) -> str:
             b = (r.get("below_rig_floor") or {}).get(name) or {}
             m = (b.get("closed_loop_within_reach") or {}).get("all") or {}
             if m:
+                fz = (m["n_targets"] - m["n_full_stroke"]) if m.get("n_full_stroke") is not None else None
                 rows.append([r["round"], name, f"within reach (without {b['n_targets']} below the rig's floor "
-                             f"{_cell(b.get('rig_floor_rad_s'))} rad/s)", m.get("n_targets"),
+                             f"{_cell(b.get('rig_floor_rad_s'))} rad/s)", m.get("n_targets"), fz,
                              m.get("median_abs_domega_rad_s"), m.get("p95_abs_domega_rad_s"),
                              ms(m.get("median_abs_dt_s")), ms(m.get("p95_abs_dt_s")), None, None, None, None, None])
-    head = ["round", "table", "targets", "n", "median |dω| [rad/s]", "p95 |dω|", "median |dt| [ms]", "p95 |dt|",
+    head = ["round", "table", "targets", "n", "fizzled", "median |dω| [rad/s]", "p95 |dω|", "median |dt| [ms]", "p95 |dt|",
             "rig sd ω [rad/s]", "rig sd t [ms]", "moved ω (median)", "moved t [ms] (median)", "worse than before"]
     table = ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"
              + "".join("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in row) + "</tr>" for row in rows) + "</table>")
