@@ -93,7 +93,7 @@ def test_a_profile_stuck_mid_stroke_counts_as_a_fizzle(tmp_path, params):
     assert [r["full_stroke"] for r in rows] == [False, True]
     assert rows[0]["launched"] and rows[0]["achieved_omega_rad_s"] < 40.0         # a crawl, not a launch
     s = summarize(rows)["all"]
-    assert s["n_targets"] == 2 and s["n_launched"] == 2 and s["n_full_stroke"] == 1
+    assert s["n_targets"] == 2 and s["n_launched"] == 2 and s["n_full_stroke"] == 1 and s["n_fizzled"] == 1
     (tmp_path / "t.json").write_text(json.dumps(table))
     run_closed_loop({"hybrid": tmp_path / "t.json"}, rig, tmp_path / "out")
     csv_rows = list(csv.DictReader((tmp_path / "out" / "targets.csv").open()))

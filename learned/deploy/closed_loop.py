@@ -24,13 +24,13 @@ truth (no trial variation); ``variations > 0`` adds that many log-normal draws p
 rig's trial-to-trial variation (``settings.variation``), reported separately.
 
 Metrics (per table, ``physics`` and ``hybrid``): ``median_abs_domega_rad_s, median_abs_dt_s,
-p95_abs_domega_rad_s, p95_abs_dt_s, n_targets, n_launched, n_full_stroke``, over all targets and
+p95_abs_domega_rad_s, p95_abs_dt_s, n_targets, n_launched, n_full_stroke, n_fizzled``, over all targets and
 split at ``split_rad_s`` (80 rad/s) of the target launch rate (``low`` below, ``high`` at or above).
 A profile that does not launch counts with achieved omega 0 (its ``|domega|`` is the target) and is
 left out of the launch-time errors (``n_launched`` says how many did launch). A profile whose leg
 sticks mid-stroke on the rig (a fizzle: it "launches" at a crawl, ``theta_launch < theta_k``;
 ``full_stroke`` False in its row) counts with what it achieved, in both errors;
-``n_targets - n_full_stroke`` is the number of fizzles.
+``n_fizzled = n_targets - n_full_stroke`` counts the fizzles.
 """
 
 from __future__ import annotations
@@ -235,6 +235,7 @@ def _stats(rows: Sequence[dict]) -> dict:
            "p95_abs_domega_rad_s": q(dw, 95), "p95_abs_dt_s": q(dt, 95), "n_targets": len(rows),
            "n_launched": int(sum(r["launched"] for r in rows)),
            "n_full_stroke": int(sum(bool(r.get("full_stroke", r["launched"])) for r in rows))}
+    out["n_fizzled"] = out["n_targets"] - out["n_full_stroke"]
     if rows and "varied_abs_domega_median_rad_s" in rows[0]:
         v = np.array([r["varied_abs_domega_median_rad_s"] for r in rows], dtype=float)
         out["varied_median_abs_domega_rad_s"] = q(v, 50)

@@ -356,9 +356,9 @@ def corrected_source(base: Callable, model, params, aims_of: Callable[[np.ndarra
             sc = float(robust_scale)
             moved = [i for i in with_u0 if reach[i] and np.all(np.isfinite(knots[i])) and not np.array_equal(knots[i], u0[i])]
             todo = []
-            if moved:
-                flag = np.asarray(fragile(knots[moved], sc), dtype=bool) & ~np.asarray(fragile(u0[moved], sc), dtype=bool)
-                todo = [i for i, f in zip(moved, flag) if f]
+            if moved:                                 # the corrected knots and their recorded ones, in one batch
+                f = np.asarray(fragile(np.concatenate([knots[moved], u0[moved]]), sc), dtype=bool)
+                todo = [i for i, a, b in zip(moved, f[:len(moved)], f[len(moved):]) if a and not b]
             if todo:
                 for a in sorted((float(v) for v in pull_back if 0.0 < float(v) < 1.0), reverse=True):
                     if not todo:

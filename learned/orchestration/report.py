@@ -386,9 +386,8 @@ def _html(rep: dict, figs: Mapping[str, Optional[str]]) -> str:
             for part in ("all", "low", "high"):
                 m = s.get(part) or {}
                 ms = lambda v: None if v is None else 1e3 * float(v)  # noqa: E731
-                fizzled = (m["n_targets"] - m["n_full_stroke"]) if m.get("n_full_stroke") is not None else None
                 rows.append((name + (" (the firmware's table)" if name == "hybrid" else ""), part, m.get("n_targets"),
-                             fizzled, m.get("median_abs_domega_rad_s"), m.get("p95_abs_domega_rad_s"),
+                             m.get("n_fizzled"), m.get("median_abs_domega_rad_s"), m.get("p95_abs_domega_rad_s"),
                              ms(m.get("median_abs_dt_s")), ms(m.get("p95_abs_dt_s"))))
         parts.append(_table(rows, ["table", "targets", "n", "fizzled (stuck mid-stroke)", "median |dω| [rad/s]",
                                    "p95 |dω| [rad/s]", "median |dt| [ms]", "p95 |dt| [ms]"]))

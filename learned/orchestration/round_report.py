@@ -167,8 +167,7 @@ def _html(rep: Mapping[str, Any], png: Optional[str]) -> str:
                 m = s.get(part) or {}
                 ms = lambda v: None if v is None else 1e3 * float(v)  # noqa: E731
                 c = ((r.get("correction") or {}).get(name) or {})
-                fizzled = (m["n_targets"] - m["n_full_stroke"]) if m.get("n_full_stroke") is not None else None
-                rows.append([r["round"], name, part, m.get("n_targets"), fizzled, m.get("median_abs_domega_rad_s"),
+                rows.append([r["round"], name, part, m.get("n_targets"), m.get("n_fizzled"), m.get("median_abs_domega_rad_s"),
                              m.get("p95_abs_domega_rad_s"), ms(m.get("median_abs_dt_s")), ms(m.get("p95_abs_dt_s")),
                              rp.get("omega_sd_median_rad_s"), ms(rp.get("t_sd_median_s")),
                              c.get("moved_omega_median_rad_s") if part == "all" else None,
@@ -177,9 +176,8 @@ def _html(rep: Mapping[str, Any], png: Optional[str]) -> str:
             b = (r.get("below_rig_floor") or {}).get(name) or {}
             m = (b.get("closed_loop_within_reach") or {}).get("all") or {}
             if m:
-                fz = (m["n_targets"] - m["n_full_stroke"]) if m.get("n_full_stroke") is not None else None
                 rows.append([r["round"], name, f"within reach (without {b['n_targets']} below the rig's floor "
-                             f"{_cell(b.get('rig_floor_rad_s'))} rad/s)", m.get("n_targets"), fz,
+                             f"{_cell(b.get('rig_floor_rad_s'))} rad/s)", m.get("n_targets"), m.get("n_fizzled"),
                              m.get("median_abs_domega_rad_s"), m.get("p95_abs_domega_rad_s"),
                              ms(m.get("median_abs_dt_s")), ms(m.get("p95_abs_dt_s")), None, None, None, None, None])
     head = ["round", "table", "targets", "n", "fizzled", "median |dω| [rad/s]", "p95 |dω|", "median |dt| [ms]", "p95 |dt|",

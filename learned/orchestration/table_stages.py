@@ -260,7 +260,7 @@ def stage_export(source: str, hybrid: bool, config: Path, *, corrected: bool = F
                                        tolerances=opts["tolerances"], iterations=int(ctx.settings["iterations"]),
                                        recorded_knots=recorded_knots, warm=warm,
                                        max_knot_move=float(ctx.settings["max_knot_move_N"]), fragile=is_fragile,
-                                       robust_scale=c_scale or 2.0)
+                                       robust_scale=c_scale)
                 src = recorded_only(src, in_plan)
                 extra = {"correction": correction["targets"]}
             table = export_table(kind, src, model, params, axes[0], axes[1], pwm_hz=opts["pwm_hz"],
